@@ -1,0 +1,163 @@
+"""The erection filter's configuration: one typed, validated record with units in its field names.
+
+>>> cfg = ErectionConfig()
+>>> cfg.latitude_deg, cfg.dt_s, cfg.drift_model
+(36.5, 1.0, 'constant')
+>>> preset("tau-20").sway_tau_s
+20.0
+>>> ErectionConfig(sway_tau_s=0.0)
+Traceback (most recent call last):
+...
+ValueError: sway_tau_s must be > 0 s, got 0.0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any, Literal
+
+DriftModel = Literal["constant", "wiener"]
+DRIFT_MODELS: tuple[str, ...] = ("constant", "wiener")
+
+# field -> (unit, lower bound, lower bound inclusive?, upper bound or None)
+_LIMITS: dict[str, tuple[str, float, bool, float | None]] = {
+    "latitude_deg": ("deg", -90.0, True, 90.0),
+    "sigma_misalignment_deg": ("deg", 0.0, False, 45.0),
+    "sigma_drift_meru": ("meru", 0.0, True, None),
+    "sigma_sway_mps": ("m/s", 0.0, True, None),
+    "quantum_mps": ("m/s", 0.0, False, None),
+    "sway_freq_hz": ("Hz", 0.0, True, None),
+    "sway_tau_s": ("s", 0.0, False, None),
+    "dt_s": ("s", 0.0, False, None),
+}
+
+
+@dataclass(frozen=True)
+class ErectionConfig:
+    """Parameters of the paper's 12-state erection model (section 3.1 defaults).
+
+    Parameters
+    ----------
+    latitude_deg : float, deg
+        Geodetic latitude of the pad, in [-90, 90].
+    sigma_misalignment_deg : float, deg
+        Initial 1-sigma of alpha, beta and gamma.
+    sigma_drift_meru : float, meru
+        Initial 1-sigma of each gyro drift component (and the scale of the Wiener drift's noise).
+    sigma_sway_mps : float, m/s
+        RMS sway velocity sigma_v of eq. 16.
+    quantum_mps : float, m/s
+        Velocity-integrator readout quantum q (eq. 45-47), > 0.
+    sway_freq_hz : float, Hz
+        Central frequency fn of the sway spectrum (wn = 2 pi fn), >= 0.
+    sway_tau_s : float, s
+        Correlation time tau of the sway shaping processes, > 0.
+    dt_s : float, s
+        Filter epoch (sampling) period, > 0.
+    drift_model : {"constant", "wiener"}
+        Gyro drift as a random constant, or a Wiener process with E{w w} = sigma_d^2/100 per second.
+    """
+
+    latitude_deg: float = 36.5
+    sigma_misalignment_deg: float = 0.5
+    sigma_drift_meru: float = 0.1
+    sigma_sway_mps: float = 0.5
+    quantum_mps: float = 0.02
+    sway_freq_hz: float = 0.25
+    sway_tau_s: float = 200.0
+    dt_s: float = 1.0
+    drift_model: DriftModel = "constant"
+
+    def __post_init__(self) -> None:
+        for name, (unit, low, low_inclusive, high) in _LIMITS.items():
+            raw = getattr(self, name)
+            if isinstance(raw, bool) or not isinstance(raw, (int, float)):
+                raise ValueError(f"{name} must be a number in {unit}, got {raw!r}")
+            value = float(raw)
+            object.__setattr__(self, name, value)
+            if not math.isfinite(value):
+                raise ValueError(f"{name} must be finite ({unit}), got {value!r}")
+            if (value < low) if low_inclusive else (value <= low):
+                op = ">=" if low_inclusive else ">"
+                raise ValueError(f"{name} must be {op} {low:g} {unit}, got {value!r}")
+            if name == "latitude_deg" and abs(value) > 90.0:
+                raise ValueError(f"{name} must satisfy |latitude| <= 90 deg, got {value!r}")
+            if high is not None and value > high:
+                raise ValueError(f"{name} must be <= {high:g} {unit}, got {value!r}")
+        if self.drift_model not in DRIFT_MODELS:
+            raise ValueError(
+                f"drift_model must be one of {', '.join(DRIFT_MODELS)} (no unit), "
+                f"got {self.drift_model!r}"
+            )
+
+    def replace(self, **changes: Any) -> ErectionConfig:
+        """Return a copy with ``changes`` applied (validated like the constructor)."""
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_mapping(cls, data: dict[str, Any], *, where: str = "config") -> ErectionConfig:
+        """Build a config from a mapping, refusing unknown keys.
+
+        Raises
+        ------
+        ValueError
+            For an unknown key (naming it and the known ones) or an out-of-range value.
+        """
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(
+                f"unknown key(s) {', '.join(map(repr, unknown))} in {where}; "
+                f"expected some of: {', '.join(sorted(known))}"
+            )
+        return cls(**data)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> ErectionConfig:
+        """Load a config from a TOML file: top-level keys, or an ``[erection]`` table.
+
+        A ``preset = "NAME"`` key starts from that preset and the other keys override it.
+        """
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from exc
+        if "erection" in data:
+            extra = sorted(set(data) - {"erection"})
+            if extra:
+                raise ValueError(f"unknown key(s) {', '.join(map(repr, extra))} in {path}")
+            data = data["erection"]
+            if not isinstance(data, dict):
+                raise ValueError(f"{path}: [erection] must be a table")
+        data = dict(data)
+        base = cls()
+        if "preset" in data:
+            base = preset(str(data.pop("preset")))
+        merged = {**dataclasses.asdict(base), **data}
+        return cls.from_mapping(merged, where=str(path))
+
+
+#: The paper's cases (figures 6-16) as filter configurations. ``large-tilt`` differs from the
+#: baseline only in the truth (beta0 = -2 deg, gamma0 = 4 deg); the filter is the same.
+PRESETS: dict[str, ErectionConfig] = {
+    "baseline": ErectionConfig(),
+    "large-tilt": ErectionConfig(),
+    "fn-0.2": ErectionConfig(sway_freq_hz=0.2),
+    "tau-20": ErectionConfig(sway_tau_s=20.0),
+    "wiener": ErectionConfig(drift_model="wiener"),
+}
+
+
+def preset(name: str) -> ErectionConfig:
+    """Return the named preset; ``ValueError`` listing the known names otherwise."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}"
+        ) from None

@@ -1,0 +1,283 @@
+"""The erection Kalman filter: one run (:class:`ErectionFilter`) or N runs at once
+(:class:`ErectionFilterBatch`).
+
+>>> f = ErectionFilter()
+>>> est = f.step((0.0, 0.0))
+>>> est.epoch, est.t_s, est.x.shape, est.P.shape
+(1, 1.0, (12,), (12, 12))
+>>> f.step((float("nan"), 0.0))
+Traceback (most recent call last):
+...
+ValueError: reading y must be finite, got [nan, 0.0] m/s; filter state unchanged
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .config import ErectionConfig
+from .kalman import correct, nis, predict
+from .model import ALPHA, BETA, GAMMA, N_STATES, ErectionModel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """The filter's output for one epoch.
+
+    Attributes
+    ----------
+    epoch : int
+        Epoch index i (the reading at ``t_i = i dt``).
+    t_s : float, s
+    x : ndarray, shape (12,), SI (rad, rad/s, m/s)
+    P : ndarray, shape (12, 12)
+    innovation : ndarray, shape (2,), m/s, or None after a predict-only epoch
+    S : ndarray, shape (2, 2), (m/s)^2, or None
+    nis : float or None
+        ``y' S^-1 y``, chi-square with 2 degrees of freedom when the filter is consistent.
+    """
+
+    epoch: int
+    t_s: float
+    x: FloatArray
+    P: FloatArray
+    innovation: FloatArray | None = None
+    S: FloatArray | None = None
+    nis: float | None = None
+
+    @property
+    def updated(self) -> bool:
+        """True when a reading was used at this epoch (False for a predict-only epoch)."""
+        return self.innovation is not None
+
+    @property
+    def alpha_rad(self) -> float:
+        return float(self.x[ALPHA])
+
+    @property
+    def beta_rad(self) -> float:
+        return float(self.x[BETA])
+
+    @property
+    def gamma_rad(self) -> float:
+        return float(self.x[GAMMA])
+
+    @property
+    def sigma(self) -> FloatArray:
+        """1-sigma of every state, shape (12,), SI."""
+        return np.sqrt(np.diag(self.P))
+
+    @property
+    def sigma_alpha_rad(self) -> float:
+        return float(np.sqrt(self.P[ALPHA, ALPHA]))
+
+    @property
+    def sigma_beta_rad(self) -> float:
+        return float(np.sqrt(self.P[BETA, BETA]))
+
+    @property
+    def sigma_gamma_rad(self) -> float:
+        return float(np.sqrt(self.P[GAMMA, GAMMA]))
+
+
+def _reading(y: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
+    try:
+        z = np.asarray(y, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"reading y must be numbers in m/s, got {y!r}") from exc
+    if z.shape != shape:
+        raise ValueError(f"reading y must have shape {shape} (m1, m2 in m/s), got {z.shape}")
+    return z
+
+
+class ErectionFilter:
+    """The paper's 12-state erection filter for one run.
+
+    Parameters
+    ----------
+    config : ErectionConfig, optional
+        Defaults to the paper baseline.
+    """
+
+    def __init__(self, config: ErectionConfig | None = None) -> None:
+        self.config = config if config is not None else ErectionConfig()
+        self.model = ErectionModel(self.config)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to epoch 0: x = 0, P = P0."""
+        self._x = np.zeros(N_STATES)
+        self._P = self.model.P0.copy()
+        self._epoch = 0
+
+    @property
+    def epoch(self) -> int:
+        return self._epoch
+
+    @property
+    def t_s(self) -> float:
+        return self.model.epoch_time(self._epoch)
+
+    @property
+    def x(self) -> FloatArray:
+        return self._x.copy()
+
+    @property
+    def P(self) -> FloatArray:
+        return self._P.copy()
+
+    def estimate(self) -> Estimate:
+        """The current state as an :class:`Estimate` (no innovation)."""
+        return Estimate(self._epoch, self.t_s, self._x.copy(), self._P.copy())
+
+    def predict(self) -> Estimate:
+        """Advance one epoch with no reading (a missing epoch)."""
+        phi, q = self.model.transition(self._epoch + 1)
+        x, P = predict(self._x, self._P, phi, q)
+        self._commit(x, P)
+        return self.estimate()
+
+    def step(self, y: Sequence[float] | ArrayLike) -> Estimate:
+        """Advance one epoch and use the quantized integrator readings ``y = (m1, m2)``, m/s.
+
+        Raises
+        ------
+        ValueError
+            When ``y`` is not two finite numbers; the filter state is then unchanged.
+        """
+        z = _reading(y, (2,))
+        if not np.all(np.isfinite(z)):
+            raise ValueError(
+                f"reading y must be finite, got [{z[0]!r}, {z[1]!r}] m/s; filter state unchanged"
+            )
+        phi, q = self.model.transition(self._epoch + 1)
+        x, P = predict(self._x, self._P, phi, q)
+        x, P, S, innov = correct(x, P, z, self.model.H, self.model.R)
+        self._commit(x, P)
+        return Estimate(
+            self._epoch, self.t_s, self._x.copy(), self._P.copy(), innov, S, float(nis(innov, S))
+        )
+
+    def _commit(self, x: FloatArray, P: FloatArray) -> None:
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+        self._x, self._P = x, P
+        self._epoch += 1
+
+
+class ErectionFilterBatch:
+    """N independent runs of the erection filter at once.
+
+    With the default initial covariance all runs share one ``P`` (the Riccati recursion does not
+    depend on the readings), so the covariance and gain are computed once per epoch. Passing a
+    per-run ``P0`` of shape (N, 12, 12) carries one covariance per run.
+
+    Parameters
+    ----------
+    config : ErectionConfig, optional
+    n_runs : int
+    P0 : ndarray, shape (12, 12) or (n_runs, 12, 12), optional
+    """
+
+    def __init__(
+        self,
+        config: ErectionConfig | None = None,
+        n_runs: int = 1,
+        P0: FloatArray | None = None,
+    ) -> None:
+        if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 1:
+            raise ValueError(f"n_runs must be a positive integer, got {n_runs!r}")
+        self.config = config if config is not None else ErectionConfig()
+        self.model = ErectionModel(self.config)
+        self.n_runs = int(n_runs)
+        if P0 is None:
+            P0 = self.model.P0
+        P0 = np.array(P0, dtype=float)
+        if P0.shape not in ((N_STATES, N_STATES), (self.n_runs, N_STATES, N_STATES)):
+            raise ValueError(
+                f"P0 must have shape (12, 12) or ({self.n_runs}, 12, 12), got {P0.shape}"
+            )
+        self._P0 = P0
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = np.zeros((self.n_runs, N_STATES))
+        self._P = self._P0.copy()
+        self._epoch = 0
+
+    @property
+    def epoch(self) -> int:
+        return self._epoch
+
+    @property
+    def t_s(self) -> float:
+        return self.model.epoch_time(self._epoch)
+
+    @property
+    def shared_covariance(self) -> bool:
+        """True when every run carries the same covariance (stored once)."""
+        return self._P.ndim == 2
+
+    @property
+    def x(self) -> FloatArray:
+        """States, shape (N, 12)."""
+        return self._x.copy()
+
+    @property
+    def P(self) -> FloatArray:
+        """Covariances, shape (N, 12, 12) (a read-only broadcast view when shared)."""
+        if self.shared_covariance:
+            return np.broadcast_to(self._P, (self.n_runs, N_STATES, N_STATES))
+        return self._P.copy()
+
+    @property
+    def P_shared(self) -> FloatArray:
+        """The one shared covariance, shape (12, 12); ``ValueError`` when runs differ."""
+        if not self.shared_covariance:
+            raise ValueError("runs carry different covariances; use P")
+        return self._P.copy()
+
+    def predict(self) -> None:
+        """Advance every run one epoch with no reading."""
+        phi, q = self.model.transition(self._epoch + 1)
+        self._x, self._P = predict(self._x, self._P, phi, q)
+        self._epoch += 1
+
+    def step(self, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Advance every run one epoch and use its readings.
+
+        Parameters
+        ----------
+        y : array_like, shape (N, 2), m/s
+
+        Returns
+        -------
+        innovation : ndarray, shape (N, 2), m/s
+        S : ndarray, shape (2, 2) shared, or (N, 2, 2)
+
+        Raises
+        ------
+        ValueError
+            When ``y`` has the wrong shape or any reading is not finite (rows named); no run
+            is changed.
+        """
+        z = _reading(y, (self.n_runs, 2))
+        bad = ~np.all(np.isfinite(z), axis=1)
+        if bad.any():
+            rows = np.flatnonzero(bad)
+            raise ValueError(
+                f"readings must be finite; non-finite in run(s) {rows[:10].tolist()}"
+                f"{' ...' if rows.size > 10 else ''}; no run changed"
+            )
+        phi, q = self.model.transition(self._epoch + 1)
+        x, P = predict(self._x, self._P, phi, q)
+        x, P, S, innov = correct(x, P, z, self.model.H, self.model.R)
+        self._x, self._P = x, P
+        self._epoch += 1
+        return innov, S

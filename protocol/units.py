@@ -1,0 +1,27 @@
+"""Unit constants and the paper's physical constants (section 3.1), SI and radians.
+
+Multiply by ``X_TO_Y`` to convert a value in X into Y:
+
+>>> round(1800 * ARCSEC_TO_RAD / DEG_TO_RAD, 12)
+0.5
+>>> round(0.1 * MERU_TO_RAD_S, 15)
+7.2921e-09
+"""
+
+import math
+
+DEG_TO_RAD = math.pi / 180.0
+RAD_TO_DEG = 180.0 / math.pi
+ARCSEC_PER_DEG = 3600.0
+ARCSEC_TO_RAD = DEG_TO_RAD / ARCSEC_PER_DEG
+RAD_TO_ARCSEC = 1.0 / ARCSEC_TO_RAD
+
+#: Earth rotation rate used by the paper, rad/s.
+EARTH_RATE_RAD_S = 7.2918e-5
+#: 1 meru = one milli earth rate unit (NOTES.md: 7.2921e-8 rad/s).
+MERU_TO_RAD_S = 1e-3 * 7.2921e-5
+RAD_S_TO_MERU = 1.0 / MERU_TO_RAD_S
+#: Gravity used by the paper, m/s^2.
+GRAVITY_MPS2 = 9.806
+
+TWO_PI = 2.0 * math.pi

@@ -1,0 +1,38 @@
+"""``sdins``: one command line, one module per subcommand (each has ``add_subparser``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from . import bench, reproduce
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sdins",
+        description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
+    )
+    subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in (reproduce, bench):
+        module.add_subparser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; exit status 0 on success, 2 on bad input, 130 on Ctrl-C."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print(f"sdins {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except ValueError as exc:
+        print(f"sdins {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
