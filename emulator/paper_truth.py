@@ -22,13 +22,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI
 
-FloatArray = NDArray[np.float64]
+FloatArray = NDArray[np.floating[Any]]
 
 #: Wiener drift noise density as a fraction of sigma_d^2 per second (paper eq. 41).
 WIENER_FRACTION = 1.0 / 100.0

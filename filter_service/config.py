@@ -80,7 +80,7 @@ class ErectionConfig:
             value = float(raw)
             object.__setattr__(self, name, value)
             if not math.isfinite(value):
-                raise ValueError(f"{name} must be finite ({unit}), got {value!r}")
+                raise ValueError(f"{name} must be a finite number of {unit}, got {value!r}")
             if (value < low) if low_inclusive else (value <= low):
                 op = ">=" if low_inclusive else ">"
                 raise ValueError(f"{name} must be {op} {low:g} {unit}, got {value!r}")
@@ -90,8 +90,7 @@ class ErectionConfig:
                 raise ValueError(f"{name} must be <= {high:g} {unit}, got {value!r}")
         if self.drift_model not in DRIFT_MODELS:
             raise ValueError(
-                f"drift_model must be one of {', '.join(DRIFT_MODELS)} (no unit), "
-                f"got {self.drift_model!r}"
+                f"drift_model must be one of {', '.join(DRIFT_MODELS)} (no unit), got {self.drift_model!r}"
             )
 
     def replace(self, **changes: Any) -> ErectionConfig:
@@ -158,6 +157,4 @@ def preset(name: str) -> ErectionConfig:
     try:
         return PRESETS[name]
     except KeyError:
-        raise ValueError(
-            f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}"
-        ) from None
+        raise ValueError(f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}") from None

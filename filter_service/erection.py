@@ -13,17 +13,19 @@ ValueError: reading y must be finite, got [nan, 0.0] m/s; filter state unchanged
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import ErectionConfig
-from .kalman import correct, nis, predict
-from .model import ALPHA, BETA, GAMMA, N_STATES, ErectionModel
+from .kalman import correct_selected, predict
+from .model import ALPHA, BETA, GAMMA, MEAS, N_STATES, ErectionModel
 
-FloatArray = NDArray[np.float64]
+FloatArray = NDArray[np.floating[Any]]
 
 
 @dataclass(frozen=True)
@@ -35,8 +37,8 @@ class Estimate:
     epoch : int
         Epoch index i (the reading at ``t_i = i dt``).
     t_s : float, s
-    x : ndarray, shape (12,), SI (rad, rad/s, m/s)
-    P : ndarray, shape (12, 12)
+    x : ndarray, shape (12,), SI (rad, rad/s, m/s), read-only
+    P : ndarray, shape (12, 12), read-only
     innovation : ndarray, shape (2,), m/s, or None after a predict-only epoch
     S : ndarray, shape (2, 2), (m/s)^2, or None
     nis : float or None
@@ -112,8 +114,10 @@ class ErectionFilter:
 
     def reset(self) -> None:
         """Back to epoch 0: x = 0, P = P0."""
-        self._x = np.zeros(N_STATES)
-        self._P = self.model.P0.copy()
+        self._x: FloatArray = np.zeros(N_STATES)
+        self._P: FloatArray = self.model.P0.copy()
+        self._x.flags.writeable = False
+        self._P.flags.writeable = False
         self._epoch = 0
 
     @property
@@ -133,8 +137,8 @@ class ErectionFilter:
         return self._P.copy()
 
     def estimate(self) -> Estimate:
-        """The current state as an :class:`Estimate` (no innovation)."""
-        return Estimate(self._epoch, self.t_s, self._x.copy(), self._P.copy())
+        """The current state as an :class:`Estimate` (no innovation); its arrays are read-only."""
+        return Estimate(self._epoch, self.t_s, self._x, self._P)
 
     def predict(self) -> Estimate:
         """Advance one epoch with no reading (a missing epoch)."""
@@ -152,21 +156,24 @@ class ErectionFilter:
             When ``y`` is not two finite numbers; the filter state is then unchanged.
         """
         z = _reading(y, (2,))
-        if not np.all(np.isfinite(z)):
-            raise ValueError(
-                f"reading y must be finite, got [{z[0]!r}, {z[1]!r}] m/s; filter state unchanged"
-            )
+        z1, z2 = z.tolist()
+        if not (math.isfinite(z1) and math.isfinite(z2)):
+            raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
         phi, q = self.model.transition(self._epoch + 1)
-        x, P = predict(self._x, self._P, phi, q)
-        x, P, S, innov = correct(x, P, z, self.model.H, self.model.R)
+        x, P = predict(self._x, self._P, phi, q, symmetrize=False)
+        x, P, S, innov = correct_selected(x, P, z, MEAS, self.model.R)
         self._commit(x, P)
-        return Estimate(
-            self._epoch, self.t_s, self._x.copy(), self._P.copy(), innov, S, float(nis(innov, S))
-        )
+        (s11, s12), (_, s22) = S.tolist()
+        y1, y2 = innov.tolist()
+        nis_value = (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / (s11 * s22 - s12 * s12)
+        return Estimate(self._epoch, self.t_s, self._x, self._P, innov, S, nis_value)
 
     def _commit(self, x: FloatArray, P: FloatArray) -> None:
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+        # One reduction catches any NaN or inf (a sum with one is not finite).
+        if not math.isfinite(float(x.sum()) + float(P.sum())):
             raise ValueError("filter update produced a non-finite state; filter state unchanged")
+        x.flags.writeable = False  # shared with the Estimate handed out; never mutated in place
+        P.flags.writeable = False
         self._x, self._P = x, P
         self._epoch += 1
 
@@ -200,15 +207,13 @@ class ErectionFilterBatch:
             P0 = self.model.P0
         P0 = np.array(P0, dtype=float)
         if P0.shape not in ((N_STATES, N_STATES), (self.n_runs, N_STATES, N_STATES)):
-            raise ValueError(
-                f"P0 must have shape (12, 12) or ({self.n_runs}, 12, 12), got {P0.shape}"
-            )
+            raise ValueError(f"P0 must have shape (12, 12) or ({self.n_runs}, 12, 12), got {P0.shape}")
         self._P0 = P0
         self.reset()
 
     def reset(self) -> None:
-        self._x = np.zeros((self.n_runs, N_STATES))
-        self._P = self._P0.copy()
+        self._x: FloatArray = np.zeros((self.n_runs, N_STATES))
+        self._P: FloatArray = self._P0.copy()
         self._epoch = 0
 
     @property
@@ -276,8 +281,8 @@ class ErectionFilterBatch:
                 f"{' ...' if rows.size > 10 else ''}; no run changed"
             )
         phi, q = self.model.transition(self._epoch + 1)
-        x, P = predict(self._x, self._P, phi, q)
-        x, P, S, innov = correct(x, P, z, self.model.H, self.model.R)
+        x, P = predict(self._x, self._P, phi, q, symmetrize=False)
+        x, P, S, innov = correct_selected(x, P, z, MEAS, self.model.R)
         self._x, self._P = x, P
         self._epoch += 1
         return innov, S

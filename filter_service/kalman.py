@@ -6,16 +6,18 @@ which case the gain is computed once and applied to all rows of ``x``.
 
 >>> x, P = predict(np.zeros(1), np.eye(1), np.eye(1), 0.5 * np.eye(1))
 >>> x, P, S, y = correct(x, P, np.array([1.0]), np.eye(1), np.eye(1))
->>> float(x[0]), float(P[0, 0]), float(S[0, 0])
+>>> round(float(x[0]), 12), round(float(P[0, 0]), 12), float(S[0, 0])
 (0.6, 0.6, 2.5)
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-FloatArray = NDArray[np.float64]
+FloatArray = NDArray[np.floating[Any]]
 
 
 def _matvec(a: FloatArray, v: FloatArray) -> FloatArray:
@@ -23,8 +25,32 @@ def _matvec(a: FloatArray, v: FloatArray) -> FloatArray:
     return (a @ v[..., None])[..., 0]
 
 
+def inv_small(S: FloatArray) -> FloatArray:
+    """Inverse over leading axes; explicit for 1x1 and 2x2 (the erection filter's S is 2x2).
+
+    >>> inv_small(np.array([[4.0, 1.0], [2.0, 1.0]]))
+    array([[ 0.5, -0.5],
+           [-1. ,  2. ]])
+    """
+    if S.shape == (2, 2):  # one run: Python floats beat eight numpy indexing calls
+        (a, b), (c, d) = S.tolist()
+        det = a * d - b * c
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    k = S.shape[-1]
+    if k == 1:
+        return 1.0 / S
+    if k == 2:
+        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+        det = a * d - b * c
+        out = np.empty_like(S)
+        out[..., 0, 0], out[..., 0, 1] = d / det, -b / det
+        out[..., 1, 0], out[..., 1, 1] = -c / det, a / det
+        return out
+    return np.linalg.inv(S)
+
+
 def predict(
-    x: FloatArray, P: FloatArray, Phi: FloatArray, Q: FloatArray
+    x: FloatArray, P: FloatArray, Phi: FloatArray, Q: FloatArray, *, symmetrize: bool = True
 ) -> tuple[FloatArray, FloatArray]:
     """Propagate one epoch.
 
@@ -35,6 +61,8 @@ def predict(
     Phi : ndarray, shape (n, n)
     Q : ndarray, shape (n, n)
         ``G Q G'`` of the step.
+    symmetrize : bool
+        Average P with its transpose (skip it when a :func:`correct` that does so follows).
 
     Returns
     -------
@@ -42,7 +70,7 @@ def predict(
     """
     x = x @ Phi.T  # x = Phi x  (eq. 48)
     P = Phi @ P @ Phi.T + Q  # P = Phi P Phi' + G Q G'  (eq. 50)
-    return x, 0.5 * (P + np.swapaxes(P, -1, -2))
+    return x, (0.5 * (P + P.mT) if symmetrize else P)
 
 
 def correct(
@@ -71,13 +99,32 @@ def correct(
     y = z - x @ H.T  # y = z - H x
     PHt = P @ H.T
     S = H @ PHt + R  # S = H P H' + R
-    K = PHt @ np.linalg.inv(S)  # K = P H' S^-1  (eq. 51)
+    K = PHt @ inv_small(S)  # K = P H' S^-1  (eq. 51)
     x = x + _matvec(K, y)  # x = x + K y  (eq. 49)
     A = np.eye(P.shape[-1]) - K @ H
-    P = A @ P @ np.swapaxes(A, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)  # Joseph (eq. 52)
-    return x, 0.5 * (P + np.swapaxes(P, -1, -2)), S, y
+    P = A @ P @ A.mT + K @ R @ K.mT  # Joseph (eq. 52)
+    return x, 0.5 * (P + P.mT), S, y
+
+
+def correct_selected(
+    x: FloatArray, P: FloatArray, z: FloatArray, idx: slice, R: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`correct` for an ``H`` that selects the states ``idx`` (the erection filter's m1, m2).
+
+    Same result as ``correct(x, P, z, H, R)`` with ``H = I[idx]``, without the products by ``H``:
+    the Joseph form expanded, ``(I-KH)P(I-KH)' + KRK' = P - KHP - (KHP)' + K S K'``, which holds for
+    any gain ``K``.
+    """
+    S = P[..., idx, idx] + R  # S = H P H' + R
+    PHt = P[..., :, idx]
+    K = PHt @ inv_small(S)  # K = P H' S^-1  (eq. 51)
+    y = z - x[..., idx]  # y = z - H x
+    x = x + (y @ K.T if K.ndim == 2 else _matvec(K, y))  # x = x + K y  (eq. 49)
+    KHP = K @ PHt.mT  # K H P (P symmetric)
+    P = P - KHP - KHP.mT + K @ S @ K.mT  # Joseph (eq. 52)
+    return x, 0.5 * (P + P.mT), S, y
 
 
 def nis(y: FloatArray, S: FloatArray) -> FloatArray:
     """Normalised innovation squared ``y' S^-1 y``, shape (...)."""
-    return np.einsum("...i,...i->...", y, _matvec(np.linalg.inv(S), y))
+    return np.sum(y * _matvec(inv_small(S), y), axis=-1)

@@ -22,6 +22,7 @@ The time-invariant part (theta, d, s) and the sway shaping part (n) are discreti
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,12 +38,23 @@ from protocol.units import (
 
 from .config import ErectionConfig
 
-FloatArray = NDArray[np.float64]
+FloatArray = NDArray[np.floating[Any]]
 
 ALPHA, BETA, GAMMA, DX, DY, DZ, M1, M2, N1, N2, N3, N4 = range(12)
 N_STATES = 12
 STATE_NAMES: tuple[str, ...] = (
-    "alpha", "beta", "gamma", "dx", "dy", "dz", "m1", "m2", "n1", "n2", "n3", "n4",
+    "alpha",
+    "beta",
+    "gamma",
+    "dx",
+    "dy",
+    "dz",
+    "m1",
+    "m2",
+    "n1",
+    "n2",
+    "n3",
+    "n4",
 )
 STATE_UNITS: tuple[str, ...] = ("rad",) * 3 + ("rad/s",) * 3 + ("m/s",) * 6
 THETA = slice(ALPHA, GAMMA + 1)
@@ -155,6 +167,9 @@ class ErectionModel:
         a4 = -np.eye(4) / self.tau  # n' = -n/tau + w  (eq. 19-24)
         gqg4 = 2.0 * sigma_v**2 / self.tau * np.eye(4)  # eq. 21
         self.phi44, self.q44 = van_loan(a4, gqg4, self.dt)
+        # Both are scalar multiples of I4 (four identical, independent shaping processes).
+        self._phi44_s = float(self.phi44[0, 0])
+        self._q44_s = float(self.q44[0, 0])
 
         phi = np.zeros((N_STATES, N_STATES))
         phi[0:8, 0:8] = phi8  # Phi11, Phi12, 0, I, Phi31, Phi32, I (eq. 30-33)
@@ -192,13 +207,21 @@ class ErectionModel:
         phi : ndarray, shape (12, 12)
         q : ndarray, shape (12, 12)
         """
-        c_now = self.c_matrix(self.epoch_time(i))
-        c_prev = self.c_matrix(self.epoch_time(i - 1))
+        wt_now, wt_prev = self.wn * self.epoch_time(i), self.wn * self.epoch_time(i - 1)
+        c, s = math.cos(wt_now), math.sin(wt_now)
+        cp, sp = math.cos(wt_prev), math.sin(wt_prev)
+        a, qs = self._phi44_s, self._q44_s
         phi = self.phi_const.copy()
-        phi[MEAS, SWAY] = c_now @ self.phi44 - c_prev  # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34)
+        # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34), with Phi44 = a I4
+        phi[M1, N1], phi[M1, N2] = a * c - cp, a * s - sp
+        phi[M2, N3], phi[M2, N4] = a * c - cp, a * s - sp
+        # the sway input u reaches m through C(t_i): G = [..; C(t_i); I4], so GQG' gains
+        # C Q44 (m-n blocks) and C Q44 C' (m-m block), with Q44 = qs I4
         q = self.q_const.copy()
-        cq = c_now @ self.q44  # the sway input u reaches m through C(t_i): G = [.., C(t_i); .., I]
-        q[MEAS, SWAY] = cq
-        q[SWAY, MEAS] = cq.T
-        q[MEAS, MEAS] += cq @ c_now.T
+        q[M1, N1] = q[N1, M1] = qs * c
+        q[M1, N2] = q[N2, M1] = qs * s
+        q[M2, N3] = q[N3, M2] = qs * c
+        q[M2, N4] = q[N4, M2] = qs * s
+        q[M1, M1] += qs * (c * c + s * s)
+        q[M2, M2] += qs * (c * c + s * s)
         return phi, q

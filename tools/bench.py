@@ -87,20 +87,24 @@ def run(args: argparse.Namespace) -> int:
     mc = bench_monte_carlo(args.runs, args.epochs, args.seed)
     results["monte_carlo"] = mc
     print(f"  Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs (baseline):")
-    print(f"    truth {mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s"
-          f"  ({mc['runs'] / mc['total_s']:.0f} runs/s)")
+    print(
+        f"    truth {mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s"
+        f"  ({mc['runs'] / mc['total_s']:.0f} runs/s)"
+    )
     st = bench_step(args.steps, args.seed)
     results["step"] = st
-    print(f"  scalar step: ours {st['ours_us']:.1f} us (incl. Phi/Q build), "
-          f"filterpy predict+update {st['filterpy_us']:.1f} us (Phi/Q prebuilt): x{st['speedup']:.2f}; "
-          f"states agree to {st['max_state_diff_in_sigma0']:.1e} sigma0")
+    print(
+        f"  scalar step: ours {st['ours_us']:.1f} us (incl. Phi/Q build), "
+        f"filterpy predict+update {st['filterpy_us']:.1f} us (Phi/Q prebuilt): x{st['speedup']:.2f}; "
+        f"states agree to {st['max_state_diff_in_sigma0']:.1e} sigma0"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"  wrote {args.json}")
     return 0
 
 
-def add_subparser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("bench", help="benchmarks: print a table, write JSON")
     p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs (default: %(default)s)")
     p.add_argument("--epochs", type=int, default=120, help="epochs per run (default: %(default)s)")

@@ -47,10 +47,16 @@ class PaperCase:
 CASES: dict[str, PaperCase] = {
     c.name: c
     for c in (
-        PaperCase("baseline", (6, 7), (0.5, 0.5, 0.5), False,
-                  "beta0 = gamma0 = 0.5 deg, random-constant drift"),
-        PaperCase("large-tilt", (8, 9), (0.5, -2.0, 4.0), True,
-                  "beta0 = -2 deg, gamma0 = 4 deg (far outside the filter's 0.5 deg sigma)"),
+        PaperCase(
+            "baseline", (6, 7), (0.5, 0.5, 0.5), False, "beta0 = gamma0 = 0.5 deg, random-constant drift"
+        ),
+        PaperCase(
+            "large-tilt",
+            (8, 9),
+            (0.5, -2.0, 4.0),
+            True,
+            "beta0 = -2 deg, gamma0 = 4 deg (far outside the filter's 0.5 deg sigma)",
+        ),
         PaperCase("fn-0.2", (10, 11), (0.5, 0.5, 0.5), False, "sway natural frequency 0.2 Hz"),
         PaperCase("tau-20", (12, 13), (0.5, 0.5, 0.5), False, "sway correlation time 20 s"),
         PaperCase("wiener", (15, 16), (0.5, 0.5, 0.5), False, "gyro drift as a Wiener process"),

@@ -50,7 +50,7 @@ def _finite_or_none(value: float) -> float | None:
 def analyse_case(case: PaperCase, n_runs: int, duration_s: float, seed: int) -> CaseRun:
     """Single run and Monte Carlo of one case, scored."""
     cfg = case.config
-    n_epochs = int(round(duration_s / cfg.dt_s))
+    n_epochs = round(duration_s / cfg.dt_s)
     if n_epochs < 1:
         raise ValueError(f"duration must be at least one epoch ({cfg.dt_s} s), got {duration_s} s")
     ss_single, ss_mc = np.random.SeedSequence([seed, list(CASES).index(case.name)]).spawn(2)
@@ -60,7 +60,9 @@ def analyse_case(case: PaperCase, n_runs: int, duration_s: float, seed: int) -> 
     )
     single = run_filter(cfg, single_truth)
     mc_theta0 = case.theta0_deg if case.mc_fixed_theta0 else None
-    mc_truth = simulate_paper_truth(truth_params(case.name, theta0_deg=mc_theta0), n_runs, n_epochs, seed=ss_mc)
+    mc_truth = simulate_paper_truth(
+        truth_params(case.name, theta0_deg=mc_theta0), n_runs, n_epochs, seed=ss_mc
+    )
     mc = run_filter(cfg, mc_truth)
 
     t = single.t
@@ -99,7 +101,7 @@ def analyse_case(case: PaperCase, n_runs: int, duration_s: float, seed: int) -> 
     lo, hi = nees_band(n_runs)
     at: dict[str, Any] = {}
     for ts in REPORT_TIMES_S:
-        i = int(round(ts / cfg.dt_s))
+        i = round(ts / cfg.dt_s)
         if i >= t.size:
             continue
         at[str(ts)] = {
@@ -160,7 +162,7 @@ def write_figures(out: Path, runs: list[CaseRun]) -> list[Path]:
 
 
 def _fmt(value: float | None, unit: str = "s") -> str:
-    return f"> end" if value is None else f"{value:g} {unit}".strip()
+    return "> end" if value is None else f"{value:g} {unit}".strip()
 
 
 def results_markdown(summaries: list[dict[str, Any]], meta: dict[str, Any]) -> str:
@@ -281,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_subparser(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "reproduce",
         help="reproduce the paper's figures 4-16 with Monte Carlo statistics",

@@ -1,0 +1,61 @@
+"""filter_service.kalman: the pure predict/correct functions against filterpy and against theory."""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from filter_service.config import ErectionConfig
+from filter_service.kalman import correct, nis, predict
+from filter_service.model import ErectionModel
+
+
+def test_matches_filterpy_on_the_erection_model(rng: np.random.Generator) -> None:
+    # Same 12-state model, same readings: states and covariances agree to 1e-9 of their scale.
+    model = ErectionModel(ErectionConfig())
+    kf = KalmanFilter(dim_x=12, dim_z=2)
+    kf.x, kf.P, kf.H, kf.R = np.zeros(12), model.P0.copy(), model.H, model.R
+    x, P = np.zeros(12), model.P0.copy()
+    scale = np.sqrt(np.diag(model.P0)) + 1e-3  # m1, m2 start known: use 1 mm/s for their scale
+    for i in range(1, 61):
+        phi, q = model.transition(i)
+        z = rng.normal(0.0, 0.5, 2)
+        kf.F, kf.Q = phi, q
+        kf.predict()
+        kf.update(z)
+        x, P = predict(x, P, phi, q)
+        x, P, _, _ = correct(x, P, z, model.H, model.R)
+        np.testing.assert_array_less(np.abs(x - kf.x) / scale, 1e-9)
+        np.testing.assert_array_less(np.abs(P - kf.P) / np.outer(scale, scale), 1e-9)
+
+
+def test_joseph_form_keeps_p_symmetric_positive_definite_with_a_suboptimal_gain() -> None:
+    model = ErectionModel(ErectionConfig())
+    x, P = np.zeros(12), model.P0.copy()
+    for i in range(1, 2001):
+        x, P = predict(x, P, *model.transition(i))
+        x, P, _, _ = correct(x, P, np.array([1e3, -1e3]), model.H, model.R)  # huge readings
+        assert np.array_equal(P, P.T)
+    assert np.all(np.linalg.eigvalsh(P) > 0)
+    assert np.all(np.isfinite(x))
+
+
+def test_shared_covariance_broadcasts_over_runs(rng: np.random.Generator) -> None:
+    model = ErectionModel(ErectionConfig())
+    phi, q = model.transition(1)
+    xs = rng.normal(size=(5, 12))
+    zs = rng.normal(size=(5, 2))
+    xb, Pb = predict(xs, model.P0, phi, q)
+    xb, Pb, Sb, yb = correct(xb, Pb, zs, model.H, model.R)
+    assert Pb.shape == (12, 12) and xb.shape == (5, 12) and Sb.shape == (2, 2)
+    for k in range(5):
+        x1, P1 = predict(xs[k], model.P0, phi, q)
+        x1, P1, _S1, y1 = correct(x1, P1, zs[k], model.H, model.R)
+        np.testing.assert_allclose(xb[k], x1, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(Pb, P1, rtol=1e-12, atol=1e-20)
+        np.testing.assert_allclose(yb[k], y1, rtol=1e-12, atol=1e-15)
+
+
+def test_nis_of_a_known_innovation() -> None:
+    S = np.array([[4.0, 0.0], [0.0, 1.0]])
+    assert float(nis(np.array([2.0, 3.0]), S)) == 1.0 + 9.0
