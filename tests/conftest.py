@@ -16,3 +16,15 @@ def rng() -> np.random.Generator:
 
 def arcsec(x: float | np.ndarray) -> float | np.ndarray:
     return x * RAD_TO_ARCSEC
+
+
+@pytest.fixture(autouse=True)
+def no_leaked_virtual_buses():  # type: ignore[no-untyped-def]
+    """Fail a test that leaves a python-can virtual bus open (every bus must be shut down)."""
+    from can.interfaces import virtual
+
+    before = {k: len(v) for k, v in virtual.channels.items()}
+    yield
+    after = {k: len(v) for k, v in virtual.channels.items()}
+    leaked = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
+    assert not leaked, f"virtual bus(es) left open: {leaked}"

@@ -7,6 +7,7 @@ import json
 import platform
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -81,6 +82,54 @@ def bench_step(n_steps: int, seed: int) -> dict[str, float]:
     }
 
 
+def bench_codec(n: int) -> dict[str, dict[str, float]]:
+    """Per-frame decode and encode, ours beside cantools on the same DBC, and our CRC beside crccheck."""
+    import timeit
+
+    import cantools
+    from crccheck.crc import Crc8SaeJ1850
+
+    from protocol.codec import Codec
+    from protocol.dbc import dbc_path
+    from protocol.e2e import e2e_crc
+
+    codec = Codec.load()
+    db = cantools.database.load_file(str(dbc_path()))
+    if not isinstance(db, cantools.database.can.Database):
+        raise ValueError("the contract is not a CAN database")
+
+    def per_frame_us(fn: Callable[[], object]) -> float:
+        return timeit.timeit(fn, number=n) / n * 1e6
+
+    out: dict[str, dict[str, float]] = {}
+    for name in ("IMU_DeltaVelocity", "IMU_Status", "ERECT_Estimate"):
+        c = codec[name]
+        values = {s.name: (1 if s.is_integer else 3 * s.scale) for s in c._payload_signals}
+        data = c.encode(values, counter=1)
+        full = c.decode(data)
+        if db.decode_message(c.frame_id, data, decode_choices=False) != full:
+            raise RuntimeError(f"{name}: our decode differs from cantools'")
+        out[name] = {
+            "ours_decode_us": per_frame_us(partial(c.decode, data)),
+            "cantools_decode_us": per_frame_us(
+                partial(db.decode_message, c.frame_id, data, decode_choices=False)
+            ),
+            "ours_encode_us": per_frame_us(partial(c.encode, values, counter=1)),
+            "cantools_encode_us": per_frame_us(partial(db.encode_message, c.frame_id, full)),
+        }
+    data = codec["IMU_DeltaVelocity"].encode(
+        {"SampleTag": 1, "DV_X": 0.02, "DV_Y": 0.0, "DV_Z": -9.8}, counter=1
+    )
+    crc_input = bytes([0x00, 0x01]) + data[1:]
+    if Crc8SaeJ1850.calc(crc_input) != e2e_crc(0x100, data):
+        raise RuntimeError("our CRC differs from crccheck's")
+    out["crc"] = {
+        "ours_us": per_frame_us(partial(e2e_crc, 0x100, data)),
+        "crccheck_us": per_frame_us(partial(Crc8SaeJ1850.calc, crc_input)),
+    }
+    return out
+
+
 def run(args: argparse.Namespace) -> int:
     results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__}
     print("sdins bench")
@@ -98,6 +147,23 @@ def run(args: argparse.Namespace) -> int:
         f"filterpy predict+update {st['filterpy_us']:.1f} us (Phi/Q prebuilt): x{st['speedup']:.2f}; "
         f"states agree to {st['max_state_diff_in_sigma0']:.1e} sigma0"
     )
+    cd = bench_codec(args.codec_frames)
+    results["codec"] = cd
+    print("  codec, microseconds per frame (ours / cantools):")
+    for name, r in cd.items():
+        if name == "crc":
+            continue
+        print(
+            f"    {name:18s} decode {r['ours_decode_us']:5.2f} / {r['cantools_decode_us']:5.2f}"
+            f"  (x{r['cantools_decode_us'] / r['ours_decode_us']:.1f})"
+            f"   encode {r['ours_encode_us']:5.2f} / {r['cantools_encode_us']:5.2f}"
+            f"  (x{r['cantools_encode_us'] / r['ours_encode_us']:.1f})"
+        )
+    r = cd["crc"]
+    print(
+        f"  E2E CRC-8/SAE-J1850 of one frame: ours {r['ours_us']:.2f} us, crccheck {r['crccheck_us']:.2f} us"
+        f" (x{r['crccheck_us'] / r['ours_us']:.1f}: ours kept, above the 3x bar)"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"  wrote {args.json}")
@@ -109,6 +175,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs (default: %(default)s)")
     p.add_argument("--epochs", type=int, default=120, help="epochs per run (default: %(default)s)")
     p.add_argument("--steps", type=int, default=2000, help="scalar steps timed (default: %(default)s)")
+    p.add_argument("--codec-frames", type=int, default=20_000, help="frames timed per codec figure")
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
     p.set_defaults(func=run)

@@ -6,6 +6,8 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from protocol import record
+
 from . import bench, reproduce
 
 
@@ -15,7 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (reproduce, bench):
+    for module in (reproduce, record, bench):
         module.add_subparser(subparsers)
     return parser
 

@@ -1,0 +1,113 @@
+"""Record a bus to candump ``.log``, ``.asc`` or ``.blf`` (python-can's writers), and replay a file.
+
+``sdins record --bus SPEC --out FILE [--duration S] [--count N]`` records through a ``Notifier``
+until the duration, the count or Ctrl-C; :func:`replay` yields a file's frames with their original
+timing or as fast as possible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+
+from .transport import BusSpec, add_bus_arguments, open_bus
+
+SUFFIXES = (".log", ".asc", ".blf")
+
+
+def _check_suffix(path: Path) -> None:
+    if path.suffix.lower() not in SUFFIXES:
+        raise ValueError(f"{path}: expected a {', '.join(SUFFIXES)} file, got {path.suffix or 'no suffix'!r}")
+
+
+class _Counter(can.Listener):
+    def __init__(self, limit: int | None) -> None:
+        self.count = 0
+        self.limit = limit
+        self.done = threading.Event()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.count += 1
+        if self.limit is not None and self.count >= self.limit:
+            self.done.set()
+
+
+def record(
+    bus: can.BusABC,
+    out: str | Path,
+    *,
+    duration_s: float | None = None,
+    count: int | None = None,
+    progress: bool = False,
+) -> int:
+    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count`` or Ctrl-C.
+
+    Returns
+    -------
+    int
+        Frames written.
+    """
+    out = Path(out)
+    _check_suffix(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    counter = _Counter(count)
+    writer = can.Logger(str(out))
+    notifier = can.Notifier(bus, [writer, counter], timeout=0.05)
+    start = time.monotonic()
+    try:
+        while not counter.done.wait(0.25):
+            if duration_s is not None and time.monotonic() - start >= duration_s:
+                break
+            if progress:
+                print(f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",
+                      end="", file=sys.stderr, flush=True)  # fmt: skip
+    finally:
+        notifier.stop()  # stops its listeners too: the writer is flushed and closed
+        if progress:
+            print(f"\rrecorded {counter.count} frames into {out}" + " " * 10, file=sys.stderr)
+    return counter.count
+
+
+def replay(path: str | Path, *, realtime: bool = False) -> Iterator[can.Message]:
+    """The frames of a recording, in order; with ``realtime`` paced by their original timestamps."""
+    path = Path(path)
+    _check_suffix(path)
+    if not path.exists():
+        raise ValueError(f"{path}: no such recording")
+    reader = can.LogReader(str(path))
+    if realtime:
+        yield from can.MessageSync(reader, timestamps=True, skip=3600.0)
+    else:
+        yield from reader
+
+
+def run(args: argparse.Namespace) -> int:
+    spec: BusSpec = args.bus
+    _check_suffix(Path(args.out))  # refuse before anything starts
+    bus = open_bus(spec)
+    try:
+        if spec.is_pty:
+            print(f"pty: {bus.channel_info}", flush=True)
+        n = record(bus, args.out, duration_s=args.duration, count=args.count, progress=not args.quiet)
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        bus.shutdown()
+    print(f"wrote {n} frames to {args.out}")
+    return 0
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("record", help="record a bus to a candump .log, .asc or .blf file")
+    add_bus_arguments(p)
+    p.add_argument("--out", required=True, help="output file: .log (candump), .asc or .blf")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--count", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.set_defaults(func=run)

@@ -1,0 +1,118 @@
+"""protocol.record: recording to every format, replay, and cantools decode of a candump log."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from protocol.codec import Codec
+from protocol.dbc import dbc_path
+from protocol.e2e import E2ESender
+from protocol.record import record, replay
+from protocol.transport import open_bus
+
+CODEC = Codec.load()
+
+
+def _one_of_each() -> list[can.Message]:
+    """One frame of every message of the contract, with ordinary values."""
+    sender = E2ESender()
+    frames = []
+    for name, codec in sorted(CODEC.messages.items()):
+        values = {s.name: (1 if s.is_integer else 2 * s.scale) for s in codec._payload_signals}
+        frames.append(
+            CODEC.encode_frame(name, values, counter=sender.next(codec.frame_id) if codec.e2e else None)
+        )
+    return frames
+
+
+def _record_frames(path: Path, frames: list[can.Message], channel: str) -> int:
+    rx, tx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
+    try:
+        result: list[int] = []
+        t = threading.Thread(target=lambda: result.append(record(rx, path, count=len(frames), duration_s=20)))
+        t.start()
+        time.sleep(0.2)
+        for f in frames:
+            tx.send(f)
+            time.sleep(0.002)
+        t.join(30)
+        return result[0]
+    finally:
+        rx.shutdown()
+        tx.shutdown()
+
+
+@pytest.mark.parametrize("suffix", [".log", ".asc", ".blf"])
+def test_record_and_replay_every_format(tmp_path: Path, suffix: str) -> None:
+    frames = _one_of_each() * 5
+    path = tmp_path / f"run{suffix}"
+    assert _record_frames(path, frames, f"rec{suffix[1:]}") == len(frames)
+    back = list(replay(path))
+    assert len(back) == len(frames)
+    for a, b in zip(frames, back, strict=True):
+        assert a.arbitration_id == b.arbitration_id and bytes(a.data) == bytes(b.data)
+    ts = [m.timestamp for m in back]
+    assert ts == sorted(ts)
+
+
+def test_realtime_replay_keeps_the_original_timing(tmp_path: Path) -> None:
+    path = tmp_path / "t.log"
+    with can.Logger(str(path)) as w:
+        for i in range(5):
+            w.on_message_received(can.Message(timestamp=100.0 + 0.1 * i, arbitration_id=0x100, data=bytes(8)))
+    t0 = time.perf_counter()
+    n = sum(1 for _ in replay(path, realtime=True))
+    assert n == 5
+    assert 0.35 <= time.perf_counter() - t0 <= 1.5  # 0.4 s of recorded time, replayed in time
+
+
+def test_replay_refuses_bad_paths(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="no such recording"):
+        list(replay(tmp_path / "none.log"))
+    with pytest.raises(ValueError, match=r"expected a \.log, \.asc, \.blf file"):
+        list(replay(tmp_path / "x.csv"))
+
+
+def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp_path: Path) -> None:
+    path = tmp_path / "candump.log"
+    frames = _one_of_each()
+    assert _record_frames(path, frames, "rec_cantools") == len(frames)
+    proc = subprocess.run(
+        [sys.executable, "-m", "cantools", "decode", str(dbc_path())],
+        stdin=path.open(),
+        capture_output=True,
+        text=True,
+        check=True,
+        timeout=60,
+    )
+    out = proc.stdout
+    for codec in CODEC.messages.values():
+        block = re.search(rf"{codec.name}\(\n(.*?)\n\)", out, re.S)
+        assert block, f"{codec.name} not decoded"
+        for s in codec.spec.signals:
+            if s.unit:
+                assert re.search(rf"\b{s.name}: \S+ {re.escape(s.unit)}\b", block.group(1)), (
+                    f"{codec.name}.{s.name}"
+                )
+            else:
+                assert re.search(rf"\b{s.name}: \S+", block.group(1)), f"{codec.name}.{s.name}"
+
+
+def test_record_cli_refuses_a_bad_suffix_before_opening_the_bus(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "record", "--bus", "virtual:x", "--out", str(tmp_path / "a.txt")],
+        capture_output=True,
+        text=True,
+        check=False,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    assert proc.returncode == 2
+    assert "expected a .log, .asc, .blf file" in proc.stderr and "Traceback" not in proc.stderr

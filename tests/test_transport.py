@@ -1,0 +1,186 @@
+"""protocol.transport and protocol.pty_slcan: bus specs, the virtual bus, the cross-process pty link."""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import can
+import pytest
+
+from protocol.pty_slcan import PtySlcanBus, frame_to_slcan, slcan_to_frame
+from protocol.transport import PTY_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(
+    ("text", "interface", "channel", "kwargs"),
+    [
+        ("virtual:bench", "virtual", "bench", {}),
+        ("socketcan:vcan0", "socketcan", "vcan0", {}),
+        ("slcan:/dev/ttyACM0", "slcan", "/dev/ttyACM0", {}),
+        ("slcan:/dev/ttyACM0@500000", "slcan", "/dev/ttyACM0", {"bitrate": 500000}),
+        ("slcan:/dev/pts/7", "slcan", "/dev/pts/7", {"sleep_after_open": 0.0}),
+        ("pty", PTY_INTERFACE, None, {}),
+        ("pcan:PCAN_USBBUS1", "pcan", "PCAN_USBBUS1", {}),
+    ],
+)
+def test_parse_bus_spec(text: str, interface: str, channel: str | None, kwargs: dict) -> None:  # type: ignore[type-arg]
+    spec = parse_bus_spec(text)
+    assert (spec.interface, spec.channel, spec.kwargs) == (interface, channel, kwargs)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("vcan0", "expected virtual:<channel>"),
+        ("virtual:", "expected virtual:<channel>"),
+        ("nosuchbus:0", "unknown interface 'nosuchbus'"),
+        ("slcan:/dev/ttyACM0@fast", "bitrate 'fast' is not a number"),
+        ("slcan:/dev/ttyACM0@0", "bitrate must be > 0"),
+    ],
+)
+def test_bad_bus_spec(text: str, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        parse_bus_spec(text)
+
+
+def test_shared_bus_argument_is_a_clean_cli_error(capsys: pytest.CaptureFixture[str]) -> None:
+    parser = argparse.ArgumentParser(prog="x")
+    add_bus_arguments(parser, default="virtual:a")
+    assert parser.parse_args([]).bus.channel == "a"
+    with pytest.raises(SystemExit) as info:
+        parser.parse_args(["--bus", "vcan0"])
+    assert info.value.code == 2
+    assert "expected virtual:<channel>" in capsys.readouterr().err
+
+
+def test_open_bus_failure_is_a_value_error() -> None:
+    with pytest.raises(ValueError, match="cannot open bus 'slcan:/nonexistent/tty'"):
+        open_bus("slcan:/nonexistent/tty")
+
+
+def test_virtual_bus_round_trip() -> None:
+    a, b = open_bus("virtual:t_round_trip"), open_bus("virtual:t_round_trip")
+    try:
+        a.send(can.Message(arbitration_id=0x100, data=b"\x01\x02", is_extended_id=False))
+        got = b.recv(1.0)
+        assert got is not None and got.arbitration_id == 0x100 and bytes(got.data) == b"\x01\x02"
+    finally:
+        a.shutdown()
+        b.shutdown()
+
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        can.Message(arbitration_id=0x7FF, data=bytes(range(8)), is_extended_id=False),
+        can.Message(arbitration_id=0x1ABCDEF0, data=b"\xff", is_extended_id=True),
+        can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=4, is_extended_id=False),
+        can.Message(arbitration_id=0x000, data=b"", is_extended_id=False),
+    ],
+)
+def test_slcan_line_round_trip(msg: can.Message) -> None:
+    line = frame_to_slcan(msg)
+    assert line.endswith(b"\r")
+    back = slcan_to_frame(line[:-1])
+    assert back is not None and back.equals(msg, timestamp_delta=None, check_channel=False)
+
+
+@pytest.mark.parametrize("line", [b"", b"x", b"t12", b"t1239", b"t123800", b"tZZZ1AA", b"T1234"])
+def test_bad_slcan_lines_are_not_frames(line: bytes) -> None:
+    assert slcan_to_frame(line) is None
+
+
+PEER = textwrap.dedent(
+    """
+    import hashlib, sys, time, can
+    path, n = sys.argv[1], int(sys.argv[2])
+    bus = can.Bus(interface="slcan", channel=path, sleep_after_open=0)
+    h, got, t0 = hashlib.sha256(), 0, time.monotonic()
+    try:
+        while got < n and time.monotonic() - t0 < 120:
+            m = bus.recv(1.0)
+            if m is None:
+                continue
+            h.update(m.arbitration_id.to_bytes(2, "little") + bytes(m.data))
+            got += 1
+        bus.send(can.Message(arbitration_id=0x7F0, data=got.to_bytes(4, "little"), is_extended_id=False))
+        time.sleep(0.2)
+    finally:
+        bus.shutdown()
+    print(got, h.hexdigest())
+    """
+)
+
+
+def test_two_processes_exchange_10000_frames_over_the_pty_slcan_link(tmp_path: Path) -> None:
+    # Runs without kernel CAN: this process is the SLCAN device on a pty; a second OS process opens
+    # the pty with python-can's own slcan interface and receives every frame, in order, unaltered.
+    n = 10_000
+    peer = tmp_path / "peer.py"
+    peer.write_text(PEER)
+    bus = can.Bus(interface=PTY_INTERFACE)
+    assert isinstance(bus, PtySlcanBus)
+    proc = subprocess.Popen(
+        [sys.executable, str(peer), bus.channel_info, str(n)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert bus.wait_open(timeout=30), "the peer never opened the SLCAN channel"
+        digest = hashlib.sha256()
+        for i in range(n):
+            data = i.to_bytes(4, "little") + bytes([i % 251, 0, 0, i % 7])
+            arb = 0x100 + i % 5
+            bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
+            digest.update(arb.to_bytes(2, "little") + data)
+        reply = bus.recv(timeout=60)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        bus.shutdown()
+    got, peer_digest = out.split()
+    assert bus.dropped == 0
+    assert int(got) == n and peer_digest == digest.hexdigest()
+    assert reply is not None and reply.arbitration_id == 0x7F0  # and the peer's frame came back
+    assert int.from_bytes(reply.data, "little") == n
+
+
+def test_pty_drops_and_counts_frames_while_no_peer_has_the_channel_open() -> None:
+    bus = can.Bus(interface=PTY_INTERFACE)
+    try:
+        assert not bus.wait_open(timeout=0.05)
+        bus.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))
+        assert bus.dropped == 1
+        assert os.path.exists(bus.channel_info)
+    finally:
+        bus.shutdown()
+
+
+def _vcan_available() -> str | None:
+    if not sys.platform.startswith("linux"):
+        return "vcan needs Linux"
+    if not os.path.exists("/sys/class/net/vcan0"):
+        return "no vcan0 interface on this machine (run tools/setup_vcan.sh where kernel CAN exists)"
+    return None
+
+
+VCAN_REASON = _vcan_available()
+
+
+@pytest.mark.skipif(VCAN_REASON is not None, reason=f"vcan: {VCAN_REASON}")
+def test_socketcan_vcan0_round_trip() -> None:
+    a, b = open_bus("socketcan:vcan0"), open_bus("socketcan:vcan0")
+    try:
+        a.send(can.Message(arbitration_id=0x100, data=b"\x01", is_extended_id=False))
+        got = b.recv(1.0)
+        assert got is not None and got.arbitration_id == 0x100
+    finally:
+        a.shutdown()
+        b.shutdown()
