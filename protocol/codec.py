@@ -59,9 +59,7 @@ def _compile_decoder(spec: MessageSpec) -> Callable[[bytes | bytearray], dict[st
     return fn
 
 
-def _compile_encoder(
-    spec: MessageSpec, payload: tuple[SignalSpec, ...], bounds: dict[str, tuple[int, int]]
-) -> Any:
+def _compile_encoder(spec: MessageSpec, payload: tuple[SignalSpec, ...], bounds: dict[str, tuple[int, int]]) -> Any:
     """Straight-line packing of the payload signals into an int; None when anything is off (the
     careful path then raises the right error)."""
     lines = [
@@ -127,9 +125,7 @@ class MessageCodec:
     def decode(self, data: bytes | bytearray) -> dict[str, Value]:
         """Physical values of every signal (E2E fields included, unchecked)."""
         if len(data) != self.length:
-            raise WrongDlcError(
-                f"{self.name} ({self.frame_id:#05x}): expected {self.length} bytes, got {len(data)}"
-            )
+            raise WrongDlcError(f"{self.name} ({self.frame_id:#05x}): expected {self.length} bytes, got {len(data)}")
         return self._decode(data)
 
     def crc_ok(self, data: bytes | bytearray) -> bool:
@@ -172,9 +168,7 @@ class MessageCodec:
             except (TypeError, ValueError):
                 raise EncodeError(f"{self.name}.{s.name}: expected a number, got {value!r}") from None
             if not math.isfinite(x):
-                raise EncodeError(
-                    f"{self.name}.{s.name}: expected a finite value in {s.unit or 'raw'}, got {x!r}"
-                )
+                raise EncodeError(f"{self.name}.{s.name}: expected a finite value in {s.unit or 'raw'}, got {x!r}")
             raw = round(x) if s.is_integer else round((x - s.offset) / s.scale)
         lo, hi = self._bounds[s.name]
         if raw < lo or raw > hi:
@@ -187,9 +181,7 @@ class MessageCodec:
             )
         return raw
 
-    def encode(
-        self, values: Mapping[str, Value], *, counter: int | None = None, saturate: bool = False
-    ) -> bytes:
+    def encode(self, values: Mapping[str, Value], *, counter: int | None = None, saturate: bool = False) -> bytes:
         """Pack physical values into a payload; E2E counter and CRC are filled in.
 
         Parameters
@@ -290,29 +282,19 @@ class Codec:
         if msg.is_error_frame:
             raise WrongFrameTypeError("expected a data frame, got an error frame")
         if msg.is_remote_frame:
-            raise WrongFrameTypeError(
-                f"expected a data frame, got a remote frame (ID {msg.arbitration_id:#x})"
-            )
+            raise WrongFrameTypeError(f"expected a data frame, got a remote frame (ID {msg.arbitration_id:#x})")
         if msg.is_fd:
-            raise WrongFrameTypeError(
-                f"expected a classic CAN frame, got a CAN FD frame (ID {msg.arbitration_id:#x})"
-            )
+            raise WrongFrameTypeError(f"expected a classic CAN frame, got a CAN FD frame (ID {msg.arbitration_id:#x})")
         if msg.is_extended_id:
-            raise WrongFrameTypeError(
-                f"expected an 11-bit ID, got the extended ID {msg.arbitration_id:#010x}"
-            )
+            raise WrongFrameTypeError(f"expected an 11-bit ID, got the extended ID {msg.arbitration_id:#010x}")
         codec = self.by_id.get(msg.arbitration_id)
         if codec is None:
             known = ", ".join(f"{i:#05x}" for i in sorted(self.by_id))
             raise UnknownIdError(f"unknown ID {msg.arbitration_id:#05x}; expected one of {known}")
         data = msg.data
         if msg.dlc != codec.length or data is None or len(data) != codec.length:
-            got = (
-                msg.dlc if data is None or len(data) == msg.dlc else f"{msg.dlc} with {len(data)} data bytes"
-            )
-            raise WrongDlcError(
-                f"{codec.name} ({codec.frame_id:#05x}): expected DLC {codec.length}, got {got}"
-            )
+            got = msg.dlc if data is None or len(data) == msg.dlc else f"{msg.dlc} with {len(data)} data bytes"
+            raise WrongDlcError(f"{codec.name} ({codec.frame_id:#05x}): expected DLC {codec.length}, got {got}")
         return codec
 
     def decode_frame(self, msg: can.Message) -> tuple[MessageCodec, dict[str, Value]]:

@@ -46,9 +46,7 @@ def frame_to_slcan(msg: Message) -> bytes:
     """
     if msg.is_remote_frame:
         head = (
-            f"R{msg.arbitration_id:08X}{msg.dlc:d}"
-            if msg.is_extended_id
-            else f"r{msg.arbitration_id:03X}{msg.dlc:d}"
+            f"R{msg.arbitration_id:08X}{msg.dlc:d}" if msg.is_extended_id else f"r{msg.arbitration_id:03X}{msg.dlc:d}"
         )
         return head.encode() + b"\r"
     if msg.is_extended_id:

@@ -45,8 +45,9 @@ def record(
     duration_s: float | None = None,
     count: int | None = None,
     progress: bool = False,
+    stop: threading.Event | None = None,
 ) -> int:
-    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count`` or Ctrl-C.
+    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count``, ``stop`` or Ctrl-C.
 
     Returns
     -------
@@ -61,8 +62,10 @@ def record(
     notifier = can.Notifier(bus, [writer, counter], timeout=0.05)
     start = time.monotonic()
     try:
-        while not counter.done.wait(0.25):
+        while not counter.done.wait(0.05):
             if duration_s is not None and time.monotonic() - start >= duration_s:
+                break
+            if stop is not None and stop.is_set():
                 break
             if progress:
                 print(f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",

@@ -26,9 +26,7 @@ EXPECTED = {
 
 def _raw_strategy(codec: MessageCodec) -> st.SearchStrategy[dict[str, int]]:
     """Raw values over each payload signal's whole allowed range (the DBC's min/max)."""
-    return st.fixed_dictionaries(
-        {s.name: st.integers(*codec._bounds[s.name]) for s in codec._payload_signals}
-    )
+    return st.fixed_dictionaries({s.name: st.integers(*codec._bounds[s.name]) for s in codec._payload_signals})
 
 
 def test_contract_has_every_message_and_unit() -> None:
@@ -71,11 +69,7 @@ def test_round_trip_and_equal_to_cantools(name: str) -> None:
     @given(raw=_raw_strategy(codec), counter=st.integers(0, 14))
     def check(raw: dict[str, int], counter: int) -> None:
         phys = {
-            n: (
-                v
-                if codec.spec.signal(n).is_integer
-                else v * codec.spec.signal(n).scale + codec.spec.signal(n).offset
-            )
+            n: (v if codec.spec.signal(n).is_integer else v * codec.spec.signal(n).scale + codec.spec.signal(n).offset)
             for n, v in raw.items()
         }
         data = codec.encode(phys, counter=counter if codec.e2e else None)
@@ -97,22 +91,16 @@ def test_round_trip_and_equal_to_cantools(name: str) -> None:
 def test_batch_equals_scalar(name: str, rng: np.random.Generator) -> None:
     codec = CODEC[name]
     n = 200
-    raw = {
-        s.name: rng.integers(*codec._bounds[s.name], endpoint=True, size=n) for s in codec._payload_signals
-    }
+    raw = {s.name: rng.integers(*codec._bounds[s.name], endpoint=True, size=n) for s in codec._payload_signals}
     phys = {
-        k: v
-        if codec.spec.signal(k).is_integer
-        else v * codec.spec.signal(k).scale + codec.spec.signal(k).offset
+        k: v if codec.spec.signal(k).is_integer else v * codec.spec.signal(k).scale + codec.spec.signal(k).offset
         for k, v in raw.items()
     }
     counters = rng.integers(0, 15, size=n)
     batch = codec.encode_many(phys, counters if codec.e2e else None)
     decoded = codec.decode_many(batch)
     for i in range(n):
-        one = codec.encode(
-            {k: v[i].item() for k, v in phys.items()}, counter=int(counters[i]) if codec.e2e else None
-        )
+        one = codec.encode({k: v[i].item() for k, v in phys.items()}, counter=int(counters[i]) if codec.e2e else None)
         assert bytes(batch[i]) == one
         scalar = codec.decode(one)
         assert {k: v[i].item() for k, v in decoded.items()} == scalar

@@ -99,9 +99,7 @@ def test_filter_converges_on_a_noiseless_tilt() -> None:
     assert est.gamma_rad == pytest.approx(gamma, abs=1 / 206264.806)
 
 
-@pytest.mark.parametrize(
-    "bad", [(math.nan, 0.0), (0.0, math.inf), (-math.inf, 1.0)], ids=["nan", "inf", "-inf"]
-)
+@pytest.mark.parametrize("bad", [(math.nan, 0.0), (0.0, math.inf), (-math.inf, 1.0)], ids=["nan", "inf", "-inf"])
 def test_non_finite_reading_is_refused_and_state_untouched(bad: tuple[float, float]) -> None:
     f = ErectionFilter()
     f.step((0.02, 0.0))

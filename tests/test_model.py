@@ -61,9 +61,7 @@ def _rel_err(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
 
 
-@pytest.mark.parametrize(
-    ("latitude_deg", "dt_s"), [(36.5, 1.0), (0.0, 1.0), (90.0, 1.0), (-45.0, 0.1), (36.5, 10.0)]
-)
+@pytest.mark.parametrize(("latitude_deg", "dt_s"), [(36.5, 1.0), (0.0, 1.0), (90.0, 1.0), (-45.0, 0.1), (36.5, 10.0)])
 def test_expm_blocks_equal_corrected_closed_forms(latitude_deg: float, dt_s: float) -> None:
     # 1e-10 relative to each block's largest element: the tolerance; expm in double is ~1e-15.
     model = ErectionModel(ErectionConfig(latitude_deg=latitude_deg, dt_s=dt_s))

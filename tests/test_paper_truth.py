@@ -20,9 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _state(truth, i: int) -> np.ndarray:  # type: ignore[no-untyped-def]
     """The truth at epoch i in the filter's state order, shape (N, 12)."""
-    return np.concatenate(
-        [truth.theta[:, i], truth.drift[:, i], truth.m[:, i], truth.sway_state[:, i]], axis=1
-    )
+    return np.concatenate([truth.theta[:, i], truth.drift[:, i], truth.m[:, i], truth.sway_state[:, i]], axis=1)
 
 
 @pytest.mark.parametrize("drift_model", ["constant", "wiener"])
@@ -98,9 +96,7 @@ def test_fixed_initial_angles_and_seeding() -> None:
     assert not np.array_equal(a.readings, c.readings)
     np.testing.assert_allclose(a.theta[:, 0], np.radians([[0.5, -2.0, 4.0]] * 3), rtol=1e-15)
     # sway draws do not depend on the drift model (separate streams)
-    w = simulate_paper_truth(
-        PaperTruthParams(theta0_deg=(0.5, -2.0, 4.0), drift_model="wiener"), 3, 10, seed=42
-    )
+    w = simulate_paper_truth(PaperTruthParams(theta0_deg=(0.5, -2.0, 4.0), drift_model="wiener"), 3, 10, seed=42)
     np.testing.assert_array_equal(a.sway_state, w.sway_state)
 
 

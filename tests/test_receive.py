@@ -22,14 +22,8 @@ def _random_frames(rng: np.random.Generator, n: int) -> list[can.Message]:
         kind = rng.random()
         if kind < 0.3:
             codec = CODEC.by_id[int(rng.choice(ids))]
-            raw = {
-                s.name: int(rng.integers(*codec._bounds[s.name], endpoint=True))
-                for s in codec._payload_signals
-            }
-            phys = {
-                k: v if codec.spec.signal(k).is_integer else v * codec.spec.signal(k).scale
-                for k, v in raw.items()
-            }
+            raw = {s.name: int(rng.integers(*codec._bounds[s.name], endpoint=True)) for s in codec._payload_signals}
+            phys = {k: v if codec.spec.signal(k).is_integer else v * codec.spec.signal(k).scale for k, v in raw.items()}
             counter = sender.next(codec.frame_id) if codec.e2e else None
             if codec.e2e and rng.random() < 0.1:
                 counter = int(rng.integers(0, 15))  # out-of-order and repeated counters

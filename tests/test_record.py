@@ -27,9 +27,7 @@ def _one_of_each() -> list[can.Message]:
     frames = []
     for name, codec in sorted(CODEC.messages.items()):
         values = {s.name: (1 if s.is_integer else 2 * s.scale) for s in codec._payload_signals}
-        frames.append(
-            CODEC.encode_frame(name, values, counter=sender.next(codec.frame_id) if codec.e2e else None)
-        )
+        frames.append(CODEC.encode_frame(name, values, counter=sender.next(codec.frame_id) if codec.e2e else None))
     return frames
 
 
@@ -99,9 +97,7 @@ def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp
         assert block, f"{codec.name} not decoded"
         for s in codec.spec.signals:
             if s.unit:
-                assert re.search(rf"\b{s.name}: \S+ {re.escape(s.unit)}\b", block.group(1)), (
-                    f"{codec.name}.{s.name}"
-                )
+                assert re.search(rf"\b{s.name}: \S+ {re.escape(s.unit)}\b", block.group(1)), f"{codec.name}.{s.name}"
             else:
                 assert re.search(rf"\b{s.name}: \S+", block.group(1)), f"{codec.name}.{s.name}"
 

@@ -128,9 +128,7 @@ def test_two_processes_exchange_10000_frames_over_the_pty_slcan_link(tmp_path: P
     peer.write_text(PEER)
     bus = can.Bus(interface=PTY_INTERFACE)
     assert isinstance(bus, PtySlcanBus)
-    proc = subprocess.Popen(
-        [sys.executable, str(peer), bus.channel_info, str(n)], stdout=subprocess.PIPE, text=True
-    )
+    proc = subprocess.Popen([sys.executable, str(peer), bus.channel_info, str(n)], stdout=subprocess.PIPE, text=True)
     try:
         assert bus.wait_open(timeout=30), "the peer never opened the SLCAN channel"
         digest = hashlib.sha256()

@@ -111,15 +111,11 @@ def bench_codec(n: int) -> dict[str, dict[str, float]]:
             raise RuntimeError(f"{name}: our decode differs from cantools'")
         out[name] = {
             "ours_decode_us": per_frame_us(partial(c.decode, data)),
-            "cantools_decode_us": per_frame_us(
-                partial(db.decode_message, c.frame_id, data, decode_choices=False)
-            ),
+            "cantools_decode_us": per_frame_us(partial(db.decode_message, c.frame_id, data, decode_choices=False)),
             "ours_encode_us": per_frame_us(partial(c.encode, values, counter=1)),
             "cantools_encode_us": per_frame_us(partial(db.encode_message, c.frame_id, full)),
         }
-    data = codec["IMU_DeltaVelocity"].encode(
-        {"SampleTag": 1, "DV_X": 0.02, "DV_Y": 0.0, "DV_Z": -9.8}, counter=1
-    )
+    data = codec["IMU_DeltaVelocity"].encode({"SampleTag": 1, "DV_X": 0.02, "DV_Y": 0.0, "DV_Z": -9.8}, counter=1)
     crc_input = bytes([0x00, 0x01]) + data[1:]
     if Crc8SaeJ1850.calc(crc_input) != e2e_crc(0x100, data):
         raise RuntimeError("our CRC differs from crccheck's")

@@ -47,9 +47,7 @@ class PaperCase:
 CASES: dict[str, PaperCase] = {
     c.name: c
     for c in (
-        PaperCase(
-            "baseline", (6, 7), (0.5, 0.5, 0.5), False, "beta0 = gamma0 = 0.5 deg, random-constant drift"
-        ),
+        PaperCase("baseline", (6, 7), (0.5, 0.5, 0.5), False, "beta0 = gamma0 = 0.5 deg, random-constant drift"),
         PaperCase(
             "large-tilt",
             (8, 9),

@@ -6,6 +6,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from emulator import emulate
 from protocol import record
 
 from . import bench, reproduce
@@ -17,7 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (reproduce, record, bench):
+    for module in (emulate, record, reproduce, bench):
         module.add_subparser(subparsers)
     return parser
 

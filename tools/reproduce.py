@@ -60,9 +60,7 @@ def analyse_case(case: PaperCase, n_runs: int, duration_s: float, seed: int) -> 
     )
     single = run_filter(cfg, single_truth)
     mc_theta0 = case.theta0_deg if case.mc_fixed_theta0 else None
-    mc_truth = simulate_paper_truth(
-        truth_params(case.name, theta0_deg=mc_theta0), n_runs, n_epochs, seed=ss_mc
-    )
+    mc_truth = simulate_paper_truth(truth_params(case.name, theta0_deg=mc_theta0), n_runs, n_epochs, seed=ss_mc)
     mc = run_filter(cfg, mc_truth)
 
     t = single.t

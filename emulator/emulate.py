@@ -1,0 +1,356 @@
+"""``sdins emulate``: the IMU emulator process.
+
+``sdins emulate --bus SPEC --scenario NAME|FILE --seed N --duration S --rate HZ [--speed K | --fast]
+[--record FILE] [fault options]``
+
+Samples are paced to deadlines (``time.perf_counter_ns``; sample k is due at ``start + (k+1) T / K``,
+i.e. ``due += period`` without drift), or sent as fast as the bus takes them with ``--fast``. A
+producer thread generates the samples ahead of the deadlines. Ctrl-C and SIGTERM stop after the
+current sample's frames (nothing half-sent), and the bus is shut down.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+
+from protocol.codec import Codec
+from protocol.transport import BusSpec, add_bus_arguments, open_bus
+
+from .frames import FaultLog, Frame, FrameBuilder, WireFaults
+from .imu import S_FAULTS, ImuEmulator
+from .scenario import STUCK_AXES, Scenario, Stuck, Window, load_scenario
+
+SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
+
+
+@dataclass
+class EmulatorStats:
+    """What a run did."""
+
+    samples: int = 0
+    frames_sent: int = 0
+    truth_frames: int = 0
+    send_failed: int = 0
+    elapsed_s: float = 0.0
+    lateness_us: list[float] = field(default_factory=list)  # paced: send start minus due, per sample
+    faults: FaultLog = field(default_factory=FaultLog)
+    stopped_early: bool = False
+
+    def summary(self) -> dict[str, Any]:
+        late = np.asarray(self.lateness_us) if self.lateness_us else np.zeros(1)
+        return {
+            "samples": self.samples,
+            "frames_sent": self.frames_sent,
+            "truth_frames": self.truth_frames,
+            "send_failed": self.send_failed,
+            "elapsed_s": round(self.elapsed_s, 3),
+            "late_p50_us": round(float(np.percentile(late, 50)), 1),
+            "late_p99_us": round(float(np.percentile(late, 99)), 1),
+            "late_max_us": round(float(late.max()), 1),
+            "faults": self.faults.as_dict(),
+            "stopped_early": self.stopped_early,
+        }
+
+
+def check_wire_quanta(scenario: Scenario, codec: Codec) -> None:
+    """The scenario's quanta must be the DBC's (the wire carries counts of them)."""
+    qa = codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
+    qg = codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
+    if not math.isclose(scenario.imu.accel_quantum_mps, qa, rel_tol=1e-12):
+        raise ValueError(
+            f"scenario [imu] accel_quantum_mps = {scenario.imu.accel_quantum_mps:g} m/s, but the wire "
+            f"(sdins.dbc) carries counts of {qa:g} m/s"
+        )
+    if not math.isclose(scenario.imu.gyro_quantum_rad, qg, rel_tol=1e-12):
+        raise ValueError(
+            f"scenario [imu] gyro_quantum_rad = {scenario.imu.gyro_quantum_rad:g} rad, but the wire "
+            f"(sdins.dbc) carries counts of {qg:g} rad"
+        )
+
+
+class Emulator:
+    """Runs a scenario onto a bus.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    bus : can.BusABC
+    seed : int
+    speed : float or None
+        Real-time factor K (1 = real time); None sends as fast as the bus takes the frames.
+    record : path, optional
+        Also write every frame sent to this ``.log``/``.asc``/``.blf`` file.
+    status : bool
+        A one-line live status on stderr.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        bus: can.BusABC,
+        *,
+        seed: int = 0,
+        speed: float | None = 1.0,
+        record: str | Path | None = None,
+        status: bool = False,
+        codec: Codec | None = None,
+    ) -> None:
+        if speed is not None and not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"speed must be > 0 (a real-time factor), got {speed!r}")
+        self.scenario = scenario
+        self.bus = bus
+        self.codec = codec if codec is not None else Codec.load()
+        check_wire_quanta(scenario, self.codec)
+        self.speed = speed
+        self.status = status
+        self.imu = ImuEmulator(scenario, seed)
+        self.builder = FrameBuilder(scenario, self.codec, scenario.faults)
+        self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu._rngs[S_FAULTS], self.builder.log)
+        self.stats = EmulatorStats(faults=self.builder.log)
+        self._stop = threading.Event()
+        self._writer = can.Logger(str(record)) if record is not None else None
+        self.on_sample: Callable[[int], None] | None = None
+
+    def stop(self) -> None:
+        """Ask the run to end after the current sample's frames."""
+        self._stop.set()
+
+    def _chunks(self, n_samples: int, chunk: int, out: queue.Queue[list[Frame] | None]) -> None:
+        try:
+            done = 0
+            while done < n_samples and not self._stop.is_set():
+                m = min(chunk, n_samples - done)
+                frames = self.wire.apply(self.builder.build(self.imu.generate(m)))
+                done += m
+                while not self._stop.is_set():
+                    try:
+                        out.put(frames, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+        finally:
+            out.put(None)
+
+    def _send(self, fr: Frame) -> bool:
+        msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
+        deadline = time.monotonic() + SEND_RETRY_S
+        while True:
+            try:
+                self.bus.send(msg, timeout=SEND_RETRY_S)
+                break
+            except can.CanOperationError:
+                if time.monotonic() > deadline:
+                    self.stats.send_failed += 1
+                    return False
+                time.sleep(0.001)
+        if self._writer is not None:
+            msg.timestamp = time.time()
+            self._writer.on_message_received(msg)
+        return True
+
+    def run(self, duration_s: float) -> EmulatorStats:
+        """Send ``duration_s`` of scenario time (or until :meth:`stop`)."""
+        sc = self.scenario
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
+        n_samples = round(duration_s * sc.rate_hz)
+        chunk = max(1, min(n_samples, round(sc.rate_hz / 10)))
+        q: queue.Queue[list[Frame] | None] = queue.Queue(maxsize=8)
+        producer = threading.Thread(
+            target=self._chunks, args=(n_samples, chunk, q), name="emulator-producer", daemon=True
+        )
+        old_switch = sys.getswitchinterval()
+        if self.speed is not None:
+            sys.setswitchinterval(2e-4)  # the producer must not hold the GIL across a deadline
+        period_ns = None if self.speed is None else round(sc.period_s * 1e9 / self.speed)
+        producer.start()
+        start_ns = time.perf_counter_ns()
+        last_status = 0.0
+        st = self.stats
+        try:
+            current_k = -1
+            while True:
+                frames = q.get()
+                if frames is None:
+                    break
+                for fr in frames:
+                    if fr.k != current_k:  # a new sample: its deadline first, then stop requests
+                        if self._stop.is_set():
+                            st.stopped_early = True
+                            raise _StopRequestedError
+                        current_k = fr.k
+                        st.samples = fr.k + 1
+                        if period_ns is not None:
+                            due = start_ns + (fr.k + 1) * period_ns
+                            self._wait_until(due)
+                            st.lateness_us.append((time.perf_counter_ns() - due) / 1e3)
+                        if self.on_sample is not None:
+                            self.on_sample(fr.k)
+                    if self._send(fr):
+                        st.frames_sent += 1
+                        if not fr.imu:
+                            st.truth_frames += 1
+                now = time.monotonic()
+                if self.status and now - last_status > 0.5:
+                    last_status = now
+                    self._print_status()
+        except _StopRequestedError:
+            pass
+        finally:
+            self._stop.set()
+            producer.join(timeout=5)
+            sys.setswitchinterval(old_switch)
+            st.elapsed_s = (time.perf_counter_ns() - start_ns) / 1e9
+            if self._writer is not None:
+                self._writer.stop()
+            if self.status:
+                self._print_status(final=True)
+        return st
+
+    @staticmethod
+    def _wait_until(due_ns: int) -> None:
+        while True:
+            left = due_ns - time.perf_counter_ns()
+            if left <= 0:
+                return
+            if left > 1_000_000:
+                time.sleep((left - 500_000) / 1e9)  # sleep to within 0.5 ms, then spin
+            elif left > 200_000:
+                time.sleep(0)
+
+    def _print_status(self, final: bool = False) -> None:
+        st, sc = self.stats, self.scenario
+        t = st.samples * sc.period_s
+        f = st.faults
+        faults = f"drop {f.dropped} burst {f.burst_lost} silent {f.silenced} crc {f.bad_crc} dup {f.duplicated} " \
+                 f"swap {f.reordered} restart {f.restarts}"  # fmt: skip
+        late = f" late p99 {np.percentile(st.lateness_us, 99):.0f} us" if st.lateness_us else ""
+        end = "\n" if final else ""
+        print(f"\r[emulate {sc.name}] t={t:8.2f} s  samples {st.samples}  frames {st.frames_sent}  {faults}{late}   ",
+              end=end, file=sys.stderr, flush=True)  # fmt: skip
+
+
+class _StopRequestedError(Exception):
+    pass
+
+
+# -- command line -----------------------------------------------------------------------------------
+def _window(text: str) -> Window:
+    try:
+        at, dur = (float(x) for x in text.split(":"))
+        return Window(at_s=at, duration_s=dur)
+    except (ValueError, TypeError) as exc:
+        raise argparse.ArgumentTypeError(f"expected AT_S:DURATION_S, got {text!r} ({exc})") from None
+
+
+def _stuck(text: str) -> Stuck:
+    try:
+        axis, at, dur = text.split(":")
+        return Stuck(axis=axis, at_s=float(at), duration_s=float(dur))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(
+            f"expected AXIS:AT_S:DURATION_S with AXIS one of {', '.join(STUCK_AXES)}, got {text!r} ({exc})"
+        ) from None
+
+
+def _rate(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction in 0..1, got {text!r}")
+    return v
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    """The scenario with the CLI's overrides (rate, fault options) applied."""
+    sc = load_scenario(args.scenario)
+    if args.rate is not None:
+        sc = sc.replace(rate_hz=args.rate, truth_rate_hz=min(sc.truth_rate_hz, args.rate))
+    f = sc.faults
+    changes: dict[str, Any] = {}
+    for name in ("drop_rate", "duplicate_rate", "reorder_rate", "bad_crc_rate"):
+        v = getattr(args, name)
+        if v is not None:
+            changes[name] = v
+    if args.burst:
+        changes["burst"] = f.burst + tuple(args.burst)
+    if args.silence:
+        changes["silence"] = f.silence + tuple(args.silence)
+    if args.stuck:
+        changes["stuck"] = f.stuck + tuple(args.stuck)
+    if args.restart:
+        changes["restart_s"] = f.restart_s + tuple(args.restart)
+    if changes:
+        sc = sc.replace(faults=replace(f, **changes))
+    return sc
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = scenario_from_args(args)  # every input checked before the bus opens
+    check_wire_quanta(sc, Codec.load())
+    duration = args.duration if args.duration is not None else sc.duration_s
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"--duration must be > 0 s, got {duration!r}")
+    if args.record is not None and Path(args.record).suffix.lower() not in (".log", ".asc", ".blf"):
+        raise ValueError(f"--record {args.record}: expected a .log, .asc or .blf file")
+    spec: BusSpec = args.bus
+    bus = open_bus(spec)
+    emu: Emulator | None = None
+    previous: dict[signal.Signals, Any] = {}
+    try:
+        emu = Emulator(sc, bus, seed=args.seed, speed=None if args.fast else args.speed,
+                       record=args.record, status=not args.quiet)  # fmt: skip
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
+        if spec.is_pty:
+            print(f"pty: {bus.channel_info}", flush=True)
+            print(f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            while not bus.wait_open(timeout=0.5):  # type: ignore[attr-defined]
+                if emu._stop.is_set():
+                    return 130
+        stats = emu.run(duration)
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        bus.shutdown()
+    print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {stats.summary()}")
+    return 130 if stats.stopped_early else 0
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("emulate", help="the IMU emulator: scenario truth and IMU frames on a bus")
+    add_bus_arguments(p)
+    p.add_argument(
+        "--scenario", default="baseline", help="a shipped scenario name or a TOML file (default: %(default)s)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=None, help="seconds of scenario time (default: the scenario's)")
+    p.add_argument("--rate", type=float, default=None, help="IMU sample rate, Hz, 1-1000 (default: the scenario's)")
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speed", type=float, default=1.0, help="real-time factor K (default: %(default)s)")
+    pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
+    p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
+    p.add_argument("--quiet", action="store_true", help="no live status line")
+    g = p.add_argument_group("faults (added to the scenario's)")
+    g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")
+    g.add_argument("--duplicate", dest="duplicate_rate", type=_rate, default=None, help="duplicated frames, fraction")
+    g.add_argument("--reorder", dest="reorder_rate", type=_rate, default=None, help="swapped frame pairs, fraction")
+    g.add_argument("--bad-crc", dest="bad_crc_rate", type=_rate, default=None, help="frames with a bad CRC, fraction")
+    g.add_argument("--burst", type=_window, action="append", metavar="AT:DUR", help="lose every frame for DUR s")
+    g.add_argument("--silence", type=_window, action="append", metavar="AT:DUR", help="IMU silent for DUR s")
+    g.add_argument("--stuck", type=_stuck, action="append", metavar="AXIS:AT:DUR", help="an axis stuck for DUR s")
+    g.add_argument("--restart", type=float, action="append", metavar="AT", help="IMU restart at AT s")
+    p.set_defaults(func=run)

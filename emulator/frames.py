@@ -1,0 +1,228 @@
+"""From IMU samples to the frames of the contract, and the faults injected on the wire.
+
+Per sample the IMU sends ``IMU_Status``, ``IMU_DeltaVelocity``, ``IMU_DeltaAngle`` (in that order);
+the truth side channel (``EMU_Truth``, ``EMU_TruthAzimuth``, ``EMU_TruthDrift``) follows every
+``truth_every`` samples. Faults act on the IMU frames only: the truth is never faulted, so every run
+can be scored.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.codec import Codec
+from protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
+
+from .imu import ImuSamples
+from .scenario import STUCK_AXES, Faults, Scenario
+
+RESTART_FLAG_SAMPLES = 10  # samples that carry Restarted after an IMU restart
+TRUTH_SAMPLE_MODULO = 1 << 16
+
+
+@dataclass(slots=True)
+class Frame:
+    """One frame to send: the emulator's sample number, the ID, the payload, and whether it is IMU."""
+
+    k: int
+    arbitration_id: int
+    data: bytes
+    imu: bool = True
+
+
+@dataclass
+class FaultLog:
+    """What the injector did, counted per kind (frames unless said otherwise)."""
+
+    dropped: int = 0
+    burst_lost: int = 0
+    silenced: int = 0
+    bad_crc: int = 0
+    duplicated: int = 0
+    reordered: int = 0  # swapped pairs
+    stuck_samples: int = 0
+    restarts: int = 0
+    lost_samples: set[int] = field(default_factory=set)  # samples whose every IMU frame was removed
+
+    def as_dict(self) -> dict[str, int]:
+        return {
+            "dropped": self.dropped, "burst_lost": self.burst_lost, "silenced": self.silenced,
+            "bad_crc": self.bad_crc, "duplicated": self.duplicated, "reordered": self.reordered,
+            "stuck_samples": self.stuck_samples, "restarts": self.restarts,
+        }  # fmt: skip
+
+
+class FrameBuilder:
+    """Encodes samples into frames: sample index and alive counters, restarts, stuck axes.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    codec : Codec
+    faults : Faults
+        The IMU-level faults used here are ``restart_s`` and ``stuck``.
+    """
+
+    def __init__(self, scenario: Scenario, codec: Codec, faults: Faults) -> None:
+        self.sc = scenario
+        self.codec = codec
+        self.dv = codec["IMU_DeltaVelocity"]
+        self.dth = codec["IMU_DeltaAngle"]
+        self.status = codec["IMU_Status"]
+        self.truth = codec["EMU_Truth"]
+        self.truth_az = codec["EMU_TruthAzimuth"]
+        self.truth_drift = codec["EMU_TruthDrift"]
+        T = scenario.period_s
+        self.restart_k = sorted({round(t / T) for t in faults.restart_s})
+        self.stuck = [(STUCK_AXES.index(s.axis), round(s.at_s / T), round((s.at_s + s.duration_s) / T))
+                      for s in faults.stuck]  # fmt: skip
+        self._stuck_value: dict[int, NDArray[np.int64]] = {}
+        self.period_us = round(T * 1e6)
+        self.log = FaultLog()
+
+    def _base(self, k: NDArray[np.int64]) -> NDArray[np.int64]:
+        """The sample of the last restart at or before each k (0 when none)."""
+        base = np.zeros_like(k)
+        for r in self.restart_k:
+            base = np.where(k >= r, r, base)
+        return base
+
+    def build(self, s: ImuSamples) -> list[Frame]:
+        """The frames of a chunk of samples, in sending order."""
+        k = s.k
+        m = k.size
+        gyro, accel = s.gyro_counts.copy(), s.accel_counts.copy()
+        for i, (axis, start, stop) in enumerate(self.stuck):
+            inside = (k >= start) & (k < stop)
+            if not inside.any():
+                continue
+            counts = accel if axis < 3 else gyro
+            col = axis % 3
+            if i not in self._stuck_value:
+                first = int(np.flatnonzero(inside)[0])
+                self._stuck_value[i] = counts[first - 1, col] if first > 0 else counts[first, col]
+            counts[inside, col] = self._stuck_value[i]
+            self.log.stuck_samples += int(inside.sum())
+        base = self._base(k)
+        self.log.restarts += sum(1 for r in self.restart_k if k[0] <= r <= k[-1] and r > 0)
+        index = k - base
+        counters = index % 15
+        tag = index % 16
+        restarted = (base > 0) & (index < RESTART_FLAG_SAMPLES)
+        status = self.status.encode_many(
+            {
+                "Fault": np.zeros(m, dtype=np.int64),
+                "GyroSaturated": s.gyro_saturated.astype(np.int64),
+                "AccelSaturated": s.accel_saturated.astype(np.int64),
+                "Restarted": restarted.astype(np.int64),
+                "SampleIndex": index & ((1 << 28) - 1),
+                "SamplePeriod": np.full(m, self.period_us * 1e-6),
+            },
+            counters,
+        )
+        qa, qg = self.sc.imu.accel_quantum_mps, self.sc.imu.gyro_quantum_rad
+        dv = self.dv.encode_many(
+            {"SampleTag": tag, "DV_X": accel[:, 0] * qa, "DV_Y": accel[:, 1] * qa, "DV_Z": accel[:, 2] * qa},
+            counters,
+        )
+        dth = self.dth.encode_many(
+            {"SampleTag": tag, "DTH_X": gyro[:, 0] * qg, "DTH_Y": gyro[:, 1] * qg, "DTH_Z": gyro[:, 2] * qg},
+            counters,
+        )
+        every = self.sc.truth_every
+        truth_rows = np.flatnonzero((k + 1) % every == 0)
+        truth: dict[int, tuple[bytes, bytes, bytes]] = {}
+        if truth_rows.size:
+            ang = s.truth_angles_rad[truth_rows] * RAD_TO_ARCSEC
+            drift = s.truth_drift_rad_s[truth_rows] * RAD_S_TO_MERU
+            ts = k[truth_rows] % TRUTH_SAMPLE_MODULO
+            t1 = self.truth.encode_many({"TRUE_BETA": ang[:, 1], "TRUE_GAMMA": ang[:, 2], "TruthSample": ts})
+            t2 = self.truth_az.encode_many({"TRUE_ALPHA": ang[:, 0], "TruthSample": ts})
+            t3 = self.truth_drift.encode_many(
+                {"TRUE_DX": drift[:, 0], "TRUE_DY": drift[:, 1], "TRUE_DZ": drift[:, 2], "TruthSample": ts}
+            )
+            for j, row in enumerate(truth_rows):
+                truth[int(row)] = (t1[j].tobytes(), t2[j].tobytes(), t3[j].tobytes())
+        frames: list[Frame] = []
+        sid, vid, aid = self.status.frame_id, self.dv.frame_id, self.dth.frame_id
+        tid, taid, tdid = self.truth.frame_id, self.truth_az.frame_id, self.truth_drift.frame_id
+        for j in range(m):
+            kj = int(k[j])
+            frames.append(Frame(kj, sid, status[j].tobytes()))
+            frames.append(Frame(kj, vid, dv[j].tobytes()))
+            frames.append(Frame(kj, aid, dth[j].tobytes()))
+            if j in truth:
+                a, b, c = truth[j]
+                frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
+        return frames
+
+
+class WireFaults:
+    """Random and windowed faults on the IMU frames, seeded.
+
+    Parameters
+    ----------
+    faults : Faults
+    period_s : float, s
+    rng : numpy Generator
+    log : FaultLog
+    """
+
+    def __init__(self, faults: Faults, period_s: float, rng: np.random.Generator, log: FaultLog) -> None:
+        self.f = faults
+        self.rng = rng
+        self.log = log
+        to_k = lambda w: (round(w.at_s / period_s), round((w.at_s + w.duration_s) / period_s))  # noqa: E731
+        self.bursts = [to_k(w) for w in faults.burst]
+        self.silences = [to_k(w) for w in faults.silence]
+
+    @staticmethod
+    def _inside(k: int, windows: list[tuple[int, int]]) -> bool:
+        return any(a <= k < b for a, b in windows)
+
+    def apply(self, frames: list[Frame]) -> list[Frame]:
+        f, rng, log = self.f, self.rng, self.log
+        out: list[Frame] = []
+        for fr in frames:
+            if not fr.imu:
+                out.append(fr)
+                continue
+            if self._inside(fr.k, self.silences):
+                log.silenced += 1
+                log.lost_samples.add(fr.k)
+                continue
+            if self._inside(fr.k, self.bursts):
+                log.burst_lost += 1
+                log.lost_samples.add(fr.k)
+                continue
+            if f.drop_rate and rng.random() < f.drop_rate:
+                log.dropped += 1
+                continue
+            if f.bad_crc_rate and rng.random() < f.bad_crc_rate:
+                data = bytearray(fr.data)
+                data[0] ^= int(rng.integers(1, 256))
+                fr = Frame(fr.k, fr.arbitration_id, bytes(data), True)
+                log.bad_crc += 1
+            out.append(fr)
+            if f.duplicate_rate and rng.random() < f.duplicate_rate:
+                out.append(Frame(fr.k, fr.arbitration_id, fr.data, True))
+                log.duplicated += 1
+        if f.reorder_rate:
+            j = 0
+            while j < len(out) - 1:
+                a, b = out[j], out[j + 1]
+                if a.imu and b.imu and rng.random() < f.reorder_rate:
+                    out[j], out[j + 1] = b, a
+                    log.reordered += 1
+                    j += 2
+                else:
+                    j += 1
+        return out
+
+
+def frames_per_sample(scenario: Scenario) -> float:
+    """Mean frames per sample on the wire without faults: 3 IMU frames plus the truth."""
+    return 3.0 + 3.0 / scenario.truth_every

@@ -1,0 +1,232 @@
+"""emulator.emulate: faults on the wire exactly as configured (counted from a recording), pacing,
+clean shutdown, and the CLI's handling of bad input."""
+
+from __future__ import annotations
+
+import itertools
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from emulator.emulate import Emulator
+from emulator.scenario import Faults, Stuck, Window, load_scenario
+from protocol.codec import Codec
+from protocol.receive import FrameClass, ReceiveClassifier
+from protocol.record import record, replay
+from protocol.transport import open_bus
+
+ROOT = Path(__file__).resolve().parents[1]
+CODEC = Codec.load()
+IDS = {n: CODEC[n].frame_id for n in ("IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle")}
+N_SAMPLES = 2000  # 20 s at 100 Hz
+
+
+def _run_recorded(tmp_path: Path, faults: Faults, channel: str) -> tuple[list, Emulator]:  # type: ignore[type-arg]
+    """Emulate 20 s of the baseline, fast, with the given faults; return the frames a second bus recorded."""
+    sc = load_scenario("baseline").replace(faults=faults)
+    tx, rx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
+    path = tmp_path / "wire.log"
+    stop = threading.Event()
+    t = threading.Thread(target=record, args=(rx, path), kwargs={"stop": stop})
+    try:
+        t.start()
+        time.sleep(0.1)
+        emu = Emulator(sc, tx, seed=9, speed=None)
+        emu.run(N_SAMPLES * sc.period_s)
+        time.sleep(0.3)
+    finally:
+        stop.set()
+        t.join(10)
+        tx.shutdown()
+        rx.shutdown()
+    return list(replay(path)), emu
+
+
+def _imu(frames: list) -> list:  # type: ignore[type-arg]
+    return [f for f in frames if f.arbitration_id in IDS.values()]
+
+
+def test_no_faults_every_frame_arrives(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(), "emu_clean")
+    imu = _imu(frames)
+    assert len(imu) == 3 * N_SAMPLES
+    assert len(frames) - len(imu) == 3 * N_SAMPLES // 10  # truth at 10 Hz, three frames
+    rx = ReceiveClassifier(CODEC)
+    for f in frames:
+        rx.classify(f)
+    assert rx.counts[FrameClass.OK] == 3 * N_SAMPLES and rx.rejected == 0
+    assert emu.stats.frames_sent == len(frames)
+
+
+def test_random_drop(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(drop_rate=0.1), "emu_drop")
+    lost = 3 * N_SAMPLES - len(_imu(frames))
+    assert lost == emu.stats.faults.dropped
+    assert abs(lost - 600) < 4 * (6000 * 0.1 * 0.9) ** 0.5  # binomial(6000, 0.1), four sigma
+
+
+def test_burst_loses_exactly_the_window(tmp_path: Path) -> None:
+    frames, _ = _run_recorded(tmp_path, Faults(burst=(Window(at_s=5.0, duration_s=0.5),)), "emu_burst")
+    idx = [CODEC["IMU_Status"].decode(f.data)["SampleIndex"] for f in frames if f.arbitration_id == IDS["IMU_Status"]]
+    missing = sorted(set(range(N_SAMPLES)) - set(idx))
+    assert missing == list(range(500, 550))
+    assert len(_imu(frames)) == 3 * (N_SAMPLES - 50)
+
+
+def test_silence_keeps_the_truth_and_loses_the_imu(tmp_path: Path) -> None:
+    frames, _ = _run_recorded(tmp_path, Faults(silence=(Window(at_s=5.0, duration_s=3.0),)), "emu_silence")
+    assert len(_imu(frames)) == 3 * (N_SAMPLES - 300)
+    assert len(frames) - len(_imu(frames)) == 3 * N_SAMPLES // 10  # the truth goes on
+
+
+def test_duplicates(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(duplicate_rate=0.05), "emu_dup")
+    rx = ReceiveClassifier(CODEC)
+    for f in frames:
+        rx.classify(f)
+    log = emu.stats.faults
+    assert len(_imu(frames)) == 3 * N_SAMPLES + log.duplicated
+    assert rx.counts[FrameClass.REPEATED] == log.duplicated
+    assert abs(log.duplicated - 300) < 4 * (6000 * 0.05 * 0.95) ** 0.5
+
+
+def test_bad_crc(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(bad_crc_rate=0.05), "emu_crc")
+    rx = ReceiveClassifier(CODEC)
+    for f in frames:
+        rx.classify(f)
+    log = emu.stats.faults
+    assert rx.counts[FrameClass.WRONG_CRC] == log.bad_crc
+    assert rx.counts[FrameClass.OK] + rx.counts[FrameClass.OK_SOME_LOST] == 3 * N_SAMPLES - log.bad_crc
+    assert abs(log.bad_crc - 300) < 4 * (6000 * 0.05 * 0.95) ** 0.5
+
+
+def test_reorder_swaps_adjacent_frames(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(reorder_rate=0.05), "emu_reorder")
+    order = {IDS["IMU_Status"]: 0, IDS["IMU_DeltaVelocity"]: 1, IDS["IMU_DeltaAngle"]: 2}
+    keys, k_run = [], 0
+    for f in _imu(frames):
+        v = CODEC.by_id[f.arbitration_id].decode(f.data)
+        tag = int(v.get("SampleIndex", v.get("SampleTag"))) % 16
+        k = k_run + ((tag - k_run + 8) % 16) - 8  # the sample with this tag nearest the running one
+        k_run = max(k_run, k)
+        keys.append((k, order[f.arbitration_id]))
+    # the swaps are disjoint adjacent transpositions of the (sample, Status < DV < DTH) order: each is
+    # exactly one descent
+    descents = sum(1 for a, b in itertools.pairwise(keys) if b < a)
+    assert len(_imu(frames)) == 3 * N_SAMPLES
+    assert descents == emu.stats.faults.reordered
+    assert abs(descents - 0.05 * 6000 / (1 + 0.05)) < 60  # about r per frame, minus the frames used
+
+
+def test_stuck_axis(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(stuck=(Stuck(axis="DV_Z", at_s=5.0, duration_s=2.0),)), "emu_stuck")
+    dv = [CODEC["IMU_DeltaVelocity"].decode(f.data) for f in frames if f.arbitration_id == IDS["IMU_DeltaVelocity"]]
+    z = [round(v["DV_Z"] / 0.02) for v in dv]
+    assert len(set(z[500:700])) == 1
+    assert len(set(z[300:500])) > 1 and len(set(z[700:900])) > 1  # the sway moves it outside the window
+    assert emu.stats.faults.stuck_samples == 200
+
+
+def test_restart_resets_sample_index_and_counters(tmp_path: Path) -> None:
+    frames, emu = _run_recorded(tmp_path, Faults(restart_s=(10.0,)), "emu_restart")
+    st = [CODEC["IMU_Status"].decode(f.data) for f in frames if f.arbitration_id == IDS["IMU_Status"]]
+    idx = [v["SampleIndex"] for v in st]
+    assert idx[:1000] == list(range(1000)) and idx[1000:] == list(range(1000))
+    assert [v["Counter"] for v in st[1000:1003]] == [0, 1, 2]
+    assert [v["Restarted"] for v in st[998:1012]] == [0, 0] + [1] * 10 + [0, 0]
+    assert emu.stats.faults.restarts == 1
+
+
+def test_nothing_is_lost_in_a_paced_run_and_speed_is_kept(tmp_path: Path) -> None:
+    sc = load_scenario("baseline")
+    tx, rx = open_bus("virtual:emu_paced"), open_bus("virtual:emu_paced")
+    try:
+        emu = Emulator(sc, tx, seed=1, speed=4.0)
+        t0 = time.perf_counter()
+        emu.run(2.0)  # 2 s of scenario time at 4x: 0.5 s
+        wall = time.perf_counter() - t0
+        got = []
+        while (m := rx.recv(0.2)) is not None:
+            got.append(m)
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert len(got) == 3 * 200 + 3 * 20
+    assert 0.45 <= wall <= 1.5  # functional: it paces (the jitter figures are in sdins bench)
+
+
+def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
+    out = tmp_path / "sent.log"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "tools.cli",
+            "emulate",
+            "--bus",
+            "virtual:alone",
+            "--scenario",
+            "baseline",
+            "--duration",
+            "60",
+            "--record",
+            str(out),
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    time.sleep(2.5)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 130, stderr
+    assert "emulated" in stdout and "Traceback" not in stderr
+    frames = list(replay(out))
+    ids = Counter(f.arbitration_id for f in frames)
+    # every sample sent whole: as many status as velocity and angle frames
+    assert ids[IDS["IMU_Status"]] == ids[IDS["IMU_DeltaVelocity"]] == ids[IDS["IMU_DeltaAngle"]] > 50
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--scenario", "nope"], "not a shipped scenario"),
+        (["--bus", "vcan0"], "expected virtual:<channel>"),
+        (["--rate", "5000"], "rate_hz must be <= 1000 Hz"),
+        (["--duration", "-1"], "--duration must be > 0 s"),
+        (["--drop", "2"], "expected a fraction in 0..1"),
+        (["--burst", "5"], "expected AT_S:DURATION_S"),
+        (["--stuck", "DV_Q:1:1"], "stuck axis must be one of"),
+        (["--record", "x.txt"], "expected a .log, .asc or .blf file"),
+        (["--speed", "0"], "speed must be > 0"),
+    ],
+)
+def test_bad_cli_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:
+    base = ["--bus", "virtual:cli_err"] if "--bus" not in args else []
+    proc = subprocess.run(
+        [sys.executable, "-m", "tools.cli", "emulate", *base, *args, "--quiet"],
+        cwd=ROOT, capture_output=True, text=True, check=False, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_wire_quanta_must_match_the_dbc(tmp_path: Path) -> None:
+    sc = load_scenario("baseline")
+    sc = sc.replace(imu=replace(sc.imu, accel_quantum_mps=0.01))
+    bus = open_bus("virtual:quanta")
+    try:
+        with pytest.raises(ValueError, match=r"carries counts of 0\.02 m/s"):
+            Emulator(sc, bus)
+    finally:
+        bus.shutdown()
