@@ -1,8 +1,9 @@
 """From IMU samples to the frames of the contract, and the faults injected on the wire.
 
 Per sample the IMU sends ``IMU_Status``, ``IMU_DeltaVelocity``, ``IMU_DeltaAngle`` (in that order);
-the truth side channel (``EMU_Truth``, ``EMU_TruthAzimuth``, ``EMU_TruthDrift``) follows every
-``truth_every`` samples. Faults act on the IMU frames only: the truth is never faulted, so every run
+every ``truth_every`` samples the truth side channel (``EMU_Truth``, ``EMU_TruthAzimuth``,
+``EMU_TruthDrift``, the body at the sample's end, ``TruthSample`` = the IMU's SampleIndex mod 65536)
+comes just before the sample's IMU frames. Faults act on the IMU frames only: the truth is never faulted, so every run
 can be scored.
 """
 
@@ -138,7 +139,7 @@ class FrameBuilder:
         if truth_rows.size:
             ang = s.truth_angles_rad[truth_rows] * RAD_TO_ARCSEC
             drift = s.truth_drift_rad_s[truth_rows] * RAD_S_TO_MERU
-            ts = k[truth_rows] % TRUTH_SAMPLE_MODULO
+            ts = index[truth_rows] % TRUTH_SAMPLE_MODULO  # the IMU's own sample index, as on the wire
             t1 = self.truth.encode_many({"TRUE_BETA": ang[:, 1], "TRUE_GAMMA": ang[:, 2], "TruthSample": ts})
             t2 = self.truth_az.encode_many({"TRUE_ALPHA": ang[:, 0], "TruthSample": ts})
             t3 = self.truth_drift.encode_many(
@@ -151,12 +152,12 @@ class FrameBuilder:
         tid, taid, tdid = self.truth.frame_id, self.truth_az.frame_id, self.truth_drift.frame_id
         for j in range(m):
             kj = int(k[j])
+            if j in truth:  # the truth first: it is there when the sample's last frame closes an epoch
+                a, b, c = truth[j]
+                frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
             frames.append(Frame(kj, sid, status[j].tobytes()))
             frames.append(Frame(kj, vid, dv[j].tobytes()))
             frames.append(Frame(kj, aid, dth[j].tobytes()))
-            if j in truth:
-                a, b, c = truth[j]
-                frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
         return frames
 
 

@@ -140,15 +140,32 @@ class ErectionFilter:
         """The current state as an :class:`Estimate` (no innovation); its arrays are read-only."""
         return Estimate(self._epoch, self.t_s, self._x, self._P)
 
-    def predict(self) -> Estimate:
-        """Advance one epoch with no reading (a missing epoch)."""
+    def _q_with(self, q: FloatArray, q_extra: ArrayLike | None) -> FloatArray:
+        if q_extra is None:
+            return q
+        extra = np.asarray(q_extra, dtype=float)
+        if extra.shape != (N_STATES,) or not np.all(np.isfinite(extra)) or np.any(extra < 0):
+            raise ValueError(f"q_extra must be 12 finite variances >= 0 (SI), got {q_extra!r}; filter state unchanged")
+        return q + np.diag(extra)
+
+    def predict(self, q_extra: ArrayLike | None = None) -> Estimate:
+        """Advance one epoch with no reading (a missing epoch).
+
+        Parameters
+        ----------
+        q_extra : array_like, shape (12,), optional
+            Variances added to the diagonal of G Q G' for this epoch (lost or imputed IMU data).
+        """
         phi, q = self.model.transition(self._epoch + 1)
+        q = self._q_with(q, q_extra)
         x, P = predict(self._x, self._P, phi, q)
         self._commit(x, P)
         return self.estimate()
 
-    def step(self, y: Sequence[float] | ArrayLike) -> Estimate:
+    def step(self, y: Sequence[float] | ArrayLike, q_extra: ArrayLike | None = None) -> Estimate:
         """Advance one epoch and use the quantized integrator readings ``y = (m1, m2)``, m/s.
+
+        ``q_extra`` (shape (12,), SI variances) is added to the diagonal of G Q G' for this epoch.
 
         Raises
         ------
@@ -160,6 +177,7 @@ class ErectionFilter:
         if not (math.isfinite(z1) and math.isfinite(z2)):
             raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
         phi, q = self.model.transition(self._epoch + 1)
+        q = self._q_with(q, q_extra)
         x, P = predict(self._x, self._P, phi, q, symmetrize=False)
         x, P, S, innov = correct_selected(x, P, z, MEAS, self.model.R)
         self._commit(x, P)

@@ -99,14 +99,18 @@ def _spec_type(text: str) -> BusSpec:
 
 
 def add_bus_arguments(
-    parser: argparse.ArgumentParser, *, default: str | None = None, help_text: str | None = None
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    *,
+    default: str | None = None,
+    required: bool | None = None,
+    help_text: str | None = None,
 ) -> None:
-    """The one ``--bus SPEC`` option every sdins CLI shares."""
+    """The one ``--bus SPEC`` option every sdins CLI shares (required unless a default is given)."""
     parser.add_argument(
         "--bus",
         type=_spec_type,
         default=None if default is None else parse_bus_spec(default),
-        required=default is None,
+        required=(default is None) if required is None else required,
         metavar="SPEC",
         help=help_text or f"CAN bus: {_FORMS}" + (f" (default: {default})" if default else ""),
     )

@@ -7,6 +7,7 @@ import sys
 from collections.abc import Sequence
 
 from emulator import emulate
+from filter_service import cli as filter_cli
 from protocol import record
 
 from . import bench, reproduce
@@ -18,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (emulate, record, reproduce, bench):
+    for module in (emulate, filter_cli, record, reproduce, bench):
         module.add_subparser(subparsers)
     return parser
 

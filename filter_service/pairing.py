@@ -1,0 +1,223 @@
+"""Pairing the IMU's frames into samples, in order, with lost data made explicit.
+
+``IMU_Status`` gives each sample its full ``SampleIndex``; ``IMU_DeltaVelocity`` and
+``IMU_DeltaAngle`` carry ``SampleTag = SampleIndex mod 16``, so an increment belongs to the sample with
+its tag nearest the latest index (frames may be lost, repeated or swapped; within 8 samples the
+pairing is unambiguous). A sample is released in index order once it is complete, or once the
+stream is ``window`` samples past it. Missing increments are filled in (imputed) from the mean of
+recent samples — a short mean for short gaps, a mean over about one sway period for long ones — and
+the sample says so, so that the filter can widen its covariance for the data that never came.
+
+>>> p = SamplePairer()
+>>> p.status(0, 0.01, False) + p.velocity(0, (0.0, 0.0, 0.1))
+[]
+>>> out = p.angle(0, (0.0, 0.0, 0.0))
+>>> [(s.index, s.imputed_dv, s.imputed_dtheta) for s in out]
+[(0, False, False)]
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.floating[Any]]
+TAG_MODULO = 16
+SHORT_MEAN = 8  # samples in the mean used for short gaps
+
+
+@dataclass(slots=True)
+class Sample:
+    """One IMU sample: increments over its period, body axes."""
+
+    index: int
+    dtheta: FloatArray  # rad
+    dv: FloatArray  # m/s
+    imputed_dtheta: bool = False
+    imputed_dv: bool = False
+    gap: int = 0  # for an imputed sample: the length of the run of samples lost around it
+
+
+@dataclass
+class _Pending:
+    dv: FloatArray | None = None
+    dtheta: FloatArray | None = None
+    has_status: bool = False
+
+
+@dataclass
+class PairingStats:
+    complete: int = 0
+    imputed_dv: int = 0
+    imputed_dtheta: int = 0
+    lost_samples: int = 0  # samples of which nothing arrived
+    orphans: int = 0  # increments that matched no sample
+    restarts: int = 0
+    gaps: list[int] = field(default_factory=list)
+
+
+class SamplePairer:
+    """Frames in, samples out (in index order).
+
+    Parameters
+    ----------
+    window : int
+        Samples the stream may run ahead before a sample is released incomplete (<= 8).
+    long_mean_s : float, s
+        Span of the mean used for long gaps (about one sway period), sized once the period is known.
+    """
+
+    def __init__(self, window: int = 4, long_mean_s: float = 4.0) -> None:
+        if not 1 <= window <= TAG_MODULO // 2:
+            raise ValueError(f"window must be 1..8 samples, got {window}")
+        self.window = window
+        self.period_s: float | None = None
+        self.latest: int | None = None  # newest SampleIndex seen
+        self.next: int | None = None  # next index to release
+        self._pending: dict[int, _Pending] = {}
+        self._orphans: list[tuple[int, str, FloatArray]] = []  # increments before any status
+        self._short_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
+        self._short_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
+        self.long_mean_s = long_mean_s
+        self._long_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
+        self._long_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
+        self.stats = PairingStats()
+
+    def reset(self) -> None:
+        """Forget the stream (an IMU restart, or a RESET command)."""
+        self.latest = None
+        self.next = None
+        self._pending.clear()
+        self._orphans.clear()
+
+    # -- frames -------------------------------------------------------------------------------------
+    def _index_for_tag(self, tag: int) -> int | None:
+        if self.latest is None:
+            return None
+        k = self.latest + ((tag - self.latest + TAG_MODULO // 2) % TAG_MODULO) - TAG_MODULO // 2
+        return k
+
+    def status(self, index: int, period_s: float, restarted: bool) -> list[Sample]:
+        """An ``IMU_Status`` frame: the sample's full index."""
+        out: list[Sample] = []
+        if period_s > 0 and period_s != self.period_s:
+            self.period_s = period_s
+            n = max(SHORT_MEAN, round(self.long_mean_s / period_s))
+            self._long_dv = deque(self._long_dv, maxlen=n)
+            self._long_dth = deque(self._long_dth, maxlen=n)
+        if self.latest is not None and (index < self.latest - TAG_MODULO or (restarted and index < self.latest)):
+            out += self.flush()  # the IMU restarted: release what is pending, start again
+            self.reset()
+            self.stats.restarts += 1
+        if self.next is None:
+            self.next = index
+        if self.latest is None or index > self.latest:
+            self.latest = index
+        if index >= self.next:
+            self._pending.setdefault(index, _Pending()).has_status = True
+        if self._orphans:
+            orphans, self._orphans = self._orphans, []
+            for tag, kind, value in orphans:
+                out += self._increment(tag, kind, value)
+        return out + self._release()
+
+    def velocity(self, tag: int, dv: Sequence[float] | FloatArray) -> list[Sample]:
+        return self._increment(tag, "dv", np.asarray(dv, dtype=float))
+
+    def angle(self, tag: int, dtheta: Sequence[float] | FloatArray) -> list[Sample]:
+        return self._increment(tag, "dtheta", np.asarray(dtheta, dtype=float))
+
+    def _increment(self, tag: int, kind: str, value: FloatArray) -> list[Sample]:
+        k = self._index_for_tag(tag)
+        if k is None:
+            if len(self._orphans) < 2 * TAG_MODULO:
+                self._orphans.append((tag, kind, value))
+            else:
+                self.stats.orphans += 1
+            return []
+        if self.next is None or k < self.next:
+            self.stats.orphans += 1  # already released (a late duplicate or a very late frame)
+            return []
+        p = self._pending.setdefault(k, _Pending())
+        if kind == "dv":
+            if p.dv is None:
+                p.dv = value
+        elif p.dtheta is None:
+            p.dtheta = value
+        if k > (self.latest or k):
+            self.latest = k
+        return self._release()
+
+    # -- release ------------------------------------------------------------------------------------
+    def _release(self) -> list[Sample]:
+        out: list[Sample] = []
+        latest = self.latest
+        if self.next is None or latest is None:
+            return out
+        while self.next is not None and self.next <= latest:
+            p = self._pending.get(self.next)
+            complete = p is not None and p.dv is not None and p.dtheta is not None
+            if not complete and latest - self.next < self.window:
+                break  # wait a little for the rest of this sample
+            if complete and p is not None:
+                out.append(self._emit(self.next, p))
+                del self._pending[self.next]
+                self.next += 1
+                continue
+            # release incomplete: how long is the run of samples with nothing, from here?
+            gap = 0
+            j = self.next
+            while j <= latest and j not in self._pending:
+                gap += 1
+                j += 1
+            if gap:
+                for i in range(gap):
+                    out.append(self._emit(self.next + i, _Pending(), gap=gap))
+                self.stats.lost_samples += gap
+                self.stats.gaps.append(gap)
+                self.next += gap
+            else:
+                out.append(self._emit(self.next, self._pending.pop(self.next), gap=1))
+                self.next += 1
+        return out
+
+    def flush(self) -> list[Sample]:
+        """Release everything pending (the end of a stream)."""
+        out: list[Sample] = []
+        if self.next is None or self.latest is None:
+            return out
+        while self.next <= self.latest:
+            p = self._pending.pop(self.next, _Pending())
+            out.append(self._emit(self.next, p, gap=1))
+            self.next += 1
+        return out
+
+    def _emit(self, index: int, p: _Pending, gap: int = 0) -> Sample:
+        long = gap > SHORT_MEAN * 2
+        imputed_dv = p.dv is None
+        imputed_dth = p.dtheta is None
+        dv = p.dv if p.dv is not None else self._mean(self._long_dv if long else self._short_dv)
+        dth = p.dtheta if p.dtheta is not None else self._mean(self._long_dth if long else self._short_dth)
+        if not imputed_dv:
+            self._short_dv.append(dv)
+            self._long_dv.append(dv)
+        if not imputed_dth:
+            self._short_dth.append(dth)
+            self._long_dth.append(dth)
+        if imputed_dv or imputed_dth:
+            self.stats.imputed_dv += int(imputed_dv)
+            self.stats.imputed_dtheta += int(imputed_dth)
+        else:
+            self.stats.complete += 1
+        return Sample(index, dth, dv, imputed_dth, imputed_dv, gap if (imputed_dv or imputed_dth) else 0)
+
+    @staticmethod
+    def _mean(values: deque[FloatArray]) -> FloatArray:
+        if not values:
+            return np.zeros(3)
+        return np.mean(np.asarray(values), axis=0)

@@ -1,0 +1,130 @@
+"""Rerun timelines of the service: truth and estimate, error with +-3 sigma, integrators, innovations,
+NIS, frame classes and state, batched with ``send_columns`` and with a default blueprint.
+
+``target`` is a ``.rrd`` path (headless file sink), ``"serve"`` (a gRPC server for viewers on this
+machine) or ``"spawn"`` (start a viewer). Logging is per epoch and batched, so it costs nothing
+measurable against the real-time budget even at a 1 kHz IMU (see ``sdins bench``).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.units import RAD_TO_ARCSEC
+
+from .model import STATE_NAMES
+from .service import ANGLE_NAMES, EpochResult
+
+FLUSH_EPOCHS = 10
+
+
+def _blueprint() -> Any:
+    import rerun.blueprint as rrb
+
+    views = [
+        rrb.TimeSeriesView(origin=f"/angles/{n}", name=f"{n}: estimate and truth [arcsec]") for n in ANGLE_NAMES
+    ]
+    views += [
+        rrb.TimeSeriesView(origin=f"/error/{n}", name=f"{n} error with +-3 sigma [arcsec]") for n in ANGLE_NAMES[1:]
+    ]
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(*views[:3]),
+            rrb.Vertical(*views[3:]),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/integrators", name="m1, m2 [m/s]"),
+                rrb.TimeSeriesView(origin="/innovation", name="innovations [m/s] and NIS"),
+                rrb.TimeSeriesView(origin="/frames", name="frame classes"),
+                rrb.TimeSeriesView(origin="/state", name="state (0 WAITING .. 3 FAULT)"),
+            ),
+        ),
+        collapse_panels=True,
+    )
+
+
+class RerunLogger:
+    """Batches each epoch's values and sends them as columns.
+
+    Parameters
+    ----------
+    target : str or Path
+        ``FILE.rrd``, ``"serve"`` or ``"spawn"``.
+    """
+
+    def __init__(self, target: str | Path, application_id: str = "sdins_erection") -> None:
+        import rerun as rr
+
+        self.rr = rr
+        self.rec = rr.RecordingStream(application_id)
+        blueprint = _blueprint()
+        text = str(target)
+        if text == "serve":
+            self.url = self.rec.serve_grpc(default_blueprint=blueprint)
+        elif text == "spawn":
+            self.rec.spawn(default_blueprint=blueprint)
+            self.url = "spawned viewer"
+        else:
+            path = Path(text)
+            if path.suffix != ".rrd":
+                raise ValueError(f"--rerun {text}: expected a .rrd file, 'serve' or 'spawn'")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(path, default_blueprint=blueprint)
+            self.url = str(path)
+        self._t: list[float] = []
+        self._cols: dict[str, list[float]] = defaultdict(list)
+        self._epochs = 0
+
+    def log(self, r: EpochResult) -> None:
+        """Buffer one epoch; sent every few epochs."""
+        nan = float("nan")
+        i = len(self._t)
+        self._t.append(r.t_s)
+        values: dict[str, float] = {}
+        arc = RAD_TO_ARCSEC
+        for k, n in enumerate(ANGLE_NAMES):
+            values[f"/angles/{n}/estimate"] = float(r.est_body_rad[k] * arc)
+            values[f"/angles/{n}/truth"] = nan if r.truth_rad is None else float(r.truth_rad[k] * arc)
+            if k:
+                err = nan if r.truth_rad is None else float((r.est_body_rad[k] - r.truth_rad[k]) * arc)
+                values[f"/error/{n}/error"] = err
+                values[f"/error/{n}/plus_3_sigma"] = float(3 * r.sigma_body_rad[k] * arc)
+                values[f"/error/{n}/minus_3_sigma"] = float(-3 * r.sigma_body_rad[k] * arc)
+        values[f"/integrators/{STATE_NAMES[6]}"] = float(r.m[0])
+        values[f"/integrators/{STATE_NAMES[7]}"] = float(r.m[1])
+        if r.innovation is not None:
+            values["/innovation/m1"] = float(r.innovation[0])
+            values["/innovation/m2"] = float(r.innovation[1])
+        values["/innovation/nis"] = nan if r.nis is None else float(r.nis)
+        for name, count in r.frames.items():
+            values[f"/frames/{name}"] = float(count)
+        values["/state/state"] = float(int(r.state))
+        for path, v in values.items():
+            col = self._cols[path]
+            col.extend([nan] * (i - len(col)))
+            col.append(v)
+        self._epochs += 1
+        if self._epochs % FLUSH_EPOCHS == 0:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self._t:
+            return
+        rr = self.rr
+        n = len(self._t)
+        times = rr.TimeColumn("t", duration=np.asarray(self._t))
+        for path, col in self._cols.items():
+            col.extend([float("nan")] * (n - len(col)))
+            rr.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(col)),
+                            recording=self.rec)  # fmt: skip
+        self._t.clear()
+        self._cols.clear()
+
+    def close(self) -> None:
+        self.flush()
+        self.rec.flush()
+        self.rec.disconnect()
+

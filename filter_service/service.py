@@ -1,0 +1,497 @@
+"""The erection service's core: frames in, epochs out. No I/O here, so live runs and replays share it.
+
+Per frame: the receive classifier of :mod:`protocol` (every frame counted in one class), control from
+the configured ID, IMU frames paired into samples (:mod:`filter_service.pairing`), the strapdown frame
+carried by each sample (:mod:`filter_service.strapdown`). Epochs are counted in samples: with
+``N = dt / T`` samples per epoch and sample 0 the first received, epoch ``i`` closes with sample
+``i N - 1`` at ``t_i = i dt``; it runs one :meth:`ErectionFilter.step` on ``(m1, m2)`` (or a
+``predict`` when no sample of the epoch arrived, flagged), and reports the *body's* exact angles:
+frame (1)'s estimate as a rotation ``mat_01`` composed with the strapdown's ``mat_12``.
+
+Imputed samples (lost frames) widen the filter's covariance: each lost velocity increment adds
+``(q/2)^2`` to m1 and m2; a long gap adds the sway's unpredictable change over the gap and an
+attitude uncertainty (the body may have rotated unseen).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+from scipy import stats
+
+from protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
+from protocol.codec import Codec
+from protocol.e2e import E2ESender, e2e_crc
+from protocol.receive import FrameClass, ReceiveClassifier
+from protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, RAD_TO_ARCSEC, TWO_PI
+
+from .config import ErectionConfig
+from .erection import ErectionFilter, Estimate
+from .model import ALPHA, GAMMA, M1, M2, N_STATES, STATE_NAMES
+from .pairing import SHORT_MEAN, Sample, SamplePairer
+from .strapdown import Strapdown
+
+FloatArray = NDArray[np.floating[Any]]
+ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
+TRUTH_SAMPLE_MODULO = 1 << 16
+
+
+class State(enum.IntEnum):
+    """The service's state (the values of ERECT_Status.State in sdins.dbc)."""
+
+    WAITING = 0
+    ALIGNING = 1
+    CONVERGED = 2
+    FAULT = 3
+
+
+class Command(enum.IntEnum):
+    NONE = 0
+    START = 1
+    RESET = 2
+    STOP = 3
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Settings of the service around the filter.
+
+    Parameters
+    ----------
+    converged_arcsec : float
+        CONVERGED when the body's sigma of beta and gamma are at or under this.
+    nis_probability : float
+        FAULT when the NIS exceeds this chi-square(2) quantile ...
+    nis_epochs : int
+        ... for this many epochs in a row.
+    stale_s : float, s
+        FAULT when no sample came for this long.
+    max_bad_fraction : float
+        FAULT when more than this fraction of an epoch's frames were rejected.
+    control_id : int
+        The only ID whose ERECT_Control frames are obeyed.
+    autostart : bool
+        Start aligning on the first sample (else wait for START).
+    gap_attitude_sigma_deg : float, deg
+        Attitude uncertainty added per axis after a long gap (rotation the gyros did not report).
+    """
+
+    converged_arcsec: float = 10.0
+    nis_probability: float = 0.999
+    nis_epochs: int = 3
+    stale_s: float = 0.5
+    max_bad_fraction: float = 0.5
+    control_id: int = 0x080
+    autostart: bool = True
+    gap_attitude_sigma_deg: float = 0.05
+
+    def __post_init__(self) -> None:
+        checks = [
+            ("converged_arcsec", self.converged_arcsec > 0, "> 0 arcsec"),
+            ("nis_probability", 0.5 < self.nis_probability < 1, "in (0.5, 1)"),
+            ("nis_epochs", self.nis_epochs >= 1, ">= 1"),
+            ("stale_s", self.stale_s > 0, "> 0 s"),
+            ("max_bad_fraction", 0 < self.max_bad_fraction <= 1, "in (0, 1]"),
+            ("control_id", 0 <= self.control_id < 0x800, "an 11-bit ID"),
+            ("gap_attitude_sigma_deg", self.gap_attitude_sigma_deg >= 0, ">= 0 deg"),
+        ]
+        for name, ok, what in checks:
+            if not ok:
+                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
+
+    @property
+    def nis_bound(self) -> float:
+        return float(stats.chi2.ppf(self.nis_probability, 2))
+
+
+@dataclass
+class EpochResult:
+    """One epoch's output (what goes on the bus, into the JSON lines and into rerun)."""
+
+    epoch: int
+    t_s: float
+    sample_index: int
+    state: State
+    updated: bool
+    est_body_rad: FloatArray
+    sigma_body_rad: FloatArray
+    x: FloatArray
+    sigma_x: FloatArray
+    m: FloatArray
+    innovation: FloatArray | None
+    nis: float | None
+    q_extra: FloatArray | None
+    imputed_dv: int
+    imputed_dtheta: int
+    lost_samples: int
+    frames: dict[str, int]
+    faults: list[str]
+    truth_rad: FloatArray | None = None
+    truth_drift_rad_s: FloatArray | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        def arcsec(v: FloatArray | None) -> dict[str, float] | None:
+            if v is None:
+                return None
+            return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
+
+        return {
+            "epoch": self.epoch,
+            "t_s": self.t_s,
+            "sample_index": self.sample_index,
+            "state": self.state.name,
+            "updated": self.updated,
+            "est_arcsec": arcsec(self.est_body_rad),
+            "sigma_arcsec": arcsec(self.sigma_body_rad),
+            "truth_arcsec": arcsec(self.truth_rad),
+            "truth_drift_meru": None
+            if self.truth_drift_rad_s is None
+            else {n: float(d / MERU_TO_RAD_S) for n, d in zip(("dx", "dy", "dz"), self.truth_drift_rad_s, strict=True)},
+            "m_mps": [float(self.m[0]), float(self.m[1])],
+            "innovation_mps": None if self.innovation is None else [float(v) for v in self.innovation],
+            "nis": self.nis,
+            "q_extra": None if self.q_extra is None else [float(v) for v in self.q_extra],
+            "frame1_x": [float(v) for v in self.x],
+            "frame1_sigma": [float(v) for v in self.sigma_x],
+            "imputed": {"dv": self.imputed_dv, "dtheta": self.imputed_dtheta, "lost_samples": self.lost_samples},
+            "frames": self.frames,
+            "faults": self.faults,
+        }
+
+
+@dataclass
+class _EpochAcc:
+    """What an epoch gathered so far."""
+
+    received: int = 0
+    imputed_dv: int = 0
+    imputed_dtheta: int = 0
+    lost: int = 0
+    q_extra: FloatArray = field(default_factory=lambda: np.zeros(N_STATES))
+    frames_total: int = 0
+    frames_rejected: int = 0
+
+
+class ErectionService:
+    """The erection service without I/O.
+
+    Parameters
+    ----------
+    config : ErectionConfig
+        The filter's configuration (paper baseline by default).
+    service : ServiceConfig
+    codec : Codec, optional
+    """
+
+    def __init__(
+        self, config: ErectionConfig | None = None, service: ServiceConfig | None = None, codec: Codec | None = None
+    ) -> None:
+        self.config = config if config is not None else ErectionConfig()
+        self.settings = service if service is not None else ServiceConfig()
+        self.codec = codec if codec is not None else Codec.load()
+        self.rx = ReceiveClassifier(self.codec)
+        self.sender = E2ESender()
+        self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
+        self._control = self.codec["ERECT_Control"]
+        self.control_rejected = 0
+        self.reader_errors = 0
+        self.filter = ErectionFilter(self.config)
+        self.running = self.settings.autostart
+        self.state = State.WAITING
+        self._truth: dict[int, dict[str, float]] = {}
+        self._truth_order: deque[int] = deque()
+        self._reset_stream()
+
+    # -- lifecycle ----------------------------------------------------------------------------------
+    def _reset_stream(self) -> None:
+        self.filter.reset()
+        self.pairer = SamplePairer()
+        self.strapdown: Strapdown | None = None
+        self.samples_per_epoch: int | None = None
+        self.n_samples = 0  # samples processed since sample 0
+        self._acc = _EpochAcc()
+        self._nis_high = 0
+        self._faults: set[str] = set()
+        self._last_sample_time: float | None = None
+        self._last_wire_index = 0
+        self._gap_left = 0  # imputed samples left in the current long gap
+
+    def reset(self) -> None:
+        """RESET: the filter back to its prior; sample 0 is the next one received."""
+        self._reset_stream()
+        self.rx.reset_sequence()
+        if self.running:
+            self.state = State.ALIGNING
+
+    # -- frames -------------------------------------------------------------------------------------
+    def handle(self, msg: can.Message) -> list[EpochResult]:
+        """Process one received frame; returns the epochs it closed (usually none)."""
+        if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
+            return self._handle_control(msg)
+        r = self.rx.classify(msg)
+        self._acc.frames_total += 1
+        if not r.frame_class.accepted or r.values is None:
+            if r.frame_class not in (FrameClass.REPEATED,):
+                self._acc.frames_rejected += 1
+            return []
+        name, v = r.message, r.values
+        if name == "ERECT_Control":  # a control frame from an ID other than the configured one
+            self.control_rejected += 1
+            return []
+        if name in ("EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift"):
+            self._store_truth(name, v)
+            return []
+        if not self.running:
+            return []
+        samples: list[Sample] = []
+        if name == "IMU_Status":
+            if v["Restarted"] and self.pairer.latest is not None and v["SampleIndex"] < self.pairer.latest:
+                self.rx.reset_sequence()
+            samples = self.pairer.status(int(v["SampleIndex"]), float(v["SamplePeriod"]), bool(v["Restarted"]))
+        elif name == "IMU_DeltaVelocity":
+            samples = self.pairer.velocity(int(v["SampleTag"]), (v["DV_X"], v["DV_Y"], v["DV_Z"]))
+        elif name == "IMU_DeltaAngle":
+            samples = self.pairer.angle(int(v["SampleTag"]), (v["DTH_X"], v["DTH_Y"], v["DTH_Z"]))
+        else:
+            return []
+        if samples:
+            self._last_sample_time = msg.timestamp
+            return self._process(samples)
+        return []
+
+    def _handle_control(self, msg: can.Message) -> list[EpochResult]:
+        data = bytes(msg.data) if msg.data is not None else b""
+        if msg.is_remote_frame or msg.is_error_frame or msg.is_fd or len(data) != self._control.length:
+            self.control_rejected += 1
+            return []
+        if data[0] != e2e_crc(msg.arbitration_id, data):
+            self.control_rejected += 1
+            return []
+        cmd = int(self._control.decode(data)["Command"])
+        if cmd == Command.START:
+            if not self.running:
+                self.running = True
+                self._reset_stream()
+                self.state = State.ALIGNING
+        elif cmd == Command.RESET:
+            self.reset()
+        elif cmd == Command.STOP:
+            self.running = False
+            self.state = State.WAITING
+        else:
+            self.control_rejected += 1
+        return []
+
+    def _store_truth(self, name: str, v: dict[str, Any]) -> None:
+        key = int(v["TruthSample"])
+        entry = self._truth.setdefault(key, {})
+        if key not in self._truth_order or not self._truth_order:
+            self._truth_order.append(key)
+            while len(self._truth_order) > 64:
+                self._truth.pop(self._truth_order.popleft(), None)
+        if name == "EMU_Truth":
+            entry["beta"], entry["gamma"] = v["TRUE_BETA"], v["TRUE_GAMMA"]
+        elif name == "EMU_TruthAzimuth":
+            entry["alpha"] = v["TRUE_ALPHA"]
+        else:
+            entry["dx"], entry["dy"], entry["dz"] = v["TRUE_DX"], v["TRUE_DY"], v["TRUE_DZ"]
+
+    # -- samples and epochs -------------------------------------------------------------------------
+    def _start(self) -> None:
+        period = self.pairer.period_s
+        if period is None or period <= 0:
+            raise ValueError("the IMU's sample period is unknown")
+        n = self.config.dt_s / period
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            raise ValueError(f"the epoch ({self.config.dt_s} s) is not a whole number of samples of {period} s")
+        self.samples_per_epoch = round(n)
+        self.strapdown = Strapdown(self.config.latitude_deg, period)
+        self.state = State.ALIGNING
+
+    def _process(self, samples: list[Sample]) -> list[EpochResult]:
+        if self.strapdown is None:
+            self._start()
+        assert self.strapdown is not None and self.samples_per_epoch is not None
+        out: list[EpochResult] = []
+        q = self.config.quantum_mps
+        N = self.samples_per_epoch
+        start = 0
+        while start < len(samples):
+            to_close = N - (self.n_samples % N)
+            part = samples[start : start + to_close]
+            start += len(part)
+            self.strapdown.process(np.array([s.dtheta for s in part]), np.array([s.dv for s in part]))
+            acc = self._acc
+            for s in part:
+                if s.imputed_dv or s.imputed_dtheta:
+                    acc.imputed_dv += int(s.imputed_dv)
+                    acc.imputed_dtheta += int(s.imputed_dtheta)
+                    if s.imputed_dv and s.imputed_dtheta:
+                        acc.lost += 1
+                    if s.imputed_dv:
+                        acc.q_extra[M1] += (0.5 * q) ** 2
+                        acc.q_extra[M2] += (0.5 * q) ** 2
+                    if s.gap > 2 * SHORT_MEAN:  # a long gap: its noise once, at its first sample
+                        if self._gap_left == 0:
+                            self._add_gap_noise(acc, s.gap)
+                            self._gap_left = s.gap
+                        self._gap_left -= 1
+                else:
+                    acc.received += 1
+                self._last_wire_index = s.index
+            self.n_samples += len(part)
+            if self.n_samples % N == 0:
+                out.append(self._close_epoch())
+        return out
+
+    def _add_gap_noise(self, acc: _EpochAcc, gap: int) -> None:
+        T = self.pairer.period_s or self.config.dt_s
+        d = gap * T
+        cfg = self.config
+        corr = math.exp(-d / cfg.sway_tau_s) * math.cos(TWO_PI * cfg.sway_freq_hz * d)
+        sway_var = 2.0 * cfg.sigma_sway_mps**2 * (1.0 - corr)  # Var(v(t + d) - v(t)) per axis
+        acc.q_extra[M1] += sway_var
+        acc.q_extra[M2] += sway_var
+        att = (self.settings.gap_attitude_sigma_deg * DEG_TO_RAD) ** 2
+        acc.q_extra[ALPHA : GAMMA + 1] += att
+
+    def _close_epoch(self) -> EpochResult:
+        acc = self._acc
+        assert self.strapdown is not None
+        m = self.strapdown.m.copy()
+        q_extra = acc.q_extra if acc.q_extra.any() else None
+        est: Estimate
+        if acc.received == 0:
+            est = self.filter.predict(q_extra)  # a missing epoch: no sample of it arrived
+            updated = False
+        else:
+            est = self.filter.step(m, q_extra)
+            updated = True
+        body, sigma_body = self._body_angles(est)
+        faults = set()
+        bound = self.settings.nis_bound
+        if est.nis is not None and est.nis > bound:
+            self._nis_high += 1
+        else:
+            self._nis_high = 0
+        if self._nis_high >= self.settings.nis_epochs:
+            faults.add("nis")
+        if not updated:
+            faults.add("missing_epoch")
+        if acc.frames_total and acc.frames_rejected / acc.frames_total > self.settings.max_bad_fraction:
+            faults.add("bad_frames")
+        if acc.lost > 0.5 * (self.samples_per_epoch or 1):
+            faults.add("stale_input")
+        self._faults = faults
+        conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
+        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch"}:
+            self.state = State.FAULT
+        elif sigma_body[1] <= conv and sigma_body[2] <= conv:
+            self.state = State.CONVERGED
+        else:
+            self.state = State.ALIGNING
+        truth = self._truth.get(self._last_wire_index % TRUTH_SAMPLE_MODULO)
+        truth_rad = truth_drift = None
+        if truth is not None and {"alpha", "beta", "gamma"} <= truth.keys():
+            truth_rad = np.array([truth["alpha"], truth["beta"], truth["gamma"]]) * ARCSEC_TO_RAD
+        if truth is not None and {"dx", "dy", "dz"} <= truth.keys():
+            truth_drift = np.array([truth["dx"], truth["dy"], truth["dz"]]) * MERU_TO_RAD_S
+        result = EpochResult(
+            epoch=est.epoch,
+            t_s=est.t_s,
+            sample_index=self._last_wire_index,
+            state=self.state,
+            updated=updated,
+            est_body_rad=body,
+            sigma_body_rad=sigma_body,
+            x=np.array(est.x),
+            sigma_x=est.sigma,
+            m=m,
+            innovation=None if est.innovation is None else np.array(est.innovation),
+            nis=est.nis,
+            q_extra=None if q_extra is None else q_extra.copy(),
+            imputed_dv=acc.imputed_dv,
+            imputed_dtheta=acc.imputed_dtheta,
+            lost_samples=acc.lost,
+            frames=self.rx.summary(),
+            faults=sorted(faults),
+            truth_rad=truth_rad,
+            truth_drift_rad_s=truth_drift,
+        )
+        self._acc = _EpochAcc()
+        return result
+
+    def _body_angles(self, est: Estimate) -> tuple[FloatArray, FloatArray]:
+        """The body's exact angles: ``mat_0b = mat_01 @ mat_12``, and their sigma through the Jacobian."""
+        assert self.strapdown is not None
+        mat_12 = self.strapdown.mat_12
+        theta = np.array(est.x[ALPHA : GAMMA + 1])
+
+        def body(th: FloatArray) -> FloatArray:
+            return angles_from_mat_0b(mat_0b_from_angles(*th) @ mat_12)
+
+        b = body(theta)
+        h = 1e-7
+        J = np.empty((3, 3))
+        for j in range(3):
+            d = np.zeros(3)
+            d[j] = h
+            J[:, j] = (body(theta + d) - body(theta - d)) / (2 * h)
+        J[0] = np.where(np.abs(J[0]) > 1e3, 0.0, J[0])  # alpha wraps at +-pi: no Jacobian across it
+        P = np.asarray(est.P)[ALPHA : GAMMA + 1, ALPHA : GAMMA + 1]
+        sigma = np.sqrt(np.maximum(np.diag(J @ P @ J.T), 0.0))
+        return b, sigma
+
+    # -- time ---------------------------------------------------------------------------------------
+    def tick(self, now: float) -> bool:
+        """Stale-input check at time ``now`` (the frames' time base); True when the state changed."""
+        if not self.running or self._last_sample_time is None:
+            return False
+        if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:
+            self.state = State.FAULT
+            self._faults.add("stale_input")
+            return True
+        return False
+
+    # -- outputs ------------------------------------------------------------------------------------
+    def output_frames(self, r: EpochResult) -> list[can.Message]:
+        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status and ERECT_Counters of an epoch."""
+        c = self.codec
+        tag = r.epoch % 16
+        est = r.est_body_rad * RAD_TO_ARCSEC
+        sig = r.sigma_body_rad * RAD_TO_ARCSEC
+        counts = self.rx.counts
+        rejected = self.rx.rejected + self.control_rejected
+        frames = [
+            ("ERECT_Estimate", {"EpochTag": tag, "EST_BETA": est[1], "EST_GAMMA": est[2]}),
+            ("ERECT_Sigma", {"EpochTag": tag, "SIG_BETA": sig[1], "SIG_GAMMA": sig[2]}),
+            ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
+            (
+                "ERECT_Status",
+                {"State": int(r.state), "Epoch": r.epoch % (1 << 24), "NIS": r.nis if r.nis is not None else 0.0,
+                 "Rejected": min(rejected, 4095)},  # fmt: skip
+            ),
+            (
+                "ERECT_Counters",
+                {
+                    "WrongCrc": counts[FrameClass.WRONG_CRC] % 65536,
+                    "WrongSequence": counts[FrameClass.WRONG_SEQUENCE] % 65536,
+                    "Lost": self.rx.e2e.lost % 65536,
+                },
+            ),
+        ]
+        out = []
+        for name, values in frames:
+            fid = self._ids[name]
+            out.append(c.encode_frame(name, values, counter=self.sender.next(fid), saturate=True))
+        return out
+
+    def frame_counts(self) -> Counter[FrameClass]:
+        return self.rx.counts
