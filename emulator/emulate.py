@@ -167,7 +167,7 @@ class Emulator:
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
         n_samples = round(duration_s * sc.rate_hz)
-        chunk = max(1, min(n_samples, round(sc.rate_hz / 10)))
+        chunk = max(1, min(n_samples, max(16, round(sc.rate_hz / 10))))  # 0.1 s, at least 16 samples
         q: queue.Queue[list[Frame] | None] = queue.Queue(maxsize=8)
         producer = threading.Thread(
             target=self._chunks, args=(n_samples, chunk, q), name="emulator-producer", daemon=True
@@ -277,7 +277,11 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario with the CLI's overrides (rate, fault options) applied."""
     sc = load_scenario(args.scenario)
     if args.rate is not None:
-        sc = sc.replace(rate_hz=args.rate, truth_rate_hz=min(sc.truth_rate_hz, args.rate))
+        sc = sc.replace(
+            rate_hz=args.rate,
+            truth_rate_hz=min(sc.truth_rate_hz, args.rate),
+            accum_rate_hz=min(sc.accum_rate_hz, args.rate),
+        )
     f = sc.faults
     changes: dict[str, Any] = {}
     for name in ("drop_rate", "duplicate_rate", "reorder_rate", "bad_crc_rate"):

@@ -1,6 +1,8 @@
 """From IMU samples to the frames of the contract, and the faults injected on the wire.
 
-Per sample the IMU sends ``IMU_Status``, ``IMU_DeltaVelocity``, ``IMU_DeltaAngle`` (in that order);
+Per sample the IMU sends ``IMU_Status``, ``IMU_DeltaVelocity``, ``IMU_DeltaAngle`` (in that order),
+preceded every ``accum_every`` samples by ``IMU_VelocityAccum`` and ``IMU_AngleAccum`` (the running
+count sums through that sample, modulo 65536, so that a receiver recovers lost increments exactly);
 every ``truth_every`` samples the truth side channel (``EMU_Truth``, ``EMU_TruthAzimuth``,
 ``EMU_TruthDrift``, the body at the sample's end, ``TruthSample`` = the IMU's SampleIndex mod 65536)
 comes just before the sample's IMU frames. Faults act on the IMU frames only: the truth is never faulted, so every run
@@ -76,6 +78,10 @@ class FrameBuilder:
         self.truth = codec["EMU_Truth"]
         self.truth_az = codec["EMU_TruthAzimuth"]
         self.truth_drift = codec["EMU_TruthDrift"]
+        self.acc_v = codec["IMU_VelocityAccum"]
+        self.acc_a = codec["IMU_AngleAccum"]
+        self._cum_accel = np.zeros(3, dtype=np.int64)  # count sums since the IMU (re)started
+        self._cum_gyro = np.zeros(3, dtype=np.int64)
         T = scenario.period_s
         self.restart_k = sorted({round(t / T) for t in faults.restart_s})
         self.stuck = [(STUCK_AXES.index(s.axis), round(s.at_s / T), round((s.at_s + s.duration_s) / T))
@@ -113,6 +119,7 @@ class FrameBuilder:
         counters = index % 15
         tag = index % 16
         restarted = (base > 0) & (index < RESTART_FLAG_SAMPLES)
+        qa, qg = self.sc.imu.accel_quantum_mps, self.sc.imu.gyro_quantum_rad
         status = self.status.encode_many(
             {
                 "Fault": np.zeros(m, dtype=np.int64),
@@ -124,7 +131,6 @@ class FrameBuilder:
             },
             counters,
         )
-        qa, qg = self.sc.imu.accel_quantum_mps, self.sc.imu.gyro_quantum_rad
         dv = self.dv.encode_many(
             {"SampleTag": tag, "DV_X": accel[:, 0] * qa, "DV_Y": accel[:, 1] * qa, "DV_Z": accel[:, 2] * qa},
             counters,
@@ -133,8 +139,36 @@ class FrameBuilder:
             {"SampleTag": tag, "DTH_X": gyro[:, 0] * qg, "DTH_Y": gyro[:, 1] * qg, "DTH_Z": gyro[:, 2] * qg},
             counters,
         )
+        # running count sums (reset at an IMU restart), sent every accum_every samples
+        restart_rows = [int(np.searchsorted(k, r)) for r in self.restart_k if k[0] <= r <= k[-1]]
+        cum_a = np.empty_like(accel)
+        cum_g = np.empty_like(gyro)
+        start = 0
+        for stop in [*restart_rows, m]:
+            if stop > start:
+                cum_a[start:stop] = self._cum_accel + np.cumsum(accel[start:stop], axis=0)
+                cum_g[start:stop] = self._cum_gyro + np.cumsum(gyro[start:stop], axis=0)
+                self._cum_accel, self._cum_gyro = cum_a[stop - 1].copy(), cum_g[stop - 1].copy()
+            if stop < m:  # a restart at row `stop`: the sums start again
+                self._cum_accel = np.zeros(3, dtype=np.int64)
+                self._cum_gyro = np.zeros(3, dtype=np.int64)
+            start = stop
+        acc_rows = np.flatnonzero((index + 1) % self.sc.accum_every == 0)
+        accum: dict[int, tuple[bytes, bytes]] = {}
+        if acc_rows.size:
+            wrap = 1 << 16
+            ca, cg = cum_a[acc_rows] % wrap, cum_g[acc_rows] % wrap
+            acc_counters = (index[acc_rows] // self.sc.accum_every) % 15
+            fv = self.acc_v.encode_many(
+                {"SampleTag": tag[acc_rows], "ACC_DV_X": ca[:, 0] * qa, "ACC_DV_Y": ca[:, 1] * qa,
+                 "ACC_DV_Z": ca[:, 2] * qa}, acc_counters)  # fmt: skip
+            fa = self.acc_a.encode_many(
+                {"SampleTag": tag[acc_rows], "ACC_DTH_X": cg[:, 0] * qg, "ACC_DTH_Y": cg[:, 1] * qg,
+                 "ACC_DTH_Z": cg[:, 2] * qg}, acc_counters)  # fmt: skip
+            for j, row in enumerate(acc_rows):
+                accum[int(row)] = (fv[j].tobytes(), fa[j].tobytes())
         every = self.sc.truth_every
-        truth_rows = np.flatnonzero((k + 1) % every == 0)
+        truth_rows = np.flatnonzero((index + 1) % every == 0)
         truth: dict[int, tuple[bytes, bytes, bytes]] = {}
         if truth_rows.size:
             ang = s.truth_angles_rad[truth_rows] * RAD_TO_ARCSEC
@@ -155,6 +189,9 @@ class FrameBuilder:
             if j in truth:  # the truth first: it is there when the sample's last frame closes an epoch
                 a, b, c = truth[j]
                 frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
+            if j in accum:  # the sums through this sample, before its own frames
+                av, aa = accum[j]
+                frames += [Frame(kj, self.acc_v.frame_id, av), Frame(kj, self.acc_a.frame_id, aa)]
             frames.append(Frame(kj, sid, status[j].tobytes()))
             frames.append(Frame(kj, vid, dv[j].tobytes()))
             frames.append(Frame(kj, aid, dth[j].tobytes()))

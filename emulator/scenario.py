@@ -205,6 +205,7 @@ class Scenario(_Section):
     latitude_deg: float = _num(36.5, -90.0, True, 90.0)
     rate_hz: float = _num(100.0, 1.0, True, 1000.0)
     truth_rate_hz: float = _num(10.0, 1.0, True, 1000.0)
+    accum_rate_hz: float = _num(10.0, 1.0, True, 1000.0)  # IMU_VelocityAccum / IMU_AngleAccum
     duration_s: float = _num(120.0, 0.0, False)
     misalignment: Misalignment = field(default_factory=Misalignment)
     sway: Sway = field(default_factory=Sway)
@@ -217,16 +218,15 @@ class Scenario(_Section):
         super().__post_init__()
         if self.mode not in ("paper", "pad"):
             raise ValueError(f"scenario: mode must be 'paper' or 'pad', got {self.mode!r}")
-        if self.truth_rate_hz > self.rate_hz:
-            raise ValueError(
-                f"scenario: truth_rate_hz must be <= rate_hz ({self.rate_hz:g} Hz), got {self.truth_rate_hz!r}"
-            )
-        ratio = self.rate_hz / self.truth_rate_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            raise ValueError(
-                "scenario: rate_hz / truth_rate_hz must be a whole number, "
-                f"got {self.rate_hz:g} / {self.truth_rate_hz:g} Hz"
-            )
+        for name in ("truth_rate_hz", "accum_rate_hz"):
+            sub_rate = getattr(self, name)
+            if sub_rate > self.rate_hz:
+                raise ValueError(f"scenario: {name} must be <= rate_hz ({self.rate_hz:g} Hz), got {sub_rate!r}")
+            ratio = self.rate_hz / sub_rate
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise ValueError(
+                    f"scenario: rate_hz / {name} must be a whole number, got {self.rate_hz:g} / {sub_rate:g} Hz"
+                )
 
     @property
     def period_s(self) -> float:
@@ -236,6 +236,11 @@ class Scenario(_Section):
     def truth_every(self) -> int:
         """Samples between truth frames."""
         return round(self.rate_hz / self.truth_rate_hz)
+
+    @property
+    def accum_every(self) -> int:
+        """Samples between accumulated-count frames."""
+        return round(self.rate_hz / self.accum_rate_hz)
 
     def replace(self, **changes: Any) -> Scenario:
         return dataclasses.replace(self, **changes)

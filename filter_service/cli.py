@@ -129,6 +129,7 @@ def run_replay(service: ErectionService, path: str | Path, outputs: Outputs) -> 
     for msg in replay(path):
         outputs.emit(service.handle(msg))
         service.tick(msg.timestamp)
+    outputs.emit(service.finish())
     return outputs.epochs
 
 
@@ -165,6 +166,14 @@ def run_live(
             outputs.emit(service.handle(msg))
             if max_epochs is not None and outputs.epochs >= max_epochs:
                 break
+        else:
+            while True:  # the stream ended (idle, or the epochs wanted): what is left, then done
+                try:
+                    outputs.emit(service.handle(listener.queue.get_nowait()))
+                except queue.Empty:
+                    break
+            if max_epochs is None or outputs.epochs < max_epochs:
+                outputs.emit(service.finish())
     finally:
         notifier.stop()
         service.reader_errors = listener.errors

@@ -162,10 +162,13 @@ class ErectionFilter:
         self._commit(x, P)
         return self.estimate()
 
-    def step(self, y: Sequence[float] | ArrayLike, q_extra: ArrayLike | None = None) -> Estimate:
+    def step(
+        self, y: Sequence[float] | ArrayLike, q_extra: ArrayLike | None = None, r_extra: ArrayLike | None = None
+    ) -> Estimate:
         """Advance one epoch and use the quantized integrator readings ``y = (m1, m2)``, m/s.
 
-        ``q_extra`` (shape (12,), SI variances) is added to the diagonal of G Q G' for this epoch.
+        ``q_extra`` (shape (12,), SI variances) is added to the diagonal of G Q G' for this epoch, and
+        ``r_extra`` (shape (2,), (m/s)^2) to the diagonal of R (a reading known to be less exact).
 
         Raises
         ------
@@ -178,8 +181,14 @@ class ErectionFilter:
             raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
         phi, q = self.model.transition(self._epoch + 1)
         q = self._q_with(q, q_extra)
+        R = self.model.R
+        if r_extra is not None:
+            r = np.asarray(r_extra, dtype=float)
+            if r.shape != (2,) or not np.all(np.isfinite(r)) or np.any(r < 0):
+                raise ValueError(f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged")
+            R = R + np.diag(r)
         x, P = predict(self._x, self._P, phi, q, symmetrize=False)
-        x, P, S, innov = correct_selected(x, P, z, MEAS, self.model.R)
+        x, P, S, innov = correct_selected(x, P, z, MEAS, R)
         self._commit(x, P)
         (s11, s12), (_, s22) = S.tolist()
         y1, y2 = innov.tolist()

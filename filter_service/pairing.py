@@ -41,6 +41,8 @@ class Sample:
     imputed_dtheta: bool = False
     imputed_dv: bool = False
     gap: int = 0  # for an imputed sample: the length of the run of samples lost around it
+    synced: bool = False  # the IMU's running sums were matched at this sample (lost data recovered)
+    baseline: bool = False  # the first sums seen mid-stream: what was imputed before stays unrecovered
 
 
 @dataclass
@@ -58,6 +60,8 @@ class PairingStats:
     lost_samples: int = 0  # samples of which nothing arrived
     orphans: int = 0  # increments that matched no sample
     restarts: int = 0
+    syncs: int = 0  # accumulated-count frames matched
+    corrected_counts: float = 0.0  # |counts| recovered from them (what imputation got wrong)
     gaps: list[int] = field(default_factory=list)
 
 
@@ -84,6 +88,13 @@ class SamplePairer:
         self._short_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
         self._short_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
         self.long_mean_s = long_mean_s
+        self.q_dv: float | None = None  # quanta of the wire (set by the service)
+        self.q_dth: float | None = None
+        self._accum: dict[str, dict[int, FloatArray]] = {"dv": {}, "dtheta": {}}
+        self._sum = {"dv": np.zeros(3), "dtheta": np.zeros(3)}  # counts released since the stream start
+        self._offset: dict[str, FloatArray | None] = {"dv": None, "dtheta": None}
+        self._history: dict[str, dict[int, FloatArray]] = {"dv": {}, "dtheta": {}}
+        self._late: dict[str, FloatArray] = {"dv": np.zeros(3), "dtheta": np.zeros(3)}
         self._long_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
         self._long_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
         self.stats = PairingStats()
@@ -94,6 +105,33 @@ class SamplePairer:
         self.next = None
         self._pending.clear()
         self._orphans.clear()
+        for kind in ("dv", "dtheta"):
+            self._accum[kind].clear()
+            self._history[kind].clear()
+            self._sum[kind] = np.zeros(3)
+            self._offset[kind] = None
+            self._late[kind] = np.zeros(3)
+
+    def accumulated(self, tag: int, kind: str, raw_counts: Sequence[int]) -> list[Sample]:
+        """An ``IMU_VelocityAccum`` (``kind="dv"``) or ``IMU_AngleAccum`` (``"dtheta"``) frame: the IMU's
+        running count sums (mod 65536) through the sample with ``tag``."""
+        k = self._index_for_tag(tag)
+        if k is None:
+            return []  # before any status: the first sums after the start set the offset anyway
+        value = np.asarray(raw_counts, dtype=float)
+        if self.next is not None and k < self.next:  # that sample is out already: correct the next one
+            past = self._history[kind].get(k)
+            if past is not None and self._offset[kind] is not None:
+                self._late[kind] += self._wrap(value - past - self._offset[kind])
+            return []
+        self._accum[kind][k] = value
+        if self.latest is None or k > self.latest:
+            self.latest = k
+        return self._release()
+
+    @staticmethod
+    def _wrap(x: FloatArray) -> FloatArray:
+        return (x + 32768.0) % 65536.0 - 32768.0
 
     # -- frames -------------------------------------------------------------------------------------
     def _index_for_tag(self, tag: int) -> int | None:
@@ -116,6 +154,14 @@ class SamplePairer:
             self.stats.restarts += 1
         if self.next is None:
             self.next = index
+            if index == 0:  # the IMU's own start: its sums begin with our sample 0
+                self._offset = {"dv": np.zeros(3), "dtheta": np.zeros(3)}
+            # increments that came before the first status may belong to earlier samples: the stream
+            # starts with the first sample any frame of which arrived
+            for tag, _, _ in self._orphans:
+                k = index + ((tag - index + TAG_MODULO // 2) % TAG_MODULO) - TAG_MODULO // 2
+                if index - TAG_MODULO // 2 < k < self.next:
+                    self.next = k
         if self.latest is None or index > self.latest:
             self.latest = index
         if index >= self.next:
@@ -197,24 +243,59 @@ class SamplePairer:
             self.next += 1
         return out
 
+    def _sync(self, index: int, kind: str, inc: FloatArray) -> tuple[FloatArray, tuple[bool, bool]]:
+        """Add a released increment to the running sum; where the IMU's sums are known, correct it."""
+        q = self.q_dv if kind == "dv" else self.q_dth
+        if q is None:
+            return inc, (False, False)
+        counts = inc / q + self._late[kind]
+        self._late[kind] = np.zeros(3)
+        s = self._sum[kind] + counts
+        acc = self._accum[kind].pop(index, None)
+        synced = False
+        baseline = False
+        if acc is not None:
+            if self._offset[kind] is None:
+                self._offset[kind] = self._wrap(acc - s)  # the IMU counted before our sample 0
+                baseline = True
+            else:
+                diff = self._wrap(acc - s - self._offset[kind])
+                if np.any(diff != 0):
+                    counts = counts + diff
+                    s = s + diff
+                    self.stats.corrected_counts += float(np.abs(diff).sum())
+                synced = True
+                self.stats.syncs += 1
+        self._sum[kind] = s
+        hist = self._history[kind]
+        hist[index] = s.copy()
+        hist.pop(index - 2 * TAG_MODULO, None)
+        for old in [k for k in self._accum[kind] if k < index]:
+            del self._accum[kind][old]
+        return counts * q, (synced, baseline)
+
     def _emit(self, index: int, p: _Pending, gap: int = 0) -> Sample:
         long = gap > SHORT_MEAN * 2
         imputed_dv = p.dv is None
         imputed_dth = p.dtheta is None
         dv = p.dv if p.dv is not None else self._mean(self._long_dv if long else self._short_dv)
         dth = p.dtheta if p.dtheta is not None else self._mean(self._long_dth if long else self._short_dth)
+        received_dv, received_dth = dv, dth
+        dv, (synced_dv, baseline_dv) = self._sync(index, "dv", dv)
+        dth, _ = self._sync(index, "dtheta", dth)
         if not imputed_dv:
-            self._short_dv.append(dv)
-            self._long_dv.append(dv)
+            self._short_dv.append(received_dv)
+            self._long_dv.append(received_dv)
         if not imputed_dth:
-            self._short_dth.append(dth)
-            self._long_dth.append(dth)
+            self._short_dth.append(received_dth)
+            self._long_dth.append(received_dth)
         if imputed_dv or imputed_dth:
             self.stats.imputed_dv += int(imputed_dv)
             self.stats.imputed_dtheta += int(imputed_dth)
         else:
             self.stats.complete += 1
-        return Sample(index, dth, dv, imputed_dth, imputed_dv, gap if (imputed_dv or imputed_dth) else 0)
+        gap_out = gap if (imputed_dv or imputed_dth) else 0
+        return Sample(index, dth, dv, imputed_dth, imputed_dv, gap_out, synced_dv, baseline_dv)
 
     @staticmethod
     def _mean(values: deque[FloatArray]) -> FloatArray:

@@ -41,6 +41,7 @@ from .strapdown import Strapdown
 FloatArray = NDArray[np.floating[Any]]
 ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
 TRUTH_SAMPLE_MODULO = 1 << 16
+STRAPDOWN_BATCH = 32  # samples carried through the strapdown at once (and at every epoch's end)
 
 
 class State(enum.IntEnum):
@@ -128,6 +129,7 @@ class EpochResult:
     innovation: FloatArray | None
     nis: float | None
     q_extra: FloatArray | None
+    r_extra: FloatArray | None
     imputed_dv: int
     imputed_dtheta: int
     lost_samples: int
@@ -158,6 +160,7 @@ class EpochResult:
             "innovation_mps": None if self.innovation is None else [float(v) for v in self.innovation],
             "nis": self.nis,
             "q_extra": None if self.q_extra is None else [float(v) for v in self.q_extra],
+            "r_extra": None if self.r_extra is None else [float(v) for v in self.r_extra],
             "frame1_x": [float(v) for v in self.x],
             "frame1_sigma": [float(v) for v in self.sigma_x],
             "imputed": {"dv": self.imputed_dv, "dtheta": self.imputed_dtheta, "lost_samples": self.lost_samples},
@@ -200,6 +203,8 @@ class ErectionService:
         self.sender = E2ESender()
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
         self._control = self.codec["ERECT_Control"]
+        self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
+        self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
         self.control_rejected = 0
         self.reader_errors = 0
         self.filter = ErectionFilter(self.config)
@@ -213,6 +218,8 @@ class ErectionService:
     def _reset_stream(self) -> None:
         self.filter.reset()
         self.pairer = SamplePairer()
+        self.pairer.q_dv, self.pairer.q_dth = self._q_dv, self._q_dth
+        self._uncharged: list[FloatArray] = []  # noise of imputed data not yet recovered by a sync
         self.strapdown: Strapdown | None = None
         self.samples_per_epoch: int | None = None
         self.n_samples = 0  # samples processed since sample 0
@@ -222,6 +229,7 @@ class ErectionService:
         self._last_sample_time: float | None = None
         self._last_wire_index = 0
         self._gap_left = 0  # imputed samples left in the current long gap
+        self._pending_samples: list[Sample] = []  # released, not yet through the strapdown
 
     def reset(self) -> None:
         """RESET: the filter back to its prior; sample 0 is the next one received."""
@@ -259,12 +267,25 @@ class ErectionService:
             samples = self.pairer.velocity(int(v["SampleTag"]), (v["DV_X"], v["DV_Y"], v["DV_Z"]))
         elif name == "IMU_DeltaAngle":
             samples = self.pairer.angle(int(v["SampleTag"]), (v["DTH_X"], v["DTH_Y"], v["DTH_Z"]))
+        elif name == "IMU_VelocityAccum":
+            raw = [round(v[a] / self._q_dv) for a in ("ACC_DV_X", "ACC_DV_Y", "ACC_DV_Z")]
+            samples = self.pairer.accumulated(int(v["SampleTag"]), "dv", raw)
+        elif name == "IMU_AngleAccum":
+            raw = [round(v[a] / self._q_dth) for a in ("ACC_DTH_X", "ACC_DTH_Y", "ACC_DTH_Z")]
+            samples = self.pairer.accumulated(int(v["SampleTag"]), "dtheta", raw)
         else:
             return []
         if samples:
             self._last_sample_time = msg.timestamp
             return self._process(samples)
         return []
+
+    def finish(self) -> list[EpochResult]:
+        """The end of the stream: release the samples still waiting for frames (imputed)."""
+        if not self.running:
+            return []
+        samples = self.pairer.flush()
+        return self._process(samples) if samples else []
 
     def _handle_control(self, msg: can.Message) -> list[EpochResult]:
         data = bytes(msg.data) if msg.data is not None else b""
@@ -327,7 +348,9 @@ class ErectionService:
             to_close = N - (self.n_samples % N)
             part = samples[start : start + to_close]
             start += len(part)
-            self.strapdown.process(np.array([s.dtheta for s in part]), np.array([s.dv for s in part]))
+            self._pending_samples += part
+            if len(self._pending_samples) >= STRAPDOWN_BATCH:
+                self._flush_strapdown()
             acc = self._acc
             for s in part:
                 if s.imputed_dv or s.imputed_dtheta:
@@ -336,43 +359,63 @@ class ErectionService:
                     if s.imputed_dv and s.imputed_dtheta:
                         acc.lost += 1
                     if s.imputed_dv:
-                        acc.q_extra[M1] += (0.5 * q) ** 2
-                        acc.q_extra[M2] += (0.5 * q) ** 2
+                        extra = np.zeros(N_STATES)
+                        extra[M1] = extra[M2] = (0.5 * q) ** 2  # a lost count: within half a quantum
+                        self._uncharged.append(extra)
                     if s.gap > 2 * SHORT_MEAN:  # a long gap: its noise once, at its first sample
                         if self._gap_left == 0:
-                            self._add_gap_noise(acc, s.gap)
+                            self._uncharged.append(self._gap_noise(s.gap))
                             self._gap_left = s.gap
                         self._gap_left -= 1
                 else:
                     acc.received += 1
+                if s.synced:  # the IMU's sums recovered everything lost up to here
+                    self._uncharged.clear()
+                elif s.baseline:  # first sums mid-stream: what was imputed before is lost for good
+                    for extra in self._uncharged:
+                        acc.q_extra += extra
+                    self._uncharged.clear()
                 self._last_wire_index = s.index
             self.n_samples += len(part)
             if self.n_samples % N == 0:
+                self._flush_strapdown()
                 out.append(self._close_epoch())
         return out
 
-    def _add_gap_noise(self, acc: _EpochAcc, gap: int) -> None:
+    def _flush_strapdown(self) -> None:
+        """Carry the frame over the samples received since the last flush (batched: cheaper)."""
+        if self._pending_samples and self.strapdown is not None:
+            batch = self._pending_samples
+            self._pending_samples = []
+            self.strapdown.process(np.array([s.dtheta for s in batch]), np.array([s.dv for s in batch]))
+
+    def _gap_noise(self, gap: int) -> FloatArray:
+        """Variances the filter needs when ``gap`` samples were lost and not (yet) recovered."""
+        extra = np.zeros(N_STATES)
         T = self.pairer.period_s or self.config.dt_s
         d = gap * T
         cfg = self.config
         corr = math.exp(-d / cfg.sway_tau_s) * math.cos(TWO_PI * cfg.sway_freq_hz * d)
         sway_var = 2.0 * cfg.sigma_sway_mps**2 * (1.0 - corr)  # Var(v(t + d) - v(t)) per axis
-        acc.q_extra[M1] += sway_var
-        acc.q_extra[M2] += sway_var
-        att = (self.settings.gap_attitude_sigma_deg * DEG_TO_RAD) ** 2
-        acc.q_extra[ALPHA : GAMMA + 1] += att
+        extra[M1] = extra[M2] = sway_var
+        extra[ALPHA : GAMMA + 1] = (self.settings.gap_attitude_sigma_deg * DEG_TO_RAD) ** 2
+        return extra
 
     def _close_epoch(self) -> EpochResult:
         acc = self._acc
         assert self.strapdown is not None
         m = self.strapdown.m.copy()
+        # lost data not recovered yet: this reading is off by it until the next sync corrects it
+        r_extra = None
+        if self._uncharged:
+            r_extra = np.sum(self._uncharged, axis=0)[M1 : M2 + 1]
         q_extra = acc.q_extra if acc.q_extra.any() else None
         est: Estimate
         if acc.received == 0:
             est = self.filter.predict(q_extra)  # a missing epoch: no sample of it arrived
             updated = False
         else:
-            est = self.filter.step(m, q_extra)
+            est = self.filter.step(m, q_extra, r_extra)
             updated = True
         body, sigma_body = self._body_angles(est)
         faults = set()
@@ -417,6 +460,7 @@ class ErectionService:
             innovation=None if est.innovation is None else np.array(est.innovation),
             nis=est.nis,
             q_extra=None if q_extra is None else q_extra.copy(),
+            r_extra=None if r_extra is None else r_extra.copy(),
             imputed_dv=acc.imputed_dv,
             imputed_dtheta=acc.imputed_dtheta,
             lost_samples=acc.lost,

@@ -62,14 +62,14 @@ def e2e_crc(frame_id: int, payload: bytes | bytearray | memoryview) -> int:
     return crc ^ CRC_XOROUT
 
 
-class E2EStatus(enum.Enum):
+class E2EStatus(enum.IntEnum):
     """Receiver classification of one protected frame (after AUTOSAR E2E_P01CheckStatusType)."""
 
-    OK = "OK"
-    REPEATED = "REPEATED"
-    OK_SOME_LOST = "OK_SOME_LOST"
-    WRONG_SEQUENCE = "WRONG_SEQUENCE"
-    WRONG_CRC = "WRONG_CRC"
+    OK = 0
+    REPEATED = 1
+    OK_SOME_LOST = 2
+    WRONG_SEQUENCE = 3
+    WRONG_CRC = 4
 
 
 class E2ESender:

@@ -25,19 +25,20 @@ from .e2e import E2EReceiver, E2EStatus
 from .errors import UnknownIdError, WrongDlcError, WrongFrameTypeError
 
 
-class FrameClass(enum.Enum):
-    """The class of a received frame. The first five are E2E profile-1 classes of protected frames."""
+class FrameClass(enum.IntEnum):
+    """The class of a received frame. The first five are E2E profile-1 classes of protected frames
+    (same values as :class:`protocol.e2e.E2EStatus`)."""
 
-    OK = "OK"
-    REPEATED = "REPEATED"
-    OK_SOME_LOST = "OK_SOME_LOST"
-    WRONG_SEQUENCE = "WRONG_SEQUENCE"
-    WRONG_CRC = "WRONG_CRC"
-    UNPROTECTED = "UNPROTECTED"  # a valid frame of a message without E2E (the EMU_* side channel)
-    UNKNOWN_ID = "UNKNOWN_ID"
-    WRONG_DLC = "WRONG_DLC"
-    WRONG_FRAME_TYPE = "WRONG_FRAME_TYPE"  # remote, error, CAN FD, or extended-ID frame
-    MALFORMED = "MALFORMED"  # anything else that could not be read (never expected)
+    OK = 0
+    REPEATED = 1
+    OK_SOME_LOST = 2
+    WRONG_SEQUENCE = 3
+    WRONG_CRC = 4
+    UNPROTECTED = 5  # a valid frame of a message without E2E (the EMU_* side channel)
+    UNKNOWN_ID = 6
+    WRONG_DLC = 7
+    WRONG_FRAME_TYPE = 8  # remote, error, CAN FD, or extended-ID frame
+    MALFORMED = 9  # anything else that could not be read (never expected)
 
     @property
     def accepted(self) -> bool:

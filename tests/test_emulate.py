@@ -24,8 +24,12 @@ from protocol.transport import open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
 CODEC = Codec.load()
-IDS = {n: CODEC[n].frame_id for n in ("IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle")}
+IDS = {
+    n: CODEC[n].frame_id
+    for n in ("IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_VelocityAccum", "IMU_AngleAccum")
+}
 N_SAMPLES = 2000  # 20 s at 100 Hz
+IMU_FRAMES = 3 * N_SAMPLES + 2 * N_SAMPLES // 10  # three per sample, and the two sums every 10 samples
 
 
 def _run_recorded(tmp_path: Path, faults: Faults, channel: str) -> tuple[list, Emulator]:  # type: ignore[type-arg]
@@ -56,20 +60,20 @@ def _imu(frames: list) -> list:  # type: ignore[type-arg]
 def test_no_faults_every_frame_arrives(tmp_path: Path) -> None:
     frames, emu = _run_recorded(tmp_path, Faults(), "emu_clean")
     imu = _imu(frames)
-    assert len(imu) == 3 * N_SAMPLES
+    assert len(imu) == IMU_FRAMES
     assert len(frames) - len(imu) == 3 * N_SAMPLES // 10  # truth at 10 Hz, three frames
     rx = ReceiveClassifier(CODEC)
     for f in frames:
         rx.classify(f)
-    assert rx.counts[FrameClass.OK] == 3 * N_SAMPLES and rx.rejected == 0
+    assert rx.counts[FrameClass.OK] == IMU_FRAMES and rx.rejected == 0
     assert emu.stats.frames_sent == len(frames)
 
 
 def test_random_drop(tmp_path: Path) -> None:
     frames, emu = _run_recorded(tmp_path, Faults(drop_rate=0.1), "emu_drop")
-    lost = 3 * N_SAMPLES - len(_imu(frames))
+    lost = IMU_FRAMES - len(_imu(frames))
     assert lost == emu.stats.faults.dropped
-    assert abs(lost - 600) < 4 * (6000 * 0.1 * 0.9) ** 0.5  # binomial(6000, 0.1), four sigma
+    assert abs(lost - 640) < 4 * (6400 * 0.1 * 0.9) ** 0.5  # binomial(6400, 0.1), four sigma
 
 
 def test_burst_loses_exactly_the_window(tmp_path: Path) -> None:
@@ -77,12 +81,12 @@ def test_burst_loses_exactly_the_window(tmp_path: Path) -> None:
     idx = [CODEC["IMU_Status"].decode(f.data)["SampleIndex"] for f in frames if f.arbitration_id == IDS["IMU_Status"]]
     missing = sorted(set(range(N_SAMPLES)) - set(idx))
     assert missing == list(range(500, 550))
-    assert len(_imu(frames)) == 3 * (N_SAMPLES - 50)
+    assert len(_imu(frames)) == IMU_FRAMES - 3 * 50 - 2 * 5  # and the sums of samples 509 .. 549
 
 
 def test_silence_keeps_the_truth_and_loses_the_imu(tmp_path: Path) -> None:
     frames, _ = _run_recorded(tmp_path, Faults(silence=(Window(at_s=5.0, duration_s=3.0),)), "emu_silence")
-    assert len(_imu(frames)) == 3 * (N_SAMPLES - 300)
+    assert len(_imu(frames)) == IMU_FRAMES - 3 * 300 - 2 * 30
     assert len(frames) - len(_imu(frames)) == 3 * N_SAMPLES // 10  # the truth goes on
 
 
@@ -92,9 +96,9 @@ def test_duplicates(tmp_path: Path) -> None:
     for f in frames:
         rx.classify(f)
     log = emu.stats.faults
-    assert len(_imu(frames)) == 3 * N_SAMPLES + log.duplicated
+    assert len(_imu(frames)) == IMU_FRAMES + log.duplicated
     assert rx.counts[FrameClass.REPEATED] == log.duplicated
-    assert abs(log.duplicated - 300) < 4 * (6000 * 0.05 * 0.95) ** 0.5
+    assert abs(log.duplicated - 320) < 4 * (6400 * 0.05 * 0.95) ** 0.5
 
 
 def test_bad_crc(tmp_path: Path) -> None:
@@ -104,13 +108,14 @@ def test_bad_crc(tmp_path: Path) -> None:
         rx.classify(f)
     log = emu.stats.faults
     assert rx.counts[FrameClass.WRONG_CRC] == log.bad_crc
-    assert rx.counts[FrameClass.OK] + rx.counts[FrameClass.OK_SOME_LOST] == 3 * N_SAMPLES - log.bad_crc
-    assert abs(log.bad_crc - 300) < 4 * (6000 * 0.05 * 0.95) ** 0.5
+    assert rx.counts[FrameClass.OK] + rx.counts[FrameClass.OK_SOME_LOST] == IMU_FRAMES - log.bad_crc
+    assert abs(log.bad_crc - 320) < 4 * (6400 * 0.05 * 0.95) ** 0.5
 
 
 def test_reorder_swaps_adjacent_frames(tmp_path: Path) -> None:
     frames, emu = _run_recorded(tmp_path, Faults(reorder_rate=0.05), "emu_reorder")
-    order = {IDS["IMU_Status"]: 0, IDS["IMU_DeltaVelocity"]: 1, IDS["IMU_DeltaAngle"]: 2}
+    order = {IDS["IMU_VelocityAccum"]: -2, IDS["IMU_AngleAccum"]: -1, IDS["IMU_Status"]: 0,
+             IDS["IMU_DeltaVelocity"]: 1, IDS["IMU_DeltaAngle"]: 2}  # fmt: skip
     keys, k_run = [], 0
     for f in _imu(frames):
         v = CODEC.by_id[f.arbitration_id].decode(f.data)
@@ -121,9 +126,9 @@ def test_reorder_swaps_adjacent_frames(tmp_path: Path) -> None:
     # the swaps are disjoint adjacent transpositions of the (sample, Status < DV < DTH) order: each is
     # exactly one descent
     descents = sum(1 for a, b in itertools.pairwise(keys) if b < a)
-    assert len(_imu(frames)) == 3 * N_SAMPLES
+    assert len(_imu(frames)) == IMU_FRAMES
     assert descents == emu.stats.faults.reordered
-    assert abs(descents - 0.05 * 6000 / (1 + 0.05)) < 60  # about r per frame, minus the frames used
+    assert abs(descents - 0.05 * 6400 / (1 + 0.05)) < 60  # about r per frame, minus the frames used
 
 
 def test_stuck_axis(tmp_path: Path) -> None:
@@ -159,7 +164,7 @@ def test_nothing_is_lost_in_a_paced_run_and_speed_is_kept(tmp_path: Path) -> Non
     finally:
         tx.shutdown()
         rx.shutdown()
-    assert len(got) == 3 * 200 + 3 * 20
+    assert len(got) == 3 * 200 + 2 * 20 + 3 * 20  # IMU, sums, truth
     assert 0.45 <= wall <= 1.5  # functional: it paces (the jitter figures are in sdins bench)
 
 
@@ -195,6 +200,7 @@ def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
     ids = Counter(f.arbitration_id for f in frames)
     # every sample sent whole: as many status as velocity and angle frames
     assert ids[IDS["IMU_Status"]] == ids[IDS["IMU_DeltaVelocity"]] == ids[IDS["IMU_DeltaAngle"]] > 50
+    assert ids[IDS["IMU_VelocityAccum"]] == ids[IDS["IMU_AngleAccum"]] == ids[IDS["IMU_Status"]] // 10
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,100 @@
+"""Emulator -> service runs in one process, for tests, Monte Carlo and benchmarks.
+
+``via="virtual"`` sends the emulator's frames over a python-can virtual bus and receives them through
+the service's Notifier and Listener (:func:`filter_service.cli.run_live`); ``via="direct"`` hands the
+same frames to the service without a bus (for Monte Carlo over the estimation, where the bus only costs
+time).
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+
+from emulator.emulate import Emulator
+from emulator.frames import FrameBuilder, WireFaults
+from emulator.imu import S_FAULTS, ImuEmulator
+from emulator.scenario import Scenario
+from filter_service.cli import Outputs, run_live
+from filter_service.config import ErectionConfig
+from filter_service.service import EpochResult, ErectionService, ServiceConfig
+from protocol.transport import open_bus
+
+_channel_ids = itertools.count()
+
+
+@dataclass
+class RunResult:
+    epochs: list[EpochResult]
+    service: ErectionService
+
+    def errors(self) -> np.ndarray:
+        """Estimate minus truth of the body's (alpha, beta, gamma), shape (epochs, 3), rad (NaN without truth)."""
+        out = np.full((len(self.epochs), 3), np.nan)
+        for i, r in enumerate(self.epochs):
+            if r.truth_rad is not None:
+                out[i] = r.est_body_rad - r.truth_rad
+        return out
+
+    def sigmas(self) -> np.ndarray:
+        return np.array([r.sigma_body_rad for r in self.epochs])
+
+
+def run_scenario(
+    scenario: Scenario,
+    seed: int,
+    duration_s: float,
+    *,
+    via: str = "direct",
+    config: ErectionConfig | None = None,
+    settings: ServiceConfig | None = None,
+    out: str | None = None,
+) -> RunResult:
+    """Emulate ``duration_s`` of ``scenario`` and run the service over it."""
+    service = ErectionService(config, settings)
+    epochs: list[EpochResult] = []
+    if via == "direct":
+        imu = ImuEmulator(scenario, seed)
+        builder = FrameBuilder(scenario, service.codec, scenario.faults)
+        wire = WireFaults(scenario.faults, scenario.period_s, imu._rngs[S_FAULTS], builder.log)
+        n = round(duration_s * scenario.rate_hz)
+        chunk = max(1, round(scenario.rate_hz))
+        done = 0
+        while done < n:
+            m = min(chunk, n - done)
+            for fr in wire.apply(builder.build(imu.generate(m))):
+                msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
+                epochs += service.handle(msg)
+            done += m
+        epochs += service.finish()
+        return RunResult(epochs, service)
+    if via != "virtual":
+        raise ValueError(f"via must be 'direct' or 'virtual', got {via!r}")
+    channel = f"harness_{next(_channel_ids)}"
+    tx, rx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
+    outputs = _Collect(service, rx, out)
+    try:
+        emu = Emulator(scenario, tx, seed=seed, speed=None)
+        emu.run(duration_s)  # every frame is queued at the service's bus
+        run_live(service, rx, outputs, stop=threading.Event(), idle_exit_s=0.15)
+    finally:
+        outputs.close()
+        tx.shutdown()
+        rx.shutdown()
+    return RunResult(outputs.results, service)
+
+
+class _Collect(Outputs):
+    def __init__(self, service: ErectionService, bus: can.BusABC, out: str | None) -> None:
+        super().__init__(service, bus=bus, out=out)
+        self.results: list[EpochResult] = []
+
+    def emit(self, results: Any) -> None:
+        results = list(results)
+        self.results += results
+        super().emit(results)
