@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint bench soak clean
+.PHONY: demo reproduce test test-slow lint bench soak clean
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required, found " + sys.version)'
@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 demo: $(STAMP)
-	$(VENV)/bin/sdins reproduce --out results
+	$(VENV)/bin/sdins demo --out results/demo
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
@@ -23,11 +23,17 @@ lint: $(STAMP)
 test: $(STAMP) lint
 	$(PY) -m pytest
 
+reproduce: $(STAMP)
+	$(VENV)/bin/sdins reproduce --out results/paper
+
 bench: $(STAMP)
 	$(VENV)/bin/sdins bench
 
+test-slow: $(STAMP)
+	$(PY) -m pytest -m slow tests
+
 soak: $(STAMP)
-	$(PY) -m pytest -m soak
+	$(PY) -m pytest -m soak tests
 
 clean:
 	rm -rf $(VENV) results build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -165,15 +165,13 @@ def run_live(
             last_frame = time.monotonic()
             outputs.emit(service.handle(msg))
             if max_epochs is not None and outputs.epochs >= max_epochs:
+                return
+        while True:  # the stream ended or we were stopped: what was received, then the tail
+            try:
+                outputs.emit(service.handle(listener.queue.get_nowait()))
+            except queue.Empty:
                 break
-        else:
-            while True:  # the stream ended (idle, or the epochs wanted): what is left, then done
-                try:
-                    outputs.emit(service.handle(listener.queue.get_nowait()))
-                except queue.Empty:
-                    break
-            if max_epochs is None or outputs.epochs < max_epochs:
-                outputs.emit(service.finish())
+        outputs.emit(service.finish())
     finally:
         notifier.stop()
         service.reader_errors = listener.errors
@@ -224,7 +222,10 @@ def run(args: argparse.Namespace) -> int:
             signal.signal(sig, handler)
         if outputs is not None:
             outputs.close()
-        bus.shutdown()
+        try:
+            bus.shutdown()
+        except (can.CanError, OSError) as exc:  # the link is gone already (the IMU side closed it)
+            print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
     last = outputs.last if outputs is not None else None
     state = last.state.name if last is not None else State.WAITING.name
     print(f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; frames {service.rx.summary()}; "

@@ -137,6 +137,7 @@ class EpochResult:
     faults: list[str]
     truth_rad: FloatArray | None = None
     truth_drift_rad_s: FloatArray | None = None
+    truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
 
     def to_json(self) -> dict[str, Any]:
         def arcsec(v: FloatArray | None) -> dict[str, float] | None:
@@ -153,6 +154,7 @@ class EpochResult:
             "est_arcsec": arcsec(self.est_body_rad),
             "sigma_arcsec": arcsec(self.sigma_body_rad),
             "truth_arcsec": arcsec(self.truth_rad),
+            "truth_lag_samples": self.truth_lag_samples,
             "truth_drift_meru": None
             if self.truth_drift_rad_s is None
             else {n: float(d / MERU_TO_RAD_S) for n, d in zip(("dx", "dy", "dz"), self.truth_drift_rad_s, strict=True)},
@@ -440,7 +442,7 @@ class ErectionService:
             self.state = State.CONVERGED
         else:
             self.state = State.ALIGNING
-        truth = self._truth.get(self._last_wire_index % TRUTH_SAMPLE_MODULO)
+        truth, truth_lag = self._truth_at(self._last_wire_index)
         truth_rad = truth_drift = None
         if truth is not None and {"alpha", "beta", "gamma"} <= truth.keys():
             truth_rad = np.array([truth["alpha"], truth["beta"], truth["gamma"]]) * ARCSEC_TO_RAD
@@ -468,9 +470,18 @@ class ErectionService:
             faults=sorted(faults),
             truth_rad=truth_rad,
             truth_drift_rad_s=truth_drift,
+            truth_lag_samples=truth_lag,
         )
         self._acc = _EpochAcc()
         return result
+
+    def _truth_at(self, index: int) -> tuple[dict[str, float] | None, int]:
+        """The truth at the epoch's sample, or the latest before it within 16 samples (and its lag)."""
+        for lag in range(16):
+            t = self._truth.get((index - lag) % TRUTH_SAMPLE_MODULO)
+            if t is not None and len(t) == 6:
+                return t, lag
+        return None, 0
 
     def _body_angles(self, est: Estimate) -> tuple[FloatArray, FloatArray]:
         """The body's exact angles: ``mat_0b = mat_01 @ mat_12``, and their sigma through the Jacobian."""

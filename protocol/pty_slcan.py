@@ -21,7 +21,9 @@ path carry on.
 from __future__ import annotations
 
 import errno
+import fcntl
 import os
+import sys
 import select
 import termios
 import threading
@@ -231,9 +233,21 @@ class PtySlcanBus(BusABC):
     def fileno(self) -> int:
         return self._master
 
-    def shutdown(self) -> None:
+    def pending_output(self) -> int:
+        """Bytes written that the peer has not read yet."""
+        try:
+            buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+            return int.from_bytes(buf, sys.byteorder)
+        except OSError:
+            return 0
+
+    def shutdown(self, drain_timeout: float = 2.0) -> None:
+        """Close the pty, after the peer read what was sent (at most ``drain_timeout`` s)."""
         if self._is_shutdown:
             return
+        deadline = time.monotonic() + drain_timeout
+        while self._open.is_set() and self.pending_output() > 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
         super().shutdown()
         self._is_shutdown = True
         for fd in (self._master, self._slave):

@@ -10,7 +10,7 @@ from emulator import emulate
 from filter_service import cli as filter_cli
 from protocol import record
 
-from . import bench, reproduce
+from . import bench, demo, reproduce
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (emulate, filter_cli, record, reproduce, bench):
+    for module in (demo, emulate, filter_cli, record, reproduce, bench):
         module.add_subparser(subparsers)
     return parser
 
@@ -33,7 +33,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"sdins {args.command}: interrupted", file=sys.stderr)
         return 130
-    except ValueError as exc:
+    except (ValueError, OSError) as exc:  # bad input, a file that is not there: one line, status 2
         print(f"sdins {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

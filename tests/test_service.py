@@ -1,0 +1,289 @@
+"""filter_service.service and the filter CLI: end to end over the virtual bus, reproducibility, replay,
+control, state machine, bad frames, accelerometer bias, restart of the service."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from emulator.scenario import Faults, Window, load_scenario
+from filter_service import ErectionFilter
+from filter_service.cli import run_replay, Outputs
+from filter_service.service import Command, ErectionService, ServiceConfig, State
+from protocol.codec import Codec
+from protocol.e2e import E2ESender
+from protocol.receive import FrameClass
+from protocol.units import RAD_TO_ARCSEC
+from tools.harness import run_scenario
+from tools.summary import load_jsonl, summarize
+
+ROOT = Path(__file__).resolve().parents[1]
+CODEC = Codec.load()
+
+
+def test_end_to_end_over_the_virtual_bus(tmp_path: Path) -> None:
+    out = tmp_path / "run.jsonl"
+    r = run_scenario(load_scenario("baseline"), seed=21, duration_s=60.0, via="virtual", out=str(out))
+    assert len(r.epochs) == 60
+    err, sig = r.errors(), r.sigmas()
+    assert not np.isnan(err[:, 1:]).any()  # the truth was seen at every epoch
+    for t in (30, 45, 60):
+        assert np.all(np.abs(err[t - 1, 1:]) < 4 * sig[t - 1, 1:]), f"beta/gamma error beyond 4 sigma at {t} s"
+    assert r.epochs[-1].state is State.CONVERGED and sig[-1, 1:].max() * RAD_TO_ARCSEC <= 10.0
+    counts = r.service.rx.counts
+    assert counts[FrameClass.OK] == 6000 * 3 + 600 * 2 and r.service.rx.rejected == 0
+    rows = load_jsonl(out)
+    assert len(rows) == 60 and rows[-1]["state"] == "CONVERGED" and rows[-1]["truth_arcsec"] is not None
+
+
+def test_output_frames_are_the_contract_and_cantools_reads_them() -> None:
+    import cantools
+
+    from protocol.dbc import dbc_path
+
+    db = cantools.database.load_file(str(dbc_path()))
+    r = run_scenario(load_scenario("baseline"), seed=2, duration_s=5.0)
+    frames = r.service.output_frames(r.epochs[-1])
+    names = [CODEC.by_id[f.arbitration_id].name for f in frames]
+    assert names == ["ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters"]
+    est = db.decode_message(frames[0].arbitration_id, frames[0].data)
+    assert est["EST_BETA"] == pytest.approx(r.epochs[-1].est_body_rad[1] * RAD_TO_ARCSEC, abs=0.006)
+    status = db.decode_message(frames[3].arbitration_id, frames[3].data)
+    assert str(status["State"]) == r.epochs[-1].state.name and status["Epoch"] == 5
+    assert all(CODEC.by_id[f.arbitration_id].crc_ok(bytes(f.data)) for f in frames)
+
+
+def test_json_lines_reproduce_the_frame1_state_offline_to_1e9(tmp_path: Path) -> None:
+    # With frame loss and a 3 s silence, so that imputed data (q_extra, r_extra) and missing epochs
+    # (predict) are part of what is reproduced.
+    sc = load_scenario("baseline").replace(faults=Faults(drop_rate=0.1, silence=(Window(at_s=20.0, duration_s=3.0),)))
+    out = tmp_path / "run.jsonl"
+    run_scenario(sc, seed=4, duration_s=40.0, via="virtual", out=str(out))
+    rows = load_jsonl(out)
+    assert any(not r["updated"] for r in rows) and any(r["r_extra"] for r in rows)
+    f = ErectionFilter()
+    scale = np.sqrt(np.diag(f.model.P0)) + 1e-3
+    for row in rows:
+        est = f.step(row["m_mps"], row["q_extra"], row["r_extra"]) if row["updated"] else f.predict(row["q_extra"])
+        np.testing.assert_array_less(np.abs(est.x - np.array(row["frame1_x"])) / scale, 1e-9)
+
+
+def test_replay_of_a_recorded_run_reproduces_the_live_estimates_exactly(tmp_path: Path) -> None:
+    from filter_service.cli import run_live
+    from emulator.emulate import Emulator
+    from protocol.transport import open_bus
+    import threading
+
+    sc = load_scenario("pad-default").replace(faults=Faults(drop_rate=0.05))
+    rec, live_out, replay_out = tmp_path / "in.blf", tmp_path / "live.jsonl", tmp_path / "replay.jsonl"
+    tx, rx = open_bus("virtual:replay_exact"), open_bus("virtual:replay_exact")
+    try:
+        Emulator(sc, tx, seed=8, speed=None).run(20.0)
+        svc = ErectionService()
+        outputs = Outputs(svc, bus=rx, out=live_out)
+        run_live(svc, rx, outputs, stop=threading.Event(), idle_exit_s=0.2, record_input=str(rec))
+        outputs.close()
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    svc2 = ErectionService()
+    outputs2 = Outputs(svc2, out=replay_out)
+    run_replay(svc2, rec, outputs2)
+    outputs2.close()
+    live, rep = load_jsonl(live_out), load_jsonl(replay_out)
+    assert len(live) == len(rep) == 20
+    for a, b in zip(live, rep, strict=True):
+        assert a["est_arcsec"] == b["est_arcsec"] and a["frame1_x"] == b["frame1_x"] and a["frames"] == b["frames"]
+
+
+def _ctrl(cmd: Command, counter: int, arb: int = 0x080) -> can.Message:
+    c = CODEC["ERECT_Control"]
+    data = bytearray(c.encode({"Command": int(cmd)}, counter=counter))
+    if arb != c.frame_id:  # the CRC's data ID is the frame's own ID
+        from protocol.e2e import e2e_crc
+
+        data[0] = e2e_crc(arb, data)
+    return can.Message(arbitration_id=arb, data=bytes(data), is_extended_id=False)
+
+
+def _frames(seconds: float, seed: int = 1) -> list[can.Message]:
+    from emulator.frames import FrameBuilder
+    from emulator.imu import ImuEmulator
+
+    sc = load_scenario("baseline")
+    fb = FrameBuilder(sc, CODEC, sc.faults)
+    frs = fb.build(ImuEmulator(sc, seed).generate(round(seconds * sc.rate_hz)))
+    return [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False) for f in frs]
+
+
+def test_control_from_the_configured_id_only() -> None:
+    svc = ErectionService(service=ServiceConfig(autostart=False, control_id=0x081))
+    frames = _frames(6.0)
+    assert sum(len(svc.handle(m)) for m in frames[:600]) == 0 and svc.state is State.WAITING
+    svc.handle(_ctrl(Command.START, 0))  # the DBC's ID, not the configured one: ignored
+    assert not svc.running and svc.control_rejected == 1
+    svc.handle(_ctrl(Command.START, 0, arb=0x081))
+    assert svc.running
+    n = sum(len(svc.handle(m)) for m in frames[600:])
+    assert n >= 3 and svc.state is State.ALIGNING  # sample 0 is the first received after START
+    svc.handle(_ctrl(Command.RESET, 1, arb=0x081))
+    assert svc.filter.epoch == 0 and svc.n_samples == 0
+    svc.handle(_ctrl(Command.STOP, 2, arb=0x081))
+    assert svc.state is State.WAITING and not svc.running
+    bad = _ctrl(Command.START, 3, arb=0x081)
+    bad.data[0] ^= 0xFF  # wrong CRC: refused
+    svc.handle(bad)
+    assert not svc.running and svc.control_rejected == 2
+
+
+def test_bad_frames_are_counted_never_raised_and_good_data_goes_on() -> None:
+    rng = np.random.default_rng(5)
+    good = _frames(10.0)
+    svc_clean, svc = ErectionService(), ErectionService()
+    clean = [r for m in good for r in svc_clean.handle(m)]
+    results = []
+    junk_count = 0
+    for m in good:
+        results += svc.handle(m)
+        if rng.random() < 0.2:
+            junk_count += 1
+            kind = rng.integers(0, 4)
+            if kind == 0:
+                j = can.Message(arbitration_id=0x7FF, data=rng.bytes(8), is_extended_id=False)
+            elif kind == 1:
+                j = can.Message(arbitration_id=m.arbitration_id, data=rng.bytes(3), is_extended_id=False)
+            elif kind == 2:
+                j = can.Message(arbitration_id=0x100, data=rng.bytes(8), is_extended_id=False)  # bad CRC
+            else:
+                j = can.Message(arbitration_id=0x1ABCDE, data=rng.bytes(8), is_extended_id=True)
+            results += svc.handle(j)
+    assert len(results) == len(clean) == 10
+    for a, b in zip(results, clean, strict=True):
+        np.testing.assert_array_equal(a.x, b.x)  # the junk changed nothing
+    assert svc.rx.rejected >= junk_count - 5  # (a random payload can, rarely, carry a valid CRC)
+    assert svc.rx.total == len(good) + junk_count
+
+
+def test_silence_raises_fault_and_it_clears() -> None:
+    sc = load_scenario("baseline").replace(faults=Faults(silence=(Window(at_s=20.0, duration_s=5.0),)))
+    r = run_scenario(sc, seed=6, duration_s=60.0)
+    states = [e.state for e in r.epochs]
+    assert State.FAULT in states[20:26]
+    assert all(s is not State.FAULT for s in states[27:]) and states[-1] is State.CONVERGED
+    missing = [e for e in r.epochs if not e.updated]
+    assert len(missing) >= 4 and all("missing_epoch" in e.faults for e in missing)
+    err, sig = r.errors(), r.sigmas()
+    assert np.all(np.abs(err[-1, 1:]) < 4 * sig[-1, 1:])  # resynchronised: the error is the sigma's again
+
+
+def test_stale_input_is_a_fault_by_time() -> None:
+    svc = ErectionService(service=ServiceConfig(stale_s=0.5))
+    for m in _frames(2.0):
+        m.timestamp = 100.0
+        svc.handle(m)
+    assert not svc.tick(100.3)
+    assert svc.tick(100.7) and svc.state is State.FAULT
+
+
+def test_an_accelerometer_bias_shows_as_tilt_plus_b_over_g_and_the_summary_says_so() -> None:
+    # Each seed with and without a 100 micro-g bias on z: the same sway, drift and quantization draws,
+    # so the difference of the errors is the bias's effect alone: b/g = 1e-4 rad = 20.6 arcsec on beta,
+    # nothing on gamma. Tolerance 2 arcsec: the quantization of the two runs differs by up to a count.
+    sc = load_scenario("baseline")
+    biased = sc.replace(imu=replace(sc.imu, accel_bias_ug=(0.0, 0.0, 100.0)))
+    expected = 100e-6 * RAD_TO_ARCSEC
+    last = None
+    for seed in range(2):
+        r0 = run_scenario(sc, seed=seed, duration_s=120.0)
+        r1 = run_scenario(biased, seed=seed, duration_s=120.0)
+        d = (r1.errors()[-30:] - r0.errors()[-30:]).mean(axis=0) * RAD_TO_ARCSEC
+        assert d[1] == pytest.approx(expected, abs=2.0)
+        assert abs(d[2]) < 2.0
+        last = r1
+    assert last is not None
+    s = summarize([e.to_json() for e in last.epochs])
+    assert any("accelerometer bias b_z" in n and "micro-g" in n for n in s["notes"])
+
+
+def test_large_tilt_body_angles_match_the_truth() -> None:
+    r = run_scenario(load_scenario("large-tilt"), seed=3, duration_s=120.0)
+    err, sig = r.errors(), r.sigmas()
+    for t in (60, 120):
+        assert np.all(np.abs(err[t - 1, 1:]) < 4 * sig[t - 1, 1:])
+    assert abs(r.epochs[-1].est_body_rad[2] * RAD_TO_ARCSEC - 4 * 3600) < 30  # gamma = 4 deg, exactly defined
+
+
+def test_filter_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    cases = [
+        (["filter"], "give either --bus SPEC (live) or --replay FILE"),
+        (["filter", "--replay", str(tmp_path / "none.log")], "no such recording"),
+        (["filter", "--bus", "virtual:x", "--rerun", "out.txt"], "expected a .rrd file"),
+        (["filter", "--bus", "virtual:x", "--control-id", "0x900"], "11-bit CAN ID"),
+        (["filter", "--bus", "virtual:x", "--config", str(tmp_path / "missing.toml")], "cannot read the config"),
+    ]
+    bad = tmp_path / "bad.toml"
+    bad.write_text("sway_tau_s = -1.0\n")
+    cases.append((["filter", "--bus", "virtual:x", "--config", str(bad)], "sway_tau_s must be > 0 s"))
+    for args, message in cases:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=ROOT, capture_output=True, text=True,
+                              check=False, timeout=60)  # fmt: skip
+        assert proc.returncode == 2, (args, proc.stderr)
+        assert message in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
+
+
+def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) -> None:
+    # Two processes over the pty SLCAN link: the emulator (10x real time) and the service; the service
+    # is killed (SIGKILL) 40 s into the run and a new one opens the same pty.
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline", "--seed", "12",
+         "--duration", "150", "--speed", "10", "--quiet"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        assert line.startswith("pty: "), line
+        path = line.split()[1]
+
+        def service(out: Path) -> subprocess.Popen[str]:
+            return subprocess.Popen(
+                [sys.executable, "-m", "tools.cli", "filter", "--bus", f"slcan:{path}", "--out", str(out),
+                 "--idle-exit", "2", "--quiet"],
+                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            )  # fmt: skip
+
+        first = service(tmp_path / "a.jsonl")
+        time.sleep(1.0)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(_rows(tmp_path / "a.jsonl")) < 40:
+            time.sleep(0.2)
+        os.kill(first.pid, signal.SIGKILL)
+        first.wait(10)
+        second = service(tmp_path / "b.jsonl")
+        second.communicate(timeout=120)
+        emu.communicate(timeout=60)
+    finally:
+        for p in (emu,):
+            if p.poll() is None:
+                p.kill()
+    a, b = _rows(tmp_path / "a.jsonl"), _rows(tmp_path / "b.jsonl")
+    assert len(a) >= 40 and len(b) >= 90
+    s = summarize(b)
+    assert s["first_converged_s"] is not None and s["first_converged_s"] <= 60  # the normal time: ~45 s
+    for name in ("beta", "gamma"):
+        assert abs(s[name]["final_error_arcsec"]) < 4 * s[name]["final_sigma_arcsec"]
+
+
+def _rows(path: Path) -> list[dict]:  # type: ignore[type-arg]
+    if not path.exists():
+        return []
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip().endswith("}")]

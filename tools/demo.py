@@ -1,0 +1,153 @@
+"""``sdins demo`` (``make demo``): the emulator and the service as two processes on one link.
+
+By default over the embedded pty SLCAN link (``--bus socketcan:vcan0`` where kernel CAN exists), the
+paper baseline at 8x real time: a progress line, then a summary table (time to 10 arcsec, final
+errors against the truth, frame statistics), the rerun recording and a PNG of the timelines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from filter_service.service import ServiceConfig
+from protocol.transport import parse_bus_spec
+
+from .summary import load_jsonl, summarize, summary_markdown
+
+CLI = [sys.executable, "-m", "tools.cli"]
+
+
+def _rows(path: Path) -> list[dict[str, Any]]:
+    try:
+        return load_jsonl(path)
+    except (OSError, ValueError):  # not there yet, or a line half written
+        return []
+
+
+def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
+    """Errors with +-3 sigma, the integrators, and NIS with the state, against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    t = np.array([r["t_s"] for r in rows])
+    fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
+    for ax, name in zip(axes[:2], ("beta", "gamma"), strict=True):
+        err = np.array([np.nan if not r["truth_arcsec"] else r["est_arcsec"][name] - r["truth_arcsec"][name]
+                        for r in rows])  # fmt: skip
+        sig = np.array([r["sigma_arcsec"][name] for r in rows])
+        ax.fill_between(t, -3 * sig, 3 * sig, color="C1", alpha=0.25, label="+-3 sigma")
+        ax.plot(t, err, "C0-", lw=1.0, label=f"{name} error (estimate - truth)")
+        ax.axhline(10, color="r", ls=":", lw=0.8)
+        ax.axhline(-10, color="r", ls=":", lw=0.8)
+        ax.set_yscale("symlog", linthresh=10)
+        ax.set_ylabel("arcsec")
+        ax.legend(loc="upper right")
+        ax.grid(True, alpha=0.3)
+    m = np.array([r["m_mps"] for r in rows])
+    axes[2].plot(t, m[:, 0], label="m1 (z1)")
+    axes[2].plot(t, m[:, 1], label="m2 (y1)")
+    axes[2].set_ylabel("m/s")
+    axes[2].legend(loc="best")
+    axes[2].grid(True, alpha=0.3)
+    nis = np.array([np.nan if r["nis"] is None else r["nis"] for r in rows])
+    axes[3].semilogy(t, nis, "C2.", ms=3, label="NIS (2 dof)")
+    axes[3].axhline(ServiceConfig().nis_bound, color="r", ls=":", lw=0.8, label="99.9 % bound")
+    states = {"WAITING": 0, "ALIGNING": 1, "CONVERGED": 2, "FAULT": 3}
+    ax2 = axes[3].twinx()
+    ax2.step(t, [states[r["state"]] for r in rows], "k-", where="post", lw=0.8)
+    ax2.set_yticks(list(states.values()), list(states))
+    axes[3].set_xlabel("time [s]")
+    axes[3].legend(loc="upper left")
+    axes[3].grid(True, alpha=0.3)
+    fig.suptitle("sdins demo: body angles against the emulator's truth")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    jsonl, rrd, png, summary_md = out / "demo.jsonl", out / "demo.rrd", out / "demo_timelines.png", out / "summary.md"
+    for p in (jsonl, rrd, png, summary_md):
+        p.unlink(missing_ok=True)
+    spec = parse_bus_spec(args.bus)
+    emu_cmd = [*CLI, "emulate", "--bus", args.bus, "--scenario", args.scenario, "--seed", str(args.seed),
+               "--duration", str(args.duration), "--speed", str(args.speed), "--quiet"]  # fmt: skip
+    start = time.monotonic()
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        if spec.is_pty:
+            emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(emu)
+            line = emu.stdout.readline() if emu.stdout else ""
+            if not line.startswith("pty: "):
+                raise ValueError(f"the emulator did not open a pty: {line!r} {emu.stderr.read() if emu.stderr else ''}")
+            filter_bus = f"slcan:{line.split()[1]}"
+        else:
+            filter_bus = args.bus
+        filt = subprocess.Popen(
+            [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "2",
+             "--quiet"],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        procs.append(filt)
+        if not spec.is_pty:
+            time.sleep(1.0)  # the service listens before the IMU starts talking
+            emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            procs.append(emu)
+        print(f"[demo] emulator ({args.scenario}, {args.speed:g}x real time) -> {args.bus} -> service", flush=True)
+        while filt.poll() is None:
+            rows = _rows(jsonl)
+            if rows:
+                r = rows[-1]
+                e, s, tr = r["est_arcsec"], r["sigma_arcsec"], r["truth_arcsec"]
+                err = "" if not tr else (f"beta err {e['beta'] - tr['beta']:+8.2f}  gamma err "
+                                         f"{e['gamma'] - tr['gamma']:+8.2f}")  # fmt: skip
+                print(f"\r[demo] t={r['t_s']:6.1f}/{args.duration:g} s  {r['state']:9s} {err}  "
+                      f"sigma {s['beta']:7.2f} {s['gamma']:7.2f} arcsec   ", end="", flush=True)  # fmt: skip
+            time.sleep(0.5)
+        print()
+        emu_out, emu_err = emu.communicate(timeout=30)
+        f_out, f_err = filt.communicate(timeout=30)
+        if filt.returncode != 0 or emu.returncode != 0:
+            raise ValueError(f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
+                             f"service {filt.returncode} {f_err.strip()[-300:]}")  # fmt: skip
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    rows = _rows(jsonl)
+    if not rows:
+        raise ValueError("the service wrote no epochs")
+    s = summarize(rows)
+    timelines_png(rows, png)
+    table = summary_markdown(s)
+    emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
+    text = (f"# sdins demo: {args.scenario}, seed {args.seed}, {args.duration:g} s at {args.speed:g}x over {args.bus}\n\n"
+            f"{table}\n\nemulator: {emu_line}\n")  # fmt: skip
+    summary_md.write_text(text, encoding="utf-8")
+    print(text)
+    print(f"[demo] wrote {jsonl}, {rrd} (open with: rerun {rrd}), {png}, {summary_md} "
+          f"in {time.monotonic() - start:.0f} s")  # fmt: skip
+    return 0
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("demo", help="emulator and service as two processes: summary, .rrd and PNG")
+    p.add_argument("--bus", default="pty", help="pty (default) or socketcan:vcan0, or any --bus spec both can open")
+    p.add_argument("--scenario", default="baseline", help="emulator scenario (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
+    p.add_argument("--speed", type=float, default=6.0,
+                   help="real-time factor (default: 6; the pty link carries about 3,700 frames/s)")  # fmt: skip
+    p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
+    p.set_defaults(func=run)
