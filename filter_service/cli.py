@@ -81,7 +81,7 @@ class Outputs:
             from .rerun_log import RerunLogger
 
             self.rerun = RerunLogger(rerun)
-            if rerun == "serve":
+            if rerun.startswith("serve"):
                 print(f"[filter] rerun: connect a viewer to {self.rerun.url}", file=sys.stderr, flush=True)
 
     def emit(self, results: Iterable[EpochResult]) -> None:
@@ -195,22 +195,23 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
 def run(args: argparse.Namespace) -> int:
     if (args.bus is None) == (args.replay is None):
         raise ValueError("give either --bus SPEC (live) or --replay FILE")
-    if args.rerun is not None and args.rerun not in ("serve", "spawn") and not str(args.rerun).endswith(".rrd"):
-        raise ValueError(f"--rerun {args.rerun}: expected a .rrd file, 'serve' or 'spawn'")
+    r = args.rerun
+    if r is not None and r != "spawn" and not r.endswith(".rrd") and not (r == "serve" or r.startswith("serve:")):
+        raise ValueError(f"--rerun {r}: expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'")
     service = _service_from_args(args)  # config errors before anything starts
     if args.replay is not None:
-        outputs = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
+        replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
-            n = run_replay(service, args.replay, outputs)
+            n = run_replay(service, args.replay, replay_out)
         finally:
-            outputs.close()
+            replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {service.rx.summary()}")
         return 0
     spec: BusSpec = args.bus
     bus = open_bus(spec)
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
-    outputs = None
+    outputs: Outputs | None = None
     try:
         outputs = Outputs(service, bus=bus, out=args.out, rerun=args.rerun, status=not args.quiet)
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -262,7 +263,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     cfg.add_argument("--config", default=None, help="filter configuration TOML")
     p.add_argument("--dt", type=_positive, default=None, help="epoch, s (default: the config's, 1 s)")
     p.add_argument("--out", default=None, help="JSON lines, one object per epoch")
-    p.add_argument("--rerun", default=None, help="FILE.rrd (headless), serve, or spawn")
+    p.add_argument("--rerun", default=None, help="FILE.rrd (headless), serve[:PORT] (127.0.0.1 only), or spawn")
     p.add_argument("--record-input", default=None, help="also record every received frame (.log/.asc/.blf)")
     p.add_argument("--epochs", type=int, default=None, help="stop after this many epochs")
     p.add_argument("--idle-exit", type=_positive, default=None, help="stop after this many seconds without frames")

@@ -185,7 +185,9 @@ class ErectionFilter:
         if r_extra is not None:
             r = np.asarray(r_extra, dtype=float)
             if r.shape != (2,) or not np.all(np.isfinite(r)) or np.any(r < 0):
-                raise ValueError(f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged")
+                raise ValueError(
+                    f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged"
+                )
             R = R + np.diag(r)
         x, P = predict(self._x, self._P, phi, q, symmetrize=False)
         x, P, S, innov = correct_selected(x, P, z, MEAS, R)

@@ -121,8 +121,9 @@ class SamplePairer:
         value = np.asarray(raw_counts, dtype=float)
         if self.next is not None and k < self.next:  # that sample is out already: correct the next one
             past = self._history[kind].get(k)
-            if past is not None and self._offset[kind] is not None:
-                self._late[kind] += self._wrap(value - past - self._offset[kind])
+            offset = self._offset[kind]
+            if past is not None and offset is not None:
+                self._late[kind] += self._wrap(value - past - offset)
             return []
         self._accum[kind][k] = value
         if self.latest is None or k > self.latest:
@@ -255,11 +256,12 @@ class SamplePairer:
         synced = False
         baseline = False
         if acc is not None:
-            if self._offset[kind] is None:
+            offset = self._offset[kind]
+            if offset is None:
                 self._offset[kind] = self._wrap(acc - s)  # the IMU counted before our sample 0
                 baseline = True
             else:
-                diff = self._wrap(acc - s - self._offset[kind])
+                diff = self._wrap(acc - s - offset)
                 if np.any(diff != 0):
                     counts = counts + diff
                     s = s + diff

@@ -1,13 +1,20 @@
 """Rerun timelines of the service: truth and estimate, error with +-3 sigma, integrators, innovations,
 NIS, frame classes and state, batched with ``send_columns`` and with a default blueprint.
 
-``target`` is a ``.rrd`` path (headless file sink), ``"serve"`` (a gRPC server for viewers on this
-machine) or ``"spawn"`` (start a viewer). Logging is per epoch and batched, so it costs nothing
+``target`` is a ``.rrd`` path (headless file sink), ``"serve"`` or ``"serve:PORT"`` (a gRPC server
+bound to 127.0.0.1 for viewers on this machine: the SDK's own ``serve_grpc`` listens on every interface,
+so the rerun CLI's server is started with ``--bind 127.0.0.1`` and the recording streams to it), or
+``"spawn"`` (start a viewer). Logging is per epoch and batched, so it costs nothing
 measurable against the real-time budget even at a 1 kHz IMU (see ``sdins bench``).
 """
 
 from __future__ import annotations
 
+import shutil
+import socket
+import subprocess
+import sys
+import time
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -25,9 +32,7 @@ FLUSH_EPOCHS = 10
 def _blueprint() -> Any:
     import rerun.blueprint as rrb
 
-    views = [
-        rrb.TimeSeriesView(origin=f"/angles/{n}", name=f"{n}: estimate and truth [arcsec]") for n in ANGLE_NAMES
-    ]
+    views = [rrb.TimeSeriesView(origin=f"/angles/{n}", name=f"{n}: estimate and truth [arcsec]") for n in ANGLE_NAMES]
     views += [
         rrb.TimeSeriesView(origin=f"/error/{n}", name=f"{n} error with +-3 sigma [arcsec]") for n in ANGLE_NAMES[1:]
     ]
@@ -62,8 +67,12 @@ class RerunLogger:
         self.rec = rr.RecordingStream(application_id)
         blueprint = _blueprint()
         text = str(target)
-        if text == "serve":
-            self.url = self.rec.serve_grpc(default_blueprint=blueprint)
+        self._server: subprocess.Popen[bytes] | None = None
+        if text == "serve" or text.startswith("serve:"):
+            port = int(text.partition(":")[2] or DEFAULT_SERVE_PORT)
+            self._server = _start_local_server(port)
+            self.url = f"rerun+http://127.0.0.1:{port}/proxy"
+            self.rec.connect_grpc(self.url, default_blueprint=blueprint)
         elif text == "spawn":
             self.rec.spawn(default_blueprint=blueprint)
             self.url = "spawned viewer"
@@ -127,4 +136,31 @@ class RerunLogger:
         self.flush()
         self.rec.flush()
         self.rec.disconnect()
+        if self._server is not None:
+            self._server.terminate()
+            try:
+                self._server.wait(5)
+            except subprocess.TimeoutExpired:
+                self._server.kill()
 
+
+DEFAULT_SERVE_PORT = 9876
+
+
+def _start_local_server(port: int, timeout_s: float = 10.0) -> subprocess.Popen[bytes]:
+    """``rerun --serve-grpc --bind 127.0.0.1 --port PORT``, headless, once it listens."""
+    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
+    if exe is None:
+        raise ValueError("--rerun serve: the rerun executable (from rerun-sdk) is not installed")
+    proc = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise ValueError(f"--rerun serve: the rerun server exited ({proc.returncode}); is port {port} in use?")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return proc
+        time.sleep(0.1)
+    proc.kill()
+    raise ValueError(f"--rerun serve: no rerun server listening on 127.0.0.1:{port} after {timeout_s:g} s")

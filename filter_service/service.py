@@ -179,7 +179,7 @@ class _EpochAcc:
     imputed_dv: int = 0
     imputed_dtheta: int = 0
     lost: int = 0
-    q_extra: FloatArray = field(default_factory=lambda: np.zeros(N_STATES))
+    q_extra: Any = field(default_factory=lambda: np.zeros(N_STATES))  # ndarray, shape (12,)
     frames_total: int = 0
     frames_rejected: int = 0
 
@@ -374,8 +374,8 @@ class ErectionService:
                 if s.synced:  # the IMU's sums recovered everything lost up to here
                     self._uncharged.clear()
                 elif s.baseline:  # first sums mid-stream: what was imputed before is lost for good
-                    for extra in self._uncharged:
-                        acc.q_extra += extra
+                    for charge in self._uncharged:
+                        acc.q_extra = acc.q_extra + charge
                     self._uncharged.clear()
                 self._last_wire_index = s.index
             self.n_samples += len(part)
@@ -530,8 +530,12 @@ class ErectionService:
             ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
             (
                 "ERECT_Status",
-                {"State": int(r.state), "Epoch": r.epoch % (1 << 24), "NIS": r.nis if r.nis is not None else 0.0,
-                 "Rejected": min(rejected, 4095)},  # fmt: skip
+                {
+                    "State": int(r.state),
+                    "Epoch": r.epoch % (1 << 24),
+                    "NIS": r.nis if r.nis is not None else 0.0,
+                    "Rejected": min(rejected, 4095),
+                },
             ),
             (
                 "ERECT_Counters",

@@ -23,8 +23,8 @@ from __future__ import annotations
 import errno
 import fcntl
 import os
-import sys
 import select
+import sys
 import termios
 import threading
 import time

@@ -18,10 +18,9 @@ import pytest
 
 from emulator.scenario import Faults, Window, load_scenario
 from filter_service import ErectionFilter
-from filter_service.cli import run_replay, Outputs
+from filter_service.cli import Outputs, run_replay
 from filter_service.service import Command, ErectionService, ServiceConfig, State
 from protocol.codec import Codec
-from protocol.e2e import E2ESender
 from protocol.receive import FrameClass
 from protocol.units import RAD_TO_ARCSEC
 from tools.harness import run_scenario
@@ -79,10 +78,11 @@ def test_json_lines_reproduce_the_frame1_state_offline_to_1e9(tmp_path: Path) ->
 
 
 def test_replay_of_a_recorded_run_reproduces_the_live_estimates_exactly(tmp_path: Path) -> None:
-    from filter_service.cli import run_live
-    from emulator.emulate import Emulator
-    from protocol.transport import open_bus
     import threading
+
+    from emulator.emulate import Emulator
+    from filter_service.cli import run_live
+    from protocol.transport import open_bus
 
     sc = load_scenario("pad-default").replace(faults=Faults(drop_rate=0.05))
     rec, live_out, replay_out = tmp_path / "in.blf", tmp_path / "live.jsonl", tmp_path / "replay.jsonl"
@@ -287,3 +287,59 @@ def _rows(path: Path) -> list[dict]:  # type: ignore[type-arg]
     if not path.exists():
         return []
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip().endswith("}")]
+
+
+def _listeners(port: int) -> set[str]:
+    """Local addresses listening on ``port`` (from /proc/net/tcp, IPv4)."""
+    out = set()
+    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
+        local, state = line.split()[1], line.split()[3]
+        addr, p = local.split(":")
+        if int(p, 16) == port and state == "0A":  # LISTEN
+            out.add(".".join(str(int(addr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
+    return out
+
+
+def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None:
+    # A recorded run replayed with --rerun FILE.rrd: the file holds every timeline and a blueprint
+    # (read back with the rerun CLI, no viewer); --rerun serve listens on 127.0.0.1 only.
+    from protocol.record import record  # noqa: F401 - the recording below is made by the service itself
+
+    rec = tmp_path / "in.log"
+    r = run_scenario(load_scenario("baseline"), seed=1, duration_s=12.0, via="virtual")
+    assert len(r.epochs) == 12
+    from emulator.emulate import Emulator
+    from protocol.transport import open_bus
+
+    bus = open_bus("virtual:rerun_rec")
+    try:
+        Emulator(load_scenario("baseline"), bus, seed=1, speed=None, record=rec).run(12.0)
+    finally:
+        bus.shutdown()
+    rrd = tmp_path / "run.rrd"
+    proc = subprocess.run([sys.executable, "-m", "tools.cli", "filter", "--replay", str(rec), "--rerun", str(rrd),
+                           "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rerun_exe = Path(sys.executable).parent / "rerun"
+    printed = subprocess.run([str(rerun_exe), "rrd", "print", str(rrd)], capture_output=True, text=True,
+                             timeout=60, check=True, env={**os.environ, "RERUN_ANALYTICS": "0"}).stdout  # fmt: skip
+    for path in ("/angles/beta/estimate", "/angles/beta/truth", "/error/gamma/plus_3_sigma", "/integrators/m1",
+                 "/innovation/nis", "/frames/OK", "/state/state"):  # fmt: skip
+        assert path in printed, path
+    assert "/view/" in printed  # the default blueprint
+    port = 9000 + os.getpid() % 500
+    svc = subprocess.Popen([sys.executable, "-m", "tools.cli", "filter", "--replay", str(rec), "--rerun",
+                            f"serve:{port}", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                           text=True)  # fmt: skip
+    try:
+        addrs: set[str] = set()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and not addrs and svc.poll() is None:
+            addrs = _listeners(port)
+            time.sleep(0.05)
+        svc.communicate(timeout=60)
+    finally:
+        if svc.poll() is None:
+            svc.kill()
+    assert addrs == {"127.0.0.1"}
+    assert svc.returncode == 0

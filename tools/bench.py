@@ -160,6 +160,30 @@ def run(args: argparse.Namespace) -> int:
         f"  E2E CRC-8/SAE-J1850 of one frame: ours {r['ours_us']:.2f} us, crccheck {r['crccheck_us']:.2f} us"
         f" (x{r['crccheck_us'] / r['ours_us']:.1f}: ours kept, above the 3x bar)"
     )
+    if not args.skip_service:
+        from .bench_service import bench_emulator_bus, bench_emulator_fast, bench_jitter, bench_latency, bench_service
+
+        ef = bench_emulator_fast(1.0)
+        results["emulator_fast"] = ef
+        print(f"  emulator, 1 h of 100 Hz pad data generated and encoded: {ef['seconds']:.1f} s "
+              f"({ef['frames']} frames)")  # fmt: skip
+        eb = bench_emulator_bus(60.0)
+        results["emulator_bus"] = eb
+        print(f"  emulator --fast onto a virtual bus with one receiver: {eb['frames_per_s']:.0f} frames/s "
+              f"(python-can copies each frame per receiver), {eb['received']}/{eb['frames']} received")  # fmt: skip
+        for rate in (100.0, 1000.0):
+            j = bench_jitter(rate, args.jitter_seconds)
+            results[f"jitter_{rate:g}hz"] = j
+            print(f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
+                  f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples")  # fmt: skip
+        sv = bench_service(args.service_seconds, 10_000.0)
+        results["service_throughput"] = sv
+        print(f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
+              f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs")  # fmt: skip
+        la = bench_latency(args.service_seconds)
+        results["service_latency_100hz"] = la
+        print(f"  service latency at 100 Hz, last frame of an epoch to ERECT_Estimate: p50 {la['p50_ms']:.2f} ms, "
+              f"p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms over {la['epochs']} epochs")  # fmt: skip
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"  wrote {args.json}")
@@ -173,5 +197,8 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--steps", type=int, default=2000, help="scalar steps timed (default: %(default)s)")
     p.add_argument("--codec-frames", type=int, default=20_000, help="frames timed per codec figure")
     p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--skip-service", action="store_true", help="only the filter and codec figures")
+    p.add_argument("--service-seconds", type=float, default=60.0, help="seconds of the service runs (default: 60)")
+    p.add_argument("--jitter-seconds", type=float, default=30.0, help="seconds of each paced run (default: 30)")
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
     p.set_defaults(func=run)

@@ -76,9 +76,9 @@ def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    jsonl, rrd, png, summary_md = out / "demo.jsonl", out / "demo.rrd", out / "demo_timelines.png", out / "summary.md"
-    for p in (jsonl, rrd, png, summary_md):
-        p.unlink(missing_ok=True)
+    jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
+    for path in (jsonl, rrd, png, summary_md):
+        path.unlink(missing_ok=True)
     spec = parse_bus_spec(args.bus)
     emu_cmd = [*CLI, "emulate", "--bus", args.bus, "--scenario", args.scenario, "--seed", str(args.seed),
                "--duration", str(args.duration), "--speed", str(args.speed), "--quiet"]  # fmt: skip
@@ -117,14 +117,14 @@ def run(args: argparse.Namespace) -> int:
             time.sleep(0.5)
         print()
         emu_out, emu_err = emu.communicate(timeout=30)
-        f_out, f_err = filt.communicate(timeout=30)
+        _, f_err = filt.communicate(timeout=30)
         if filt.returncode != 0 or emu.returncode != 0:
             raise ValueError(f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
                              f"service {filt.returncode} {f_err.strip()[-300:]}")  # fmt: skip
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
     rows = _rows(jsonl)
     if not rows:
         raise ValueError("the service wrote no epochs")
@@ -132,8 +132,8 @@ def run(args: argparse.Namespace) -> int:
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
-    text = (f"# sdins demo: {args.scenario}, seed {args.seed}, {args.duration:g} s at {args.speed:g}x over {args.bus}\n\n"
-            f"{table}\n\nemulator: {emu_line}\n")  # fmt: skip
+    title = f"# sdins demo: {args.scenario}, seed {args.seed}, {args.duration:g} s at {args.speed:g}x over {args.bus}"
+    text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
     summary_md.write_text(text, encoding="utf-8")
     print(text)
     print(f"[demo] wrote {jsonl}, {rrd} (open with: rerun {rrd}), {png}, {summary_md} "

@@ -1,0 +1,175 @@
+"""Benchmarks of the emulator and the service (part of ``sdins bench``)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import can
+import numpy as np
+
+from emulator.emulate import Emulator
+from emulator.frames import FrameBuilder
+from emulator.imu import ImuEmulator
+from emulator.scenario import load_scenario
+from filter_service.cli import Outputs, run_live
+from filter_service.service import ErectionService
+from protocol.codec import Codec
+from protocol.transport import open_bus
+
+
+def bench_emulator_fast(hours: float = 1.0) -> dict[str, float]:
+    """Generate and encode ``hours`` of 100 Hz pad data as fast as possible (frames in memory)."""
+    sc = load_scenario("pad-default")
+    codec = Codec.load()
+    emu = ImuEmulator(sc, seed=1)
+    builder = FrameBuilder(sc, codec, sc.faults)
+    n = round(hours * 3600 * sc.rate_hz)
+    t0 = time.perf_counter()
+    frames = 0
+    done = 0
+    while done < n:
+        m = min(1000, n - done)
+        frames += len(builder.build(emu.generate(m)))
+        done += m
+    return {"samples": n, "frames": frames, "seconds": time.perf_counter() - t0}
+
+
+def bench_emulator_bus(seconds: float = 60.0) -> dict[str, float]:
+    """Fast mode onto a virtual bus with one receiver: frames/s (python-can copies each frame once)."""
+    sc = load_scenario("pad-default")
+    tx, rx = open_bus("virtual:bench_emu"), open_bus("virtual:bench_emu")
+    try:
+        t0 = time.perf_counter()
+        stats = Emulator(sc, tx, seed=1, speed=None).run(seconds)
+        wall = time.perf_counter() - t0
+        got = 0
+        while rx.recv(0) is not None:
+            got += 1
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    return {"frames": stats.frames_sent, "received": got, "seconds": wall, "frames_per_s": stats.frames_sent / wall}
+
+
+def bench_jitter(rate_hz: float, seconds: float) -> dict[str, float]:
+    """Paced: deviation of each IMU_Status receive timestamp from its ideal time, microseconds."""
+    sc = load_scenario("baseline").replace(rate_hz=rate_hz, truth_rate_hz=min(10.0, rate_hz),
+                                           accum_rate_hz=min(10.0, rate_hz))  # fmt: skip
+    tx, rx = open_bus(f"virtual:bench_jit_{rate_hz:g}"), open_bus(f"virtual:bench_jit_{rate_hz:g}")
+    status_id = Codec.load()["IMU_Status"].frame_id
+    stamps: list[float] = []
+    try:
+        Emulator(sc, tx, seed=1, speed=1.0).run(seconds)
+        while (m := rx.recv(0)) is not None:
+            if m.arbitration_id == status_id:
+                stamps.append(m.timestamp)
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    t = np.asarray(stamps)
+    k = np.arange(t.size)
+    ideal = t[0] + k / rate_hz  # the schedule, anchored at the first sample
+    dev = np.abs((t - ideal) - np.median(t - ideal)) * 1e6
+    return {"samples": int(t.size), "p50_us": float(np.percentile(dev, 50)), "p99_us": float(np.percentile(dev, 99)),
+            "max_us": float(dev.max())}  # fmt: skip
+
+
+def bench_latency(seconds: float = 60.0) -> dict[str, float]:
+    """A paced 100 Hz IMU into the service: each epoch's last frame to its ERECT_Estimate, ms."""
+    sc = load_scenario("baseline")
+    codec = Codec.load()
+    tx, rx, listen = (open_bus("virtual:bench_lat") for _ in range(3))
+    service = ErectionService()
+    outputs = Outputs(service, bus=rx)
+    stop = threading.Event()
+    worker = threading.Thread(target=run_live, args=(service, rx, outputs), kwargs={"stop": stop, "idle_exit_s": 1.0})
+    worker.start()
+    try:
+        Emulator(sc, tx, seed=3, speed=1.0).run(seconds)
+        worker.join(30)
+    finally:
+        stop.set()
+        tx.shutdown()
+        rx.shutdown()
+    est_id, dth_id = codec["ERECT_Estimate"].frame_id, codec["IMU_DeltaAngle"].frame_id
+    last, lat = None, []
+    while (m := listen.recv(0)) is not None:
+        if m.arbitration_id == dth_id:
+            last = m.timestamp
+        elif m.arbitration_id == est_id and last is not None:
+            lat.append((m.timestamp - last) * 1e3)
+    listen.shutdown()
+    a = np.asarray(lat)
+    return {"epochs": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+            "max_ms": float(a.max())}  # fmt: skip
+
+
+def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str, Any]:
+    """Frames fed to the service at ``rate_fps`` for ``seconds`` over a virtual bus (1 kHz IMU frames, 3.5 per
+    sample); throughput, none lost, and the latency from each epoch's last frame to its ERECT_Estimate."""
+    sc = load_scenario("baseline").replace(rate_hz=1000.0, truth_rate_hz=10.0, accum_rate_hz=10.0)
+    codec = Codec.load()
+    n_samples = round(seconds * rate_fps / 3.5)
+    emu = ImuEmulator(sc, seed=2)
+    builder = FrameBuilder(sc, codec, sc.faults)
+    frames = []
+    done = 0
+    while done < n_samples:
+        m = min(1000, n_samples - done)
+        frames += [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+                   for f in builder.build(emu.generate(m))]  # fmt: skip
+        done += m
+    tx, rx = open_bus("virtual:bench_svc"), open_bus("virtual:bench_svc")
+    out_bus = open_bus("virtual:bench_svc")
+    service = ErectionService()
+    outputs = Outputs(service, bus=rx)
+    stop = threading.Event()
+    worker = threading.Thread(target=run_live, args=(service, rx, outputs), kwargs={"stop": stop, "idle_exit_s": 1.0})
+    worker.start()
+    est_id = codec["ERECT_Estimate"].frame_id
+    dth_id = codec["IMU_DeltaAngle"].frame_id
+    send_times: dict[int, float] = {}
+    try:
+        t0 = time.perf_counter()
+        per_tick = 50
+        period = per_tick / rate_fps
+        for i in range(0, len(frames), per_tick):
+            due = t0 + (i // per_tick) * period
+            while time.perf_counter() < due:
+                time.sleep(0.0002)
+            for frame in frames[i : i + per_tick]:
+                tx.send(frame)
+        wall = time.perf_counter() - t0
+        worker.join(120)
+    finally:
+        stop.set()
+        tx.shutdown()
+        rx.shutdown()
+    # latency: the epoch's last IMU_DeltaAngle (sent by tx) to the ERECT_Estimate (sent by the service)
+    last_dth = None
+    latencies = []
+    est_seen = 0
+    while (msg := out_bus.recv(0)) is not None:
+        if msg.arbitration_id == dth_id:
+            last_dth = msg.timestamp
+        elif msg.arbitration_id == est_id:
+            est_seen += 1
+            if last_dth is not None:
+                latencies.append((msg.timestamp - last_dth) * 1e3)
+    out_bus.shutdown()
+    send_times.clear()
+    lat = np.asarray(latencies) if latencies else np.zeros(1)
+    return {
+        "frames": len(frames),
+        "seconds": wall,
+        "offered_frames_per_s": len(frames) / wall,
+        "processed": service.rx.total,
+        "lost": len(frames) - service.rx.total,
+        "epochs": outputs.epochs,
+        "estimates_on_bus": est_seen,
+        "latency_p50_ms": float(np.percentile(lat, 50)),
+        "latency_p99_ms": float(np.percentile(lat, 99)),
+        "latency_max_ms": float(lat.max()),
+    }
