@@ -28,10 +28,11 @@ def _mc(scenario, seeds, duration, via="direct"):  # type: ignore[no-untyped-def
 
 @pytest.mark.parametrize("name", ["baseline", "large-tilt"])
 def test_paper_mode_end_to_end_on_the_virtual_bus_rms_within_15_percent_of_sigma(name: str) -> None:
-    # 150 runs over the virtual bus at a 10 Hz IMU (the bus's cost per frame keeps 100 Hz out of a test):
-    # the RMS of 150 runs has a 5.8 % sampling error, so 15 % is 2.6 of them.
+    # 300 runs over the virtual bus at a 10 Hz IMU (the bus's cost per frame keeps 100 Hz out of a test):
+    # the RMS of 300 runs has a 4 % sampling error, so 15 % is about 4 of them. (Two disjoint sets of 150
+    # runs gave gamma 1.20 and 1.03 at 60 s: 150 runs are too few for a 15 % test.)
     sc = load_scenario(name).replace(rate_hz=10.0, truth_rate_hz=10.0, accum_rate_hz=10.0)
-    rms, sig = _mc(sc, range(1000, 1150), 121.0, via="virtual")
+    rms, sig = _mc(sc, range(1000, 1300), 121.0, via="virtual")
     for t in (30, 60, 120):
         ratio = rms[t - 1, 1:] / sig[t - 1, 1:]
         assert np.all(np.abs(ratio - 1) <= 0.15), f"{name} at {t} s: RMS/sigma (beta, gamma) = {ratio}"
