@@ -44,10 +44,10 @@ from protocol.units import (
     TWO_PI,
 )
 
+from .paper_truth import WIENER_FRACTION
 from .scenario import Scenario
 
 FloatArray = NDArray[np.floating[Any]]
-WIENER_FRACTION = 1.0 / 100.0  # paper eq. 41
 COUNT_LIMIT = 32767  # int16 increments on the wire
 N_STREAMS = 10
 # seed streams: the first four as emulator.paper_truth, so the same seed gives the same draws

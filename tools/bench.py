@@ -180,6 +180,12 @@ def run(args: argparse.Namespace) -> int:
         results["service_throughput"] = sv
         print(f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
               f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs")  # fmt: skip
+        from .bench_service import bench_rerun
+
+        rr_cost = bench_rerun()
+        results["rerun_logging"] = rr_cost
+        print(f"  rerun logging (batched send_columns, headless .rrd): {rr_cost['per_epoch_us']:.0f} us per epoch, "
+              f"{100 * rr_cost['fraction_of_1s_epoch']:.3f} % of a 1 s epoch (a 1 kHz IMU's epoch has 1000 samples)")
         la = bench_latency(args.service_seconds)
         results["service_latency_100hz"] = la
         print(f"  service latency at 100 Hz, last frame of an epoch to ERECT_Estimate: p50 {la['p50_ms']:.2f} ms, "

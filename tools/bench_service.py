@@ -76,6 +76,25 @@ def bench_jitter(rate_hz: float, seconds: float) -> dict[str, float]:
             "max_us": float(dev.max())}  # fmt: skip
 
 
+def bench_rerun(epochs: int = 600) -> dict[str, float]:
+    """Cost of the rerun logging per epoch (headless .rrd), against a 1 s epoch at a 1 kHz IMU."""
+    import tempfile
+    from pathlib import Path
+
+    from filter_service.rerun_log import RerunLogger
+    from tools.harness import run_scenario
+
+    results = run_scenario(load_scenario("baseline"), seed=1, duration_s=20.0).epochs
+    with tempfile.TemporaryDirectory() as d:
+        logger = RerunLogger(Path(d) / "bench.rrd")
+        t0 = time.perf_counter()
+        for i in range(epochs):
+            logger.log(results[i % len(results)])
+        logger.close()
+        per_epoch = (time.perf_counter() - t0) / epochs
+    return {"epochs": epochs, "per_epoch_us": per_epoch * 1e6, "fraction_of_1s_epoch": per_epoch / 1.0}
+
+
 def bench_latency(seconds: float = 60.0) -> dict[str, float]:
     """A paced 100 Hz IMU into the service: each epoch's last frame to its ERECT_Estimate, ms."""
     sc = load_scenario("baseline")
