@@ -69,6 +69,7 @@ class Outputs:
         self.bus = bus
         self.status = status
         self.send_failed = 0
+        self.estimate_sent_at = 0.0
         self.epochs = 0
         self.last: EpochResult | None = None
         self._file: IO[str] | None = None
@@ -87,11 +88,13 @@ class Outputs:
     def emit(self, results: Iterable[EpochResult]) -> None:
         for r in results:
             if self.bus is not None:
-                for msg in self.service.output_frames(r):
+                for i, msg in enumerate(self.service.output_frames(r)):
                     try:
                         self.bus.send(msg, timeout=0.1)
                     except can.CanError:
                         self.send_failed += 1
+                    if i == 0:
+                        self.estimate_sent_at = time.time()  # ERECT_Estimate is the first frame out
             if self._file is not None:
                 self._file.write(json.dumps(r.to_json()) + "\n")
                 self._file.flush()

@@ -16,6 +16,7 @@ attitude uncertainty (the body may have rotated unseen).
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
@@ -41,7 +42,7 @@ from .strapdown import Strapdown
 FloatArray = NDArray[np.floating[Any]]
 ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
 TRUTH_SAMPLE_MODULO = 1 << 16
-STRAPDOWN_BATCH = 32  # samples carried through the strapdown at once (and at every epoch's end)
+STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
 
 
 class State(enum.IntEnum):
@@ -107,8 +108,9 @@ class ServiceConfig:
             if not ok:
                 raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
 
-    @property
+    @functools.cached_property
     def nis_bound(self) -> float:
+        """The NIS's chi-square(2) quantile at ``nis_probability``."""
         return float(stats.chi2.ppf(self.nis_probability, 2))
 
 

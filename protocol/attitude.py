@@ -43,19 +43,24 @@ def mat_0b_from_angles(alpha: float, beta: float, gamma: float) -> FloatArray:
         raise ValueError(f"angles must be finite, got {(alpha, beta, gamma)!r} rad")
     if beta * beta + gamma * gamma >= 1.0:
         raise ValueError(f"beta^2 + gamma^2 must be < 1, got beta={beta!r}, gamma={gamma!r} rad")
+    # plain floats: 3x3 algebra is faster without numpy's per-call cost
     h = math.sqrt(1.0 - gamma * gamma)
-    y = np.array([-gamma, h * math.cos(alpha), h * math.sin(alpha)])  # y axis: up -gamma, azimuth alpha
-    p = (UP_0 + gamma * y) / h  # up projected on the plane normal to y, unit
-    q = np.cross(y, p)
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    y0, y1, y2 = -gamma, h * ca, h * sa  # y axis: up component -gamma, azimuth alpha
+    p0, p1, p2 = (1.0 + gamma * y0) / h, gamma * y1 / h, gamma * y2 / h  # up, projected normal to y, unit
+    q0, q1, q2 = y1 * p2 - y2 * p1, y2 * p0 - y0 * p2, y0 * p1 - y1 * p0  # q = y x p
     a = beta / h
     b = -math.sqrt(max(0.0, 1.0 - a * a))
-    z = a * p + b * q  # up component a * h = beta
-    x = np.cross(y, z)  # up component -b * h = sqrt(1 - beta^2 - gamma^2) > 0
-    return np.column_stack([x, y, z])
+    z0, z1, z2 = a * p0 + b * q0, a * p1 + b * q1, a * p2 + b * q2  # up component a h = beta
+    x0, x1, x2 = y1 * z2 - y2 * z1, y2 * z0 - y0 * z2, y0 * z1 - y1 * z0  # x = y x z, up sqrt(1-b^2-g^2)
+    return np.array([[x0, y0, z0], [x1, y1, z1], [x2, y2, z2]])
 
 
 def angles_from_mat_0b(mat_0b: FloatArray) -> FloatArray:
     """Exact (alpha, beta, gamma), rad, of a frame; ``mat_0b`` shape (3, 3) or (..., 3, 3)."""
+    if mat_0b.shape == (3, 3):  # one frame: plain floats
+        (_, up1, up2), (_, y1, _), (_, y2, _) = mat_0b.tolist()
+        return np.array([math.atan2(y2, y1), up2, -up1])
     up_b = mat_0b[..., 0, :]  # first row of mat_0b = mat_b0 @ up_0
     y_0 = mat_0b[..., :, 1]
     alpha = np.arctan2(y_0[..., 2], y_0[..., 1])

@@ -198,7 +198,7 @@ class MessageCodec:
         EncodeError
             Missing or unknown signals, a non-finite or out-of-range value, a missing counter.
         """
-        v = None if saturate else self._fast_encode(values)
+        v = self._fast_encode(values)  # None when anything is off (out of range: saturate below)
         if v is None:
             v = self._careful_pack(values, saturate)
         if self.e2e:

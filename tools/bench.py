@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
             results[f"jitter_{rate:g}hz"] = j
             print(f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
                   f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples")  # fmt: skip
-        sv = bench_service(args.service_seconds, 10_000.0)
+        sv = bench_service(args.service_seconds, 10_000.0)  # 60 s of frames at 10,000 frames/s
         results["service_throughput"] = sv
         print(f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
               f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs")  # fmt: skip
@@ -184,12 +184,21 @@ def run(args: argparse.Namespace) -> int:
 
         rr_cost = bench_rerun()
         results["rerun_logging"] = rr_cost
-        print(f"  rerun logging (batched send_columns, headless .rrd): {rr_cost['per_epoch_us']:.0f} us per epoch, "
-              f"{100 * rr_cost['fraction_of_1s_epoch']:.3f} % of a 1 s epoch (a 1 kHz IMU's epoch has 1000 samples)")
+        print(
+            f"  rerun logging (batched send_columns, headless .rrd): {rr_cost['per_epoch_us']:.0f} us per epoch, "
+            f"{100 * rr_cost['fraction_of_1s_epoch']:.3f} % of a 1 s epoch (a 1 kHz IMU's epoch has 1000 samples)"
+        )
+        from .bench_service import bench_latency_two_processes
+
+        lp = bench_latency_two_processes(args.service_seconds)
+        results["service_latency_100hz_two_processes"] = lp
+        print(f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
+              f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms "
+              f"over {lp['epochs']} epochs")  # fmt: skip
         la = bench_latency(args.service_seconds)
-        results["service_latency_100hz"] = la
-        print(f"  service latency at 100 Hz, last frame of an epoch to ERECT_Estimate: p50 {la['p50_ms']:.2f} ms, "
-              f"p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms over {la['epochs']} epochs")  # fmt: skip
+        results["service_latency_100hz_one_process"] = la
+        print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
+              f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"  wrote {args.json}")

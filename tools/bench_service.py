@@ -125,12 +125,64 @@ def bench_latency(seconds: float = 60.0) -> dict[str, float]:
             "max_ms": float(a.max())}  # fmt: skip
 
 
+def bench_latency_two_processes(seconds: float = 60.0) -> dict[str, float]:
+    """As deployed: the emulator paced at 100 Hz in its own process on the pty link, the service here; from
+    the receive time of each epoch's last frame to the moment its ERECT_Estimate has been sent, ms."""
+    import subprocess
+    import sys
+
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
+         "--duration", str(seconds), "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    lat: list[float] = []
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        if not line.startswith("pty: "):
+            raise RuntimeError(f"the emulator did not open a pty: {line!r}")
+        bus = open_bus(f"slcan:{line.split()[1]}")
+        service = ErectionService()
+
+        class Timed(Outputs):
+            closing: can.Message | None = None
+
+            def emit(self, results: Any) -> None:
+                results = list(results)
+                super().emit(results)
+                if results and self.closing is not None:
+                    lat.append((self.estimate_sent_at - self.closing.timestamp) * 1e3)
+
+        outputs = Timed(service, bus=bus)
+        original = service.handle
+
+        def handle(msg: can.Message) -> Any:
+            outputs.closing = msg
+            return original(msg)
+
+        service.handle = handle  # type: ignore[method-assign]
+        try:
+            run_live(service, bus, outputs, stop=threading.Event(), idle_exit_s=2.0)
+        finally:
+            try:
+                bus.shutdown()
+            except can.CanError:
+                pass  # the emulator closed the pty already
+        emu.wait(30)
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    a = np.asarray(lat)
+    return {"epochs": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+            "max_ms": float(a.max())}  # fmt: skip
+
+
 def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str, Any]:
     """Frames fed to the service at ``rate_fps`` for ``seconds`` over a virtual bus (1 kHz IMU frames, 3.5 per
     sample); throughput, none lost, and the latency from each epoch's last frame to its ERECT_Estimate."""
     sc = load_scenario("baseline").replace(rate_hz=1000.0, truth_rate_hz=10.0, accum_rate_hz=10.0)
     codec = Codec.load()
-    n_samples = round(seconds * rate_fps / 3.5)
+    n_samples = round(seconds * rate_fps / 3.05)  # 3 IMU frames a sample, truth and sums at 10 Hz
     emu = ImuEmulator(sc, seed=2)
     builder = FrameBuilder(sc, codec, sc.faults)
     frames = []
