@@ -193,8 +193,8 @@ def run(args: argparse.Namespace) -> int:
         lp = bench_latency_two_processes(args.service_seconds)
         results["service_latency_100hz_two_processes"] = lp
         print(f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
-              f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms "
-              f"over {lp['epochs']} epochs")  # fmt: skip
+              f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
+              f"max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs")  # fmt: skip
         la = bench_latency(args.service_seconds)
         results["service_latency_100hz_one_process"] = la
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
