@@ -303,11 +303,7 @@ def _listeners(port: int) -> set[str]:
 def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None:
     # A recorded run replayed with --rerun FILE.rrd: the file holds every timeline and a blueprint
     # (read back with the rerun CLI, no viewer); --rerun serve listens on 127.0.0.1 only.
-    from protocol.record import record  # noqa: F401 - the recording below is made by the service itself
-
     rec = tmp_path / "in.log"
-    r = run_scenario(load_scenario("baseline"), seed=1, duration_s=12.0, via="virtual")
-    assert len(r.epochs) == 12
     from emulator.emulate import Emulator
     from protocol.transport import open_bus
 

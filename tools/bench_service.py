@@ -201,7 +201,6 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
     worker.start()
     est_id = codec["ERECT_Estimate"].frame_id
     dth_id = codec["IMU_DeltaAngle"].frame_id
-    send_times: dict[int, float] = {}
     try:
         t0 = time.perf_counter()
         per_tick = 50
@@ -230,7 +229,6 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
             if last_dth is not None:
                 latencies.append((msg.timestamp - last_dth) * 1e3)
     out_bus.shutdown()
-    send_times.clear()
     lat = np.asarray(latencies) if latencies else np.zeros(1)
     return {
         "frames": len(frames),
