@@ -59,3 +59,28 @@ def test_shared_covariance_broadcasts_over_runs(rng: np.random.Generator) -> Non
 def test_nis_of_a_known_innovation() -> None:
     S = np.array([[4.0, 0.0], [0.0, 1.0]])
     assert float(nis(np.array([2.0, 3.0]), S)) == 1.0 + 9.0
+
+
+def test_covariance_symmetric_positive_definite_over_1e5_epochs() -> None:
+    # 1e5 epochs (28 h at 1 s) with readings that are saturated (the wire's +-655 m/s), huge (1e9 m/s),
+    # and every tenth epoch a missing one; q_extra and r_extra on some epochs as the service adds them.
+    from filter_service import ErectionFilter
+
+    f = ErectionFilter()
+    rng = np.random.default_rng(3)
+    worst = np.inf
+    for i in range(100_000):
+        kind = i % 10
+        if kind == 0:
+            f.predict()
+            continue
+        y = (655.34, -655.36) if kind == 1 else (1e9, -1e9) if kind == 2 else tuple(rng.normal(0, 1, 2))
+        q_extra = np.zeros(12)
+        q_extra[6:8] = 1e-4 if kind == 3 else 0.0
+        est = f.step(y, q_extra, (1e-3, 1e-3) if kind == 4 else None)
+        if i % 1000 == 0:
+            P = np.asarray(est.P)
+            assert np.array_equal(P, P.T)
+            worst = min(worst, float(np.linalg.eigvalsh(P).min()))
+    assert worst > 0
+    assert np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))
