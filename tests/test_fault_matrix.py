@@ -30,8 +30,9 @@ def _row(name: str, r: RunResult, outcome: str) -> None:
     err = r.errors()[-1, 1:] * RAD_TO_ARCSEC
     sig = r.sigmas()[-1, 1:] * RAD_TO_ARCSEC
     c = r.service.rx.counts
+    fault_span = f"{faults[0]}-{faults[-1]} s ({len(faults)})" if faults else "-"
     ROWS[name] = (
-        f"| {name} | {conv if conv else 'never'} s | {f'{faults[0]}-{faults[-1]} s ({len(faults)})' if faults else '-'} "
+        f"| {name} | {conv if conv else 'never'} s | {fault_span} "
         f"| {err[0]:+.1f} / {err[1]:+.1f} | {sig[0]:.1f} / {sig[1]:.1f} | {c[FrameClass.OK_SOME_LOST]} | "
         f"{c[FrameClass.REPEATED]} | {c[FrameClass.WRONG_CRC]} | {outcome} |"
     )
