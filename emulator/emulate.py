@@ -29,8 +29,7 @@ import numpy as np
 from protocol.codec import Codec
 from protocol.transport import BusSpec, add_bus_arguments, open_bus
 
-from .frames import FaultLog, Frame, FrameBuilder, WireFaults
-from .imu import S_FAULTS, ImuEmulator
+from .frames import FaultLog, Frame, FrameSource
 from .scenario import STUCK_AXES, Scenario, Stuck, Window, load_scenario
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
@@ -116,10 +115,8 @@ class Emulator:
         check_wire_quanta(scenario, self.codec)
         self.speed = speed
         self.status = status
-        self.imu = ImuEmulator(scenario, seed)
-        self.builder = FrameBuilder(scenario, self.codec, scenario.faults)
-        self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu._rngs[S_FAULTS], self.builder.log)
-        self.stats = EmulatorStats(faults=self.builder.log)
+        self.source = FrameSource(scenario, self.codec, seed)
+        self.stats = EmulatorStats(faults=self.source.log)
         self._stop = threading.Event()
         self._writer = can.Logger(str(record)) if record is not None else None
         self.on_sample: Callable[[int], None] | None = None
@@ -133,7 +130,7 @@ class Emulator:
             done = 0
             while done < n_samples and not self._stop.is_set():
                 m = min(chunk, n_samples - done)
-                frames = self.wire.apply(self.builder.build(self.imu.generate(m)))
+                frames = self.source.next(m)
                 done += m
                 while not self._stop.is_set():
                     try:

@@ -223,6 +223,8 @@ class WireFaults:
 
     def apply(self, frames: list[Frame]) -> list[Frame]:
         f, rng, log = self.f, self.rng, self.log
+        if not (f.drop_rate or f.duplicate_rate or f.reorder_rate or f.bad_crc_rate or f.burst or f.silence):
+            return frames  # nothing on the wire to inject: no per-frame work
         out: list[Frame] = []
         for fr in frames:
             if not fr.imu:
@@ -264,3 +266,29 @@ class WireFaults:
 def frames_per_sample(scenario: Scenario) -> float:
     """Mean frames per sample on the wire without faults: 3 IMU frames plus the truth."""
     return 3.0 + 3.0 / scenario.truth_every
+
+
+class FrameSource:
+    """The IMU, its frames and the wire faults together: ``next(m)`` gives the next ``m`` samples' frames
+    in sending order, faults applied (one place for the emulator process, tests and benchmarks).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    codec : Codec
+    seed : int or SeedSequence
+    """
+
+    def __init__(self, scenario: Scenario, codec: Codec, seed: int | np.random.SeedSequence | None = 0) -> None:
+        from .imu import S_FAULTS, ImuEmulator
+
+        self.imu = ImuEmulator(scenario, seed)
+        self.builder = FrameBuilder(scenario, codec, scenario.faults)
+        self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu._rngs[S_FAULTS], self.builder.log)
+
+    @property
+    def log(self) -> FaultLog:
+        return self.builder.log
+
+    def next(self, m: int) -> list[Frame]:
+        return self.wire.apply(self.builder.build(self.imu.generate(m)))

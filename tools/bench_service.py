@@ -10,8 +10,7 @@ import can
 import numpy as np
 
 from emulator.emulate import Emulator
-from emulator.frames import FrameBuilder
-from emulator.imu import ImuEmulator
+from emulator.frames import FrameSource
 from emulator.scenario import load_scenario
 from filter_service.cli import Outputs, run_live
 from filter_service.service import ErectionService
@@ -23,15 +22,14 @@ def bench_emulator_fast(hours: float = 1.0) -> dict[str, float]:
     """Generate and encode ``hours`` of 100 Hz pad data as fast as possible (frames in memory)."""
     sc = load_scenario("pad-default")
     codec = Codec.load()
-    emu = ImuEmulator(sc, seed=1)
-    builder = FrameBuilder(sc, codec, sc.faults)
+    source = FrameSource(sc, codec, seed=1)
     n = round(hours * 3600 * sc.rate_hz)
     t0 = time.perf_counter()
     frames = 0
     done = 0
     while done < n:
         m = min(1000, n - done)
-        frames += len(builder.build(emu.generate(m)))
+        frames += len(source.next(m))
         done += m
     return {"samples": n, "frames": frames, "seconds": time.perf_counter() - t0}
 
@@ -183,14 +181,13 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
     sc = load_scenario("baseline").replace(rate_hz=1000.0, truth_rate_hz=10.0, accum_rate_hz=10.0)
     codec = Codec.load()
     n_samples = round(seconds * rate_fps / 3.05)  # 3 IMU frames a sample, truth and sums at 10 Hz
-    emu = ImuEmulator(sc, seed=2)
-    builder = FrameBuilder(sc, codec, sc.faults)
+    source = FrameSource(sc, codec, seed=2)
     frames = []
     done = 0
     while done < n_samples:
         m = min(1000, n_samples - done)
         frames += [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
-                   for f in builder.build(emu.generate(m))]  # fmt: skip
+                   for f in source.next(m)]  # fmt: skip
         done += m
     tx, rx = open_bus("virtual:bench_svc"), open_bus("virtual:bench_svc")
     out_bus = open_bus("virtual:bench_svc")

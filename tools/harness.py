@@ -17,8 +17,7 @@ import can
 import numpy as np
 
 from emulator.emulate import Emulator
-from emulator.frames import FrameBuilder, WireFaults
-from emulator.imu import S_FAULTS, ImuEmulator
+from emulator.frames import FrameSource
 from emulator.scenario import Scenario
 from filter_service.cli import Outputs, run_live
 from filter_service.config import ErectionConfig
@@ -59,15 +58,13 @@ def run_scenario(
     service = ErectionService(config, settings)
     epochs: list[EpochResult] = []
     if via == "direct":
-        imu = ImuEmulator(scenario, seed)
-        builder = FrameBuilder(scenario, service.codec, scenario.faults)
-        wire = WireFaults(scenario.faults, scenario.period_s, imu._rngs[S_FAULTS], builder.log)
+        source = FrameSource(scenario, service.codec, seed)
         n = round(duration_s * scenario.rate_hz)
         chunk = max(1, round(scenario.rate_hz))
         done = 0
         while done < n:
             m = min(chunk, n - done)
-            for fr in wire.apply(builder.build(imu.generate(m))):
+            for fr in source.next(m):
                 msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
                 epochs += service.handle(msg)
             done += m
