@@ -33,7 +33,7 @@ test-slow: $(STAMP)
 	$(PY) -m pytest -m slow tests
 
 soak: $(STAMP)
-	$(PY) -m pytest -m soak tests || test $$? -eq 5  # 5: no soak test yet (issue 6)
+	$(PY) -m pytest -m soak -s tests
 
 clean:
 	rm -rf $(VENV) results build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -35,6 +35,42 @@ from .scenario import STUCK_AXES, Scenario, Stuck, Window, load_scenario
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 
 
+class LatenessHistogram:
+    """Send lateness in 1 us bins up to 100 ms (and the exact maximum): constant memory and constant
+    cost per sample however long the run (a list of every sample grows by ~57 MB in 30 min at 1 kHz).
+
+    >>> h = LatenessHistogram()
+    >>> for us in (3.2, 5.0, 7.9, 250_000.0):
+    ...     h.add(us)
+    >>> len(h), h.percentile(50), h.max_us
+    (4, 6.0, 250000.0)
+    """
+
+    N_BINS = 100_000  # bin k holds [k, k + 1) us; the last one everything from 100 ms on
+
+    def __init__(self) -> None:
+        self.counts = np.zeros(self.N_BINS + 1, dtype=np.int64)
+        self.n = 0
+        self.max_us = 0.0
+
+    def add(self, us: float) -> None:
+        us = max(us, 0.0)
+        self.counts[min(int(us), self.N_BINS)] += 1
+        self.n += 1
+        if us > self.max_us:
+            self.max_us = us
+
+    def __len__(self) -> int:
+        return self.n
+
+    def percentile(self, p: float) -> float:
+        """The ``p`` % point, us: the upper edge of its bin (1 us resolution), at most the maximum."""
+        if self.n == 0:
+            return 0.0
+        k = int(np.searchsorted(np.cumsum(self.counts), math.ceil(p / 100.0 * self.n)))
+        return min(float(k + 1), self.max_us)
+
+
 @dataclass
 class EmulatorStats:
     """What a run did."""
@@ -44,21 +80,21 @@ class EmulatorStats:
     truth_frames: int = 0
     send_failed: int = 0
     elapsed_s: float = 0.0
-    lateness_us: list[float] = field(default_factory=list)  # paced: send start minus due, per sample
+    lateness: LatenessHistogram = field(default_factory=LatenessHistogram)  # paced: send start minus due
     faults: FaultLog = field(default_factory=FaultLog)
     stopped_early: bool = False
 
     def summary(self) -> dict[str, Any]:
-        late = np.asarray(self.lateness_us) if self.lateness_us else np.zeros(1)
+        late = self.lateness
         return {
             "samples": self.samples,
             "frames_sent": self.frames_sent,
             "truth_frames": self.truth_frames,
             "send_failed": self.send_failed,
             "elapsed_s": round(self.elapsed_s, 3),
-            "late_p50_us": round(float(np.percentile(late, 50)), 1),
-            "late_p99_us": round(float(np.percentile(late, 99)), 1),
-            "late_max_us": round(float(late.max()), 1),
+            "late_p50_us": late.percentile(50),
+            "late_p99_us": late.percentile(99),
+            "late_max_us": round(late.max_us, 1),
             "faults": self.faults.as_dict(),
             "stopped_early": self.stopped_early,
         }
@@ -193,7 +229,7 @@ class Emulator:
                         if period_ns is not None:
                             due = start_ns + (fr.k + 1) * period_ns
                             self._wait_until(due)
-                            st.lateness_us.append((time.perf_counter_ns() - due) / 1e3)
+                            st.lateness.add((time.perf_counter_ns() - due) / 1e3)
                         if self.on_sample is not None:
                             self.on_sample(fr.k)
                     if self._send(fr):
@@ -234,7 +270,7 @@ class Emulator:
         f = st.faults
         faults = f"drop {f.dropped} burst {f.burst_lost} silent {f.silenced} crc {f.bad_crc} dup {f.duplicated} " \
                  f"swap {f.reordered} restart {f.restarts}"  # fmt: skip
-        late = f" late p99 {np.percentile(st.lateness_us, 99):.0f} us" if st.lateness_us else ""
+        late = f" late p99 {st.lateness.percentile(99):.0f} us" if st.lateness.n else ""
         end = "\n" if final else ""
         print(f"\r[emulate {sc.name}] t={t:8.2f} s  samples {st.samples}  frames {st.frames_sent}  {faults}{late}   ",
               end=end, file=sys.stderr, flush=True)  # fmt: skip

@@ -31,7 +31,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 from protocol.attitude import angles_from_mat_0b, mat_0b_from_angles, mat_to_rotvec, rotvec_to_mat
 from protocol.units import (
@@ -85,6 +84,8 @@ class ShapingStates:
     def advance(self, steps: int) -> FloatArray:
         """The states at the next ``steps`` steps, shape (steps, n); the last becomes the state."""
         xi = self.rng.standard_normal((steps, self.n))
+        from scipy.signal import lfilter  # here: scipy.signal costs ~0.6 s to import, at every CLI start
+
         out, _ = lfilter([self.b], [1.0, -self.a], xi, axis=0, zi=(self.a * self.state)[None, :])
         self.state = out[-1].copy()
         return out

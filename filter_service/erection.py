@@ -15,22 +15,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import ErectionConfig
+from .fast_step import StepKernel
 from .kalman import correct_selected, predict
 from .model import ALPHA, BETA, GAMMA, MEAS, N_STATES, ErectionModel
 
 FloatArray = NDArray[np.floating[Any]]
 
 
-@dataclass(frozen=True)
-class Estimate:
-    """The filter's output for one epoch.
+class Estimate(NamedTuple):
+    """The filter's output for one epoch (immutable; a named tuple, cheap to make at 1 kHz).
 
     Attributes
     ----------
@@ -110,6 +109,8 @@ class ErectionFilter:
     def __init__(self, config: ErectionConfig | None = None) -> None:
         self.config = config if config is not None else ErectionConfig()
         self.model = ErectionModel(self.config)
+        self._kernel = StepKernel(self.model)
+        self._dt = self.model.dt
         self.reset()
 
     def reset(self) -> None:
@@ -140,13 +141,14 @@ class ErectionFilter:
         """The current state as an :class:`Estimate` (no innovation); its arrays are read-only."""
         return Estimate(self._epoch, self.t_s, self._x, self._P)
 
-    def _q_with(self, q: FloatArray, q_extra: ArrayLike | None) -> FloatArray:
+    @staticmethod
+    def _q_extra(q_extra: ArrayLike | None) -> FloatArray | None:
         if q_extra is None:
-            return q
-        extra = np.asarray(q_extra, dtype=float)
+            return None
+        extra = np.array(q_extra, dtype=float)
         if extra.shape != (N_STATES,) or not np.all(np.isfinite(extra)) or np.any(extra < 0):
             raise ValueError(f"q_extra must be 12 finite variances >= 0 (SI), got {q_extra!r}; filter state unchanged")
-        return q + np.diag(extra)
+        return extra
 
     def predict(self, q_extra: ArrayLike | None = None) -> Estimate:
         """Advance one epoch with no reading (a missing epoch).
@@ -156,10 +158,8 @@ class ErectionFilter:
         q_extra : array_like, shape (12,), optional
             Variances added to the diagonal of G Q G' for this epoch (lost or imputed IMU data).
         """
-        phi, q = self.model.transition(self._epoch + 1)
-        q = self._q_with(q, q_extra)
-        x, P = predict(self._x, self._P, phi, q)
-        self._commit(x, P)
+        x, P, ok = self._kernel.predict(self._x, self._P, self._epoch + 1, self._q_extra(q_extra))
+        self._commit(x, P, ok)
         return self.estimate()
 
     def step(
@@ -175,34 +175,34 @@ class ErectionFilter:
         ValueError
             When ``y`` is not two finite numbers; the filter state is then unchanged.
         """
-        z = _reading(y, (2,))
-        z1, z2 = z.tolist()
+        if (isinstance(y, np.ndarray) and y.shape == (2,)) or (isinstance(y, (tuple, list)) and len(y) == 2):
+            try:
+                z1, z2 = float(y[0]), float(y[1])
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"reading y must be numbers in m/s, got {y!r}") from exc
+        else:
+            z1, z2 = _reading(y, (2,)).tolist()
         if not (math.isfinite(z1) and math.isfinite(z2)):
             raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
-        phi, q = self.model.transition(self._epoch + 1)
-        q = self._q_with(q, q_extra)
-        R = self.model.R
+        r1 = r2 = 0.0
         if r_extra is not None:
             r = np.asarray(r_extra, dtype=float)
             if r.shape != (2,) or not np.all(np.isfinite(r)) or np.any(r < 0):
                 raise ValueError(
                     f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged"
                 )
-            R = R + np.diag(r)
-        x, P = predict(self._x, self._P, phi, q, symmetrize=False)
-        x, P, S, innov = correct_selected(x, P, z, MEAS, R)
-        self._commit(x, P)
-        (s11, s12), (_, s22) = S.tolist()
-        y1, y2 = innov.tolist()
-        nis_value = (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / (s11 * s22 - s12 * s12)
-        return Estimate(self._epoch, self.t_s, self._x, self._P, innov, S, nis_value)
+            r1, r2 = r.tolist()
+        x, P, innov, S, nis_value, ok = self._kernel.step(
+            self._x, self._P, self._epoch + 1, z1, z2, None if q_extra is None else self._q_extra(q_extra), r1, r2
+        )
+        self._commit(x, P, ok)
+        return Estimate(self._epoch, self._epoch * self._dt, x, P, innov, S, nis_value)
 
-    def _commit(self, x: FloatArray, P: FloatArray) -> None:
-        # One reduction catches any NaN or inf (a sum with one is not finite).
-        if not math.isfinite(float(x.sum()) + float(P.sum())):
+    def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
+        if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
             raise ValueError("filter update produced a non-finite state; filter state unchanged")
-        x.flags.writeable = False  # shared with the Estimate handed out; never mutated in place
-        P.flags.writeable = False
+        x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
+        P.setflags(write=False)
         self._x, self._P = x, P
         self._epoch += 1
 

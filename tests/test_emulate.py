@@ -191,7 +191,10 @@ def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(2.5)
+    started = time.monotonic()
+    while not (out.exists() and out.stat().st_size > 0) and time.monotonic() - started < 30:
+        time.sleep(0.05)  # the first frames are out (start-up time varies with the machine's load)
+    time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=20)
     assert proc.returncode == 130, stderr
