@@ -78,6 +78,7 @@ class EmulatorStats:
     samples: int = 0
     frames_sent: int = 0
     truth_frames: int = 0
+    frames_heard: int = 0  # frames others sent on the bus (the service's outputs), read and dropped
     send_failed: int = 0
     elapsed_s: float = 0.0
     lateness: LatenessHistogram = field(default_factory=LatenessHistogram)  # paced: send start minus due
@@ -90,6 +91,7 @@ class EmulatorStats:
             "samples": self.samples,
             "frames_sent": self.frames_sent,
             "truth_frames": self.truth_frames,
+            "frames_heard": self.frames_heard,
             "send_failed": self.send_failed,
             "elapsed_s": round(self.elapsed_s, 3),
             "late_p50_us": late.percentile(50),
@@ -236,6 +238,7 @@ class Emulator:
                         st.frames_sent += 1
                         if not fr.imu:
                             st.truth_frames += 1
+                self._drain()
                 now = time.monotonic()
                 if self.status and now - last_status > 0.5:
                     last_status = now
@@ -252,6 +255,15 @@ class Emulator:
             if self.status:
                 self._print_status(final=True)
         return st
+
+    def _drain(self) -> None:
+        """Read and drop what others sent (once per chunk): an unread receive queue grows without
+        bound on a virtual bus, and fills the pty link until the service's sends block."""
+        try:
+            while self.bus.recv(0) is not None:
+                self.stats.frames_heard += 1
+        except can.CanError:
+            pass  # reading is a courtesy; sending is the job
 
     @staticmethod
     def _wait_until(due_ns: int) -> None:

@@ -43,6 +43,7 @@ FloatArray = NDArray[np.floating[Any]]
 ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
 TRUTH_SAMPLE_MODULO = 1 << 16
 STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
+MAX_TILT_RAD = 0.5  # beyond this tilt (28.6 deg) the erection model means nothing: FAULT "diverged"
 
 
 class State(enum.IntEnum):
@@ -83,6 +84,10 @@ class ServiceConfig:
         Start aligning on the first sample (else wait for START).
     gap_attitude_sigma_deg : float, deg
         Attitude uncertainty added per axis after a long gap (rotation the gyros did not report).
+    max_index_jump_s : float, s
+        An ``IMU_Status`` whose SampleIndex jumps further ahead than this is refused as implausible
+        (a corrupted frame that passed the 8-bit CRC would otherwise open a gap of billions of
+        samples); a real jump that long needs a RESET.
     """
 
     converged_arcsec: float = 10.0
@@ -93,6 +98,7 @@ class ServiceConfig:
     control_id: int = 0x080
     autostart: bool = True
     gap_attitude_sigma_deg: float = 0.05
+    max_index_jump_s: float = 60.0
 
     def __post_init__(self) -> None:
         checks = [
@@ -103,6 +109,7 @@ class ServiceConfig:
             ("max_bad_fraction", 0 < self.max_bad_fraction <= 1, "in (0, 1]"),
             ("control_id", 0 <= self.control_id < 0x800, "an 11-bit ID"),
             ("gap_attitude_sigma_deg", self.gap_attitude_sigma_deg >= 0, ">= 0 deg"),
+            ("max_index_jump_s", self.max_index_jump_s > 0, "> 0 s"),
         ]
         for name, ok, what in checks:
             if not ok:
@@ -184,6 +191,7 @@ class _EpochAcc:
     q_extra: Any = field(default_factory=lambda: np.zeros(N_STATES))  # ndarray, shape (12,)
     frames_total: int = 0
     frames_rejected: int = 0
+    status_rejected: int = 0
 
 
 class ErectionService:
@@ -210,6 +218,9 @@ class ErectionService:
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
         self.control_rejected = 0
+        self.control_frames = 0  # frames on the control ID, taken before the classifier
+        self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
+        self.last_content_problem: str | None = None
         self.reader_errors = 0
         self.filter = ErectionFilter(self.config)
         self.running = self.settings.autostart
@@ -223,7 +234,10 @@ class ErectionService:
         self.filter.reset()
         self.pairer = SamplePairer()
         self.pairer.q_dv, self.pairer.q_dth = self._q_dv, self._q_dth
-        self._uncharged: list[FloatArray] = []  # noise of imputed data not yet recovered by a sync
+        # noise of imputed data not yet recovered by a sync: a running sum (a list would grow without
+        # bound on a stream that has losses and no running-sum frames)
+        self._uncharged = np.zeros(N_STATES)
+        self._has_uncharged = False
         self.strapdown: Strapdown | None = None
         self.samples_per_epoch: int | None = None
         self.n_samples = 0  # samples processed since sample 0
@@ -246,6 +260,7 @@ class ErectionService:
     def handle(self, msg: can.Message) -> list[EpochResult]:
         """Process one received frame; returns the epochs it closed (usually none)."""
         if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
+            self.control_frames += 1
             return self._handle_control(msg)
         r = self.rx.classify(msg)
         self._acc.frames_total += 1
@@ -263,6 +278,12 @@ class ErectionService:
         if not self.running:
             return []
         samples: list[Sample] = []
+        if name == "IMU_Status" and (problem := self._status_problem(v)) is not None:
+            self.content_rejected += 1
+            self.last_content_problem = problem
+            self._acc.frames_rejected += 1
+            self._acc.status_rejected += 1
+            return []
         if name == "IMU_Status":
             if v["Restarted"] and self.pairer.latest is not None and v["SampleIndex"] < self.pairer.latest:
                 self.rx.reset_sequence()
@@ -329,6 +350,33 @@ class ErectionService:
             entry["dx"], entry["dy"], entry["dz"] = v["TRUE_DX"], v["TRUE_DY"], v["TRUE_DZ"]
 
     # -- samples and epochs -------------------------------------------------------------------------
+    def _status_problem(self, v: dict[str, Any]) -> str | None:
+        """Why an E2E-valid ``IMU_Status`` cannot be used, or None.
+
+        Before the stream starts its period must divide the epoch; once it runs the period must stay
+        the same (the strapdown and the epoch are built on it: a new rate needs a RESET). Its index
+        may not jump ahead by more than ``max_index_jump_s``.
+        """
+        period = float(v["SamplePeriod"])
+        index = int(v["SampleIndex"])
+        latest = self.pairer.latest
+        if latest is not None and period > 0 and index - latest > self.settings.max_index_jump_s / period:
+            return (
+                f"IMU_Status SampleIndex {index} jumps {index - latest} samples ahead of {latest} "
+                f"(more than max_index_jump_s = {self.settings.max_index_jump_s} s)"
+            )
+        established = self.pairer.period_s if self.strapdown is not None else None
+        if established is not None:
+            if abs(period - established) > 1e-9 * established:
+                return f"IMU_Status SamplePeriod {period} s differs from the stream's {established} s (RESET to change)"
+            return None
+        if not (period > 0):
+            return f"IMU_Status SamplePeriod {period} s is not > 0"
+        n = self.config.dt_s / period
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            return f"IMU_Status SamplePeriod {period} s: the epoch ({self.config.dt_s} s) is not whole samples of it"
+        return None
+
     def _start(self) -> None:
         period = self.pairer.period_s
         if period is None or period <= 0:
@@ -363,22 +411,24 @@ class ErectionService:
                     if s.imputed_dv and s.imputed_dtheta:
                         acc.lost += 1
                     if s.imputed_dv:
-                        extra = np.zeros(N_STATES)
-                        extra[M1] = extra[M2] = (0.5 * q) ** 2  # a lost count: within half a quantum
-                        self._uncharged.append(extra)
+                        self._uncharged[M1] += (0.5 * q) ** 2  # a lost count: within half a quantum
+                        self._uncharged[M2] += (0.5 * q) ** 2
+                        self._has_uncharged = True
                     if s.gap > 2 * SHORT_MEAN:  # a long gap: its noise once, at its first sample
                         if self._gap_left == 0:
-                            self._uncharged.append(self._gap_noise(s.gap))
+                            self._uncharged += self._gap_noise(s.gap)
+                            self._has_uncharged = True
                             self._gap_left = s.gap
                         self._gap_left -= 1
                 else:
                     acc.received += 1
-                if s.synced:  # the IMU's sums recovered everything lost up to here
-                    self._uncharged.clear()
-                elif s.baseline:  # first sums mid-stream: what was imputed before is lost for good
-                    for charge in self._uncharged:
-                        acc.q_extra = acc.q_extra + charge
-                    self._uncharged.clear()
+                if s.synced and self._has_uncharged:  # the IMU's sums recovered everything lost up to here
+                    self._uncharged = np.zeros(N_STATES)
+                    self._has_uncharged = False
+                elif s.baseline and self._has_uncharged:  # first sums mid-stream: the imputed is lost for good
+                    acc.q_extra = acc.q_extra + self._uncharged
+                    self._uncharged = np.zeros(N_STATES)
+                    self._has_uncharged = False
                 self._last_wire_index = s.index
             self.n_samples += len(part)
             if self.n_samples % N == 0:
@@ -411,8 +461,8 @@ class ErectionService:
         m = self.strapdown.m.copy()
         # lost data not recovered yet: this reading is off by it until the next sync corrects it
         r_extra = None
-        if self._uncharged:
-            r_extra = np.sum(self._uncharged, axis=0)[M1 : M2 + 1]
+        if self._has_uncharged:
+            r_extra = self._uncharged[M1 : M2 + 1].copy()
         q_extra = acc.q_extra if acc.q_extra.any() else None
         est: Estimate
         if acc.received == 0:
@@ -436,9 +486,13 @@ class ErectionService:
             faults.add("bad_frames")
         if acc.lost > 0.5 * (self.samples_per_epoch or 1):
             faults.add("stale_input")
+        if acc.status_rejected:
+            faults.add("imu_status")
+        if not self._in_domain(np.asarray(est.x[ALPHA : GAMMA + 1])):
+            faults.add("diverged")
         self._faults = faults
         conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
-        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch"}:
+        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch", "imu_status", "diverged"}:
             self.state = State.FAULT
         elif sigma_body[1] <= conv and sigma_body[2] <= conv:
             self.state = State.CONVERGED
@@ -485,11 +539,18 @@ class ErectionService:
                 return t, lag
         return None, 0
 
+    @staticmethod
+    def _in_domain(theta: FloatArray) -> bool:
+        """The estimate is a tilt the erection model can mean: beta, gamma within 0.5 rad (28.6 deg)."""
+        return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
+
     def _body_angles(self, est: Estimate) -> tuple[FloatArray, FloatArray]:
         """The body's exact angles: ``mat_0b = mat_01 @ mat_12``, and their sigma through the Jacobian."""
         assert self.strapdown is not None
         mat_12 = self.strapdown.mat_12
         theta = np.array(est.x[ALPHA : GAMMA + 1])
+        if not self._in_domain(theta):  # diverged (garbage accepted, or a wrong model): no exact angles
+            return theta, np.sqrt(np.maximum(np.diag(np.asarray(est.P))[ALPHA : GAMMA + 1], 0.0))
 
         def body(th: FloatArray) -> FloatArray:
             return angles_from_mat_0b(mat_0b_from_angles(*th) @ mat_12)
