@@ -27,7 +27,7 @@ reproduce: $(STAMP)
 	$(VENV)/bin/sdins reproduce --out results/paper
 
 bench: $(STAMP)
-	$(VENV)/bin/sdins bench
+	$(VENV)/bin/sdins bench --json docs/bench.json --readme README.md
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow tests

@@ -26,7 +26,9 @@ from typing import Any
 import can
 import numpy as np
 
+from protocol.cliutil import check_output_path, nonneg_int
 from protocol.codec import Codec
+from protocol.record import SUFFIXES
 from protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .frames import FaultLog, Frame, FrameSource
@@ -352,8 +354,8 @@ def run(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else sc.duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {duration!r}")
-    if args.record is not None and Path(args.record).suffix.lower() not in (".log", ".asc", ".blf"):
-        raise ValueError(f"--record {args.record}: expected a .log, .asc or .blf file")
+    if args.record is not None:
+        check_output_path(args.record, "--record", suffixes=SUFFIXES)
     spec: BusSpec = args.bus
     bus = open_bus(spec)
     emu: Emulator | None = None
@@ -385,7 +387,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument(
         "--scenario", default="baseline", help="a shipped scenario name or a TOML file (default: %(default)s)"
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default: %(default)s)")
+    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of every random draw (default: %(default)s)")
     p.add_argument("--duration", type=float, default=None, help="seconds of scenario time (default: the scenario's)")
     p.add_argument("--rate", type=float, default=None, help="IMU sample rate, Hz, 1-1000 (default: the scenario's)")
     pace = p.add_mutually_exclusive_group()

@@ -11,8 +11,8 @@ and publishes each epoch on the bus, as a JSON line and as rerun timelines.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
-import math
 import queue
 import signal
 import sys
@@ -24,7 +24,8 @@ from typing import IO, Any
 
 import can
 
-from protocol.record import replay
+from protocol.cliutil import check_output_path, positive_float, positive_int
+from protocol.record import SUFFIXES, replay
 from protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .config import ErectionConfig, preset
@@ -127,9 +128,10 @@ class Outputs:
             self.rerun.close()
 
 
-def run_replay(service: ErectionService, path: str | Path, outputs: Outputs) -> int:
-    """Feed a recording through the service, as fast as possible; deterministic."""
-    for msg in replay(path):
+def run_replay(service: ErectionService, source: str | Path | Iterable[can.Message], outputs: Outputs) -> int:
+    """Feed a recording (a path, or its frames) through the service, as fast as possible; deterministic."""
+    frames = replay(source) if isinstance(source, (str, Path)) else source
+    for msg in frames:
         outputs.emit(service.handle(msg))
         service.tick(msg.timestamp)
     outputs.emit(service.finish())
@@ -202,10 +204,18 @@ def run(args: argparse.Namespace) -> int:
     if r is not None and r != "spawn" and not r.endswith(".rrd") and not (r == "serve" or r.startswith("serve:")):
         raise ValueError(f"--rerun {r}: expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'")
     service = _service_from_args(args)  # config errors before anything starts
+    if args.out is not None:
+        check_output_path(args.out, "--out")
+    if r is not None and r.endswith(".rrd"):
+        check_output_path(r, "--rerun", suffixes=(".rrd",))
+    if args.record_input is not None:
+        check_output_path(args.record_input, "--record-input", suffixes=SUFFIXES)
     if args.replay is not None:
+        frames = replay(args.replay)
+        first = next(frames, None)  # a recording that is not one is refused before any output is made
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
-            n = run_replay(service, args.replay, replay_out)
+            n = run_replay(service, itertools.chain([] if first is None else [first], frames), replay_out)
         finally:
             replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {service.rx.summary()}")
@@ -247,11 +257,6 @@ def _control_id(text: str) -> int:
     return v
 
 
-def _positive(text: str) -> float:
-    v = float(text)
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return v
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -264,13 +269,13 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     cfg = p.add_mutually_exclusive_group()
     cfg.add_argument("--preset", default="baseline", choices=list(PRESETS), help="filter preset (default: %(default)s)")
     cfg.add_argument("--config", default=None, help="filter configuration TOML")
-    p.add_argument("--dt", type=_positive, default=None, help="epoch, s (default: the config's, 1 s)")
+    p.add_argument("--dt", type=positive_float, default=None, help="epoch, s (default: the config's, 1 s)")
     p.add_argument("--out", default=None, help="JSON lines, one object per epoch")
     p.add_argument("--rerun", default=None, help="FILE.rrd (headless), serve[:PORT] (127.0.0.1 only), or spawn")
     p.add_argument("--record-input", default=None, help="also record every received frame (.log/.asc/.blf)")
-    p.add_argument("--epochs", type=int, default=None, help="stop after this many epochs")
-    p.add_argument("--idle-exit", type=_positive, default=None, help="stop after this many seconds without frames")
-    p.add_argument("--converged-arcsec", type=_positive, default=10.0, help="CONVERGED threshold (default: 10)")
+    p.add_argument("--epochs", type=positive_int, default=None, help="stop after this many epochs")
+    p.add_argument("--idle-exit", type=positive_float, default=None, help="stop after this many seconds without frames")
+    p.add_argument("--converged-arcsec", type=positive_float, default=10.0, help="CONVERGED threshold (default: 10)")
     p.add_argument("--control-id", type=_control_id, default=0x080, help="ID obeyed for ERECT_Control (0x080)")
     p.add_argument("--wait-start", action="store_true", help="wait for a START command")
     p.add_argument("--quiet", action="store_true", help="no live status line")

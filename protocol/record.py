@@ -16,6 +16,7 @@ from pathlib import Path
 
 import can
 
+from .cliutil import check_output_path, positive_float, positive_int
 from .transport import BusSpec, add_bus_arguments, open_bus
 
 SUFFIXES = (".log", ".asc", ".blf")
@@ -84,15 +85,24 @@ def replay(path: str | Path, *, realtime: bool = False) -> Iterator[can.Message]
     if not path.exists():
         raise ValueError(f"{path}: no such recording")
     reader = can.LogReader(str(path))
-    if realtime:
-        yield from can.MessageSync(reader, timestamps=True, skip=3600.0)
-    else:
-        yield from reader
+    frames: Iterator[can.Message] = (
+        iter(can.MessageSync(reader, timestamps=True, skip=3600.0)) if realtime else iter(reader)
+    )
+    n = 0
+    while True:
+        try:
+            msg = next(frames)
+        except StopIteration:
+            return
+        except (ValueError, IndexError, KeyError, TypeError) as exc:  # python-can's parsers on a bad line
+            raise ValueError(f"{path}: not a valid {path.suffix} recording after frame {n} ({exc})") from None
+        n += 1
+        yield msg
 
 
 def run(args: argparse.Namespace) -> int:
     spec: BusSpec = args.bus
-    _check_suffix(Path(args.out))  # refuse before anything starts
+    check_output_path(args.out, "--out", suffixes=SUFFIXES)  # refuse before anything starts
     bus = open_bus(spec)
     try:
         if spec.is_pty:
@@ -110,7 +120,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("record", help="record a bus to a candump .log, .asc or .blf file")
     add_bus_arguments(p)
     p.add_argument("--out", required=True, help="output file: .log (candump), .asc or .blf")
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    p.add_argument("--count", type=int, default=None, help="stop after this many frames")
+    p.add_argument("--duration", type=positive_float, default=None, help="stop after this many seconds")
+    p.add_argument("--count", type=positive_int, default=None, help="stop after this many frames")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=run)

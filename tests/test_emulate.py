@@ -206,30 +206,6 @@ def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
     assert ids[IDS["IMU_VelocityAccum"]] == ids[IDS["IMU_AngleAccum"]] == ids[IDS["IMU_Status"]] // 10
 
 
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["--scenario", "nope"], "not a shipped scenario"),
-        (["--bus", "vcan0"], "expected virtual:<channel>"),
-        (["--rate", "5000"], "rate_hz must be <= 1000 Hz"),
-        (["--duration", "-1"], "--duration must be > 0 s"),
-        (["--drop", "2"], "expected a fraction in 0..1"),
-        (["--burst", "5"], "expected AT_S:DURATION_S"),
-        (["--stuck", "DV_Q:1:1"], "stuck axis must be one of"),
-        (["--record", "x.txt"], "expected a .log, .asc or .blf file"),
-        (["--speed", "0"], "speed must be > 0"),
-    ],
-)
-def test_bad_cli_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:
-    base = ["--bus", "virtual:cli_err"] if "--bus" not in args else []
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "emulate", *base, *args, "--quiet"],
-        cwd=ROOT, capture_output=True, text=True, check=False, timeout=60,
-    )  # fmt: skip
-    assert proc.returncode == 2, proc.stderr
-    assert message in proc.stderr and "Traceback" not in proc.stderr
-
-
 def test_wire_quanta_must_match_the_dbc(tmp_path: Path) -> None:
     sc = load_scenario("baseline")
     sc = sc.replace(imu=replace(sc.imu, accel_quantum_mps=0.01))

@@ -102,13 +102,3 @@ def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp
                 assert re.search(rf"\b{s.name}: \S+", block.group(1)), f"{codec.name}.{s.name}"
 
 
-def test_record_cli_refuses_a_bad_suffix_before_opening_the_bus(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", "record", "--bus", "virtual:x", "--out", str(tmp_path / "a.txt")],
-        capture_output=True,
-        text=True,
-        check=False,
-        cwd=Path(__file__).resolve().parents[1],
-    )
-    assert proc.returncode == 2
-    assert "expected a .log, .asc, .blf file" in proc.stderr and "Traceback" not in proc.stderr

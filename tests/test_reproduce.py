@@ -3,11 +3,7 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
-
-import pytest
 
 from tools.cli import main
 from tools.metrics import time_to_bound
@@ -45,29 +41,6 @@ def test_reproduce_is_deterministic(tmp_path: Path) -> None:
     assert a == b
 
 
-@pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["reproduce", "--runs", "1"], "--runs must be >= 2"),
-        (["reproduce", "--duration", "0.2"], "at least one epoch"),
-        (["reproduce", "--case", "nope"], "invalid choice"),
-        (["reproduce", "--runs", "x"], "invalid int value"),
-        (["frobnicate"], "invalid choice"),
-    ],
-)
-def test_bad_cli_input_is_a_one_line_error_with_exit_2(args: list[str], message: str, tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "tools.cli", *args, "--out", str(tmp_path / "o")]
-        if args[0] == "reproduce"
-        else [sys.executable, "-m", "tools.cli", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert proc.returncode == 2
-    assert message in proc.stderr
-    assert "Traceback" not in proc.stderr
     assert not (tmp_path / "o" / "results.json").exists()
 
 

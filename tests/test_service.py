@@ -223,24 +223,6 @@ def test_large_tilt_body_angles_match_the_truth() -> None:
     assert abs(r.epochs[-1].est_body_rad[2] * RAD_TO_ARCSEC - 4 * 3600) < 30  # gamma = 4 deg, exactly defined
 
 
-def test_filter_cli_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    cases = [
-        (["filter"], "give either --bus SPEC (live) or --replay FILE"),
-        (["filter", "--replay", str(tmp_path / "none.log")], "no such recording"),
-        (["filter", "--bus", "virtual:x", "--rerun", "out.txt"], "expected a .rrd file"),
-        (["filter", "--bus", "virtual:x", "--control-id", "0x900"], "11-bit CAN ID"),
-        (["filter", "--bus", "virtual:x", "--config", str(tmp_path / "missing.toml")], "cannot read the config"),
-    ]
-    bad = tmp_path / "bad.toml"
-    bad.write_text("sway_tau_s = -1.0\n")
-    cases.append((["filter", "--bus", "virtual:x", "--config", str(bad)], "sway_tau_s must be > 0 s"))
-    for args, message in cases:
-        proc = subprocess.run([sys.executable, "-m", "tools.cli", *args], cwd=ROOT, capture_output=True, text=True,
-                              check=False, timeout=60)  # fmt: skip
-        assert proc.returncode == 2, (args, proc.stderr)
-        assert message in proc.stderr and "Traceback" not in proc.stderr, (args, proc.stderr)
-
-
 def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) -> None:
     # Two processes over the pty SLCAN link: the emulator (10x real time) and the service; the service
     # is killed (SIGKILL) 40 s into the run and a new one opens the same pty.

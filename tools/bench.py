@@ -16,6 +16,7 @@ import numpy as np
 from emulator.paper_truth import simulate_paper_truth
 from filter_service.config import ErectionConfig
 from filter_service.erection import ErectionFilter, ErectionFilterBatch
+from protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
 
 from .cases import truth_params
 
@@ -42,22 +43,25 @@ def bench_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, float]
 
 
 def bench_step(n_steps: int, seed: int) -> dict[str, float]:
-    """One scalar ``ErectionFilter.step`` beside filterpy's ``KalmanFilter`` predict+update."""
+    """One scalar ``ErectionFilter.step`` beside filterpy's ``KalmanFilter`` predict+update on the same model.
+
+    Timed separately (best of 5 loops each); then run in lockstep to compare x, P, the innovation and
+    S at every step, each against its scale: ``RuntimeError`` when any differs by more than 1e-9.
+    """
     from filterpy.kalman import KalmanFilter
 
     cfg = ErectionConfig()
     truth = simulate_paper_truth(truth_params("baseline"), 1, n_steps, seed=seed)
     y = truth.readings[0]
     ours = ErectionFilter(cfg)
+    model = ours.model
+    transitions = [model.transition(i) for i in range(1, n_steps + 1)]
+    kf = KalmanFilter(dim_x=12, dim_z=2)
 
     def run_ours() -> None:
         ours.reset()
         for i in range(1, n_steps + 1):
             ours.step(y[i])
-
-    kf = KalmanFilter(dim_x=12, dim_z=2)
-    model = ours.model
-    transitions = [model.transition(i) for i in range(1, n_steps + 1)]
 
     def run_filterpy() -> None:
         kf.x = np.zeros(12)
@@ -68,17 +72,35 @@ def bench_step(n_steps: int, seed: int) -> dict[str, float]:
             kf.predict()
             kf.update(y[i])
 
+    run_ours()  # compiled once (numba caches it on disk), not timed
     t_ours = _best_of(run_ours, 5) / n_steps
     t_fp = _best_of(run_filterpy, 5) / n_steps
-    run_ours()
-    run_filterpy()
-    diff = float(np.max(np.abs(ours.x - kf.x) / np.sqrt(np.diag(model.P0) + 1e-30)))
+    ours.reset()
+    kf.x, kf.P = np.zeros(12), model.P0.copy()
+    scale = np.sqrt(np.diag(model.P0)) + 1e-3  # m1, m2 start known: 1 mm/s is their scale
+    dx = dP = dy = dS = 0.0
+    for i in range(1, n_steps + 1):
+        kf.F, kf.Q = transitions[i - 1]
+        kf.predict()
+        kf.update(y[i])
+        est = ours.step(y[i])
+        assert est.innovation is not None and est.S is not None
+        dx = max(dx, float(np.max(np.abs(est.x - kf.x) / scale)))
+        dP = max(dP, float(np.max(np.abs(est.P - kf.P) / np.outer(scale, scale))))
+        dy = max(dy, float(np.max(np.abs(est.innovation - kf.y))) / float(np.sqrt(kf.S[0, 0])))
+        dS = max(dS, float(np.max(np.abs(est.S - kf.S))) / float(kf.S.max()))
+    worst = max(dx, dP, dy, dS)
+    if worst > 1e-9:
+        raise RuntimeError(f"our step differs from filterpy's by {worst:.2e} of scale (bar 1e-9)")
     return {
+        "steps": n_steps,
         "ours_us": t_ours * 1e6,
         "filterpy_us": t_fp * 1e6,
         "speedup": t_fp / t_ours,
-        "max_state_diff_in_sigma0": diff,
-        "note_filterpy_excludes_phi_q_build": 1.0,
+        "max_x_diff": dx,
+        "max_P_diff": dP,
+        "max_innovation_diff": dy,
+        "max_S_diff": dS,
     }
 
 
@@ -126,22 +148,42 @@ def bench_codec(n: int) -> dict[str, dict[str, float]]:
     return out
 
 
+def _machine() -> dict[str, Any]:
+    import datetime
+    import os
+
+    import numba
+
+    return {"date": datetime.date.today().isoformat(), "cpus": os.cpu_count(), "numba": numba.__version__,
+            "platform": platform.platform()}  # fmt: skip
+
+
 def run(args: argparse.Namespace) -> int:
-    results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__}
+    if args.json:
+        check_output_path(args.json, "--json", suffixes=(".json",))
+    if args.readme:
+        from .bench_report import BEGIN
+
+        if BEGIN not in Path(args.readme).read_text(encoding="utf-8"):
+            raise ValueError(f"--readme {args.readme}: no generated-table marker in it")
+    results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__, "machine": _machine()}
     print("sdins bench")
-    mc = bench_monte_carlo(args.runs, args.epochs, args.seed)
-    results["monte_carlo"] = mc
-    print(f"  Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs (baseline):")
-    print(
-        f"    truth {mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s"
-        f"  ({mc['runs'] / mc['total_s']:.0f} runs/s)"
-    )
+    sizes = sorted({n for n in (100, 1000, args.runs) if n <= args.runs})
+    scaling = []
+    for n in sizes:
+        mc = bench_monte_carlo(n, args.epochs, args.seed)
+        mc["runs_per_s"] = n / mc["total_s"]
+        scaling.append(mc)
+        print(f"  Monte Carlo {n:6d} runs x {mc['epochs']} epochs (baseline): truth {mc['truth_s']:6.2f} s, "
+              f"filter {mc['filter_s']:5.2f} s, total {mc['total_s']:6.2f} s ({mc['runs_per_s']:7.0f} runs/s)")
+    results["monte_carlo_scaling"] = scaling
+    results["monte_carlo"] = scaling[-1]
     st = bench_step(args.steps, args.seed)
     results["step"] = st
     print(
-        f"  scalar step: ours {st['ours_us']:.1f} us (incl. Phi/Q build), "
+        f"  one step: ours {st['ours_us']:.1f} us (validation, Phi/Q, predict, Joseph), "
         f"filterpy predict+update {st['filterpy_us']:.1f} us (Phi/Q prebuilt): x{st['speedup']:.2f}; "
-        f"states agree to {st['max_state_diff_in_sigma0']:.1e} sigma0"
+        f"x, P agree to {st['max_x_diff']:.1e}, {st['max_P_diff']:.1e} of scale over {st['steps']} steps"
     )
     cd = bench_codec(args.codec_frames)
     results["codec"] = cd
@@ -200,20 +242,27 @@ def run(args: argparse.Namespace) -> int:
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
     if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"  wrote {args.json}")
+    if args.readme:
+        from .bench_report import update_readme
+
+        update_readme(Path(args.readme), results)
+        print(f"  updated the performance table of {args.readme}")
     return 0
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("bench", help="benchmarks: print a table, write JSON")
-    p.add_argument("--runs", type=int, default=10_000, help="Monte Carlo runs (default: %(default)s)")
-    p.add_argument("--epochs", type=int, default=120, help="epochs per run (default: %(default)s)")
-    p.add_argument("--steps", type=int, default=2000, help="scalar steps timed (default: %(default)s)")
-    p.add_argument("--codec-frames", type=int, default=20_000, help="frames timed per codec figure")
-    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--runs", type=positive_int, default=10_000, help="Monte Carlo runs (default: %(default)s)")
+    p.add_argument("--epochs", type=positive_int, default=120, help="epochs per run (default: %(default)s)")
+    p.add_argument("--steps", type=positive_int, default=2000, help="scalar steps timed (default: %(default)s)")
+    p.add_argument("--codec-frames", type=positive_int, default=20_000, help="frames timed per codec figure")
+    p.add_argument("--seed", type=nonneg_int, default=7)
     p.add_argument("--skip-service", action="store_true", help="only the filter and codec figures")
-    p.add_argument("--service-seconds", type=float, default=60.0, help="seconds of the service runs (default: 60)")
-    p.add_argument("--jitter-seconds", type=float, default=30.0, help="seconds of each paced run (default: 30)")
+    p.add_argument("--service-seconds", type=positive_float, default=60.0, help="seconds of each service run (60)")
+    p.add_argument("--jitter-seconds", type=positive_float, default=30.0, help="seconds of each paced run (30)")
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
+    p.add_argument("--readme", default=None, help="also regenerate this README's performance table")
     p.set_defaults(func=run)

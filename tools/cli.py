@@ -6,15 +6,18 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+import can
+
 from emulator import emulate
 from filter_service import cli as filter_cli
 from protocol import record
+from protocol.cliutil import OneLineArgumentParser
 
 from . import bench, demo, reproduce
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineArgumentParser(
         prog="sdins",
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
@@ -33,7 +36,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"sdins {args.command}: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, OSError) as exc:  # bad input, a file that is not there: one line, status 2
+    except (ValueError, OSError, can.CanError) as exc:  # bad input, a missing file, a bus that won't open
         print(f"sdins {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from filter_service.service import ServiceConfig
+from protocol.cliutil import check_output_path
 from protocol.transport import parse_bus_spec
 
 from .summary import load_jsonl, summarize, summary_markdown
@@ -74,7 +75,7 @@ def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    out = check_output_path(args.out, "--out", directory=True)
     out.mkdir(parents=True, exist_ok=True)
     jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     for path in (jsonl, rrd, png, summary_md):

@@ -22,6 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from emulator.paper_truth import PaperTruth, simulate_paper_truth
+from protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
 from protocol.units import RAD_TO_ARCSEC
 
 from .cases import CASES, PaperCase, truth_params
@@ -243,6 +244,10 @@ def reproduce(
         raise ValueError(f"unknown case(s) {unknown}; expected some of: {', '.join(CASES)}")
     if n_runs < 2:
         raise ValueError(f"--runs must be >= 2 for a Monte Carlo, got {n_runs}")
+    for name in names:  # every input checked before anything is made
+        dt = CASES[name].config.dt_s
+        if round(duration_s / dt) < 1:
+            raise ValueError(f"--duration must be at least one epoch ({dt} s) of case {name}, got {duration_s} s")
     out.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     runs: list[CaseRun] = []
@@ -266,6 +271,7 @@ def reproduce(
 
 
 def run(args: argparse.Namespace) -> int:
+    check_output_path(args.out, "--out", directory=True)
     result = reproduce(
         Path(args.out),
         n_runs=args.runs,
@@ -288,9 +294,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description=__doc__,
     )
     p.add_argument("--out", default="results", help="output folder (default: %(default)s)")
-    p.add_argument("--runs", type=int, default=1000, help="Monte Carlo runs per case (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=120.0, help="seconds per run (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=2026, help="master seed (default: %(default)s)")
+    p.add_argument("--runs", type=positive_int, default=1000, help="Monte Carlo runs per case (default: %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=120.0, help="seconds per run (default: %(default)s)")
+    p.add_argument("--seed", type=nonneg_int, default=2026, help="master seed (default: %(default)s)")
     p.add_argument("--case", action="append", choices=list(CASES), help="only this case (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="write results only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -1,0 +1,116 @@
+"""What every ``sdins`` subcommand shares on its command line: a parser whose errors are one line,
+argument types with messages that name the value, and the check of an output path before anything
+starts (a bad ``--out`` is refused before a bus opens or a file is made).
+
+>>> positive_int("0")
+Traceback (most recent call last):
+...
+argparse.ArgumentTypeError: expected an integer >= 1, got '0'
+
+>>> check_output_path("/proc/no/such/dir/x.jsonl", "--out")
+Traceback (most recent call last):
+...
+ValueError: --out /proc/no/such/dir/x.jsonl: cannot create it: /proc is not writable (No such file or directory)
+>>> check_output_path("x.txt", "--record", suffixes=(".log", ".asc", ".blf"))
+Traceback (most recent call last):
+...
+ValueError: --record x.txt: expected a .log, .asc or .blf file, got '.txt'
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+from typing import NoReturn
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line on stderr, exit status 2 (its subparsers too:
+    ``add_subparsers`` makes them of the parser's own class)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _number(text: str, kind: type, what: str) -> float:
+    try:
+        v = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+    if isinstance(v, float) and not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}")
+    return v
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    v = _number(text, float, "a number > 0")
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    v = int(_number(text, int, "an integer >= 1"))
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return v
+
+
+def nonneg_int(text: str) -> int:
+    """argparse type: an integer >= 0 (a seed)."""
+    v = int(_number(text, int, "an integer >= 0"))
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
+    return v
+
+
+def check_output_path(
+    path: str | Path, option: str, *, suffixes: Sequence[str] | None = None, directory: bool = False
+) -> Path:
+    """``path`` can be created (or overwritten) by this process; nothing is created here.
+
+    Parameters
+    ----------
+    path : str or Path
+    option : str
+        The option that named it, for the message (``--out``).
+    suffixes : sequence of str, optional
+        Accepted suffixes (lower case, with the dot).
+    directory : bool
+        ``path`` is a directory (made with its parents later).
+
+    Raises
+    ------
+    ValueError
+        One line naming the option, the path and what is wrong.
+    """
+    p = Path(path)
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        expected = ", ".join(suffixes[:-1]) + f" or {suffixes[-1]}" if len(suffixes) > 1 else suffixes[0]
+        raise ValueError(f"{option} {path}: expected a {expected} file, got {p.suffix or 'no suffix'!r}")
+    if p.exists():
+        if directory and not p.is_dir():
+            raise ValueError(f"{option} {path}: exists and is not a directory")
+        if not directory and p.is_dir():
+            raise ValueError(f"{option} {path}: is a directory")
+        if not directory and not os.access(p, os.W_OK):
+            raise ValueError(f"{option} {path}: not writable")
+        return p
+    ancestor = p.absolute().parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ValueError(f"{option} {path}: cannot create it: {ancestor} is not a directory")
+    try:  # the one reliable test (os.access says yes to root even on /proc): make a file and remove it
+        fd, probe = tempfile.mkstemp(dir=ancestor, prefix=".sdins-probe-")
+    except OSError as exc:
+        raise ValueError(f"{option} {path}: cannot create it: {ancestor} is not writable ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
+    return p

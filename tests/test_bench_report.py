@@ -1,0 +1,39 @@
+"""tools.bench_report: the README's performance table is generated from sdins bench's JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from tools import bench
+from tools.bench_report import BEGIN, END, readme_block, render_markdown, update_readme
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_readme_table_is_the_one_generated_from_docs_bench_json() -> None:
+    results = json.loads((ROOT / "docs" / "bench.json").read_text(encoding="utf-8"))
+    assert readme_block(ROOT / "README.md") == render_markdown(results), (
+        "README's performance table was edited by hand or docs/bench.json changed: run make bench"
+    )
+
+
+def test_a_small_real_bench_writes_json_and_regenerates_the_table(tmp_path: Path) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\nbefore\n\n{BEGIN}\nold table\n{END}\n\nafter\n", encoding="utf-8")
+    out = tmp_path / "bench.json"
+    args = argparse.Namespace(runs=200, epochs=5, steps=40, codec_frames=200, seed=3, skip_service=True,
+                              service_seconds=1.0, jitter_seconds=1.0, json=str(out), readme=str(readme))  # fmt: skip
+    assert bench.run(args) == 0
+    results = json.loads(out.read_text(encoding="utf-8"))
+    assert [s["runs"] for s in results["monte_carlo_scaling"]] == [100, 200]
+    st = results["step"]
+    assert max(st["max_x_diff"], st["max_P_diff"], st["max_innovation_diff"], st["max_S_diff"]) <= 1e-9
+    text = readme.read_text(encoding="utf-8")
+    assert text.startswith("# x\n\nbefore\n\n") and text.endswith("\n\nafter\n") and "old table" not in text
+    block = readme_block(readme)
+    assert block == render_markdown(results)
+    assert f"x{st['filterpy_us'] / st['ours_us']:.1f}" in block and f"{st['ours_us']:.1f} us" in block
+    update_readme(readme, results)  # idempotent
+    assert readme.read_text(encoding="utf-8") == text

@@ -1,0 +1,141 @@
+"""Bad command lines and configurations: one line on stderr naming what is wrong, exit status 2, and
+nothing half-started (no file or folder made, no bus left open: the conftest fixture fails a test that
+leaks a virtual bus, and every case runs in an empty folder that must stay empty).
+
+The cases run in-process through ``tools.cli.main`` (a CLI start costs ~1 s each); one test runs the
+real ``sdins`` processes to show the exit status and stderr of the installed command.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from tools.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (argv, text the one line must contain). {d} is the test's empty folder.
+CASES: list[tuple[str, str]] = [
+    # the command itself
+    ("", "the following arguments are required: COMMAND"),
+    ("frobnicate", "invalid choice: 'frobnicate'"),
+    # filter
+    ("filter", "give either --bus SPEC (live) or --replay FILE"),
+    ("filter --bus virtual:e --replay {d}/a.log", "give either --bus SPEC (live) or --replay FILE"),
+    ("filter --bus nonsense", "argument --bus: bus spec 'nonsense'"),
+    ("filter --bus frob:x", "unknown interface 'frob'"),
+    ("filter --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'"),
+    ("filter --bus virtual:e --preset nope", "argument --preset: invalid choice: 'nope'"),
+    ("filter --bus virtual:e --config {d}/missing.toml", "missing.toml: cannot read the config"),
+    ("filter --bus virtual:e --config {d}/syntax.toml", "syntax.toml: not valid TOML"),
+    ("filter --bus virtual:e --config {d}/key.toml", "unknown key(s) 'bogus'"),
+    ("filter --bus virtual:e --config {d}/range.toml", "latitude_deg must satisfy |latitude| <= 90 deg"),
+    ("filter --bus virtual:e --config {d}/tau.toml", "sway_tau_s must be > 0 s"),
+    ("filter --bus virtual:e --dt -1", "argument --dt: expected a number > 0, got '-1'"),
+    ("filter --bus virtual:e --dt abc", "argument --dt: expected a number > 0, got 'abc'"),
+    ("filter --bus virtual:e --dt nan", "argument --dt: expected a number > 0, got 'nan'"),
+    ("filter --bus virtual:e --epochs 0", "argument --epochs: expected an integer >= 1, got '0'"),
+    ("filter --bus virtual:e --converged-arcsec -3", "argument --converged-arcsec: expected a number > 0"),
+    ("filter --bus virtual:e --control-id 0x900", "argument --control-id: expected an 11-bit CAN ID"),
+    ("filter --bus virtual:e --rerun {d}/x.txt", "expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'"),
+    ("filter --bus virtual:e --out /proc/nope/x.jsonl", "--out /proc/nope/x.jsonl: cannot create it"),
+    ("filter --bus virtual:e --out {d}/f/x.jsonl --rerun /proc/nope/x.rrd", "--rerun /proc/nope/x.rrd: cannot"),
+    ("filter --bus virtual:e --record-input {d}/x.txt", "--record-input {d}/x.txt: expected a .log, .asc or .blf"),
+    ("filter --replay {d}/none.log", "none.log: no such recording"),
+    ("filter --replay {d}/garbage.log --out {d}/o/x.jsonl", "garbage.log: not a valid .log recording"),
+    # emulate
+    ("emulate --bus virtual:e --scenario nope", "scenario 'nope': no such file, and not a shipped scenario"),
+    ("emulate --bus vcan0", "argument --bus: bus spec 'vcan0'"),
+    ("emulate --bus virtual:e --rate 0", "rate_hz must be >= 1 Hz, got 0.0"),
+    ("emulate --bus virtual:e --rate 5000", "rate_hz must be <= 1000 Hz, got 5000.0"),
+    ("emulate --bus virtual:e --duration -1", "--duration must be > 0 s, got -1.0"),
+    ("emulate --bus virtual:e --speed 0", "speed must be > 0 (a real-time factor), got 0.0"),
+    ("emulate --bus virtual:e --seed -1", "argument --seed: expected an integer >= 0, got '-1'"),
+    ("emulate --bus virtual:e --drop 2", "argument --drop: expected a fraction in 0..1, got '2'"),
+    ("emulate --bus virtual:e --burst bad", "argument --burst: expected AT_S:DURATION_S, got 'bad'"),
+    ("emulate --bus virtual:e --stuck q:1:2", "argument --stuck: expected AXIS:AT_S:DURATION_S"),
+    ("emulate --bus virtual:e --record {d}/x.txt", "--record {d}/x.txt: expected a .log, .asc or .blf file"),
+    ("emulate --bus virtual:e --record /proc/nope/x.log --duration 1", "--record /proc/nope/x.log: cannot create"),
+    ("emulate --bus virtual:e --scenario {d}/bad-scenario.toml", "bad-scenario.toml"),
+    # record
+    ("record --bus nonsense --out {d}/r.log", "argument --bus: bus spec 'nonsense'"),
+    ("record --bus virtual:e --out {d}/r.xyz", "--out {d}/r.xyz: expected a .log, .asc or .blf file"),
+    ("record --bus virtual:e --out {d}/r.log --count 0", "argument --count: expected an integer >= 1"),
+    ("record --bus virtual:e --out /proc/nope/r.log", "--out /proc/nope/r.log: cannot create it"),
+    # reproduce
+    ("reproduce --out {d}/rep --runs 1", "--runs must be >= 2"),
+    ("reproduce --out {d}/rep --runs x", "argument --runs: expected an integer >= 1, got 'x'"),
+    ("reproduce --out {d}/rep --duration 0.2", "at least one epoch"),
+    ("reproduce --out {d}/rep --case nope", "argument --case: invalid choice: 'nope'"),
+    ("reproduce --out /proc/nope", "--out /proc/nope: cannot create it"),
+    # bench
+    ("bench --runs 0", "argument --runs: expected an integer >= 1, got '0'"),
+    ("bench --epochs 0", "argument --epochs: expected an integer >= 1, got '0'"),
+    ("bench --service-seconds -5", "argument --service-seconds: expected a number > 0"),
+    ("bench --json {d}/b.txt", "--json {d}/b.txt: expected a .json file"),
+    # demo
+    ("demo --out /proc/nope", "--out /proc/nope: cannot create it"),
+]
+
+FILES = {
+    "syntax.toml": "this is [not toml\n",
+    "key.toml": "bogus = 1\n",
+    "range.toml": "latitude_deg = 200\n",
+    "tau.toml": "sway_tau_s = -1.0\n",
+    "garbage.log": "garbage\n(1.0) vcan0 100#\n",
+    "bad-scenario.toml": "[imu]\nrate_hz = -4\n",
+}
+
+
+@pytest.fixture
+def inputs(tmp_path: Path) -> Path:
+    d = tmp_path / "in"
+    d.mkdir()
+    for name, text in FILES.items():
+        (d / name).write_text(text, encoding="utf-8")
+    return d
+
+
+@pytest.mark.parametrize(("argv", "expected"), CASES, ids=[c[0] or "(none)" for c in CASES])
+def test_bad_input_is_one_line_exit_2_and_nothing_started(
+    argv: str, expected: str, inputs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:  # fmt: skip
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)  # a relative default output (bench.json, results/) would land here
+    args = [a.replace("{d}", str(inputs)) for a in argv.split()]
+    before = sorted(p.name for p in inputs.iterdir())
+    try:
+        status = main(args)
+    except SystemExit as exc:  # argparse
+        status = exc.code
+    out, err = capsys.readouterr()
+    lines = err.splitlines()
+    command = args[0] if args and not args[0].startswith("frob") else ""
+    assert status == 2, f"exit {status}; stderr: {err!r}"
+    assert len(lines) == 1, f"expected one line, got {len(lines)}: {err!r}"
+    assert lines[0].startswith(f"sdins {command}: error: " if command else "sdins: error: "), lines[0]
+    assert expected.replace("{d}", str(inputs)) in lines[0], lines[0]
+    assert "Traceback" not in err and out == "", (out, err)
+    assert sorted(p.name for p in inputs.iterdir()) == before, "a file was made next to the inputs"
+    assert list(work.iterdir()) == [], f"something was made: {list(work.iterdir())}"
+
+
+def test_the_installed_command_exits_2_with_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for argv, expected in [
+        (["filter", "--bus", "virtual:e", "--dt", "abc"], "argument --dt: expected a number > 0, got 'abc'"),
+        (["emulate", "--bus", "virtual:e", "--rate", "5000"], "rate_hz must be <= 1000 Hz"),
+        (["record", "--bus", "virtual:e", "--out", str(tmp_path / "a.txt")], "expected a .log, .asc or .blf file"),
+    ]:
+        proc = subprocess.run([sys.executable, "-m", "tools.cli", *argv], cwd=tmp_path, capture_output=True,
+                              text=True, check=False, timeout=60, env=env)  # fmt: skip
+        assert proc.returncode == 2, proc.stderr
+        assert proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr
+    assert list(tmp_path.iterdir()) == []
