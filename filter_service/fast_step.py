@@ -54,6 +54,21 @@ _BUF_SIZE = _QX + N_STATES
 
 
 @njit(cache=True, nogil=True)
+def _sparse_rows_times(phi: FloatArray, nz: IntArray, B: FloatArray, out: FloatArray) -> None:  # pragma: no cover
+    """``out = phi @ B`` over the non-zeros of phi: row i of out is a combination of rows of B
+    (a contiguous inner loop)."""
+    n = B.shape[1]
+    for i in range(out.shape[0]):
+        for j in range(n):
+            out[i, j] = 0.0
+        for t in range(1, nz[i, 0] + 1):
+            k = nz[i, t]
+            f = phi[i, k]
+            for j in range(n):
+                out[i, j] += f * B[k, j]
+
+
+@njit(cache=True, nogil=True)
 def _kernel(
     x: FloatArray,
     P: FloatArray,
@@ -94,26 +109,12 @@ def _kernel(
             k = nz[i, t]
             acc += phi[i, k] * x[k]
         xp[i] = acc
-    for i in range(n):  # A = Phi P, row i a combination of the rows of P (contiguous inner loop)
-        for j in range(n):
-            A[i, j] = 0.0
-        for t in range(1, nz[i, 0] + 1):
-            k = nz[i, t]
-            f = phi[i, k]
-            for j in range(n):
-                A[i, j] += f * P[k, j]
+    _sparse_rows_times(phi, nz, P, A)  # A = Phi P
     for i in range(n):  # At = A'
         for j in range(n):
             K2[i, j] = A[j, i]
     Pp = P_out
-    for i in range(n):  # Pp = Phi A' = (A Phi')' = Phi P Phi'
-        for j in range(n):
-            Pp[i, j] = 0.0
-        for t in range(1, nz[i, 0] + 1):
-            k = nz[i, t]
-            f = phi[i, k]
-            for j in range(n):
-                Pp[i, j] += f * K2[k, j]
+    _sparse_rows_times(phi, nz, K2, Pp)  # Pp = Phi A' = (A Phi')' = Phi P Phi'
     for i in range(n):  # P = Phi P Phi' + G Q G'  (eq. 50), symmetrised from the upper triangle
         Pp[i, i] += q[i, i] + buf[_QX + i]
         for j in range(i + 1, n):

@@ -223,6 +223,7 @@ def test_large_tilt_body_angles_match_the_truth() -> None:
     assert abs(r.epochs[-1].est_body_rad[2] * RAD_TO_ARCSEC - 4 * 3600) < 30  # gamma = 4 deg, exactly defined
 
 
+@pytest.mark.slow  # 27 s of two processes: in CI's test-slow, keeping make test under 5 minutes
 def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) -> None:
     # Two processes over the pty SLCAN link: the emulator (10x real time) and the service; the service
     # is killed (SIGKILL) 40 s into the run and a new one opens the same pty.
