@@ -38,26 +38,32 @@ SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried
 
 
 class LatenessHistogram:
-    """Send lateness in 1 us bins up to 100 ms (and the exact maximum): constant memory and constant
-    cost per sample however long the run (a list of every sample grows by ~57 MB in 30 min at 1 kHz).
+    """Send lateness in 1 us bins up to 100 ms, 1 ms bins up to 10 s (and the exact maximum):
+    constant memory and constant cost per sample however long the run (a list of every sample grows
+    by ~57 MB in 30 min at 1 kHz).
 
     >>> h = LatenessHistogram()
-    >>> for us in (3.2, 5.0, 7.9, 250_000.0):
+    >>> for us in (3.2, 5.0, 7.9, 250_000.0, 250_400.0, 900_000.0):
     ...     h.add(us)
-    >>> len(h), h.percentile(50), h.max_us
-    (4, 6.0, 250000.0)
+    >>> len(h), h.percentile(50), h.percentile(60), h.max_us
+    (6, 8.0, 251000.0, 900000.0)
     """
 
-    N_BINS = 100_000  # bin k holds [k, k + 1) us; the last one everything from 100 ms on
+    FINE = 100_000  # bin k < FINE holds [k, k + 1) us
+    COARSE = 9_900  # then bin FINE + j holds [100 + j, 101 + j) ms; the last one everything from 10 s on
 
     def __init__(self) -> None:
-        self.counts = np.zeros(self.N_BINS + 1, dtype=np.int64)
+        self.counts = np.zeros(self.FINE + self.COARSE + 1, dtype=np.int64)
         self.n = 0
         self.max_us = 0.0
 
     def add(self, us: float) -> None:
         us = max(us, 0.0)
-        self.counts[min(int(us), self.N_BINS)] += 1
+        if us < self.FINE:
+            k = int(us)
+        else:
+            k = self.FINE + min(int((us - self.FINE) / 1e3), self.COARSE)
+        self.counts[k] += 1
         self.n += 1
         if us > self.max_us:
             self.max_us = us
@@ -66,11 +72,12 @@ class LatenessHistogram:
         return self.n
 
     def percentile(self, p: float) -> float:
-        """The ``p`` % point, us: the upper edge of its bin (1 us resolution), at most the maximum."""
+        """The ``p`` % point, us: the upper edge of its bin (1 us, or 1 ms above 100 ms), at most the maximum."""
         if self.n == 0:
             return 0.0
         k = int(np.searchsorted(np.cumsum(self.counts), math.ceil(p / 100.0 * self.n)))
-        return min(float(k + 1), self.max_us)
+        edge = float(k + 1) if k < self.FINE else self.FINE + (k - self.FINE + 1) * 1e3
+        return min(edge, self.max_us) if k < self.FINE + self.COARSE else self.max_us
 
 
 @dataclass

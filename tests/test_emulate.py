@@ -13,6 +13,7 @@ from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from emulator.emulate import Emulator
@@ -215,3 +216,17 @@ def test_wire_quanta_must_match_the_dbc(tmp_path: Path) -> None:
             Emulator(sc, bus)
     finally:
         bus.shutdown()
+
+
+def test_lateness_histogram_percentiles_within_its_bins(rng: np.random.Generator) -> None:
+    from emulator.emulate import LatenessHistogram
+
+    x = rng.lognormal(8.0, 2.0, 50_000)  # microseconds to seconds
+    h = LatenessHistogram()
+    for v in x:
+        h.add(float(v))
+    assert len(h) == x.size and h.max_us == float(x.max())
+    for p in (50.0, 90.0, 99.0, 99.9):
+        want = float(np.percentile(x, p))
+        bin_us = 1.0 if want < 1e5 else 1e3  # its resolution: 1 us to 100 ms, then 1 ms
+        assert abs(h.percentile(p) - want) <= 2 * bin_us + 1e-3 * want, (p, h.percentile(p), want)
