@@ -218,7 +218,7 @@ def run_soak(
     if out_dir is not None:
         out_dir.mkdir(parents=True, exist_ok=True)
         (out_dir / "soak.md").write_text(result.markdown(), encoding="utf-8")
-        (out_dir / "soak.json").write_text(json.dumps(result.to_json(), indent=1) + "\n", encoding="utf-8")
+        (out_dir / "soak.json").write_text(json.dumps(result.to_json()) + "\n", encoding="utf-8")
     return result
 
 
