@@ -128,3 +128,35 @@ def correct_selected(
 def nis(y: FloatArray, S: FloatArray) -> FloatArray:
     """Normalised innovation squared ``y' S^-1 y``, shape (...)."""
     return np.sum(y * _matvec(inv_small(S), y), axis=-1)
+
+
+def is_positive_definite(P: FloatArray) -> bool:
+    """Whether a covariance is positive definite, judged at its own scales.
+
+    The erection filter's variances span 1e-17 (the drifts, rad^2/s^2) to 1e2 (the sway, m^2/s^2):
+    the eigenvalues of ``P`` itself are rounded at the scale of the largest, so a healthy ``P`` can
+    show a smallest eigenvalue of -1e-17. The test is on the correlation matrix ``C = D P D`` with
+    ``D = diag(P)^-1/2``: every variance > 0 and ``C`` has a Cholesky factor.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+
+    >>> P = np.diag([1e2, 5e-17]); P[0, 1] = P[1, 0] = 0.5 * np.sqrt(1e2 * 5e-17)
+    >>> is_positive_definite(P)
+    True
+    >>> is_positive_definite(np.array([[1.0, 1.0], [1.0, 1.0]])), is_positive_definite(np.diag([1.0, 0.0]))
+    (False, False)
+    """
+    P = np.asarray(P, dtype=float)
+    if P.ndim != 2 or P.shape[0] != P.shape[1]:
+        raise ValueError(f"expected a square covariance, got shape {P.shape}")
+    d = np.diag(P)
+    if not (np.all(np.isfinite(P)) and np.all(d > 0)):
+        return False
+    s = 1.0 / np.sqrt(d)
+    try:
+        np.linalg.cholesky(P * s[:, None] * s[None, :])
+    except np.linalg.LinAlgError:
+        return False
+    return True

@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 
 from emulator.frames import FrameSource
 from emulator.scenario import load_scenario
+from filter_service.kalman import is_positive_definite
 from filter_service.service import Command, EpochResult, ErectionService
 from protocol.codec import Codec
 from protocol.e2e import e2e_crc
@@ -167,11 +168,14 @@ def _fuzz(plan: Plan, n: int) -> None:
     assert rx.total + service.control_frames == n, "a frame went uncounted"
     assert sum(rx.counts.values()) == rx.total
     assert rx.counts[FrameClass.MALFORMED] == 0
-    eig = np.linalg.eigvalsh(np.asarray(service.filter.P))
+    P = np.asarray(service.filter.P)
     if service.filter.epoch > 0:  # P0 is singular (m1 = m2 = 0 known); one epoch of noise makes P definite
-        assert eig.min() > 0.0, f"covariance lost positive definiteness: {eig.min():.3e}"
+        d = np.sqrt(np.diag(P))
+        assert is_positive_definite(P), (
+            f"covariance lost positive definiteness: correlation eigenvalues {np.linalg.eigvalsh(P / np.outer(d, d))}"
+        )
     else:
-        assert eig.min() >= 0.0
+        assert np.linalg.eigvalsh(P).min() >= 0.0
 
 
 @settings(max_examples=30, deadline=None, derandomize=True, phases=FAST_PHASES, suppress_health_check=SLOW_OK)

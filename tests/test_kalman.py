@@ -6,7 +6,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from filter_service.config import ErectionConfig
-from filter_service.kalman import correct, nis, predict
+from filter_service.kalman import correct, is_positive_definite, nis, predict
 from filter_service.model import ErectionModel
 
 
@@ -36,7 +36,7 @@ def test_joseph_form_keeps_p_symmetric_positive_definite_with_a_suboptimal_gain(
         x, P = predict(x, P, *model.transition(i))
         x, P, _, _ = correct(x, P, np.array([1e3, -1e3]), model.H, model.R)  # huge readings
         assert np.array_equal(P, P.T)
-    assert np.all(np.linalg.eigvalsh(P) > 0)
+    assert is_positive_definite(P)
     assert np.all(np.isfinite(x))
 
 
@@ -68,7 +68,7 @@ def test_covariance_symmetric_positive_definite_over_1e5_epochs() -> None:
 
     f = ErectionFilter()
     rng = np.random.default_rng(3)
-    worst = np.inf
+    not_definite: list[int] = []
     for i in range(100_000):
         kind = i % 10
         if kind == 0:
@@ -81,6 +81,26 @@ def test_covariance_symmetric_positive_definite_over_1e5_epochs() -> None:
         if i % 1000 == 0:
             P = np.asarray(est.P)
             assert np.array_equal(P, P.T)
-            worst = min(worst, float(np.linalg.eigvalsh(P).min()))
-    assert worst > 0
+            if not is_positive_definite(P):
+                not_definite.append(i)
+    assert not not_definite, f"P not positive definite at epochs {not_definite}"
     assert np.all(np.isfinite(f.x)) and np.all(np.isfinite(f.P))
+
+
+def test_definiteness_is_judged_at_each_variance_own_scale(rng: np.random.Generator) -> None:
+    # A correlation matrix well inside the definite cone (smallest eigenvalue >= 0.05), scaled to the
+    # erection filter's spread of variances (1e-17 for drifts to 1e2 for the sway): definite, whatever
+    # rounding does to the eigenvalues of the scaled matrix. The same scaling of an indefinite
+    # correlation matrix (a pair correlated beyond 1) is refused.
+    A = rng.normal(size=(12, 12))
+    M = A @ A.T + 12 * np.eye(12)
+    C = M / np.sqrt(np.outer(np.diag(M), np.diag(M)))
+    assert np.linalg.eigvalsh(C).min() > 0.05
+    sd = np.sqrt(np.logspace(-17, 2, 12))
+    P = C * np.outer(sd, sd)
+    assert is_positive_definite(P)
+    bad = C.copy()
+    bad[3, 4] = bad[4, 3] = 1.2
+    assert not is_positive_definite(bad * np.outer(sd, sd))
+    assert not is_positive_definite(np.diag(np.r_[np.ones(11), 0.0]))  # a zero variance
+    assert not is_positive_definite(np.diag(np.r_[np.ones(11), np.nan]))
