@@ -5,8 +5,11 @@
 
 Samples are paced to deadlines (``time.perf_counter_ns``; sample k is due at ``start + (k+1) T / K``,
 i.e. ``due += period`` without drift), or sent as fast as the bus takes them with ``--fast``. A
-producer thread generates the samples ahead of the deadlines. Ctrl-C and SIGTERM stop after the
-current sample's frames (nothing half-sent), and the bus is shut down.
+producer thread generates the samples ahead of the deadlines. The run ends with ``EMU_EndOfStream``
+(the samples sent, and whether the run was complete), after which a service knows it has everything;
+on a pty the emulator then waits (a few seconds at most) until the peer has read it all. Ctrl-C and
+SIGTERM stop after the current sample's frames (nothing half-sent) within a second, and the bus is
+shut down.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from .frames import FaultLog, Frame, FrameSource
 from .scenario import STUCK_AXES, Scenario, Stuck, Window, load_scenario
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
+DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C
 
 
 class LatenessHistogram:
@@ -167,10 +171,16 @@ class Emulator:
         self._stop = threading.Event()
         self._writer = can.Logger(str(record)) if record is not None else None
         self.on_sample: Callable[[int], None] | None = None
+        self.duration_s: float | None = None
 
     def stop(self) -> None:
         """Ask the run to end after the current sample's frames."""
         self._stop.set()
+
+    @property
+    def stopping(self) -> bool:
+        """Whether :meth:`stop` was called (or the run ended)."""
+        return self._stop.is_set()
 
     def _chunks(self, n_samples: int, chunk: int, out: queue.Queue[list[Frame] | None]) -> None:
         try:
@@ -186,7 +196,13 @@ class Emulator:
                     except queue.Full:
                         continue
         finally:
-            out.put(None)
+            while True:  # the end marker, unless the consumer stopped (it no longer reads a full queue)
+                try:
+                    out.put(None, timeout=0.1)
+                    break
+                except queue.Full:
+                    if self._stop.is_set():
+                        break
 
     def _send(self, fr: Frame) -> bool:
         msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
@@ -211,6 +227,7 @@ class Emulator:
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration must be > 0 s, got {duration_s!r}")
         n_samples = round(duration_s * sc.rate_hz)
+        self.duration_s = duration_s
         chunk = max(1, min(n_samples, max(16, round(sc.rate_hz / 10))))  # 0.1 s, at least 16 samples
         q: queue.Queue[list[Frame] | None] = queue.Queue(maxsize=8)
         producer = threading.Thread(
@@ -256,7 +273,8 @@ class Emulator:
             pass
         finally:
             self._stop.set()
-            producer.join(timeout=5)
+            self._end_of_stream()
+            producer.join(timeout=1)
             sys.setswitchinterval(old_switch)
             st.elapsed_s = (time.perf_counter_ns() - start_ns) / 1e9
             if self._writer is not None:
@@ -264,6 +282,20 @@ class Emulator:
             if self.status:
                 self._print_status(final=True)
         return st
+
+    def _end_of_stream(self) -> None:
+        """``EMU_EndOfStream``: every frame of the run was sent before it."""
+        st = self.stats
+        msg = self.codec.encode_frame("EMU_EndOfStream", {"Reason": 1 if st.stopped_early else 0,
+                                                          "Samples": st.samples}, counter=0)  # fmt: skip
+        try:
+            self.bus.send(msg, timeout=SEND_RETRY_S)
+            st.frames_sent += 1
+        except can.CanError:
+            st.send_failed += 1
+        if self._writer is not None:
+            msg.timestamp = time.time()
+            self._writer.on_message_received(msg)
 
     def _drain(self) -> None:
         """Read and drop what others sent (once per chunk): an unread receive queue grows without
@@ -281,20 +313,21 @@ class Emulator:
             if left <= 0:
                 return
             if left > 1_000_000:
-                time.sleep((left - 500_000) / 1e9)  # sleep to within 0.5 ms, then spin
+                time.sleep(min(left - 500_000, 100_000_000) / 1e9)  # sleep to within 0.5 ms, then spin
             elif left > 200_000:
                 time.sleep(0)
 
     def _print_status(self, final: bool = False) -> None:
         st, sc = self.stats, self.scenario
         t = st.samples * sc.period_s
+        total = f"/{self.duration_s:g}" if self.duration_s else ""
         f = st.faults
         faults = f"drop {f.dropped} burst {f.burst_lost} silent {f.silenced} crc {f.bad_crc} dup {f.duplicated} " \
                  f"swap {f.reordered} restart {f.restarts}"  # fmt: skip
         late = f" late p99 {st.lateness.percentile(99):.0f} us" if st.lateness.n else ""
         end = "\n" if final else ""
-        print(f"\r[emulate {sc.name}] t={t:8.2f} s  samples {st.samples}  frames {st.frames_sent}  {faults}{late}   ",
-              end=end, file=sys.stderr, flush=True)  # fmt: skip
+        head = f"\r[emulate {sc.name}] t={t:8.2f}{total} s  samples {st.samples}  frames {st.frames_sent}"
+        print(f"{head}  {faults}{late}   ", end=end, file=sys.stderr, flush=True)
 
 
 class _StopRequestedError(Exception):
@@ -364,7 +397,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None:
         check_output_path(args.record, "--record", suffixes=SUFFIXES)
     spec: BusSpec = args.bus
-    bus = open_bus(spec)
+    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
     emu: Emulator | None = None
     previous: dict[signal.Signals, Any] = {}
     try:
@@ -376,16 +409,43 @@ def run(args: argparse.Namespace) -> int:
             print(f"pty: {bus.channel_info}", flush=True)
             print(f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
                   file=sys.stderr, flush=True)  # fmt: skip
-            while not bus.wait_open(timeout=0.5):  # type: ignore[attr-defined]
-                if emu._stop.is_set():
+            while not bus.wait_open(timeout=0.1):  # type: ignore[attr-defined]
+                if emu.stopping:
                     return 130
         stats = emu.run(duration)
+        if spec.is_pty and getattr(bus, "bitrate", None):
+            print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)  # type: ignore[attr-defined]
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        bus.shutdown()
-    print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {stats.summary()}")
+        if spec.is_pty:
+            early = emu is None or emu.stats.stopped_early
+            bus.shutdown(drain_timeout=DRAIN_S[1] if early else DRAIN_S[0])  # type: ignore[call-arg]
+        else:
+            bus.shutdown()
+    print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {format_summary(stats.summary())}")
     return 130 if stats.stopped_early else 0
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """An emulator run's summary as one readable line (lateness: send start after its deadline).
+
+    >>> format_summary({"samples": 10, "late_p50_us": 3.0, "late_p99_us": 299000.0, "faults": {"dropped": 0}})
+    'samples 10, lateness p50 3 us, lateness p99 299 ms (send start after its deadline), faults none'
+    """
+    parts = []
+    for key, v in summary.items():
+        if key.startswith("late_"):
+            us = float(v)
+            text = f"{us / 1e3:.0f} ms" if us >= 10_000 else f"{us:.0f} us"
+            name = {"late_p50_us": "lateness p50", "late_p99_us": "lateness p99", "late_max_us": "lateness max"}[key]
+            parts.append(f"{name} {text}" + (" (send start after its deadline)" if key == "late_p99_us" else ""))
+        elif key == "faults":
+            active = {k: n for k, n in v.items() if n}
+            parts.append("faults " + (", ".join(f"{k} {n}" for k, n in active.items()) if active else "none"))
+        else:
+            parts.append(f"{key.replace('_', ' ')} {v}")
+    return ", ".join(parts)
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

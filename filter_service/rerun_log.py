@@ -10,7 +10,9 @@ measurable against the real-time budget even at a 1 kHz IMU (see ``sdins bench``
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -137,11 +139,7 @@ class RerunLogger:
         self.rec.flush()
         self.rec.disconnect()
         if self._server is not None:
-            self._server.terminate()
-            try:
-                self._server.wait(5)
-            except subprocess.TimeoutExpired:
-                self._server.kill()
+            stop_server(self._server)
 
 
 DEFAULT_SERVE_PORT = 9876
@@ -152,15 +150,37 @@ def _start_local_server(port: int, timeout_s: float = 10.0) -> subprocess.Popen[
     exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     if exe is None:
         raise ValueError("--rerun serve: the rerun executable (from rerun-sdk) is not installed")
+    # its own process group: the venv's ``rerun`` is a wrapper that starts the real server as a child,
+    # and ending the wrapper alone would leave the server holding the port
     proc = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:
+            stop_server(proc)
             raise ValueError(f"--rerun serve: the rerun server exited ({proc.returncode}); is port {port} in use?")
         with socket.socket() as s:
             if s.connect_ex(("127.0.0.1", port)) == 0:
                 return proc
         time.sleep(0.1)
-    proc.kill()
+    stop_server(proc)
     raise ValueError(f"--rerun serve: no rerun server listening on 127.0.0.1:{port} after {timeout_s:g} s")
+
+
+def stop_server(proc: subprocess.Popen[bytes], timeout_s: float = 5.0) -> None:
+    """End the server's whole process group (the wrapper and the real server): SIGTERM, then SIGKILL."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout_s)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:  # the group's other members end after the leader
+                os.killpg(proc.pid, 0)
+                time.sleep(0.05)
+        except subprocess.TimeoutExpired:
+            continue
+        except ProcessLookupError:
+            break

@@ -221,8 +221,11 @@ class ErectionService:
         self.control_frames = 0  # frames on the control ID, taken before the classifier
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
         self.last_content_problem: str | None = None
-        self.reader_errors = 0
         self.filter = ErectionFilter(self.config)
+        self.end_of_stream: dict[str, Any] | None = None  # EMU_EndOfStream's values once it came
+        self.link_down: str | None = None  # why the link is down (FAULT link_lost), None while it is up
+        self._first_tick: float | None = None
+        self.no_input_reported = False
         self.running = self.settings.autostart
         self.state = State.WAITING
         self._truth: dict[int, dict[str, float]] = {}
@@ -274,6 +277,10 @@ class ErectionService:
             return []
         if name in ("EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift"):
             self._store_truth(name, v)
+            return []
+        if name == "EMU_EndOfStream":
+            self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == 0 else "STOPPED",
+                                  "samples": int(v["Samples"])}  # fmt: skip
             return []
         if not self.running:
             return []
@@ -490,9 +497,11 @@ class ErectionService:
             faults.add("imu_status")
         if not self._in_domain(np.asarray(est.x[ALPHA : GAMMA + 1])):
             faults.add("diverged")
+        if self.link_down is not None:
+            faults.add("link_lost")
         self._faults = faults
         conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
-        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch", "imu_status", "diverged"}:
+        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch", "imu_status", "diverged", "link_lost"}:
             self.state = State.FAULT
         elif sigma_body[1] <= conv and sigma_body[2] <= conv:
             self.state = State.CONVERGED
@@ -569,14 +578,41 @@ class ErectionService:
 
     # -- time ---------------------------------------------------------------------------------------
     def tick(self, now: float) -> bool:
-        """Stale-input check at time ``now`` (the frames' time base); True when the state changed."""
-        if not self.running or self._last_sample_time is None:
+        """Stale-input check at time ``now`` (the frames' time base); True when the state changed.
+
+        Before any sample came, ``stale_s`` after the first tick without one is a FAULT ``stale_input``
+        too (and :attr:`no_input_reported` is set once), so that a service on a silent bus says so.
+        """
+        if not self.running:
+            return False
+        if self._last_sample_time is None:
+            if self._first_tick is None:
+                self._first_tick = now
+            if not self.no_input_reported and now - self._first_tick > self.settings.stale_s:
+                self.no_input_reported = True
+                self.state = State.FAULT
+                self._faults.add("stale_input")
+                return True
             return False
         if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:
             self.state = State.FAULT
             self._faults.add("stale_input")
             return True
         return False
+
+    @property
+    def faults(self) -> list[str]:
+        """The faults in force: the last epoch's, and those raised between epochs."""
+        return sorted(self._faults | ({"link_lost"} if self.link_down is not None else set()))
+
+    def lose_link(self, why: str) -> None:
+        """The link is gone (FAULT ``link_lost`` until :meth:`restore_link`); the state is kept."""
+        self.link_down = why
+        self.state = State.FAULT
+
+    def restore_link(self) -> None:
+        """The link is back: the next epochs say whether the stream is sound again."""
+        self.link_down = None
 
     # -- outputs ------------------------------------------------------------------------------------
     def output_frames(self, r: EpochResult) -> list[can.Message]:

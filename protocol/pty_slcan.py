@@ -15,7 +15,14 @@ Like a real adapter, nothing is delivered while the peer has not opened the chan
 are dropped and counted (:attr:`PtySlcanBus.dropped`); :meth:`PtySlcanBus.wait_open` waits for the
 peer. A peer that stops reading blocks ``send`` up to its timeout (back-pressure), then the frame is
 dropped and counted. The pty outlives its peers: a peer that exits and a new one that opens the same
-path carry on.
+path carry on. Lines from the peer that are not SLCAN are counted (:attr:`PtySlcanBus.noise`).
+
+A pty has no CAN bit rate. Without ``bitrate`` the device takes any ``S<n>`` and records it
+(:attr:`PtySlcanBus.bitrate`); with ``bitrate`` it refuses another (``BEL``), as a bus at another rate
+would not work. ``link=PATH`` puts a symlink to the pty at ``PATH`` (``--bus pty:PATH``), a stable
+name for the peer like udev's ``/dev/serial/by-id/...``; a new device may take the same ``PATH`` over,
+which is how a test plugs an adapter out and in again. The path is printed on stderr unless
+``announce=False`` (``python -m can.player -i sdins_pty`` shows where to connect).
 """
 
 from __future__ import annotations
@@ -29,60 +36,15 @@ import termios
 import threading
 import time
 import tty
+from collections import deque
 from typing import Any
 
 import can
 from can import BusABC, CanOperationError, Message
 
-_BITRATE_CODES = {
-    "0": 10_000, "1": 20_000, "2": 50_000, "3": 100_000, "4": 125_000,
-    "5": 250_000, "6": 500_000, "7": 800_000, "8": 1_000_000,
-}  # fmt: skip
+from .slcan import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
 
-
-def frame_to_slcan(msg: Message) -> bytes:
-    """One frame as an SLCAN line (``\\r`` terminated).
-
-    >>> frame_to_slcan(Message(arbitration_id=0x100, data=b"\\x01\\xab", is_extended_id=False))
-    b't100201AB\\r'
-    """
-    if msg.is_remote_frame:
-        head = (
-            f"R{msg.arbitration_id:08X}{msg.dlc:d}" if msg.is_extended_id else f"r{msg.arbitration_id:03X}{msg.dlc:d}"
-        )
-        return head.encode() + b"\r"
-    if msg.is_extended_id:
-        head = f"T{msg.arbitration_id:08X}{msg.dlc:d}"
-    else:
-        head = f"t{msg.arbitration_id:03X}{msg.dlc:d}"
-    return head.encode() + bytes(msg.data).hex().upper().encode() + b"\r"
-
-
-def slcan_to_frame(line: bytes) -> Message | None:
-    """Parse a ``t``/``T``/``r``/``R`` SLCAN line (without ``\\r``); None when it is not a frame.
-
-    >>> slcan_to_frame(b"t100201AB").data
-    bytearray(b'\\x01\\xab')
-    """
-    try:
-        kind = line[:1]
-        if kind in (b"t", b"r"):
-            can_id, dlc, rest, ext = int(line[1:4], 16), int(line[4:5]), line[5:], False
-        elif kind in (b"T", b"R"):
-            can_id, dlc, rest, ext = int(line[1:9], 16), int(line[9:10]), line[10:], True
-        else:
-            return None
-        if dlc > 8:
-            return None
-        if kind in (b"r", b"R"):
-            return Message(arbitration_id=can_id, is_extended_id=ext, is_remote_frame=True, dlc=dlc,
-                           timestamp=time.time())  # fmt: skip
-        data = bytes.fromhex(rest[: 2 * dlc].decode("ascii"))
-        if len(data) != dlc:
-            return None
-        return Message(arbitration_id=can_id, is_extended_id=ext, data=data, timestamp=time.time())
-    except ValueError:
-        return None
+_BITRATE_BY_CODE = {code: rate for rate, code in BITRATE_CODES.items()}
 
 
 class PtySlcanBus(BusABC):
@@ -94,23 +56,50 @@ class PtySlcanBus(BusABC):
         Ignored (a new pty is always made); ``channel_info`` gives its path.
     write_timeout : float, s
         How long ``send`` waits for a peer that does not read before dropping the frame.
+    bitrate : int, optional, bit/s
+        The bus's rate: a peer that sets another is refused. None takes any.
+    link : str, optional
+        Also make a symlink to the pty at this path (replacing an older link there).
+    announce : bool
+        Print the path on stderr.
     """
 
-    def __init__(self, channel: Any = None, write_timeout: float = 1.0, **kwargs: Any) -> None:
+    def __init__(
+        self,
+        channel: Any = None,
+        write_timeout: float = 1.0,
+        bitrate: int | None = None,
+        link: str | None = None,
+        announce: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if bitrate is not None and bitrate not in BITRATE_CODES:
+            known = ", ".join(map(str, BITRATE_CODES))
+            raise ValueError(f"pty: bit rate {bitrate} bit/s is not an SLCAN rate ({known})")
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no echo, no CR/LF translation before the peer sets it
         self._path = os.ttyname(self._slave)
         os.set_blocking(self._master, False)
         self._write_timeout = float(write_timeout)
-        self._buffer = bytearray()
-        self._pending: list[Message] = []
+        self._splitter = LineSplitter()
+        self._pending: deque[Message] = deque()
         self._open = threading.Event()
         self._write_lock = threading.Lock()
         self.dropped = 0
+        self.noise = 0
+        self.required_bitrate = bitrate
         self.bitrate: int | None = None
+        self.link = link
+        if link is not None:
+            tmp = f"{link}.{os.getpid()}.tmp"
+            os.symlink(self._path, tmp)
+            os.replace(tmp, link)  # atomic: a peer never sees the link missing
         self.channel_info = self._path
         self._is_shutdown = False
         super().__init__(channel=self._path, **kwargs)
+        if announce:
+            print(f"sdins_pty: SLCAN device on {self._path}" + (f" (link {link})" if link else ""),
+                  file=sys.stderr, flush=True)  # fmt: skip
 
     @property
     def path(self) -> str:
@@ -141,19 +130,29 @@ class PtySlcanBus(BusABC):
         if not line:
             return None
         cmd = line[:1]
-        if cmd in (b"t", b"T", b"r", b"R"):
-            msg = slcan_to_frame(line)
-            self._reply(b"z\r" if cmd in (b"t", b"r") else b"Z\r")
-            if msg is not None:
-                msg.channel = self._path
+        if cmd in (b"t", b"T", b"r", b"R", b"d", b"D", b"b", b"B"):
+            msg = parse_line(line, time.time())
+            if not isinstance(msg, Message):
+                self.noise += 1
+                self._reply(b"\a")
+                return None
+            self._reply(b"z\r" if cmd in (b"t", b"r", b"d", b"b") else b"Z\r")
+            msg.channel = self._path
             return msg
+        if not line.isascii() or len(line) > 32:
+            self.noise += 1
+            return None
         if cmd in (b"O", b"L"):
             termios.tcflush(self._slave, termios.TCIFLUSH)  # nothing stale reaches a new peer
             self._open.set()
         elif cmd == b"C":
             self._open.clear()
         elif cmd == b"S":
-            self.bitrate = _BITRATE_CODES.get(line[1:2].decode("ascii", "replace"))
+            rate = _BITRATE_BY_CODE.get(line[1:2].decode("ascii"))
+            if rate is None or (self.required_bitrate is not None and rate != self.required_bitrate):
+                self._reply(b"\a")  # an unknown rate, or not the bus's: refused
+                return None
+            self.bitrate = rate
         elif cmd == b"V":
             self._reply(b"V1013\r")
             return None
@@ -168,15 +167,11 @@ class PtySlcanBus(BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[Message | None, bool]:
         if self._pending:
-            return self._pending.pop(0), False
+            return self._pending.popleft(), False
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
-            while b"\r" in self._buffer:
-                line, _, rest = bytes(self._buffer).partition(b"\r")
-                self._buffer = bytearray(rest)
-                msg = self._handle_line(line.strip(b"\n\a"))
-                if msg is not None:
-                    return msg, False
+            if self._pending:
+                return self._pending.popleft(), False
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
             ready, _, _ = select.select([self._master], [], [], remaining)
             if not ready:
@@ -189,9 +184,10 @@ class PtySlcanBus(BusABC):
                 if exc.errno == errno.EIO:  # no peer has the slave open
                     return None, False
                 raise CanOperationError(f"pty read failed: {exc}") from exc
-            self._buffer.extend(chunk)
-            if len(self._buffer) > 1 << 16:  # a peer talking garbage without \r: keep memory bounded
-                del self._buffer[: -(1 << 12)]
+            for line in self._splitter.feed(chunk):  # (a run without \r is dropped: memory stays bounded)
+                msg = self._handle_line(line)
+                if msg is not None:
+                    self._pending.append(msg)
 
     # -- sending ------------------------------------------------------------------------------------
     def _write(self, data: bytes, timeout: float | None) -> bool:
@@ -226,9 +222,14 @@ class PtySlcanBus(BusABC):
         if not self._open.is_set():
             self.dropped += 1
             return
-        line = frame_to_slcan(msg)
+        line = frame_to_line(msg)
         if not self._write(line, self._write_timeout if timeout is None else timeout):
             self.dropped += 1
+
+    def write_raw(self, data: bytes, timeout: float | None = 1.0) -> bool:
+        """Put bytes on the line as they are (line noise, a half frame: fault injection); True when
+        they were all written."""
+        return self._write(data, timeout)
 
     def fileno(self) -> int:
         return self._master
@@ -241,15 +242,41 @@ class PtySlcanBus(BusABC):
         except OSError:
             return 0
 
+    def drain(self, timeout: float = 2.0, settle_s: float = 0.5) -> bool:
+        """Wait until the peer has everything sent: it closed the channel (``C``, as a host does when
+        its stream ended), or nothing has been waiting for it for ``settle_s`` (bytes in the tty
+        layer's buffers do not show in the count at once); at most ``timeout`` s. The peer's lines are
+        read meanwhile. True when the peer closed or settled."""
+        deadline = time.monotonic() + timeout
+        empty_since: float | None = None
+        while self._open.is_set():
+            now = time.monotonic()
+            if now >= deadline:
+                return False
+            if self.pending_output() > 0:
+                empty_since = None
+            elif empty_since is None:
+                empty_since = now
+            elif now - empty_since >= settle_s:
+                return True
+            msg, _ = self._recv_internal(0.01)
+            if msg is not None:
+                self._pending.append(msg)
+        return True
+
     def shutdown(self, drain_timeout: float = 2.0) -> None:
         """Close the pty, after the peer read what was sent (at most ``drain_timeout`` s)."""
         if self._is_shutdown:
             return
-        deadline = time.monotonic() + drain_timeout
-        while self._open.is_set() and self.pending_output() > 0 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        self.drain(drain_timeout)
         super().shutdown()
         self._is_shutdown = True
+        if self.link is not None:
+            try:
+                if os.readlink(self.link) == self._path:  # only our own link (a new device may own it now)
+                    os.unlink(self.link)
+            except OSError:
+                pass
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)

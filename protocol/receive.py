@@ -128,3 +128,13 @@ class ReceiveClassifier:
     def summary(self) -> dict[str, int]:
         """Counts by class name, every class present (zeros included)."""
         return {c.name: self.counts[c] for c in FrameClass}
+
+
+def format_counts(counts: dict[str, int]) -> str:
+    """Non-zero counts as ``OK 9601, UNPROTECTED 900`` (or ``none``).
+
+    >>> format_counts({"OK": 3, "WRONG_CRC": 0, "UNPROTECTED": 1})
+    'OK 3, UNPROTECTED 1'
+    """
+    text = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
+    return text or "none"

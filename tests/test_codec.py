@@ -20,7 +20,7 @@ NAMES = sorted(CODEC.messages)
 EXPECTED = {
     "ERECT_Control", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_Status", "EMU_Truth",
     "EMU_TruthAzimuth", "EMU_TruthDrift", "ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth",
-    "ERECT_Status", "ERECT_Counters", "IMU_VelocityAccum", "IMU_AngleAccum",
+    "ERECT_Status", "ERECT_Counters", "IMU_VelocityAccum", "IMU_AngleAccum", "EMU_EndOfStream",
 }  # fmt: skip
 
 
@@ -41,7 +41,7 @@ def test_contract_has_every_message_and_unit() -> None:
         assert units[name] == "meru"
     for m in contract.messages:
         assert m.length == 8 and m.frame_id < 0x800
-        assert m.e2e == (m.name.startswith(("IMU_", "ERECT_")))
+        assert m.e2e == (m.name.startswith(("IMU_", "ERECT_")) or m.name == "EMU_EndOfStream")
 
 
 def test_resolution_and_range_of_the_interface() -> None:

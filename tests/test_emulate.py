@@ -58,15 +58,26 @@ def _imu(frames: list) -> list:  # type: ignore[type-arg]
     return [f for f in frames if f.arbitration_id in IDS.values()]
 
 
+TRUTH_IDS = {CODEC[n].frame_id for n in ("EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift")}
+
+
+def _truth(frames: list) -> list:  # type: ignore[type-arg]
+    return [f for f in frames if f.arbitration_id in TRUTH_IDS]
+
+
 def test_no_faults_every_frame_arrives(tmp_path: Path) -> None:
     frames, emu = _run_recorded(tmp_path, Faults(), "emu_clean")
     imu = _imu(frames)
     assert len(imu) == IMU_FRAMES
-    assert len(frames) - len(imu) == 3 * N_SAMPLES // 10  # truth at 10 Hz, three frames
+    assert len(frames) - len(imu) == 3 * N_SAMPLES // 10 + 1  # truth at 10 Hz, three frames; the end of stream
+    eos = CODEC["EMU_EndOfStream"]
+    assert frames[-1].arbitration_id == eos.frame_id  # last: everything else was sent before it
+    assert eos.decode(bytes(frames[-1].data))["Samples"] == N_SAMPLES
+    assert eos.decode(bytes(frames[-1].data))["Reason"] == 0  # complete
     rx = ReceiveClassifier(CODEC)
     for f in frames:
         rx.classify(f)
-    assert rx.counts[FrameClass.OK] == IMU_FRAMES and rx.rejected == 0
+    assert rx.counts[FrameClass.OK] == IMU_FRAMES + 1 and rx.rejected == 0
     assert emu.stats.frames_sent == len(frames)
 
 
@@ -88,7 +99,7 @@ def test_burst_loses_exactly_the_window(tmp_path: Path) -> None:
 def test_silence_keeps_the_truth_and_loses_the_imu(tmp_path: Path) -> None:
     frames, _ = _run_recorded(tmp_path, Faults(silence=(Window(at_s=5.0, duration_s=3.0),)), "emu_silence")
     assert len(_imu(frames)) == IMU_FRAMES - 3 * 300 - 2 * 30
-    assert len(frames) - len(_imu(frames)) == 3 * N_SAMPLES // 10  # the truth goes on
+    assert len(_truth(frames)) == 3 * N_SAMPLES // 10  # the truth goes on
 
 
 def test_duplicates(tmp_path: Path) -> None:
@@ -109,7 +120,7 @@ def test_bad_crc(tmp_path: Path) -> None:
         rx.classify(f)
     log = emu.stats.faults
     assert rx.counts[FrameClass.WRONG_CRC] == log.bad_crc
-    assert rx.counts[FrameClass.OK] + rx.counts[FrameClass.OK_SOME_LOST] == IMU_FRAMES - log.bad_crc
+    assert rx.counts[FrameClass.OK] + rx.counts[FrameClass.OK_SOME_LOST] == IMU_FRAMES - log.bad_crc + 1  # + the end
     assert abs(log.bad_crc - 320) < 4 * (6400 * 0.05 * 0.95) ** 0.5
 
 
@@ -165,7 +176,7 @@ def test_nothing_is_lost_in_a_paced_run_and_speed_is_kept(tmp_path: Path) -> Non
     finally:
         tx.shutdown()
         rx.shutdown()
-    assert len(got) == 3 * 200 + 2 * 20 + 3 * 20  # IMU, sums, truth
+    assert len(got) == 3 * 200 + 2 * 20 + 3 * 20 + 1  # IMU, sums, truth, the end of stream
     assert 0.45 <= wall <= 1.5  # functional: it paces (the jitter figures are in sdins bench)
 
 

@@ -18,7 +18,7 @@ import pytest
 
 from emulator.scenario import Faults, Window, load_scenario
 from filter_service import ErectionFilter
-from filter_service.cli import Outputs, run_replay
+from filter_service.live import Outputs, run_replay
 from filter_service.service import Command, ErectionService, ServiceConfig, State
 from protocol.codec import Codec
 from protocol.receive import FrameClass
@@ -40,7 +40,7 @@ def test_end_to_end_over_the_virtual_bus(tmp_path: Path) -> None:
         assert np.all(np.abs(err[t - 1, 1:]) < 4 * sig[t - 1, 1:]), f"beta/gamma error beyond 4 sigma at {t} s"
     assert r.epochs[-1].state is State.CONVERGED and sig[-1, 1:].max() * RAD_TO_ARCSEC <= 10.0
     counts = r.service.rx.counts
-    assert counts[FrameClass.OK] == 6000 * 3 + 600 * 2 and r.service.rx.rejected == 0
+    assert counts[FrameClass.OK] == 6000 * 3 + 600 * 2 + 1 and r.service.rx.rejected == 0  # + the end of stream
     rows = load_jsonl(out)
     assert len(rows) == 60 and rows[-1]["state"] == "CONVERGED" and rows[-1]["truth_arcsec"] is not None
 
@@ -81,7 +81,7 @@ def test_replay_of_a_recorded_run_reproduces_the_live_estimates_exactly(tmp_path
     import threading
 
     from emulator.emulate import Emulator
-    from filter_service.cli import run_live
+    from filter_service.live import run_live
     from protocol.transport import open_bus
 
     sc = load_scenario("pad-default").replace(faults=Faults(drop_rate=0.05))
@@ -322,3 +322,7 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
             svc.kill()
     assert addrs == {"127.0.0.1"}
     assert svc.returncode == 0
+    # the server ended with the service (its whole process group): the port is free, no process left
+    assert _listeners(port) == set(), f"port {port} still listened on after the service ended"
+    left = subprocess.run(["pgrep", "-f", f"--serve-grpc.*--port {port}"], capture_output=True, text=True, check=False)
+    assert left.stdout.strip() == "", f"rerun server left running: pids {left.stdout.split()}"

@@ -13,8 +13,9 @@ from pathlib import Path
 import can
 import pytest
 
-from protocol.pty_slcan import PtySlcanBus, frame_to_slcan, slcan_to_frame
-from protocol.transport import PTY_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
+from protocol.pty_slcan import PtySlcanBus
+from protocol.slcan import frame_to_line, parse_line
+from protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,10 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
     [
         ("virtual:bench", "virtual", "bench", {}),
         ("socketcan:vcan0", "socketcan", "vcan0", {}),
-        ("slcan:/dev/ttyACM0", "slcan", "/dev/ttyACM0", {}),
-        ("slcan:/dev/ttyACM0@500000", "slcan", "/dev/ttyACM0", {"bitrate": 500000}),
-        ("slcan:/dev/pts/7", "slcan", "/dev/pts/7", {"sleep_after_open": 0.0}),
+        ("slcan:/dev/ttyACM0", SLCAN_INTERFACE, "/dev/ttyACM0", {}),
+        ("slcan:/dev/ttyACM0@500000", SLCAN_INTERFACE, "/dev/ttyACM0", {"bitrate": 500000}),
+        ("slcan:/dev/pts/7", SLCAN_INTERFACE, "/dev/pts/7", {}),
         ("pty", PTY_INTERFACE, None, {}),
+        ("pty@250000", PTY_INTERFACE, None, {"bitrate": 250000}),
+        ("pty:/tmp/imu", PTY_INTERFACE, None, {"link": "/tmp/imu"}),
+        ("pty:/tmp/imu@1000000", PTY_INTERFACE, None, {"link": "/tmp/imu", "bitrate": 1000000}),
         ("pcan:PCAN_USBBUS1", "pcan", "PCAN_USBBUS1", {}),
     ],
 )
@@ -43,7 +47,10 @@ def test_parse_bus_spec(text: str, interface: str, channel: str | None, kwargs: 
         ("virtual:", "expected virtual:<channel>"),
         ("nosuchbus:0", "unknown interface 'nosuchbus'"),
         ("slcan:/dev/ttyACM0@fast", "bitrate 'fast' is not a number"),
-        ("slcan:/dev/ttyACM0@0", "bitrate must be > 0"),
+        ("slcan:/dev/ttyACM0@0", "bitrate 0 bit/s is not an SLCAN rate"),
+        ("slcan:/dev/ttyACM0@300000", "bitrate 300000 bit/s is not an SLCAN rate"),
+        ("pty:/no/such/folder/imu", "the link's folder /no/such/folder does not exist"),
+        ("ptyx", "expected virtual:<channel>"),
     ],
 )
 def test_bad_bus_spec(text: str, message: str) -> None:
@@ -62,7 +69,7 @@ def test_shared_bus_argument_is_a_clean_cli_error(capsys: pytest.CaptureFixture[
 
 
 def test_open_bus_failure_is_a_value_error() -> None:
-    with pytest.raises(ValueError, match="cannot open bus 'slcan:/nonexistent/tty'"):
+    with pytest.raises(ValueError, match=r"cannot open bus 'slcan:/nonexistent/tty'.*no such serial port"):
         open_bus("slcan:/nonexistent/tty")
 
 
@@ -84,18 +91,15 @@ def test_virtual_bus_round_trip() -> None:
         can.Message(arbitration_id=0x1ABCDEF0, data=b"\xff", is_extended_id=True),
         can.Message(arbitration_id=0x123, is_remote_frame=True, dlc=4, is_extended_id=False),
         can.Message(arbitration_id=0x000, data=b"", is_extended_id=False),
+        can.Message(arbitration_id=0x123, data=bytes(range(12)), is_fd=True, is_extended_id=False),
+        can.Message(arbitration_id=0x123, data=bytes(64), is_fd=True, bitrate_switch=True, is_extended_id=True),
     ],
 )
 def test_slcan_line_round_trip(msg: can.Message) -> None:
-    line = frame_to_slcan(msg)
+    line = frame_to_line(msg)
     assert line.endswith(b"\r")
-    back = slcan_to_frame(line[:-1])
-    assert back is not None and back.equals(msg, timestamp_delta=None, check_channel=False)
-
-
-@pytest.mark.parametrize("line", [b"", b"x", b"t12", b"t1239", b"t123800", b"tZZZ1AA", b"T1234"])
-def test_bad_slcan_lines_are_not_frames(line: bytes) -> None:
-    assert slcan_to_frame(line) is None
+    back = parse_line(line[:-1])
+    assert isinstance(back, can.Message) and back.equals(msg, timestamp_delta=None, check_channel=False)
 
 
 PEER = textwrap.dedent(
@@ -126,7 +130,7 @@ def test_two_processes_exchange_10000_frames_over_the_pty_slcan_link(tmp_path: P
     n = 10_000
     peer = tmp_path / "peer.py"
     peer.write_text(PEER)
-    bus = can.Bus(interface=PTY_INTERFACE)
+    bus = can.Bus(interface=PTY_INTERFACE, announce=False)
     assert isinstance(bus, PtySlcanBus)
     proc = subprocess.Popen([sys.executable, str(peer), bus.channel_info, str(n)], stdout=subprocess.PIPE, text=True)
     try:
@@ -151,7 +155,7 @@ def test_two_processes_exchange_10000_frames_over_the_pty_slcan_link(tmp_path: P
 
 
 def test_pty_drops_and_counts_frames_while_no_peer_has_the_channel_open() -> None:
-    bus = can.Bus(interface=PTY_INTERFACE)
+    bus = can.Bus(interface=PTY_INTERFACE, announce=False)
     try:
         assert not bus.wait_open(timeout=0.05)
         bus.send(can.Message(arbitration_id=0x100, data=bytes(8), is_extended_id=False))

@@ -12,7 +12,7 @@ import numpy as np
 from emulator.emulate import Emulator
 from emulator.frames import FrameSource
 from emulator.scenario import load_scenario
-from filter_service.cli import Outputs, run_live
+from filter_service.live import Outputs, run_live
 from filter_service.service import ErectionService
 from protocol.codec import Codec
 from protocol.transport import open_bus

@@ -1,7 +1,7 @@
 """Emulator -> service runs in one process, for tests, Monte Carlo and benchmarks.
 
 ``via="virtual"`` sends the emulator's frames over a python-can virtual bus and receives them through
-the service's Notifier and Listener (:func:`filter_service.cli.run_live`); ``via="direct"`` hands the
+the service's Notifier and Listener (:func:`filter_service.live.run_live`); ``via="direct"`` hands the
 same frames to the service without a bus (for Monte Carlo over the estimation, where the bus only costs
 time).
 """
@@ -19,8 +19,8 @@ import numpy as np
 from emulator.emulate import Emulator
 from emulator.frames import FrameSource
 from emulator.scenario import Scenario
-from filter_service.cli import Outputs, run_live
 from filter_service.config import ErectionConfig
+from filter_service.live import Outputs, run_live
 from filter_service.service import EpochResult, ErectionService, ServiceConfig
 from protocol.transport import open_bus
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from emulator.emulate import Emulator
 from emulator.scenario import load_scenario
-from filter_service.cli import Outputs, run_live
+from filter_service.live import LiveResult, Outputs, run_live
 from filter_service.service import ErectionService
 from protocol.codec import Codec
 from protocol.transport import open_bus
@@ -166,8 +166,9 @@ def run_soak(
     jsonl = (out_dir / "soak.jsonl") if out_dir is not None else None
     outputs = Outputs(service, bus=rx, out=jsonl)
     stop = threading.Event()
+    live: list[LiveResult] = []
     worker = threading.Thread(
-        target=run_live, args=(service, rx, outputs), kwargs={"stop": stop, "idle_exit_s": 2.0}, name="service"
+        target=lambda: live.append(run_live(service, rx, outputs, stop=stop, idle_exit_s=2.0)), name="service"
     )
     emulator = Emulator(sc, tx, seed=11, speed=1.0, codec=codec)
     emu_thread = threading.Thread(target=emulator.run, args=(seconds,), name="emulator")
@@ -209,7 +210,7 @@ def run_soak(
         frames_rejected=service.rx.rejected,
         epochs=outputs.epochs,
         send_failed=st.send_failed + outputs.send_failed,
-        reader_errors=service.reader_errors,
+        reader_errors=live[0].reader_errors if live else -1,
         warmup_s=warmup,
         rss_mib=rss,
         latency_ms=[(t - wall0, ms) for t, ms in monitor.latencies],

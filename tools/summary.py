@@ -17,6 +17,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from protocol.receive import format_counts
 from protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2
 
 from .metrics import time_to_bound
@@ -24,9 +25,12 @@ from .metrics import time_to_bound
 BOUND_ARCSEC = 10.0
 
 
-def load_jsonl(path: str | Path) -> list[dict[str, Any]]:
+def load_jsonl(path: str | Path, *, events: bool = False) -> list[dict[str, Any]]:
+    """The epochs of a service's JSON lines (``events=True``: its events instead, the lines with an
+    ``"event"`` key: ``link_lost``, ``link_restored``, ``stale_input``)."""
     with Path(path).open(encoding="utf-8") as f:
-        return [json.loads(line) for line in f if line.strip()]
+        rows = [json.loads(line) for line in f if line.strip()]
+    return [r for r in rows if ("event" in r) == events]
 
 
 def summarize(rows: Iterable[dict[str, Any]], bound_arcsec: float = BOUND_ARCSEC) -> dict[str, Any]:
@@ -90,6 +94,6 @@ def summary_markdown(s: dict[str, Any]) -> str:
                  f"first CONVERGED at {fmt(s.get('first_converged_s'))}")  # fmt: skip
     frames = s.get("frames", {})
     if frames:
-        lines.append("frames: " + ", ".join(f"{k} {v}" for k, v in frames.items() if v))
+        lines.append("frames: " + format_counts(frames))
     lines.extend(f"note: {n}" for n in s.get("notes", []))
     return "\n".join(lines)

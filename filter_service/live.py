@@ -1,0 +1,364 @@
+"""The erection service's run loops: live on a bus (through a python-can ``Notifier``) and replays.
+
+No argparse here: :mod:`filter_service.cli` parses the command line and calls these, and so do the
+harness, the soak and the benchmarks.
+
+A live run ends in one of the ways of :class:`End`: the emulator's ``EMU_EndOfStream`` after
+everything it sent was processed (a clean end), ``stop`` (Ctrl-C), ``max_epochs``, ``idle_exit_s``
+without frames, or a lost link. A lost link (the port closed or vanished: :class:`protocol.slcan.
+LinkLostError`, or a reader failing for :data:`READER_FAILING_S` with nothing received) is FAULT
+``link_lost``: one line on stderr and an event in the JSON lines; then the run ends, or with a
+``reopen`` callable the link is reopened with back-off (the filter's state kept) until it is back.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import json
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from protocol.record import replay
+from protocol.slcan import LinkLostError
+
+from .service import EpochResult, ErectionService
+
+READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
+BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)
+
+
+class End(enum.Enum):
+    """Why a live run ended (the command's exit status in brackets)."""
+
+    END_OF_STREAM = "end_of_stream"  # the emulator said its run is over, all of it processed (0)
+    MAX_EPOCHS = "max_epochs"  # (0)
+    IDLE = "idle"  # no frame for idle_exit_s (0)
+    STOPPED = "stopped"  # Ctrl-C or SIGTERM (130)
+    LINK_LOST = "link_lost"  # the link closed or vanished, no reconnect (3)
+
+
+class ServiceListener(can.Listener):
+    """Queues frames for the service thread; never raises, counts the reader's errors and notices a
+    lost link."""
+
+    def __init__(self) -> None:
+        self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self.errors = 0
+        self.last_error: str | None = None
+        self.link_lost: str | None = None
+        self._failing_since: float | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._failing_since = None
+        self.queue.put(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        # python-can's Notifier ends its thread on an exception unless a listener handles it
+        # (python-can issues #907, #1667): count it, back off a little, and keep reading.
+        now = time.monotonic()
+        if isinstance(exc, LinkLostError):  # not a reader error: the link's end (reported as such)
+            self.link_lost = str(exc)
+            time.sleep(0.05)
+            return
+        self.errors += 1
+        self.last_error = f"{type(exc).__name__}: {exc}"
+        if self._failing_since is None:
+            self._failing_since = now
+        elif now - self._failing_since >= READER_FAILING_S and self.link_lost is None:
+            self.link_lost = f"the reader failed for {now - self._failing_since:.1f} s: {self.last_error}"
+        time.sleep(0.05 if self.link_lost else 0.01)
+
+    def stop(self) -> None:
+        pass
+
+
+class _Forward(can.Listener):
+    """A listener that outlives its Notifier (a recording kept across reconnects)."""
+
+    def __init__(self, inner: can.Listener) -> None:
+        self.inner = inner
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.inner.on_message_received(msg)
+
+    def stop(self) -> None:
+        pass
+
+
+class Outputs:
+    """Where each epoch goes: the bus, a JSON-lines file, rerun, and a status line; events (a lost
+    link, no input) go to the JSON lines and stderr."""
+
+    def __init__(
+        self,
+        service: ErectionService,
+        *,
+        bus: can.BusABC | None = None,
+        out: str | Path | None = None,
+        rerun: str | None = None,
+        status: bool = False,
+        total_s: float | None = None,
+    ) -> None:
+        self.service = service
+        self.bus = bus
+        self.status = status
+        self.total_s = total_s
+        self.send_failed = 0
+        self.estimate_sent_at = 0.0
+        self.epochs = 0
+        self.last: EpochResult | None = None
+        self.link: Callable[[], dict[str, Any] | None] = lambda: None
+        self._file: IO[str] | None = None
+        self._status_shown = False
+        if out is not None:
+            path = Path(out)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = path.open("w", encoding="utf-8")
+        self.rerun = None
+        if rerun is not None:
+            from .rerun_log import RerunLogger
+
+            self.rerun = RerunLogger(rerun)
+            if rerun.startswith("serve"):
+                print(f"[filter] rerun: connect a viewer to {self.rerun.url}", file=sys.stderr, flush=True)
+
+    def emit(self, results: Iterable[EpochResult]) -> None:
+        for r in results:
+            if self.bus is not None:
+                for i, msg in enumerate(self.service.output_frames(r)):
+                    try:
+                        self.bus.send(msg, timeout=0.1)
+                    except can.CanError:
+                        self.send_failed += 1
+                    if i == 0:
+                        self.estimate_sent_at = time.time()  # ERECT_Estimate is the first frame out
+            if self._file is not None:
+                record = r.to_json()
+                link = self.link()
+                if link is not None:
+                    record["link"] = link
+                self._file.write(json.dumps(record) + "\n")
+                self._file.flush()
+            if self.rerun is not None:
+                self.rerun.log(r)
+            self.epochs += 1
+            self.last = r
+            if self.status:
+                self.print_status(r)
+
+    def event(self, kind: str, detail: str) -> None:
+        """A state change between epochs: one line on stderr and one JSON line ``{"event": kind, ...}``."""
+        s = self.service
+        if self._status_shown:
+            print(file=sys.stderr)
+            self._status_shown = False
+        print(f"[filter] {s.state.name} {kind}: {detail}", file=sys.stderr, flush=True)
+        if self._file is not None:
+            record = {"event": kind, "time": time.time(), "state": s.state.name, "faults": s.faults,
+                      "detail": detail, "epochs": self.epochs, "frames": s.rx.summary()}  # fmt: skip
+            link = self.link()
+            if link is not None:
+                record["link"] = link
+            self._file.write(json.dumps(record) + "\n")
+            self._file.flush()
+
+    def print_status(self, r: EpochResult) -> None:
+        arc = r.to_json()
+        est, sig = arc["est_arcsec"], arc["sigma_arcsec"]
+        rx = self.service.rx
+        total = f"/{self.total_s:g}" if self.total_s else ""
+        print(
+            f"\r[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
+            f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
+            f"frames {rx.total} rejected {rx.rejected}   ",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
+        self._status_shown = True
+
+    def close(self) -> None:
+        if self._status_shown:
+            print(file=sys.stderr)
+        if self._file is not None:
+            self._file.close()
+        if self.rerun is not None:
+            self.rerun.close()
+
+
+def run_replay(service: ErectionService, source: str | Path | Iterable[can.Message], outputs: Outputs) -> int:
+    """Feed a recording (a path, or its frames) through the service, as fast as possible; deterministic."""
+    frames = replay(source) if isinstance(source, (str, Path)) else source
+    for msg in frames:
+        outputs.emit(service.handle(msg))
+        service.tick(msg.timestamp)
+    outputs.emit(service.finish())
+    return outputs.epochs
+
+
+@dataclass
+class LiveResult:
+    """How a live run went."""
+
+    end: End
+    reader_errors: int = 0
+    last_reader_error: str | None = None
+    link_lost: list[str] = field(default_factory=list)  # why, each time
+    reconnects: int = 0
+
+
+def _link_stats(bus: can.BusABC) -> dict[str, Any] | None:
+    stats = getattr(bus, "stats", None)
+    as_dict = getattr(stats, "as_dict", None)
+    return as_dict() if callable(as_dict) else None
+
+
+def run_live(
+    service: ErectionService,
+    bus: can.BusABC,
+    outputs: Outputs,
+    *,
+    stop: threading.Event,
+    max_epochs: int | None = None,
+    idle_exit_s: float | None = None,
+    record_input: str | None = None,
+    reopen: Callable[[], can.BusABC] | None = None,
+    on_bus: Callable[[can.BusABC], None] | None = None,
+) -> LiveResult:
+    """Receive through a Notifier until the stream ends, ``stop``, ``max_epochs``, ``idle_exit_s``
+    without frames, or the link is lost (and, with ``reopen``, not back before ``stop``).
+
+    Parameters
+    ----------
+    reopen : callable, optional
+        Opens the bus again after a lost link (raising ``ValueError`` while it is not back); the
+        service's state is kept across. Without it a lost link ends the run.
+    on_bus : callable, optional
+        Called with each bus opened by ``reopen`` (the caller's outputs send on it).
+
+    Returns
+    -------
+    LiveResult
+        Why it ended (the bus passed in, or the last one reopened, is the caller's to shut down
+        through ``on_bus``'s last call).
+    """
+    listener = ServiceListener()
+    logger = can.Logger(record_input) if record_input is not None else None
+    result = LiveResult(End.STOPPED)
+    outputs.link = functools.partial(_link_stats, bus)
+    try:
+        while True:
+            end = _pump(service, bus, outputs, listener, logger, stop, max_epochs, idle_exit_s)
+            if end is not End.LINK_LOST:
+                result.end = end
+                break
+            why = listener.link_lost or "the link is gone"
+            result.link_lost.append(why)
+            service.lose_link(why)
+            outputs.event("link_lost", why)
+            if reopen is None:
+                outputs.emit(service.finish())
+                result.end = End.LINK_LOST
+                break
+            new_bus = _reopen(reopen, stop, outputs)
+            if new_bus is None:  # stopped while waiting for the link
+                outputs.emit(service.finish())
+                result.end = End.STOPPED
+                break
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass
+            bus = new_bus
+            outputs.link = functools.partial(_link_stats, bus)
+            if on_bus is not None:
+                on_bus(bus)
+            listener.link_lost = None
+            result.reconnects += 1
+            service.restore_link()
+            outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
+    finally:
+        result.reader_errors = listener.errors
+        result.last_reader_error = listener.last_error
+        if logger is not None:
+            logger.stop()
+    return result
+
+
+def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Outputs) -> can.BusABC | None:
+    wait, longest = BACKOFF_S
+    last = ""
+    while not stop.is_set():
+        try:
+            return reopen()
+        except ValueError as exc:
+            if str(exc) != last:
+                last = str(exc)
+                print(f"[filter] reconnecting (every <= {longest:g} s): {exc}", file=sys.stderr, flush=True)
+        stop.wait(wait)
+        wait = min(2 * wait, longest)
+    return None
+
+
+def _pump(
+    service: ErectionService,
+    bus: can.BusABC,
+    outputs: Outputs,
+    listener: ServiceListener,
+    logger: can.Listener | None,
+    stop: threading.Event,
+    max_epochs: int | None,
+    idle_exit_s: float | None,
+) -> End:
+    """One bus's run: frames to the service until an end (the queue drained, the tail released)."""
+    listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
+    notifier = can.Notifier(bus, listeners, timeout=0.05)
+    last_frame = time.monotonic()
+    seen = False
+    end = End.STOPPED
+    get = listener.queue.get
+    try:
+        while not stop.is_set():
+            try:
+                msg = get(timeout=0.05)
+            except queue.Empty:
+                if service.end_of_stream is not None:  # (before a loss: the emulator closes after it)
+                    end = End.END_OF_STREAM
+                    break
+                if listener.link_lost is not None:
+                    end = End.LINK_LOST
+                    break
+                if service.tick(time.time()):
+                    if outputs.last is None and service.no_input_reported and not seen:
+                        stale = service.settings.stale_s
+                        outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
+                    elif outputs.status and outputs.last is not None:
+                        outputs.print_status(outputs.last)
+                if idle_exit_s is not None and seen and time.monotonic() - last_frame > idle_exit_s:
+                    end = End.IDLE
+                    break
+                continue
+            seen = True
+            last_frame = time.monotonic()
+            outputs.emit(service.handle(msg))
+            if max_epochs is not None and outputs.epochs >= max_epochs:
+                return End.MAX_EPOCHS
+    finally:
+        notifier.stop(timeout=1.0)
+    while True:  # what was received before the end, then (unless the link is to be reopened) the tail
+        try:
+            outputs.emit(service.handle(listener.queue.get_nowait()))
+        except queue.Empty:
+            break
+    if end is not End.LINK_LOST:
+        outputs.emit(service.finish())
+    return end
