@@ -1,15 +1,19 @@
 """``sdins demo`` (``make demo``): the emulator and the service as two processes on one link.
 
 By default over the embedded pty SLCAN link (``--bus socketcan:vcan0`` where kernel CAN exists), the
-paper baseline at 8x real time: a progress line, then a summary table (time to 10 arcsec, final
-errors against the truth, frame statistics), the rerun recording and a PNG of the timelines.
+paper baseline at 6x real time: a progress line with the time left, then a summary table (time to
+10 arcsec, final errors against the truth, frame statistics), the rerun recording and a PNG of the
+timelines. Ctrl-C stops both processes (each ends its own files properly) and the summary and the PNG
+are made of what ran.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -30,6 +34,17 @@ def _rows(path: Path) -> list[dict[str, Any]]:
         return []
 
 
+def _stays_inside(t: Any, err: Any, bound: float = 10.0) -> float | None:
+    """The first time from which |err| stays inside ``bound`` to the end (None: never)."""
+    import numpy as np
+
+    inside = np.abs(err) <= bound  # (NaN: unscored, counts as outside)
+    if not inside.size or not inside[-1]:
+        return None
+    last_out = np.flatnonzero(~inside)
+    return float(t[last_out[-1] + 1]) if last_out.size else float(t[0])
+
+
 def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
     """Errors with +-3 sigma, the integrators, and NIS with the state, against time."""
     import matplotlib
@@ -46,8 +61,11 @@ def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
         sig = np.array([r["sigma_arcsec"][name] for r in rows])
         ax.fill_between(t, -3 * sig, 3 * sig, color="C1", alpha=0.25, label="+-3 sigma")
         ax.plot(t, err, "C0-", lw=1.0, label=f"{name} error (estimate - truth)")
-        ax.axhline(10, color="r", ls=":", lw=0.8)
+        ax.axhline(10, color="r", ls=":", lw=0.8, label="+-10 arcsec")
         ax.axhline(-10, color="r", ls=":", lw=0.8)
+        stays = _stays_inside(t, err)
+        if stays is not None:
+            ax.axvline(stays, color="k", ls="--", lw=0.8, label=f"inside 10 arcsec from {stays:g} s on")
         ax.set_yscale("symlog", linthresh=10)
         ax.set_ylabel("arcsec")
         ax.legend(loc="upper right")
@@ -74,6 +92,29 @@ def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
+def _progress(rows: list[dict[str, Any]], duration: float, speed: float, started: float) -> str:
+    r = rows[-1]
+    e, s, tr = r["est_arcsec"], r["sigma_arcsec"], r["truth_arcsec"]
+    err = "" if not tr else f"beta err {e['beta'] - tr['beta']:+8.2f}  gamma err {e['gamma'] - tr['gamma']:+8.2f}"
+    left = max(0.0, (duration - r["t_s"]) / speed)
+    return (f"\r[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
+            f"{s['gamma']:7.2f} arcsec  elapsed {time.monotonic() - started:4.0f} s, about {left:3.0f} s left   ")  # fmt: skip
+
+
+def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
+    """SIGINT to each process still running (each ends its own files), then SIGKILL after ``timeout_s``."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
+        try:
+            proc.wait(max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def run(args: argparse.Namespace) -> int:
     out = check_output_path(args.out, "--out", directory=True)
     out.mkdir(parents=True, exist_ok=True)
@@ -83,8 +124,11 @@ def run(args: argparse.Namespace) -> int:
     spec = parse_bus_spec(args.bus)
     emu_cmd = [*CLI, "emulate", "--bus", args.bus, "--scenario", args.scenario, "--seed", str(args.seed),
                "--duration", str(args.duration), "--speed", str(args.speed), "--quiet"]  # fmt: skip
+    threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
     start = time.monotonic()
     procs: list[subprocess.Popen[str]] = []
+    interrupted = False
+    emu_out = ""
     try:
         if spec.is_pty:
             emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -96,50 +140,61 @@ def run(args: argparse.Namespace) -> int:
         else:
             filter_bus = args.bus
         filt = subprocess.Popen(
-            [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "2",
+            [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
              "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         procs.append(filt)
         if not spec.is_pty:
-            time.sleep(1.0)  # the service listens before the IMU starts talking
+            time.sleep(0.3)  # the service listens before the IMU starts talking
             emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
-        print(f"[demo] emulator ({args.scenario}, {args.speed:g}x real time) -> {args.bus} -> service", flush=True)
-        while filt.poll() is None:
-            rows = _rows(jsonl)
-            if rows:
-                r = rows[-1]
-                e, s, tr = r["est_arcsec"], r["sigma_arcsec"], r["truth_arcsec"]
-                err = "" if not tr else (f"beta err {e['beta'] - tr['beta']:+8.2f}  gamma err "
-                                         f"{e['gamma'] - tr['gamma']:+8.2f}")  # fmt: skip
-                print(f"\r[demo] t={r['t_s']:6.1f}/{args.duration:g} s  {r['state']:9s} {err}  "
-                      f"sigma {s['beta']:7.2f} {s['gamma']:7.2f} arcsec   ", end="", flush=True)  # fmt: skip
-            time.sleep(0.5)
+        print(f"[demo] emulator ({args.scenario}, {args.speed:g}x real time) -> {args.bus} -> service "
+              f"({args.duration:g} s of pad time in about {args.duration / args.speed:.0f} s)", flush=True)  # fmt: skip
+        try:
+            while filt.poll() is None:
+                rows = _rows(jsonl)
+                if rows:
+                    print(_progress(rows, args.duration, args.speed, start), end="", flush=True)
+                time.sleep(0.5)
+        except KeyboardInterrupt:
+            interrupted = True
+            print("\n[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
+            _stop(procs)
         print()
         emu_out, emu_err = emu.communicate(timeout=30)
         _, f_err = filt.communicate(timeout=30)
-        if filt.returncode != 0 or emu.returncode != 0:
+        if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
             raise ValueError(f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
                              f"service {filt.returncode} {f_err.strip()[-300:]}")  # fmt: skip
     finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
+        _stop(procs, timeout_s=1.0)
     rows = _rows(jsonl)
     if not rows:
+        if interrupted:
+            print("[demo] no epoch had closed yet: nothing to summarise", file=sys.stderr)
+            return 130
         raise ValueError("the service wrote no epochs")
     s = summarize(rows)
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
     title = f"# sdins demo: {args.scenario}, seed {args.seed}, {args.duration:g} s at {args.speed:g}x over {args.bus}"
+    if interrupted:
+        title += f" (interrupted at t = {rows[-1]['t_s']:g} s)"
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
     summary_md.write_text(text, encoding="utf-8")
     print(text)
     print(f"[demo] wrote {jsonl}, {rrd} (open with: rerun {rrd}), {png}, {summary_md} "
           f"in {time.monotonic() - start:.0f} s")  # fmt: skip
-    return 0
+    return 130 if interrupted else 0
+
+
+def _import_plotting() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -148,7 +203,6 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--scenario", default="baseline", help="emulator scenario (default: %(default)s)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
-    p.add_argument("--speed", type=float, default=6.0,
-                   help="real-time factor (default: 6; the pty link carries about 3,700 frames/s)")  # fmt: skip
+    p.add_argument("--speed", type=float, default=6.0, help="real-time factor (default: 6)")
     p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     p.set_defaults(func=run)

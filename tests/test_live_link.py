@@ -1,0 +1,320 @@
+"""The live link across processes: ``sdins filter --bus slcan:PTY`` in its own process, this process the
+IMU's adapter (a pty SLCAN device). Line noise of every kind, a link that closes mid-run (reported,
+the process ends with status 3, or reconnects with ``--reconnect``), every epoch at the end of a run,
+a port with no SLCAN device, no input, Ctrl-C within a second with complete files, ``sdins control``
+releasing ``--wait-start``."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import termios
+import threading
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from emulator.emulate import Emulator
+from emulator.frames import FrameSource
+from emulator.scenario import load_scenario
+from filter_service.live import End, Outputs, run_live
+from filter_service.service import ErectionService, ServiceConfig, State
+from protocol.codec import Codec
+from protocol.pty_slcan import PtySlcanBus
+from protocol.transport import open_bus
+from tools.summary import load_jsonl
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI = [sys.executable, "-m", "tools.cli"]
+CODEC = Codec.load()
+NOISE = [b"\x00\xff\xfe\r", b"\x00", b"t10G2AB01\r", b"t1002AB\r", b"t9002AB01\r", b"hello world\r", b"A" * 400,
+         b"\r\r", b"\n", bytes(range(256))]  # fmt: skip
+
+
+def _filter(bus: str, tmp: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([*CLI, "filter", "--bus", bus, "--out", str(tmp / "f.jsonl"), "--quiet", *extra],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+
+
+def _messages(source: FrameSource, n_samples: int) -> list[can.Message]:
+    return [
+        can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False) for f in source.next(n_samples)
+    ]
+
+
+def _end_of_stream(samples: int) -> can.Message:
+    return CODEC.encode_frame("EMU_EndOfStream", {"Reason": 0, "Samples": samples}, counter=0)
+
+
+def test_line_noise_of_every_kind_costs_no_epoch_and_is_counted(tmp_path: Path) -> None:
+    dev = PtySlcanBus(announce=False)
+    proc = _filter(f"slcan:{dev.channel_info}", tmp_path)
+    injected = 0
+    try:
+        assert dev.wait_open(30), "the filter never opened the channel"
+        emu = Emulator(load_scenario("baseline"), dev, seed=3, speed=None)
+
+        def noise(k: int) -> None:  # before every 25th sample's frames: a burst of one kind
+            nonlocal injected
+            if k % 25 == 0:
+                chunk = NOISE[(k // 25) % len(NOISE)]
+                dev.write_raw(chunk if chunk.endswith(b"\r") else chunk + b"\r")
+                injected += 1
+
+        emu.on_sample = noise
+        stats = emu.run(20.0)
+        dev.drain(10.0)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        dev.shutdown(drain_timeout=0)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    epochs = load_jsonl(tmp_path / "f.jsonl")
+    assert [e["epoch"] for e in epochs] == list(range(1, 21))  # every epoch, the last one too
+    assert all(e["imputed"]["lost_samples"] == 0 for e in epochs), "noise cost a sample"
+    assert all(e["frames"]["WRONG_CRC"] == 0 for e in epochs)
+    link = epochs[-1]["link"]
+    assert stats.samples == 2000 and injected == 80
+    # each burst is at least one noise line (the \r\r and \n bursts are acknowledgements or nothing)
+    assert link["noise_lines"] >= injected - 2 * (80 // len(NOISE) + 1)
+    assert "end_of_stream" in out and "2000 samples sent, 2000 processed" in out
+
+
+def test_a_link_closed_mid_run_is_fault_link_lost_and_the_process_ends_with_status_3(tmp_path: Path) -> None:
+    dev = PtySlcanBus(announce=False)
+    proc = _filter(f"slcan:{dev.channel_info}", tmp_path)
+    try:
+        assert dev.wait_open(30)
+        source = FrameSource(load_scenario("baseline"), CODEC, seed=5)
+        for msg in _messages(source, 500):  # 5 s, then the adapter is unplugged
+            dev.send(msg)
+        dev.drain(5.0, settle_s=0.3)
+        t0 = time.monotonic()
+        dev.shutdown(drain_timeout=0)
+        out, err = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err
+    assert took < 3.0, f"took {took:.1f} s to notice and end"
+    lines = [ln for ln in err.splitlines() if "link_lost" in ln]
+    assert len(lines) == 1 and lines[0].startswith("[filter] FAULT link_lost: slcan"), err
+    events = load_jsonl(tmp_path / "f.jsonl", events=True)
+    assert [e["event"] for e in events] == ["link_lost"] and events[0]["faults"] == ["link_lost"]
+    epochs = load_jsonl(tmp_path / "f.jsonl")
+    assert len(epochs) >= 4 and epochs[-1]["state"] in ("FAULT", "ALIGNING")
+    assert "ended: link_lost" in out and "Traceback" not in err
+
+
+def test_reconnect_keeps_the_state_and_carries_on_when_the_adapter_is_back(tmp_path: Path) -> None:
+    link = tmp_path / "ttyIMU"  # a stable name, as udev's /dev/serial/by-id/... is for a real adapter
+    dev = PtySlcanBus(announce=False, link=str(link))
+    proc = _filter(f"slcan:{link}", tmp_path, "--reconnect")
+    source = FrameSource(load_scenario("baseline"), CODEC, seed=6)
+    try:
+        assert dev.wait_open(30)
+        for msg in _messages(source, 1000):  # 10 s
+            dev.send(msg)
+        dev.drain(5.0, settle_s=0.3)
+        dev.shutdown(drain_timeout=0)  # unplugged ...
+        source.next(100)  # ... for 1 s, while the IMU runs on
+        time.sleep(1.0)
+        dev = PtySlcanBus(announce=False, link=str(link))  # plugged in again: a new pty behind the same name
+        assert dev.wait_open(30), "the filter did not reopen the port"
+        for msg in _messages(source, 900):
+            dev.send(msg)
+        dev.send(_end_of_stream(2000))
+        dev.drain(10.0)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        dev.shutdown(drain_timeout=0)
+    assert proc.returncode == 0, err
+    events = [e["event"] for e in load_jsonl(tmp_path / "f.jsonl", events=True)]
+    assert events == ["link_lost", "link_restored"]
+    epochs = load_jsonl(tmp_path / "f.jsonl")
+    assert [e["epoch"] for e in epochs] == list(range(1, 21))  # the epoch count goes on through the outage
+    assert epochs[-1]["state"] in ("ALIGNING", "CONVERGED") and "link_lost" not in epochs[-1]["faults"]
+    assert sum(e["imputed"]["lost_samples"] for e in epochs) >= 100  # the second of the outage, imputed
+    # the state was kept: sigma of beta is about 31 arcsec after 20 s of erection and about 100 after 10 s
+    # (a filter that started again when the link came back)
+    assert epochs[-1]["sigma_arcsec"]["beta"] < 50.0
+    assert "reopened 1x" in out
+
+
+def test_every_epoch_arrives_at_the_end_of_a_pty_run(tmp_path: Path) -> None:
+    emu = subprocess.Popen([*CLI, "emulate", "--bus", "pty", "--duration", "15", "--speed", "5", "--quiet"],
+                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        assert line.startswith("pty: "), line
+        filt = _filter(f"slcan:{line.split()[1]}", tmp_path)
+        out, err = filt.communicate(timeout=60)
+        emu_out, _ = emu.communicate(timeout=30)
+    finally:
+        for p in (emu,):
+            if p.poll() is None:
+                p.kill()
+    assert filt.returncode == 0 and emu.returncode == 0, err
+    epochs = load_jsonl(tmp_path / "f.jsonl")
+    assert [e["epoch"] for e in epochs] == list(range(1, 16))
+    assert epochs[-1]["frames"]["OK"] == 1500 * 3 + 150 * 2  # every IMU frame of the run
+    assert "1500 samples sent, 1500 processed" in out
+
+
+def test_a_port_with_no_slcan_device_is_one_line_and_the_terminal_is_given_back(tmp_path: Path) -> None:
+    master, slave = os.openpty()  # a shell's terminal, say: pty numbers are reused at once
+    path = os.ttyname(slave)
+    try:
+        attrs = termios.tcgetattr(slave)
+        attrs[3] |= termios.ECHO | termios.ICANON
+        termios.tcsetattr(slave, termios.TCSANOW, attrs)
+        before = termios.tcgetattr(slave)
+        proc = subprocess.run([*CLI, "filter", "--bus", f"slcan:{path}"], cwd=ROOT, capture_output=True, text=True,
+                              timeout=30, check=False)  # fmt: skip
+        after = termios.tcgetattr(slave)
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "no SLCAN device answers" in proc.stderr, proc.stderr
+    assert after == before
+
+
+def test_no_input_is_reported_before_the_first_epoch(tmp_path: Path) -> None:
+    dev = PtySlcanBus(announce=False)
+    proc = _filter(f"slcan:{dev.channel_info}", tmp_path)
+    try:
+        assert dev.wait_open(30)
+        deadline = time.monotonic() + 10
+        events: list[dict] = []  # type: ignore[type-arg]
+        while time.monotonic() < deadline and not events:
+            time.sleep(0.1)
+            if (tmp_path / "f.jsonl").exists():
+                events = load_jsonl(tmp_path / "f.jsonl", events=True)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        dev.shutdown(drain_timeout=0)
+    assert events and events[0]["event"] == "stale_input" and events[0]["state"] == "FAULT"
+    assert "FAULT stale_input: no IMU sample for 0.5 s since the start" in err
+    assert proc.returncode == 130
+
+
+@pytest.mark.parametrize("command", ["emulate", "filter"])
+def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command: str) -> None:
+    if command == "emulate":  # a paced run whose producer has filled its queue (it blocked for 5 s)
+        args = ["emulate", "--bus", "virtual:cc", "--duration", "600", "--record", str(tmp_path / "r.log"), "--quiet"]
+    else:
+        args = ["filter", "--bus", "virtual:cc", "--out", str(tmp_path / "f.jsonl"), "--rerun",
+                str(tmp_path / "f.rrd"), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(4.0)  # started, and (emulate) 3 s ahead of nothing: its queue is full
+        assert proc.poll() is None
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert took < 1.0, f"sdins {command} took {took:.2f} s after Ctrl-C"
+    if command == "emulate":
+        frames = (tmp_path / "r.log").read_text().splitlines()
+        assert len(frames) > 300 and all(ln.count("#") == 1 for ln in frames)  # whole lines only
+    else:
+        rerun = Path(sys.executable).parent / "rerun"
+        verify = subprocess.run([str(rerun), "rrd", "verify", str(tmp_path / "f.rrd")], capture_output=True,
+                                text=True, timeout=60, check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
+        assert verify.returncode == 0, verify.stderr
+
+
+def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    proc = subprocess.Popen([*CLI, "demo", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(_lines(out / "demo.jsonl")) < 12:
+            time.sleep(0.2)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, stderr
+    # both processes stop within a second; the summary and the PNG of what ran take a moment more
+    assert took < 2.5, f"{took:.2f} s"
+    rows = load_jsonl(out / "demo.jsonl")
+    assert 12 <= len(rows) < 120
+    rerun = Path(sys.executable).parent / "rerun"
+    verify = subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True, text=True,
+                            timeout=60, check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
+    assert verify.returncode == 0, verify.stderr
+    summary = (out / "summary.md").read_text()
+    assert f"interrupted at t = {rows[-1]['t_s']:g} s" in summary
+    assert (out / "demo_timelines.png").stat().st_size > 10_000
+
+
+def _lines(path: Path) -> list[str]:
+    try:
+        return [ln for ln in path.read_text().splitlines() if ln.strip()]
+    except OSError:
+        return []
+
+
+def test_sdins_control_start_releases_wait_start() -> None:
+    from tools.cli import main
+
+    rx, tx = open_bus("virtual:ctl"), open_bus("virtual:ctl")
+    service = ErectionService(service=ServiceConfig(autostart=False))
+    outputs = Outputs(service)
+    stop = threading.Event()
+    result: list = []  # type: ignore[type-arg]
+    worker = threading.Thread(target=lambda: result.append(run_live(service, rx, outputs, stop=stop)))
+    source = FrameSource(load_scenario("baseline"), CODEC, seed=2)
+    try:
+        worker.start()
+        for msg in _messages(source, 300):
+            tx.send(msg)
+        time.sleep(0.3)
+        assert outputs.epochs == 0 and service.state is State.WAITING  # held
+        assert main(["control", "start", "--bus", "virtual:ctl"]) == 0
+        time.sleep(0.2)
+        for msg in _messages(source, 300):
+            tx.send(msg)
+        tx.send(_end_of_stream(600))
+        worker.join(10)
+    finally:
+        stop.set()
+        worker.join(5)
+        rx.shutdown()
+        tx.shutdown()
+    assert result and result[0].end is End.END_OF_STREAM
+    assert outputs.epochs == 3 and service.state is State.ALIGNING  # the 3 s after START
+    assert service.control_rejected == 0
+
+
+def test_control_dry_run_prints_the_frame_for_cansend() -> None:
+    proc = subprocess.run([*CLI, "control", "reset", "--dry-run", "--counter", "1"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=30, check=True)  # fmt: skip
+    ident, data = proc.stdout.strip().split("#")
+    msg = can.Message(arbitration_id=int(ident, 16), data=bytes.fromhex(data), is_extended_id=False)
+    service = ErectionService()  # running, WAITING for its first sample
+    service.handle(msg)
+    assert service.control_frames == 1 and service.control_rejected == 0
+    assert service.state is State.ALIGNING  # RESET obeyed: the filter back to its prior, aligning
