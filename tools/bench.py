@@ -167,6 +167,8 @@ def run(args: argparse.Namespace) -> int:
         if BEGIN not in Path(args.readme).read_text(encoding="utf-8"):
             raise ValueError(f"--readme {args.readme}: no generated-table marker in it")
     results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__, "machine": _machine()}
+    if args.only:
+        return _run_only(args, results)
     print("sdins bench")
     sizes = sorted({n for n in (100, 1000, args.runs) if n <= args.runs})
     scaling = []
@@ -241,6 +243,7 @@ def run(args: argparse.Namespace) -> int:
         results["service_latency_100hz_one_process"] = la
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
+        results.update(_slcan(args.slcan_seconds))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
@@ -249,6 +252,50 @@ def run(args: argparse.Namespace) -> int:
         from .bench_report import update_readme
 
         update_readme(Path(args.readme), results)
+        print(f"  updated the performance table of {args.readme}")
+    return 0
+
+
+def _slcan(seconds: float) -> dict[str, Any]:
+    from .bench_service import bench_slcan_two_processes
+
+    out: dict[str, Any] = {}
+    for receiver in ("sdins", "python-can"):
+        r = bench_slcan_two_processes(seconds if receiver == "sdins" else seconds / 3, receiver)
+        out[f"slcan_two_processes_{receiver.replace('-', '_')}"] = r
+        print(f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
+              f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, {r['lost']} lost")  # fmt: skip
+    return out
+
+
+PARTS = ("slcan",)
+
+
+def _run_only(args: argparse.Namespace, results: dict[str, Any]) -> int:
+    """Run the named parts and merge them into the existing JSON (each part keeps its own date)."""
+    parts = [p for p in args.only.split(",") if p]
+    unknown = [p for p in parts if p not in PARTS]
+    if unknown:
+        raise ValueError(f"--only {args.only}: unknown part(s) {', '.join(unknown)}; expected {', '.join(PARTS)}")
+    old: dict[str, Any] = {}
+    if args.json and Path(args.json).exists():
+        old = json.loads(Path(args.json).read_text(encoding="utf-8"))
+    print(f"sdins bench --only {args.only}")
+    new: dict[str, Any] = {}
+    if "slcan" in parts:
+        new.update(_slcan(args.slcan_seconds))
+    today = time.strftime("%Y-%m-%d")
+    for key, value in new.items():
+        value["measured"] = today
+    merged = {**old, **new}
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(merged, indent=2) + "\n", encoding="utf-8")
+        print(f"  merged into {args.json}")
+    if args.readme:
+        from .bench_report import update_readme
+
+        update_readme(Path(args.readme), merged)
         print(f"  updated the performance table of {args.readme}")
     return 0
 
@@ -265,4 +312,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--jitter-seconds", type=positive_float, default=30.0, help="seconds of each paced run (30)")
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
     p.add_argument("--readme", default=None, help="also regenerate this README's performance table")
+    p.add_argument("--slcan-seconds", type=positive_float, default=600.0,
+                   help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)")
+    p.add_argument("--only", default=None, help=f"run only these parts ({', '.join(PARTS)}) and merge into --json")
     p.set_defaults(func=run)

@@ -81,6 +81,15 @@ def render_markdown(r: dict[str, Any]) -> str:
         rows.append(("rerun logging (batched `send_columns`, headless .rrd)",
                      f"{rr['per_epoch_us'] / 1e3:.2f} ms per epoch ({100 * rr['fraction_of_1s_epoch']:.3f} % "
                      f"of a 1 s epoch)"))  # fmt: skip
+    if "slcan_two_processes_sdins" in r:
+        ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
+        when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""
+        text = f"{ours['frames_per_s']:,.0f} frames/s, {ours['received']:,}/{ours['frames']:,} received, {ours['lost']} lost"
+        if theirs is not None:
+            text += (f"; python-can's own slcan: {theirs['frames_per_s']:,.0f} frames/s, {theirs['lost']} lost "
+                     f"({_ratio(ours['frames_per_s'], theirs['frames_per_s'])})")  # fmt: skip
+        rows.append(("two processes over the pty SLCAN link, `sdins emulate --fast` -> SLCAN -> the service "
+                     f"(a saturated 1 Mbit/s bus is about 9,000 frames/s){when}", text))  # fmt: skip
     lines = [
         f"Measured by `make bench` on {m['date']}: {m['cpus']} CPUs, Python {r['python']}, numpy {r['numpy']}, "
         f"numba {m['numba']}. Ratios are side by side in the same run.",

@@ -239,3 +239,59 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
         "latency_p99_ms": float(np.percentile(lat, 99)),
         "latency_max_ms": float(lat.max()),
     }
+
+
+def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -> dict[str, Any]:
+    """Throughput of the cross-process link as a user runs it: ``sdins emulate --bus pty --fast`` in its
+    own process, the filter's runtime here (``open_bus`` -> ``ErectionService`` -> ``run_live``) on our
+    SLCAN bus (``receiver="sdins"``) or on python-can's own ``slcan`` interface (``"python-can"``).
+    Frames per second from the first frame received to the last; lost = sent - received."""
+    import re
+    import subprocess
+    import sys
+    import time
+
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
+         "--duration", str(seconds), "--fast", "--quiet"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    first = last = 0.0
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        if not line.startswith("pty: "):
+            raise RuntimeError(f"the emulator did not open a pty: {line!r}")
+        path = line.split()[1]
+        if receiver == "sdins":
+            bus = open_bus(f"slcan:{path}")
+        else:
+            bus = can.Bus(interface="slcan", channel=path, sleep_after_open=0)
+        service = ErectionService()
+        outputs = Outputs(service, bus=bus)
+        original = service.handle
+
+        def handle(msg: can.Message) -> Any:
+            nonlocal first, last
+            last = time.perf_counter()
+            if not first:
+                first = last
+            return original(msg)
+
+        service.handle = handle  # type: ignore[method-assign]
+        try:
+            result = run_live(service, bus, outputs, stop=threading.Event(), idle_exit_s=3.0)
+        finally:
+            try:
+                bus.shutdown()
+            except can.CanError:
+                pass
+        out, _ = emu.communicate(timeout=60)
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    m = re.search(r"sent (\d+) frames", out)
+    sent = int(m.group(1)) if m else -1
+    received = service.rx.total
+    return {"receiver": receiver, "frames": sent, "received": received, "lost": sent - received,
+            "seconds": last - first, "frames_per_s": received / (last - first), "epochs": outputs.epochs,
+            "end": result.end.value}  # fmt: skip
