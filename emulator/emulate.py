@@ -35,7 +35,7 @@ from protocol.record import SUFFIXES
 from protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .frames import FaultLog, Frame, FrameSource
-from .scenario import STUCK_AXES, Scenario, Stuck, Window, load_scenario
+from .scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C
@@ -452,7 +452,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p = subparsers.add_parser("emulate", help="the IMU emulator: scenario truth and IMU frames on a bus")
     add_bus_arguments(p)
     p.add_argument(
-        "--scenario", default="baseline", help="a shipped scenario name or a TOML file (default: %(default)s)"
+        "--scenario",
+        default="baseline",
+        help=f"a shipped scenario ({', '.join(SCENARIO_NAMES)}) or a TOML file (default: %(default)s)",
     )
     p.add_argument("--seed", type=nonneg_int, default=0, help="seed of every random draw (default: %(default)s)")
     p.add_argument("--duration", type=float, default=None, help="seconds of scenario time (default: the scenario's)")

@@ -70,7 +70,7 @@ def _num(default: float, lo: float | None = None, lo_incl: bool = True, hi: floa
 
 @dataclass(frozen=True)
 class Misalignment(_Section):
-    """Initial body angles from local level, exactly as NOTES.md defines them."""
+    """Initial body angles from local level, exactly as docs/model.md defines them."""
 
     _table = "misalignment"
     alpha_deg: float = _num(0.5, -180.0, True, 180.0)

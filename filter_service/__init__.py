@@ -1,4 +1,5 @@
-"""sdins filter service: the paper's erection Kalman filter and (later) the real-time service.
+"""sdins filter service: the paper's erection Kalman filter (model: ``docs/model.md``) and the real-time
+service around it (:mod:`filter_service.service`, run by :mod:`filter_service.live`).
 
 Frames and units are defined once in :mod:`protocol`.
 

@@ -1,5 +1,7 @@
 """The paper's 12-state discrete erection model (eq. 28-47), discretised exactly by Van Loan.
 
+The model, its frames and the paper's misprints this corrects: ``docs/model.md``.
+
 State order (eq. 28), SI units::
 
     x = [alpha, beta, gamma, dx, dy, dz, m1, m2, n1, n2, n3, n4]

@@ -1,4 +1,4 @@
-"""The angles of the contract, exactly (NOTES.md, "The angles, exactly"), and rotation helpers.
+"""The angles of the contract, exactly (docs/model.md, "The angles, exactly"), and rotation helpers.
 
 For a frame ``b`` with ``mat_0b`` (frame-b components to frame-0 components; frame 0 is x up,
 y east, z north):

@@ -18,7 +18,7 @@ RAD_TO_ARCSEC = 1.0 / ARCSEC_TO_RAD
 
 #: Earth rotation rate used by the paper, rad/s.
 EARTH_RATE_RAD_S = 7.2918e-5
-#: 1 meru = one milli earth rate unit (NOTES.md: 7.2921e-8 rad/s).
+#: 1 meru = one milli earth rate unit (docs/model.md: 7.2921e-8 rad/s).
 MERU_TO_RAD_S = 1e-3 * 7.2921e-5
 RAD_S_TO_MERU = 1.0 / MERU_TO_RAD_S
 #: Gravity used by the paper, m/s^2.

@@ -92,7 +92,7 @@ def test_printed_eq33_is_wrong() -> None:
     assert _rel_err(printed, expm_block) > 1e3  # the printed block is off by thousands of g*dt^2/2
     w, dt = EARTH_RATE_RAD_S, 1.0
     ratio = (math.sin(w * dt) / w**3) / ((w * dt - math.sin(w * dt)) / w**3)
-    assert ratio > 1e8  # NOTES.md: "about 1e8 times too large"
+    assert ratio > 1e8  # docs/model.md: "about 1e8 times too large"
 
 
 def test_sway_blocks_are_eq35_and_eq38() -> None:

@@ -191,7 +191,10 @@ def results_markdown(summaries: list[dict[str, Any]], meta: dict[str, Any]) -> s
         )
     lines += [
         "",
-        "The paper reports 29 s (beta) and 37 s (gamma) for its single baseline run.",
+        "The paper reports 29 s (beta) and 37 s (gamma) for its single baseline run. \"Stays\" is the time "
+        "after the last epoch outside 10 arcsec: a run whose error touches 10 arcsec once more at 50 s counts "
+        "from then, so the median of it comes later than the time at which the ensemble's RMS error falls "
+        "below 10 arcsec (40-45 s for the baseline, the table below).",
         "",
         "## Monte Carlo RMS error and filter sigma (arcsec)",
         "",
@@ -224,6 +227,10 @@ def results_markdown(summaries: list[dict[str, Any]], meta: dict[str, Any]) -> s
         "expected above the band early on; every other case draws its initial angles from P0.",
         "",
     ]
+    if meta.get("figures"):
+        lines += ["## Figures", ""]
+        lines += [f"- [{name}]({name})" for name in meta["figures"]]
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -287,13 +294,22 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+DESCRIPTION = (
+    "The paper's figures 4-16, Monte Carlo figures, results.md and results.json. For every paper case: "
+    "one seeded single run with the paper's initial angles (the figures) and a seeded Monte Carlo over "
+    "the independent truth simulator, scored by the time to 10 arcsec (first inside, and inside from then "
+    "on), the RMS error beside the filter's sigma at 30/45/60/120 s, and the NEES of (beta, gamma) against "
+    "its 95 % chi-square band."
+)
+
+
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser(
         "reproduce",
         help="reproduce the paper's figures 4-16 with Monte Carlo statistics",
-        description=__doc__,
+        description=DESCRIPTION,
     )
-    p.add_argument("--out", default="results", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="results/paper", help="output folder (default: %(default)s)")
     p.add_argument("--runs", type=positive_int, default=1000, help="Monte Carlo runs per case (default: %(default)s)")
     p.add_argument("--duration", type=positive_float, default=120.0, help="seconds per run (default: %(default)s)")
     p.add_argument("--seed", type=nonneg_int, default=2026, help="master seed (default: %(default)s)")

@@ -1,0 +1,18 @@
+"""The shipped example files load, name every configuration key, and mean the paper baseline."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from filter_service.config import ErectionConfig
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_example_filter_config_has_every_key_and_is_the_paper_baseline() -> None:
+    path = ROOT / "examples" / "filter.toml"
+    text = path.read_text(encoding="utf-8")
+    for f in dataclasses.fields(ErectionConfig):
+        assert f"\n{f.name} = " in text, f"examples/filter.toml lacks {f.name}"
+    assert ErectionConfig.from_toml(path) == ErectionConfig()
