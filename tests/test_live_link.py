@@ -158,11 +158,10 @@ def test_every_epoch_arrives_at_the_end_of_a_pty_run(tmp_path: Path) -> None:
         assert line.startswith("pty: "), line
         filt = _filter(f"slcan:{line.split()[1]}", tmp_path)
         out, err = filt.communicate(timeout=60)
-        emu_out, _ = emu.communicate(timeout=30)
+        emu.communicate(timeout=30)
     finally:
-        for p in (emu,):
-            if p.poll() is None:
-                p.kill()
+        if emu.poll() is None:
+            emu.kill()
     assert filt.returncode == 0 and emu.returncode == 0, err
     epochs = load_jsonl(tmp_path / "f.jsonl")
     assert [e["epoch"] for e in epochs] == list(range(1, 16))
@@ -235,9 +234,7 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
         frames = (tmp_path / "r.log").read_text().splitlines()
         assert len(frames) > 300 and all(ln.count("#") == 1 for ln in frames)  # whole lines only
     else:
-        rerun = Path(sys.executable).parent / "rerun"
-        verify = subprocess.run([str(rerun), "rrd", "verify", str(tmp_path / "f.rrd")], capture_output=True,
-                                text=True, timeout=60, check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
+        verify = _rrd_verify(tmp_path / "f.rrd")
         assert verify.returncode == 0, verify.stderr
 
 
@@ -261,13 +258,18 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
     assert took < 2.5, f"{took:.2f} s"
     rows = load_jsonl(out / "demo.jsonl")
     assert 12 <= len(rows) < 120
-    rerun = Path(sys.executable).parent / "rerun"
-    verify = subprocess.run([str(rerun), "rrd", "verify", str(out / "demo.rrd")], capture_output=True, text=True,
-                            timeout=60, check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
+    verify = _rrd_verify(out / "demo.rrd")
     assert verify.returncode == 0, verify.stderr
     summary = (out / "summary.md").read_text()
     assert f"interrupted at t = {rows[-1]['t_s']:g} s" in summary
     assert (out / "demo_timelines.png").stat().st_size > 10_000
+
+
+def _rrd_verify(path: Path) -> subprocess.CompletedProcess[str]:
+    """``rerun rrd verify`` (the rerun CLI, no viewer): the file loads and has its footer."""
+    rerun = Path(sys.executable).parent / "rerun"
+    return subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60,
+                          check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
 
 
 def _lines(path: Path) -> list[str]:

@@ -264,7 +264,8 @@ def _slcan(seconds: float) -> dict[str, Any]:
         r = bench_slcan_two_processes(seconds if receiver == "sdins" else seconds / 3, receiver)
         out[f"slcan_two_processes_{receiver.replace('-', '_')}"] = r
         print(f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
-              f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, {r['lost']} lost")  # fmt: skip
+              f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, "
+              f"{r['lost']} lost")  # fmt: skip
     return out
 
 

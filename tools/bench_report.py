@@ -84,7 +84,8 @@ def render_markdown(r: dict[str, Any]) -> str:
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""
-        text = f"{ours['frames_per_s']:,.0f} frames/s, {ours['received']:,}/{ours['frames']:,} received, {ours['lost']} lost"
+        text = (f"{ours['frames_per_s']:,.0f} frames/s, {ours['received']:,}/{ours['frames']:,} received, "
+                f"{ours['lost']} lost")  # fmt: skip
         if theirs is not None:
             text += (f"; python-can's own slcan: {theirs['frames_per_s']:,.0f} frames/s, {theirs['lost']} lost "
                      f"({_ratio(ours['frames_per_s'], theirs['frames_per_s'])})")  # fmt: skip
