@@ -286,7 +286,7 @@ def _run_only(args: argparse.Namespace, results: dict[str, Any]) -> int:
     if "slcan" in parts:
         new.update(_slcan(args.slcan_seconds))
     today = time.strftime("%Y-%m-%d")
-    for key, value in new.items():
+    for value in new.values():
         value["measured"] = today
     merged = {**old, **new}
     if args.json:

@@ -97,8 +97,9 @@ def _progress(rows: list[dict[str, Any]], duration: float, speed: float, started
     e, s, tr = r["est_arcsec"], r["sigma_arcsec"], r["truth_arcsec"]
     err = "" if not tr else f"beta err {e['beta'] - tr['beta']:+8.2f}  gamma err {e['gamma'] - tr['gamma']:+8.2f}"
     left = max(0.0, (duration - r["t_s"]) / speed)
+    elapsed = time.monotonic() - started
     return (f"\r[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
-            f"{s['gamma']:7.2f} arcsec  elapsed {time.monotonic() - started:4.0f} s, about {left:3.0f} s left   ")  # fmt: skip
+            f"{s['gamma']:7.2f} arcsec  elapsed {elapsed:4.0f} s, about {left:3.0f} s left   ")  # fmt: skip
 
 
 def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
@@ -194,7 +195,7 @@ def _import_plotting() -> None:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot  # noqa: F401
+    import matplotlib.pyplot
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
