@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     outputs: Outputs | None = None
     result = None
     try:
-        outputs = Outputs(service, bus=bus, out=args.out, rerun=args.rerun, status=not args.quiet)
+        total_s = args.epochs * service.config.dt_s if args.epochs else None
+        outputs = Outputs(service, bus=bus, out=args.out, rerun=args.rerun, status=not args.quiet, total_s=total_s)
 
         def on_bus(new: can.BusABC) -> None:
             holder["bus"] = new

@@ -53,7 +53,7 @@ def command_frame(
 
 
 def run(args: argparse.Namespace) -> int:
-    msg = command_frame(args.command, counter=args.counter, control_id=args.control_id)
+    msg = command_frame(args.action, counter=args.counter, control_id=args.control_id)
     if args.dry_run:
         print(f"{msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}")
         return 0
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
             time.sleep(0.05)  # let the frame leave before the bus closes
     finally:
         bus.shutdown()
-    print(f"sent {args.command.upper()} ({msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}) on {spec.text}",
+    print(f"sent {args.action.upper()} ({msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}) on {spec.text}",
           file=sys.stderr)  # fmt: skip
     return 0
 
@@ -101,7 +101,7 @@ def _counter(text: str) -> int:
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("control", help="send START, RESET or STOP to the erection service (ERECT_Control)")
-    p.add_argument("command", choices=["start", "reset", "stop"], help="the command")
+    p.add_argument("action", metavar="command", choices=["start", "reset", "stop"], help="start, reset or stop")
     add_bus_arguments(p, required=False)
     p.add_argument("--control-id", type=control_id_type, default=CONTROL_ID, help="the service's control ID (0x080)")
     p.add_argument("--counter", type=_counter, default=0, help="E2E alive counter 0..14 (default: 0)")

@@ -1,8 +1,8 @@
 """Record a bus to candump ``.log``, ``.asc`` or ``.blf`` (python-can's writers), and replay a file.
 
 ``sdins record --bus SPEC --out FILE [--duration S] [--count N]`` records through a ``Notifier``
-until the duration, the count or Ctrl-C; :func:`replay` yields a file's frames with their original
-timing or as fast as possible.
+until the duration, the count, Ctrl-C or a lost link (one line, exit status 3; what was received is
+in the file); :func:`replay` yields a file's frames with their original timing or as fast as possible.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 import can
 
 from .cliutil import check_output_path, positive_float, positive_int
+from .slcan import LinkLostError
 from .transport import BusSpec, add_bus_arguments, open_bus
 
 SUFFIXES = (".log", ".asc", ".blf")
@@ -27,16 +28,32 @@ def _check_suffix(path: Path) -> None:
         raise ValueError(f"{path}: expected a {', '.join(SUFFIXES)} file, got {path.suffix or 'no suffix'!r}")
 
 
+EXIT_LINK_LOST = 3
+
+
 class _Counter(can.Listener):
+    """Counts frames, ends the recording at ``limit``, and on a lost link (python-can's Notifier
+    ends its thread on an error no listener handles, with a traceback, and the recording would hang)."""
+
     def __init__(self, limit: int | None) -> None:
         self.count = 0
         self.limit = limit
         self.done = threading.Event()
+        self.link_lost: str | None = None
+        self.errors = 0
 
     def on_message_received(self, msg: can.Message) -> None:
         self.count += 1
+        self.errors = 0
         if self.limit is not None and self.count >= self.limit:
             self.done.set()
+
+    def on_error(self, exc: Exception) -> None:
+        self.errors += 1
+        if isinstance(exc, LinkLostError) or self.errors >= 20:  # 20 in a row: 0.2 s of a dead reader
+            self.link_lost = str(exc)
+            self.done.set()
+        time.sleep(0.01)
 
 
 def record(
@@ -47,8 +64,10 @@ def record(
     count: int | None = None,
     progress: bool = False,
     stop: threading.Event | None = None,
+    link: list[str] | None = None,
 ) -> int:
-    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count``, ``stop`` or Ctrl-C.
+    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count``, ``stop``, Ctrl-C or a
+    lost link (its reason appended to ``link`` when given).
 
     Returns
     -------
@@ -72,9 +91,11 @@ def record(
                 print(f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",
                       end="", file=sys.stderr, flush=True)  # fmt: skip
     finally:
-        notifier.stop()  # stops its listeners too: the writer is flushed and closed
+        notifier.stop(timeout=1.0)  # stops its listeners too: the writer is flushed and closed
         if progress:
             print(f"\rrecorded {counter.count} frames into {out}" + " " * 10, file=sys.stderr)
+    if counter.link_lost is not None and link is not None:
+        link.append(counter.link_lost)
     return counter.count
 
 
@@ -103,16 +124,23 @@ def replay(path: str | Path, *, realtime: bool = False) -> Iterator[can.Message]
 def run(args: argparse.Namespace) -> int:
     spec: BusSpec = args.bus
     check_output_path(args.out, "--out", suffixes=SUFFIXES)  # refuse before anything starts
-    bus = open_bus(spec)
+    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
+    lost: list[str] = []
     try:
         if spec.is_pty:
             print(f"pty: {bus.channel_info}", flush=True)
-        n = record(bus, args.out, duration_s=args.duration, count=args.count, progress=not args.quiet)
+        n = record(bus, args.out, duration_s=args.duration, count=args.count, progress=not args.quiet, link=lost)
     except KeyboardInterrupt:
         return 130
     finally:
-        bus.shutdown()
+        try:
+            bus.shutdown()
+        except (can.CanError, OSError):
+            pass  # the link is gone already
     print(f"wrote {n} frames to {args.out}")
+    if lost:
+        print(f"sdins record: link lost: {lost[0]}", file=sys.stderr)
+        return EXIT_LINK_LOST
     return 0
 
 

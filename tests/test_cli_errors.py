@@ -8,7 +8,9 @@ real ``sdins`` processes to show the exit status and stderr of the installed com
 
 from __future__ import annotations
 
+import errno
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -18,6 +20,22 @@ import pytest
 from tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def _no_kernel_can() -> str:
+    """What the socketcan case must say on this machine: where the kernel has no AF_CAN, that it has
+    none and what to use instead (and where it has one but no vcan0, just that it cannot open)."""
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except OSError as exc:
+        if exc.errno == errno.EAFNOSUPPORT:
+            return ": this machine has no kernel CAN"
+    except AttributeError:  # no AF_CAN constant at all (not Linux)
+        return ""
+    return ""
+
+
+NO_KERNEL_CAN = _no_kernel_can()
 
 # (argv, text the one line must contain). {d} is the test's empty folder.
 CASES: list[tuple[str, str]] = [
@@ -29,7 +47,16 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --replay {d}/a.log", "give either --bus SPEC (live) or --replay FILE"),
     ("filter --bus nonsense", "argument --bus: bus spec 'nonsense'"),
     ("filter --bus frob:x", "unknown interface 'frob'"),
-    ("filter --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'"),
+    ("filter --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'" + NO_KERNEL_CAN),
+    ("filter --bus kvaser:0", "cannot open bus 'kvaser:0': the kvaser driver is not usable on this machine"),
+    ("filter --bus slcan:{d}/ttyNONE", "cannot open bus 'slcan:{d}/ttyNONE': slcan {d}/ttyNONE: no such serial port"),
+    ("filter --bus slcan:/dev/ttyACM0@300000", "bitrate 300000 bit/s is not an SLCAN rate"),
+    ("emulate --bus pty:/no/such/dir/imu", "the link's folder /no/such/dir does not exist"),
+    ("control start", "--bus SPEC is needed to send (or --dry-run to print the frame)"),
+    ("control start --bus virtual:e --counter 15", "argument --counter: expected an alive counter 0..14, got '15'"),
+    ("control start --bus virtual:e --control-id 0x900", "argument --control-id: expected an 11-bit CAN ID"),
+    ("control jump --bus virtual:e", "argument command: invalid choice: 'jump'"),
+    ("control", "the following arguments are required: command"),
     ("filter --bus virtual:e --preset nope", "argument --preset: invalid choice: 'nope'"),
     ("filter --bus virtual:e --config {d}/missing.toml", "missing.toml: cannot read the config"),
     ("filter --bus virtual:e --config {d}/syntax.toml", "syntax.toml: not valid TOML"),
@@ -133,6 +160,8 @@ def test_the_installed_command_exits_2_with_one_line(tmp_path: Path) -> None:
         (["filter", "--bus", "virtual:e", "--dt", "abc"], "argument --dt: expected a number > 0, got 'abc'"),
         (["emulate", "--bus", "virtual:e", "--rate", "5000"], "rate_hz must be <= 1000 Hz"),
         (["record", "--bus", "virtual:e", "--out", str(tmp_path / "a.txt")], "expected a .log, .asc or .blf file"),
+        # a driver that is missing: python-can's own log line ("Kvaser canlib is unavailable.") is not printed
+        (["filter", "--bus", "kvaser:0"], "the kvaser driver is not usable on this machine"),
     ]:
         proc = subprocess.run([sys.executable, "-m", "tools.cli", *argv], cwd=tmp_path, capture_output=True,
                               text=True, check=False, timeout=60, env=env)  # fmt: skip

@@ -18,6 +18,8 @@ from protocol.e2e import E2ESender
 from protocol.record import record, replay
 from protocol.transport import open_bus
 
+ROOT = Path(__file__).resolve().parents[1]
+
 CODEC = Codec.load()
 
 
@@ -102,3 +104,39 @@ def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp
                 assert re.search(rf"\b{s.name}: \S+", block.group(1)), f"{codec.name}.{s.name}"
 
 
+
+
+def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Path) -> None:
+    from protocol.pty_slcan import PtySlcanBus
+
+    dev = PtySlcanBus(announce=False)
+    out = tmp_path / "r.log"
+    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "record", "--bus", f"slcan:{dev.channel_info}",
+                             "--out", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    try:
+        assert dev.wait_open(30)
+        for i in range(100):
+            dev.send(can.Message(arbitration_id=0x100, data=i.to_bytes(2, "little"), is_extended_id=False))
+        dev.drain(5.0, settle_s=0.5)
+        time.sleep(0.5)  # (the recorder has read them: a pty drops what is in flight when it closes)
+        t0 = time.monotonic()
+        dev.shutdown(drain_timeout=0)
+        _, err = proc.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 3, err
+    assert took < 2.0
+    assert "Traceback" not in err and err.count("\n") == 1 and "sdins record: link lost" in err, err
+    assert [int.from_bytes(m.data, "little") for m in replay(out)] == list(range(100))
+
+
+def test_the_pty_device_says_where_it_is(capsys: pytest.CaptureFixture[str]) -> None:
+    bus = can.Bus(interface="sdins_pty")  # as python -m can.player -i sdins_pty opens it
+    try:
+        err = capsys.readouterr().err
+        assert err == f"sdins_pty: SLCAN device on {bus.channel_info}\n"
+    finally:
+        bus.shutdown(drain_timeout=0)
