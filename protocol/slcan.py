@@ -141,25 +141,40 @@ def parse_line(line: bytes, timestamp: float = 0.0) -> Message | str:
 
 @dataclass
 class LineSplitter:
-    """Bytes in, SLCAN lines out: split on ``\\r``, a stray ``\\n`` dropped, a run of more than
-    :data:`MAX_LINE` bytes without ``\\r`` dropped as one ``overlong`` noise line (memory stays bounded
-    whatever the line delivers)."""
+    """Bytes in, SLCAN lines out: split on ``\\r``, a stray ``\\n`` dropped. A run of more than
+    :data:`MAX_LINE` bytes without ``\\r`` is one ``overlong`` noise line: dropped as it comes, up to the
+    next ``\\r`` (memory stays bounded whatever the line delivers, however the port cuts it into reads).
+
+    >>> s = LineSplitter()
+    >>> s.feed(b"A" * 200), s.feed(b"AAAA\\rt1000\\r"), s.overlong
+    ([], [b't1000'], 1)
+    """
 
     buffer: bytearray = field(default_factory=bytearray)
     overlong: int = 0
+    discarding: bool = False
 
     def feed(self, chunk: bytes) -> list[bytes]:
+        if self.discarding:  # the rest of an overlong run, up to its \r
+            end = chunk.find(b"\r")
+            if end < 0:
+                return []
+            chunk = chunk[end + 1 :]
+            self.discarding = False
         buf = self.buffer
         buf += chunk
         if b"\r" not in chunk:
             if len(buf) > MAX_LINE:
                 self.overlong += 1
+                self.discarding = True
                 buf.clear()
             return []
         *lines, rest = bytes(buf).split(b"\r")
-        buf[:] = rest if len(rest) <= MAX_LINE else b""
         if len(rest) > MAX_LINE:
             self.overlong += 1
+            self.discarding = True
+            rest = b""
+        buf[:] = rest
         return [ln.replace(b"\n", b"") if b"\n" in ln else ln for ln in lines]
 
 
@@ -391,10 +406,10 @@ class SlcanBus(BusABC):
     def _probe(self, timeout: float) -> str:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            if self._command(b"V", wait=min(0.25, max(0.01, deadline - time.monotonic()))) == "reply":
-                if self.last_reply[:1] in ("V", "v"):
-                    self._frames.clear()  # frames of an earlier session are not this one's
-                    return self.last_reply
+            self._command(b"V", wait=min(0.25, max(0.01, deadline - time.monotonic())))
+            if self.last_reply[:1] in ("V", "v"):  # (the reply may share a read with an earlier ack)
+                self._frames.clear()  # frames of an earlier session are not this one's
+                return self.last_reply
         raise CanInitializationError(
             f"slcan {self.port}: no SLCAN device answers (no reply to the version query 'V' within "
             f"{timeout:g} s); is it the adapter's port?"

@@ -244,6 +244,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
         results.update(_slcan(args.slcan_seconds))
+    _write(args, results)
+    return 0
+
+
+def _write(args: argparse.Namespace, results: dict[str, Any]) -> None:
+    """The JSON (``--json``) and the README's generated table (``--readme``)."""
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
@@ -253,7 +259,6 @@ def run(args: argparse.Namespace) -> int:
 
         update_readme(Path(args.readme), results)
         print(f"  updated the performance table of {args.readme}")
-    return 0
 
 
 def _slcan(seconds: float) -> dict[str, Any]:
@@ -288,16 +293,7 @@ def _run_only(args: argparse.Namespace, results: dict[str, Any]) -> int:
     today = time.strftime("%Y-%m-%d")
     for value in new.values():
         value["measured"] = today
-    merged = {**old, **new}
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(merged, indent=2) + "\n", encoding="utf-8")
-        print(f"  merged into {args.json}")
-    if args.readme:
-        from .bench_report import update_readme
-
-        update_readme(Path(args.readme), merged)
-        print(f"  updated the performance table of {args.readme}")
+    _write(args, {**old, **new})
     return 0
 
 
