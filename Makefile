@@ -6,11 +6,13 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo reproduce test test-slow lint bench soak clean
 
-$(STAMP): pyproject.toml
+# The package is installed editable in strict mode (a tree of links to the files, which mypy reads too):
+# a module added or removed (a folder's time changes) installs it again.
+$(STAMP): pyproject.toml emulator filter_service protocol tools
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required, found " + sys.version)'
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet --config-settings editable_mode=strict -e '.[dev]'
 	@touch $@
 
 demo: $(STAMP)

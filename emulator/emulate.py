@@ -29,10 +29,10 @@ from typing import Any
 import can
 import numpy as np
 
-from protocol.cliutil import check_output_path, nonneg_int
-from protocol.codec import Codec
-from protocol.record import SUFFIXES
-from protocol.transport import BusSpec, add_bus_arguments, open_bus
+from sdins.protocol.cliutil import check_output_path, nonneg_int
+from sdins.protocol.codec import Codec
+from sdins.protocol.record import SUFFIXES
+from sdins.protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .frames import FaultLog, Frame, FrameSource
 from .scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.codec import Codec
-from protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
+from sdins.protocol.codec import Codec
+from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
 from .imu import ImuSamples
 from .scenario import STUCK_AXES, Faults, Scenario

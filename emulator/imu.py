@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.attitude import angles_from_mat_0b, mat_0b_from_angles, mat_to_rotvec, rotvec_to_mat
-from protocol.units import (
+from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles, mat_to_rotvec, rotvec_to_mat
+from sdins.protocol.units import (
     DEG_TO_RAD,
     EARTH_RATE_RAD_S,
     GRAVITY_MPS2,

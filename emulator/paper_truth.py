@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI
+from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI
 
 FloatArray = NDArray[np.floating[Any]]
 

@@ -307,7 +307,7 @@ class Scenario(_Section):
 
 
 def scenario_path(name: str) -> Path:
-    return Path(str(resources.files("emulator") / "scenarios" / f"{name}.toml"))
+    return Path(str(resources.files("sdins.emulator") / "scenarios" / f"{name}.toml"))
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -3,7 +3,7 @@ service around it (:mod:`filter_service.service`, run by :mod:`filter_service.li
 
 Frames and units are defined once in :mod:`protocol`.
 
->>> from filter_service import ErectionConfig, ErectionFilter
+>>> from sdins.filter_service import ErectionConfig, ErectionFilter
 >>> ErectionFilter(ErectionConfig()).step((0.0, 0.0)).x.shape
 (12,)
 """

@@ -19,11 +19,11 @@ from typing import Any
 
 import can
 
-from protocol.cliutil import check_output_path, positive_float, positive_int
-from protocol.control import control_id_type
-from protocol.receive import format_counts
-from protocol.record import SUFFIXES, replay
-from protocol.transport import BusSpec, add_bus_arguments, open_bus
+from sdins.protocol.cliutil import check_output_path, positive_float, positive_int
+from sdins.protocol.control import control_id_type
+from sdins.protocol.receive import format_counts
+from sdins.protocol.record import SUFFIXES, replay
+from sdins.protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .config import ErectionConfig, preset
 from .live import End, Outputs, run_live, run_replay

@@ -14,9 +14,9 @@ The Joseph form is expanded as in :func:`~filter_service.kalman.correct_selected
 ``(I-KH)P(I-KH)' + KRK' = P - KHP - (KHP)' + K S K'``.
 
 >>> import numpy as np
->>> from filter_service.config import ErectionConfig
->>> from filter_service.model import ErectionModel
->>> from filter_service.kalman import correct_selected, predict
+>>> from sdins.filter_service.config import ErectionConfig
+>>> from sdins.filter_service.model import ErectionModel
+>>> from sdins.filter_service.kalman import correct_selected, predict
 >>> m = ErectionModel(ErectionConfig())
 >>> k = StepKernel(m)
 >>> x, P, y, S, nis, ok = k.step(np.zeros(12), m.P0, 1, 1e-3, -2e-3)

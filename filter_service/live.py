@@ -27,8 +27,8 @@ from typing import IO, Any
 
 import can
 
-from protocol.record import replay
-from protocol.slcan import LinkLostError
+from sdins.protocol.record import replay
+from sdins.protocol.slcan import LinkLostError
 
 from .service import EpochResult, ErectionService
 

@@ -30,7 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
-from protocol.units import (
+from sdins.protocol.units import (
     DEG_TO_RAD,
     EARTH_RATE_RAD_S,
     GRAVITY_MPS2,

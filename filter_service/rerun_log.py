@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from protocol.units import RAD_TO_ARCSEC
+from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .model import STATE_NAMES
 from .service import ANGLE_NAMES, EpochResult

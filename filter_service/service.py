@@ -27,11 +27,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
-from protocol.codec import Codec
-from protocol.e2e import E2ESender, e2e_crc
-from protocol.receive import FrameClass, ReceiveClassifier
-from protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, RAD_TO_ARCSEC, TWO_PI
+from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
+from sdins.protocol.codec import Codec
+from sdins.protocol.e2e import E2ESender, e2e_crc
+from sdins.protocol.receive import FrameClass, ReceiveClassifier
+from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, RAD_TO_ARCSEC, TWO_PI
 
 from .config import ErectionConfig
 from .erection import ErectionFilter, Estimate

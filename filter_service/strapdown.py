@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.attitude import orthonormalize, rotvec_to_mat
-from protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S
+from sdins.protocol.attitude import orthonormalize, rotvec_to_mat
+from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S
 
 FloatArray = NDArray[np.floating[Any]]
 RENORMALIZE_EVERY = 100  # samples between orthonormalisation steps

@@ -14,7 +14,7 @@ decode here equals ``cantools``' ``decode_message``.
 >>> codec.decode_frame(can.Message(arbitration_id=0x100, data=data[:5], is_extended_id=False))
 Traceback (most recent call last):
 ...
-protocol.errors.WrongDlcError: IMU_DeltaVelocity (0x100): expected DLC 8, got 5
+sdins.protocol.errors.WrongDlcError: IMU_DeltaVelocity (0x100): expected DLC 8, got 5
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ E2E_COUNTER_SIGNAL = "Counter"
 
 def dbc_path() -> Path:
     """Path of the packaged ``sdins.dbc``."""
-    return Path(str(resources.files("protocol") / "sdins.dbc"))
+    return Path(str(resources.files("sdins.protocol") / "sdins.dbc"))
 
 
 @dataclass(frozen=True)

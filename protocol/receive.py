@@ -1,6 +1,6 @@
 """The receive classifier: every frame, whatever it is, lands in exactly one counted class.
 
->>> from protocol.codec import Codec
+>>> from sdins.protocol.codec import Codec
 >>> rx = ReceiveClassifier(Codec.load())
 >>> frame = rx.codec.encode_frame("IMU_Status", {"Fault": 0, "GyroSaturated": 0, "AccelSaturated": 0,
 ...     "Restarted": 0, "SampleIndex": 7, "SamplePeriod": 0.01}, counter=0)

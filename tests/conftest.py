@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.units import RAD_TO_ARCSEC
+from sdins.protocol.units import RAD_TO_ARCSEC
 
 
 @pytest.fixture

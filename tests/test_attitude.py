@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.attitude import (
+from sdins.protocol.attitude import (
     angles_from_mat_0b,
     mat_0b_from_angles,
     mat_to_rotvec,

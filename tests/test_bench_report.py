@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from tools import bench
-from tools.bench_report import BEGIN, END, readme_block, render_markdown, update_readme
+from sdins.tools import bench
+from sdins.tools.bench_report import BEGIN, END, readme_block, render_markdown, update_readme
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,7 +2,7 @@
 nothing half-started (no file or folder made, no bus left open: the conftest fixture fails a test that
 leaks a virtual bus, and every case runs in an empty folder that must stay empty).
 
-The cases run in-process through ``tools.cli.main`` (a CLI start costs ~1 s each); one test runs the
+The cases run in-process through ``sdins.tools.cli.main`` (a CLI start costs ~1 s each); one test runs the
 real ``sdins`` processes to show the exit status and stderr of the installed command.
 """
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tools.cli import main
+from sdins.tools.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -163,7 +163,7 @@ def test_the_installed_command_exits_2_with_one_line(tmp_path: Path) -> None:
         # a driver that is missing: python-can's own log line ("Kvaser canlib is unavailable.") is not printed
         (["filter", "--bus", "kvaser:0"], "the kvaser driver is not usable on this machine"),
     ]:
-        proc = subprocess.run([sys.executable, "-m", "tools.cli", *argv], cwd=tmp_path, capture_output=True,
+        proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", *argv], cwd=tmp_path, capture_output=True,
                               text=True, check=False, timeout=60, env=env)  # fmt: skip
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr

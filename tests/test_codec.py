@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.codec import Codec, MessageCodec
-from protocol.dbc import dbc_path, load_contract
-from protocol.e2e import e2e_crc
-from protocol.errors import DecodeError, EncodeError, UnknownIdError, WrongDlcError, WrongFrameTypeError
+from sdins.protocol.codec import Codec, MessageCodec
+from sdins.protocol.dbc import dbc_path, load_contract
+from sdins.protocol.e2e import e2e_crc
+from sdins.protocol.errors import DecodeError, EncodeError, UnknownIdError, WrongDlcError, WrongFrameTypeError
 
 CODEC = Codec.load()
 CANTOOLS_DB = cantools.database.load_file(str(dbc_path()))

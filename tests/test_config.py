@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from filter_service.config import PRESETS, ErectionConfig, preset
+from sdins.filter_service.config import PRESETS, ErectionConfig, preset
 
 
 @pytest.mark.parametrize(

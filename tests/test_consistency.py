@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emulator.paper_truth import simulate_paper_truth
-from protocol.units import RAD_TO_ARCSEC
-from tools.cases import CASES, truth_params
-from tools.metrics import nees_band, run_filter
+from sdins.emulator.paper_truth import simulate_paper_truth
+from sdins.protocol.units import RAD_TO_ARCSEC
+from sdins.tools.cases import CASES, truth_params
+from sdins.tools.metrics import nees_band, run_filter
 
 N_RUNS = 1000  # >= 500 (the issue); the RMS of 1000 runs has a 2.2 % sampling error
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 from crccheck.crc import Crc8SaeJ1850
 
-from protocol.e2e import COUNTER_MODULO, E2EReceiver, E2ESender, E2EStatus, crc8_sae_j1850, e2e_crc
+from sdins.protocol.e2e import COUNTER_MODULO, E2EReceiver, E2ESender, E2EStatus, crc8_sae_j1850, e2e_crc
 
 
 def _crc_bitwise(data: bytes) -> int:

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.emulate import Emulator
-from emulator.scenario import Faults, Stuck, Window, load_scenario
-from protocol.codec import Codec
-from protocol.receive import FrameClass, ReceiveClassifier
-from protocol.record import record, replay
-from protocol.transport import open_bus
+from sdins.emulator.emulate import Emulator
+from sdins.emulator.scenario import Faults, Stuck, Window, load_scenario
+from sdins.protocol.codec import Codec
+from sdins.protocol.receive import FrameClass, ReceiveClassifier
+from sdins.protocol.record import record, replay
+from sdins.protocol.transport import open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
 CODEC = Codec.load()
@@ -186,7 +186,7 @@ def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
         [
             sys.executable,
             "-m",
-            "tools.cli",
+            "sdins.tools.cli",
             "emulate",
             "--bus",
             "virtual:alone",
@@ -230,7 +230,7 @@ def test_wire_quanta_must_match_the_dbc(tmp_path: Path) -> None:
 
 
 def test_lateness_histogram_percentiles_within_its_bins(rng: np.random.Generator) -> None:
-    from emulator.emulate import LatenessHistogram
+    from sdins.emulator.emulate import LatenessHistogram
 
     x = rng.lognormal(8.0, 2.0, 50_000)  # microseconds to seconds
     h = LatenessHistogram()

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from filter_service import ErectionConfig, ErectionFilter, ErectionFilterBatch
-from filter_service.model import ALPHA, BETA, GAMMA, N_STATES, STATE_NAMES
+from sdins.filter_service import ErectionConfig, ErectionFilter, ErectionFilterBatch
+from sdins.filter_service.model import ALPHA, BETA, GAMMA, N_STATES, STATE_NAMES
 
 
 def _readings(rng: np.random.Generator, n_runs: int, n_epochs: int) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from filter_service.config import ErectionConfig
+from sdins.filter_service.config import ErectionConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 

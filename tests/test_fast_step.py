@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from filter_service import ErectionFilter
-from filter_service.config import PRESETS, ErectionConfig
-from filter_service.fast_step import StepKernel
-from filter_service.kalman import correct_selected, predict
-from filter_service.model import MEAS, N_STATES, STATE_NAMES, ErectionModel
+from sdins.filter_service import ErectionFilter
+from sdins.filter_service.config import PRESETS, ErectionConfig
+from sdins.filter_service.fast_step import StepKernel
+from sdins.filter_service.kalman import correct_selected, predict
+from sdins.filter_service.model import MEAS, N_STATES, STATE_NAMES, ErectionModel
 
 # Both sides do the same arithmetic in a different order: round-off only, ~1e-15 of each scale, and the
 # issue's bar is 1e-9. m1, m2 start known (sigma 0): 1 mm/s is their scale.

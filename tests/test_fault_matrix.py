@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.scenario import Faults, Stuck, Window, load_scenario
-from filter_service.service import State
-from protocol.receive import FrameClass
-from protocol.units import RAD_TO_ARCSEC
-from tools.harness import RunResult, run_scenario
+from sdins.emulator.scenario import Faults, Stuck, Window, load_scenario
+from sdins.filter_service.service import State
+from sdins.protocol.receive import FrameClass
+from sdins.protocol.units import RAD_TO_ARCSEC
+from sdins.tools.harness import RunResult, run_scenario
 
 ROWS: dict[str, str] = {}
 NORMAL_CONVERGENCE_S = 50  # loss-free: CONVERGED (sigma <= 10 arcsec) at 43 s for this seed

@@ -19,13 +19,13 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
-from emulator.frames import FrameSource
-from emulator.scenario import load_scenario
-from filter_service.kalman import is_positive_definite
-from filter_service.service import Command, EpochResult, ErectionService
-from protocol.codec import Codec
-from protocol.e2e import e2e_crc
-from protocol.receive import FrameClass
+from sdins.emulator.frames import FrameSource
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.kalman import is_positive_definite
+from sdins.filter_service.service import Command, EpochResult, ErectionService
+from sdins.protocol.codec import Codec
+from sdins.protocol.e2e import e2e_crc
+from sdins.protocol.receive import FrameClass
 
 CODEC = Codec.load()
 IDS = np.array(sorted(CODEC.by_id))

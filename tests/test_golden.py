@@ -6,8 +6,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from filter_service.live import Outputs, run_replay
-from filter_service.service import ErectionService
+from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.service import ErectionService
 
 DATA = Path(__file__).resolve().parent / "data"
 

@@ -7,14 +7,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from emulator.frames import FrameBuilder
-from emulator.imu import ImuEmulator
-from emulator.paper_truth import PaperTruthParams, simulate_paper_truth
-from emulator.scenario import Imu, Misalignment, Rocking, RockingSet, Sway, load_scenario
-from filter_service.strapdown import Strapdown
-from protocol.codec import Codec
-from protocol.units import GRAVITY_MPS2, RAD_TO_DEG
-from tools.sway_fit import fit_damped_harmonic
+from sdins.emulator.frames import FrameBuilder
+from sdins.emulator.imu import ImuEmulator
+from sdins.emulator.paper_truth import PaperTruthParams, simulate_paper_truth
+from sdins.emulator.scenario import Imu, Misalignment, Rocking, RockingSet, Sway, load_scenario
+from sdins.filter_service.strapdown import Strapdown
+from sdins.protocol.codec import Codec
+from sdins.protocol.units import GRAVITY_MPS2, RAD_TO_DEG
+from sdins.tools.sway_fit import fit_damped_harmonic
 
 FINE = 1e-9  # quanta "very fine": quantization far below what is compared
 

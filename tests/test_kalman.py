@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from filter_service.config import ErectionConfig
-from filter_service.kalman import correct, is_positive_definite, nis, predict
-from filter_service.model import ErectionModel
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.kalman import correct, is_positive_definite, nis, predict
+from sdins.filter_service.model import ErectionModel
 
 
 def test_matches_filterpy_on_the_erection_model(rng: np.random.Generator) -> None:
@@ -64,7 +64,7 @@ def test_nis_of_a_known_innovation() -> None:
 def test_covariance_symmetric_positive_definite_over_1e5_epochs() -> None:
     # 1e5 epochs (28 h at 1 s) with readings that are saturated (the wire's +-655 m/s), huge (1e9 m/s),
     # and every tenth epoch a missing one; q_extra and r_extra on some epochs as the service adds them.
-    from filter_service import ErectionFilter
+    from sdins.filter_service import ErectionFilter
 
     f = ErectionFilter()
     rng = np.random.default_rng(3)

@@ -18,18 +18,18 @@ from pathlib import Path
 import can
 import pytest
 
-from emulator.emulate import Emulator
-from emulator.frames import FrameSource
-from emulator.scenario import load_scenario
-from filter_service.live import End, Outputs, run_live
-from filter_service.service import ErectionService, ServiceConfig, State
-from protocol.codec import Codec
-from protocol.pty_slcan import PtySlcanBus
-from protocol.transport import open_bus
-from tools.summary import load_jsonl
+from sdins.emulator.emulate import Emulator
+from sdins.emulator.frames import FrameSource
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.live import End, Outputs, run_live
+from sdins.filter_service.service import ErectionService, ServiceConfig, State
+from sdins.protocol.codec import Codec
+from sdins.protocol.pty_slcan import PtySlcanBus
+from sdins.protocol.transport import open_bus
+from sdins.tools.summary import load_jsonl
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI = [sys.executable, "-m", "tools.cli"]
+CLI = [sys.executable, "-m", "sdins.tools.cli"]
 CODEC = Codec.load()
 NOISE = [b"\x00\xff\xfe\r", b"\x00", b"t10G2AB01\r", b"t1002AB\r", b"t9002AB01\r", b"hello world\r", b"A" * 400,
          b"\r\r", b"\n", bytes(range(256))]  # fmt: skip
@@ -280,7 +280,7 @@ def _lines(path: Path) -> list[str]:
 
 
 def test_sdins_control_start_releases_wait_start() -> None:
-    from tools.cli import main
+    from sdins.tools.cli import main
 
     rx, tx = open_bus("virtual:ctl"), open_bus("virtual:ctl")
     service = ErectionService(service=ServiceConfig(autostart=False))

@@ -8,8 +8,8 @@ import mpmath as mp
 import numpy as np
 import pytest
 
-from filter_service.config import ErectionConfig
-from filter_service.model import (
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.model import (
     BETA,
     DRIFT,
     GAMMA,
@@ -20,7 +20,7 @@ from filter_service.model import (
     skew,
     van_loan,
 )
-from protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2
+from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2
 
 mp.mp.dps = 40  # the closed forms cancel catastrophically at w dt ~ 7e-5 in double precision
 

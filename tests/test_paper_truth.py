@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.paper_truth import PaperTruthParams, quantize, simulate_paper_truth
-from filter_service.config import ErectionConfig
-from filter_service.model import ErectionModel
+from sdins.emulator.paper_truth import PaperTruthParams, quantize, simulate_paper_truth
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.model import ErectionModel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -125,7 +125,10 @@ def test_truth_imports_nothing_of_the_filter() -> None:
             if isinstance(node, ast.Import):
                 names = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
-                names = [node.module or ""]
-            assert not any(n.split(".")[0] == "filter_service" for n in names), f"{path} imports {names}"
-    code = "import sys, emulator.paper_truth; sys.exit('filter_service' in sys.modules)"
+                # absolute (sdins.filter_service...), or relative from emulator/ (..filter_service)
+                names = [node.module or ""] if node.level != 2 else [f"sdins.{node.module or ''}"]
+            bad = [n for n in names if n.startswith(("sdins.filter_service", "filter_service")) or n == "sdins"]
+            assert not bad, f"{path} imports {bad}"
+    code = ("import sys, sdins.emulator.emulate, sdins.emulator.paper_truth; "
+            "sys.exit(any(m.startswith('sdins.filter_service') for m in sys.modules))")  # fmt: skip
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=False).returncode == 0

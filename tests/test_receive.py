@@ -5,9 +5,9 @@ from __future__ import annotations
 import can
 import numpy as np
 
-from protocol.codec import Codec
-from protocol.e2e import E2ESender
-from protocol.receive import FrameClass, ReceiveClassifier
+from sdins.protocol.codec import Codec
+from sdins.protocol.e2e import E2ESender
+from sdins.protocol.receive import FrameClass, ReceiveClassifier
 
 CODEC = Codec.load()
 

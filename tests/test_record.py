@@ -12,11 +12,11 @@ from pathlib import Path
 import can
 import pytest
 
-from protocol.codec import Codec
-from protocol.dbc import dbc_path
-from protocol.e2e import E2ESender
-from protocol.record import record, replay
-from protocol.transport import open_bus
+from sdins.protocol.codec import Codec
+from sdins.protocol.dbc import dbc_path
+from sdins.protocol.e2e import E2ESender
+from sdins.protocol.record import record, replay
+from sdins.protocol.transport import open_bus
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -107,11 +107,11 @@ def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp
 
 
 def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Path) -> None:
-    from protocol.pty_slcan import PtySlcanBus
+    from sdins.protocol.pty_slcan import PtySlcanBus
 
     dev = PtySlcanBus(announce=False)
     out = tmp_path / "r.log"
-    proc = subprocess.Popen([sys.executable, "-m", "tools.cli", "record", "--bus", f"slcan:{dev.channel_info}",
+    proc = subprocess.Popen([sys.executable, "-m", "sdins.tools.cli", "record", "--bus", f"slcan:{dev.channel_info}",
                              "--out", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:

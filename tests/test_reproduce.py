@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from tools.cli import main
-from tools.metrics import time_to_bound
+from sdins.tools.cli import main
+from sdins.tools.metrics import time_to_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 

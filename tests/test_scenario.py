@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from emulator.scenario import SCENARIO_NAMES, load_scenario
-from filter_service.config import PRESETS
+from sdins.emulator.scenario import SCENARIO_NAMES, load_scenario
+from sdins.filter_service.config import PRESETS
 
 
 @pytest.mark.parametrize("name", SCENARIO_NAMES)

@@ -16,15 +16,15 @@ import can
 import numpy as np
 import pytest
 
-from emulator.scenario import Faults, Window, load_scenario
-from filter_service import ErectionFilter
-from filter_service.live import Outputs, run_replay
-from filter_service.service import Command, ErectionService, ServiceConfig, State
-from protocol.codec import Codec
-from protocol.receive import FrameClass
-from protocol.units import RAD_TO_ARCSEC
-from tools.harness import run_scenario
-from tools.summary import load_jsonl, summarize
+from sdins.emulator.scenario import Faults, Window, load_scenario
+from sdins.filter_service import ErectionFilter
+from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.service import Command, ErectionService, ServiceConfig, State
+from sdins.protocol.codec import Codec
+from sdins.protocol.receive import FrameClass
+from sdins.protocol.units import RAD_TO_ARCSEC
+from sdins.tools.harness import run_scenario
+from sdins.tools.summary import load_jsonl, summarize
 
 ROOT = Path(__file__).resolve().parents[1]
 CODEC = Codec.load()
@@ -48,7 +48,7 @@ def test_end_to_end_over_the_virtual_bus(tmp_path: Path) -> None:
 def test_output_frames_are_the_contract_and_cantools_reads_them() -> None:
     import cantools
 
-    from protocol.dbc import dbc_path
+    from sdins.protocol.dbc import dbc_path
 
     db = cantools.database.load_file(str(dbc_path()))
     r = run_scenario(load_scenario("baseline"), seed=2, duration_s=5.0)
@@ -80,9 +80,9 @@ def test_json_lines_reproduce_the_frame1_state_offline_to_1e9(tmp_path: Path) ->
 def test_replay_of_a_recorded_run_reproduces_the_live_estimates_exactly(tmp_path: Path) -> None:
     import threading
 
-    from emulator.emulate import Emulator
-    from filter_service.live import run_live
-    from protocol.transport import open_bus
+    from sdins.emulator.emulate import Emulator
+    from sdins.filter_service.live import run_live
+    from sdins.protocol.transport import open_bus
 
     sc = load_scenario("pad-default").replace(faults=Faults(drop_rate=0.05))
     rec, live_out, replay_out = tmp_path / "in.blf", tmp_path / "live.jsonl", tmp_path / "replay.jsonl"
@@ -110,15 +110,15 @@ def _ctrl(cmd: Command, counter: int, arb: int = 0x080) -> can.Message:
     c = CODEC["ERECT_Control"]
     data = bytearray(c.encode({"Command": int(cmd)}, counter=counter))
     if arb != c.frame_id:  # the CRC's data ID is the frame's own ID
-        from protocol.e2e import e2e_crc
+        from sdins.protocol.e2e import e2e_crc
 
         data[0] = e2e_crc(arb, data)
     return can.Message(arbitration_id=arb, data=bytes(data), is_extended_id=False)
 
 
 def _frames(seconds: float, seed: int = 1) -> list[can.Message]:
-    from emulator.frames import FrameBuilder
-    from emulator.imu import ImuEmulator
+    from sdins.emulator.frames import FrameBuilder
+    from sdins.emulator.imu import ImuEmulator
 
     sc = load_scenario("baseline")
     fb = FrameBuilder(sc, CODEC, sc.faults)
@@ -228,7 +228,7 @@ def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) ->
     # Two processes over the pty SLCAN link: the emulator (10x real time) and the service; the service
     # is killed (SIGKILL) 40 s into the run and a new one opens the same pty.
     emu = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline", "--seed", "12",
+        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline", "--seed", "12",
          "--duration", "150", "--speed", "10", "--quiet"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -239,7 +239,7 @@ def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) ->
 
         def service(out: Path) -> subprocess.Popen[str]:
             return subprocess.Popen(
-                [sys.executable, "-m", "tools.cli", "filter", "--bus", f"slcan:{path}", "--out", str(out),
+                [sys.executable, "-m", "sdins.tools.cli", "filter", "--bus", f"slcan:{path}", "--out", str(out),
                  "--idle-exit", "2", "--quiet"],
                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             )  # fmt: skip
@@ -287,8 +287,8 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
     # A recorded run replayed with --rerun FILE.rrd: the file holds every timeline and a blueprint
     # (read back with the rerun CLI, no viewer); --rerun serve listens on 127.0.0.1 only.
     rec = tmp_path / "in.log"
-    from emulator.emulate import Emulator
-    from protocol.transport import open_bus
+    from sdins.emulator.emulate import Emulator
+    from sdins.protocol.transport import open_bus
 
     bus = open_bus("virtual:rerun_rec")
     try:
@@ -296,7 +296,7 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
     finally:
         bus.shutdown()
     rrd = tmp_path / "run.rrd"
-    proc = subprocess.run([sys.executable, "-m", "tools.cli", "filter", "--replay", str(rec), "--rerun", str(rrd),
+    proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--rerun", str(rrd),
                            "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     rerun_exe = Path(sys.executable).parent / "rerun"
@@ -307,7 +307,7 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
         assert path in printed, path
     assert "/view/" in printed  # the default blueprint
     port = 9000 + os.getpid() % 500
-    svc = subprocess.Popen([sys.executable, "-m", "tools.cli", "filter", "--replay", str(rec), "--rerun",
+    svc = subprocess.Popen([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--rerun",
                             f"serve:{port}", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)  # fmt: skip
     try:

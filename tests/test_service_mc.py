@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from emulator.scenario import Faults, load_scenario
-from tools.harness import run_scenario
+from sdins.emulator.scenario import Faults, load_scenario
+from sdins.tools.harness import run_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -15,8 +15,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.pty_slcan import PtySlcanBus
-from protocol.slcan import MAX_LINE, LineSplitter, LinkLostError, SlcanBus, frame_to_line, parse_line
+from sdins.protocol.pty_slcan import PtySlcanBus
+from sdins.protocol.slcan import MAX_LINE, LineSplitter, LinkLostError, SlcanBus, frame_to_line, parse_line
 
 
 @pytest.mark.parametrize(

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tools.soak import MIB, run_soak
+from sdins.tools.soak import MIB, run_soak
 
 pytestmark = pytest.mark.soak
 

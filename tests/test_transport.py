@@ -13,9 +13,9 @@ from pathlib import Path
 import can
 import pytest
 
-from protocol.pty_slcan import PtySlcanBus
-from protocol.slcan import frame_to_line, parse_line
-from protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
+from sdins.protocol.pty_slcan import PtySlcanBus
+from sdins.protocol.slcan import frame_to_line, parse_line
+from sdins.protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -13,10 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from emulator.paper_truth import simulate_paper_truth
-from filter_service.config import ErectionConfig
-from filter_service.erection import ErectionFilter, ErectionFilterBatch
-from protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
+from sdins.emulator.paper_truth import simulate_paper_truth
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
+from sdins.protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
 
 from .cases import truth_params
 
@@ -111,9 +111,9 @@ def bench_codec(n: int) -> dict[str, dict[str, float]]:
     import cantools
     from crccheck.crc import Crc8SaeJ1850
 
-    from protocol.codec import Codec
-    from protocol.dbc import dbc_path
-    from protocol.e2e import e2e_crc
+    from sdins.protocol.codec import Codec
+    from sdins.protocol.dbc import dbc_path
+    from sdins.protocol.e2e import e2e_crc
 
     codec = Codec.load()
     db = cantools.database.load_file(str(dbc_path()))

@@ -2,7 +2,7 @@
 
 ``sdins bench --json docs/bench.json --readme README.md`` (``make bench``) writes both; the table sits
 between the two markers below and is never edited by hand (a test checks it matches the JSON).
-``python -m tools.bench_report docs/bench.json README.md`` regenerates it from a saved JSON.
+``python -m sdins.tools.bench_report docs/bench.json README.md`` regenerates it from a saved JSON.
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def readme_block(readme: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.bench_report", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m sdins.tools.bench_report", description=__doc__.splitlines()[0])
     p.add_argument("json", help="sdins bench's JSON")
     p.add_argument("readme", help="the README to update")
     args = p.parse_args(argv)

@@ -9,13 +9,13 @@ from typing import Any
 import can
 import numpy as np
 
-from emulator.emulate import Emulator
-from emulator.frames import FrameSource
-from emulator.scenario import load_scenario
-from filter_service.live import Outputs, run_live
-from filter_service.service import ErectionService
-from protocol.codec import Codec
-from protocol.transport import open_bus
+from sdins.emulator.emulate import Emulator
+from sdins.emulator.frames import FrameSource
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.live import Outputs, run_live
+from sdins.filter_service.service import ErectionService
+from sdins.protocol.codec import Codec
+from sdins.protocol.transport import open_bus
 
 
 def bench_emulator_fast(hours: float = 1.0) -> dict[str, float]:
@@ -79,8 +79,8 @@ def bench_rerun(epochs: int = 600) -> dict[str, float]:
     import tempfile
     from pathlib import Path
 
-    from filter_service.rerun_log import RerunLogger
-    from tools.harness import run_scenario
+    from sdins.filter_service.rerun_log import RerunLogger
+    from sdins.tools.harness import run_scenario
 
     results = run_scenario(load_scenario("baseline"), seed=1, duration_s=20.0).epochs
     with tempfile.TemporaryDirectory() as d:
@@ -130,7 +130,7 @@ def bench_latency_two_processes(seconds: float = 60.0) -> dict[str, float]:
     import sys
 
     emu = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
+        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
          "--duration", str(seconds), "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip
@@ -252,7 +252,7 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
     import time
 
     emu = subprocess.Popen(
-        [sys.executable, "-m", "tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
+        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
          "--duration", str(seconds), "--fast", "--quiet"],
         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )  # fmt: skip

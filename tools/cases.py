@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from emulator.paper_truth import PaperTruthParams
-from filter_service.config import ErectionConfig, preset
+from sdins.emulator.paper_truth import PaperTruthParams
+from sdins.filter_service.config import ErectionConfig, preset
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,10 @@ from collections.abc import Sequence
 
 import can
 
-from emulator import emulate
-from filter_service import cli as filter_cli
-from protocol import control, record
-from protocol.cliutil import OneLineArgumentParser
+from sdins.emulator import emulate
+from sdins.filter_service import cli as filter_cli
+from sdins.protocol import control, record
+from sdins.protocol.cliutil import OneLineArgumentParser
 
 from . import bench, demo, reproduce
 

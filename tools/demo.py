@@ -18,13 +18,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from filter_service.service import ServiceConfig
-from protocol.cliutil import check_output_path
-from protocol.transport import parse_bus_spec
+from sdins.filter_service.service import ServiceConfig
+from sdins.protocol.cliutil import check_output_path
+from sdins.protocol.transport import parse_bus_spec
 
 from .summary import load_jsonl, summarize, summary_markdown
 
-CLI = [sys.executable, "-m", "tools.cli"]
+CLI = [sys.executable, "-m", "sdins.tools.cli"]
 
 
 def _rows(path: Path) -> list[dict[str, Any]]:

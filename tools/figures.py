@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
+from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
 FloatArray = NDArray[np.floating[Any]]
 BOUND_ARCSEC = 10.0

@@ -16,13 +16,13 @@ from typing import Any
 import can
 import numpy as np
 
-from emulator.emulate import Emulator
-from emulator.frames import FrameSource
-from emulator.scenario import Scenario
-from filter_service.config import ErectionConfig
-from filter_service.live import Outputs, run_live
-from filter_service.service import EpochResult, ErectionService, ServiceConfig
-from protocol.transport import open_bus
+from sdins.emulator.emulate import Emulator
+from sdins.emulator.frames import FrameSource
+from sdins.emulator.scenario import Scenario
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.live import Outputs, run_live
+from sdins.filter_service.service import EpochResult, ErectionService, ServiceConfig
+from sdins.protocol.transport import open_bus
 
 _channel_ids = itertools.count()
 

@@ -14,10 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
-from emulator.paper_truth import PaperTruth
-from filter_service.config import ErectionConfig
-from filter_service.erection import ErectionFilterBatch
-from filter_service.model import BETA, GAMMA, N_STATES
+from sdins.emulator.paper_truth import PaperTruth
+from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.erection import ErectionFilterBatch
+from sdins.filter_service.model import BETA, GAMMA, N_STATES
 
 FloatArray = NDArray[np.floating[Any]]
 

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from emulator.paper_truth import PaperTruth, simulate_paper_truth
-from protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
-from protocol.units import RAD_TO_ARCSEC
+from sdins.emulator.paper_truth import PaperTruth, simulate_paper_truth
+from sdins.protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
+from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .cases import CASES, PaperCase, truth_params
 from .metrics import BatchResult, nees_band, run_filter, settle_times, time_to_bound

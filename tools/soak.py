@@ -6,7 +6,7 @@ JSON lines; a monitor on the same bus times each epoch from its last ``IMU_Delta
 ``ERECT_Estimate``. Every ``sample_s`` the process's resident memory is read from ``/proc``. Nothing
 is kept per frame: the run holds the same memory at minute 1 and minute 300 unless something leaks.
 
-``python -m tools.soak --seconds 1800 --out results`` runs it alone; ``tests/test_soak.py`` (``-m soak``)
+``python -m sdins.tools.soak --seconds 1800 --out results`` runs it alone; ``tests/test_soak.py`` (``-m soak``)
 asserts on it and writes the table.
 """
 
@@ -26,12 +26,12 @@ from typing import Any
 import can
 import numpy as np
 
-from emulator.emulate import Emulator
-from emulator.scenario import load_scenario
-from filter_service.live import LiveResult, Outputs, run_live
-from filter_service.service import ErectionService
-from protocol.codec import Codec
-from protocol.transport import open_bus
+from sdins.emulator.emulate import Emulator
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.live import LiveResult, Outputs, run_live
+from sdins.filter_service.service import ErectionService
+from sdins.protocol.codec import Codec
+from sdins.protocol.transport import open_bus
 
 MIB = 1024.0 * 1024.0
 
@@ -224,7 +224,7 @@ def run_soak(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tools.soak", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m sdins.tools.soak", description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=1800.0, help="real time, s (default: %(default)s)")
     p.add_argument("--rate", type=float, default=1000.0, help="IMU rate, Hz (default: %(default)s)")
     p.add_argument("--out", default="results", help="where soak.md and soak.json go (default: %(default)s)")

@@ -17,8 +17,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from protocol.receive import format_counts
-from protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2
+from sdins.protocol.receive import format_counts
+from sdins.protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2
 
 from .metrics import time_to_bound
 
