@@ -4,37 +4,46 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo reproduce test test-slow lint bench soak clean
+.PHONY: demo reproduce test test-slow lint bench soak clean link
 
-# The package is installed editable in strict mode (a tree of links to the files, which mypy reads too):
-# a module added or removed (a folder's time changes) installs it again.
-$(STAMP): pyproject.toml emulator filter_service protocol tools
+# The package is installed editable in strict mode (a tree of links to the files, which mypy reads too);
+# `link` links it again when a module was added or removed (a find and a cmp when nothing changed).
+$(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "Python >= 3.11 is required, found " + sys.version)'
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet --config-settings editable_mode=strict -e '.[dev]'
+	@$(MODULES) > $(VENV)/.modules
 	@touch $@
 
-demo: $(STAMP)
+MODULES := find emulator filter_service protocol tools -name '*.py' -not -path '*/__pycache__/*' | LC_ALL=C sort
+
+link: $(STAMP)
+	@$(MODULES) > $(VENV)/.modules.new
+	@cmp -s $(VENV)/.modules.new $(VENV)/.modules || { echo "modules added or removed: linking the package again"; \
+	  $(PY) -m pip install --quiet --no-deps --config-settings editable_mode=strict -e . && \
+	  mv $(VENV)/.modules.new $(VENV)/.modules; }
+
+demo: link
 	$(VENV)/bin/sdins demo --out results/demo
 
-lint: $(STAMP)
+lint: link
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
-test: $(STAMP) lint
+test: link lint
 	$(PY) -m pytest
 
-reproduce: $(STAMP)
+reproduce: link
 	$(VENV)/bin/sdins reproduce --out results/paper
 
-bench: $(STAMP)
+bench: link
 	$(VENV)/bin/sdins bench --json docs/bench.json --readme README.md
 
-test-slow: $(STAMP)
+test-slow: link
 	$(PY) -m pytest -m slow tests
 
-soak: $(STAMP)
+soak: link
 	$(PY) -m pytest -m soak -s tests
 
 clean:

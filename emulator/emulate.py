@@ -1,7 +1,4 @@
-"""``sdins emulate``: the IMU emulator process.
-
-``sdins emulate --bus SPEC --scenario NAME|FILE --seed N --duration S --rate HZ [--speed K | --fast]
-[--record FILE] [fault options]``
+"""The IMU emulator's run loop (``sdins emulate`` is its command line, :mod:`sdins.tools.commands.emulate`).
 
 Samples are paced to deadlines (``time.perf_counter_ns``; sample k is due at ``start + (k+1) T / K``,
 i.e. ``due += period`` without drift), or sent as fast as the bus takes them with ``--fast``. A
@@ -14,28 +11,23 @@ shut down.
 
 from __future__ import annotations
 
-import argparse
 import math
 import queue
-import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
 import numpy as np
 
-from sdins.protocol.cliutil import check_output_path, nonneg_int
 from sdins.protocol.codec import Codec
-from sdins.protocol.record import SUFFIXES
-from sdins.protocol.transport import BusSpec, add_bus_arguments, open_bus
 
 from .frames import FaultLog, Frame, FrameSource
-from .scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
+from .scenario import Scenario
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C
@@ -332,145 +324,3 @@ class Emulator:
 
 class _StopRequestedError(Exception):
     pass
-
-
-# -- command line -----------------------------------------------------------------------------------
-def _window(text: str) -> Window:
-    try:
-        at, dur = (float(x) for x in text.split(":"))
-        return Window(at_s=at, duration_s=dur)
-    except (ValueError, TypeError) as exc:
-        raise argparse.ArgumentTypeError(f"expected AT_S:DURATION_S, got {text!r} ({exc})") from None
-
-
-def _stuck(text: str) -> Stuck:
-    try:
-        axis, at, dur = text.split(":")
-        return Stuck(axis=axis, at_s=float(at), duration_s=float(dur))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(
-            f"expected AXIS:AT_S:DURATION_S with AXIS one of {', '.join(STUCK_AXES)}, got {text!r} ({exc})"
-        ) from None
-
-
-def _rate(text: str) -> float:
-    v = float(text)
-    if not 0.0 <= v <= 1.0:
-        raise argparse.ArgumentTypeError(f"expected a fraction in 0..1, got {text!r}")
-    return v
-
-
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    """The scenario with the CLI's overrides (rate, fault options) applied."""
-    sc = load_scenario(args.scenario)
-    if args.rate is not None:
-        sc = sc.replace(
-            rate_hz=args.rate,
-            truth_rate_hz=min(sc.truth_rate_hz, args.rate),
-            accum_rate_hz=min(sc.accum_rate_hz, args.rate),
-        )
-    f = sc.faults
-    changes: dict[str, Any] = {}
-    for name in ("drop_rate", "duplicate_rate", "reorder_rate", "bad_crc_rate"):
-        v = getattr(args, name)
-        if v is not None:
-            changes[name] = v
-    if args.burst:
-        changes["burst"] = f.burst + tuple(args.burst)
-    if args.silence:
-        changes["silence"] = f.silence + tuple(args.silence)
-    if args.stuck:
-        changes["stuck"] = f.stuck + tuple(args.stuck)
-    if args.restart:
-        changes["restart_s"] = f.restart_s + tuple(args.restart)
-    if changes:
-        sc = sc.replace(faults=replace(f, **changes))
-    return sc
-
-
-def run(args: argparse.Namespace) -> int:
-    sc = scenario_from_args(args)  # every input checked before the bus opens
-    check_wire_quanta(sc, Codec.load())
-    duration = args.duration if args.duration is not None else sc.duration_s
-    if not (math.isfinite(duration) and duration > 0):
-        raise ValueError(f"--duration must be > 0 s, got {duration!r}")
-    if args.record is not None:
-        check_output_path(args.record, "--record", suffixes=SUFFIXES)
-    spec: BusSpec = args.bus
-    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
-    emu: Emulator | None = None
-    previous: dict[signal.Signals, Any] = {}
-    try:
-        emu = Emulator(sc, bus, seed=args.seed, speed=None if args.fast else args.speed,
-                       record=args.record, status=not args.quiet)  # fmt: skip
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
-        if spec.is_pty:
-            print(f"pty: {bus.channel_info}", flush=True)
-            print(f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
-                  file=sys.stderr, flush=True)  # fmt: skip
-            while not bus.wait_open(timeout=0.1):  # type: ignore[attr-defined]
-                if emu.stopping:
-                    return 130
-        stats = emu.run(duration)
-        if spec.is_pty and getattr(bus, "bitrate", None):
-            print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)  # type: ignore[attr-defined]
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if spec.is_pty:
-            early = emu is None or emu.stats.stopped_early
-            bus.shutdown(drain_timeout=DRAIN_S[1] if early else DRAIN_S[0])  # type: ignore[call-arg]
-        else:
-            bus.shutdown()
-    print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {format_summary(stats.summary())}")
-    return 130 if stats.stopped_early else 0
-
-
-def format_summary(summary: dict[str, Any]) -> str:
-    """An emulator run's summary as one readable line (lateness: send start after its deadline).
-
-    >>> format_summary({"samples": 10, "late_p50_us": 3.0, "late_p99_us": 299000.0, "faults": {"dropped": 0}})
-    'samples 10, lateness p50 3 us, lateness p99 299 ms (send start after its deadline), faults none'
-    """
-    parts = []
-    for key, v in summary.items():
-        if key.startswith("late_"):
-            us = float(v)
-            text = f"{us / 1e3:.0f} ms" if us >= 10_000 else f"{us:.0f} us"
-            name = {"late_p50_us": "lateness p50", "late_p99_us": "lateness p99", "late_max_us": "lateness max"}[key]
-            parts.append(f"{name} {text}" + (" (send start after its deadline)" if key == "late_p99_us" else ""))
-        elif key == "faults":
-            active = {k: n for k, n in v.items() if n}
-            parts.append("faults " + (", ".join(f"{k} {n}" for k, n in active.items()) if active else "none"))
-        else:
-            parts.append(f"{key.replace('_', ' ')} {v}")
-    return ", ".join(parts)
-
-
-def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("emulate", help="the IMU emulator: scenario truth and IMU frames on a bus")
-    add_bus_arguments(p)
-    p.add_argument(
-        "--scenario",
-        default="baseline",
-        help=f"a shipped scenario ({', '.join(SCENARIO_NAMES)}) or a TOML file (default: %(default)s)",
-    )
-    p.add_argument("--seed", type=nonneg_int, default=0, help="seed of every random draw (default: %(default)s)")
-    p.add_argument("--duration", type=float, default=None, help="seconds of scenario time (default: the scenario's)")
-    p.add_argument("--rate", type=float, default=None, help="IMU sample rate, Hz, 1-1000 (default: the scenario's)")
-    pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, help="real-time factor K (default: %(default)s)")
-    pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
-    p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
-    p.add_argument("--quiet", action="store_true", help="no live status line")
-    g = p.add_argument_group("faults (added to the scenario's)")
-    g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")
-    g.add_argument("--duplicate", dest="duplicate_rate", type=_rate, default=None, help="duplicated frames, fraction")
-    g.add_argument("--reorder", dest="reorder_rate", type=_rate, default=None, help="swapped frame pairs, fraction")
-    g.add_argument("--bad-crc", dest="bad_crc_rate", type=_rate, default=None, help="frames with a bad CRC, fraction")
-    g.add_argument("--burst", type=_window, action="append", metavar="AT:DUR", help="lose every frame for DUR s")
-    g.add_argument("--silence", type=_window, action="append", metavar="AT:DUR", help="IMU silent for DUR s")
-    g.add_argument("--stuck", type=_stuck, action="append", metavar="AXIS:AT:DUR", help="an axis stuck for DUR s")
-    g.add_argument("--restart", type=float, action="append", metavar="AT", help="IMU restart at AT s")
-    p.set_defaults(func=run)

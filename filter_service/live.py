@@ -1,6 +1,6 @@
 """The erection service's run loops: live on a bus (through a python-can ``Notifier``) and replays.
 
-No argparse here: :mod:`filter_service.cli` parses the command line and calls these, and so do the
+No argparse here: :mod:`sdins.tools.commands.filter` parses the command line and calls these, and so do the
 harness, the soak and the benchmarks.
 
 A live run ends in one of the ways of :class:`End`: the emulator's ``EMU_EndOfStream`` after

@@ -1,13 +1,12 @@
 """Record a bus to candump ``.log``, ``.asc`` or ``.blf`` (python-can's writers), and replay a file.
 
-``sdins record --bus SPEC --out FILE [--duration S] [--count N]`` records through a ``Notifier``
-until the duration, the count, Ctrl-C or a lost link (one line, exit status 3; what was received is
-in the file); :func:`replay` yields a file's frames with their original timing or as fast as possible.
+:func:`record` records through a ``Notifier`` until the duration, the count, a stop request or a lost
+link (``sdins record`` is its command line, :mod:`sdins.tools.commands.record`); :func:`replay` yields
+a file's frames with their original timing or as fast as possible.
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 import threading
 import time
@@ -16,9 +15,7 @@ from pathlib import Path
 
 import can
 
-from .cliutil import check_output_path, positive_float, positive_int
 from .slcan import LinkLostError
-from .transport import BusSpec, add_bus_arguments, open_bus
 
 SUFFIXES = (".log", ".asc", ".blf")
 
@@ -26,9 +23,6 @@ SUFFIXES = (".log", ".asc", ".blf")
 def _check_suffix(path: Path) -> None:
     if path.suffix.lower() not in SUFFIXES:
         raise ValueError(f"{path}: expected a {', '.join(SUFFIXES)} file, got {path.suffix or 'no suffix'!r}")
-
-
-EXIT_LINK_LOST = 3
 
 
 class _Counter(can.Listener):
@@ -119,36 +113,3 @@ def replay(path: str | Path, *, realtime: bool = False) -> Iterator[can.Message]
             raise ValueError(f"{path}: not a valid {path.suffix} recording after frame {n} ({exc})") from None
         n += 1
         yield msg
-
-
-def run(args: argparse.Namespace) -> int:
-    spec: BusSpec = args.bus
-    check_output_path(args.out, "--out", suffixes=SUFFIXES)  # refuse before anything starts
-    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
-    lost: list[str] = []
-    try:
-        if spec.is_pty:
-            print(f"pty: {bus.channel_info}", flush=True)
-        n = record(bus, args.out, duration_s=args.duration, count=args.count, progress=not args.quiet, link=lost)
-    except KeyboardInterrupt:
-        return 130
-    finally:
-        try:
-            bus.shutdown()
-        except (can.CanError, OSError):
-            pass  # the link is gone already
-    print(f"wrote {n} frames to {args.out}")
-    if lost:
-        print(f"sdins record: link lost: {lost[0]}", file=sys.stderr)
-        return EXIT_LINK_LOST
-    return 0
-
-
-def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("record", help="record a bus to a candump .log, .asc or .blf file")
-    add_bus_arguments(p)
-    p.add_argument("--out", required=True, help="output file: .log (candump), .asc or .blf")
-    p.add_argument("--duration", type=positive_float, default=None, help="stop after this many seconds")
-    p.add_argument("--count", type=positive_int, default=None, help="stop after this many frames")
-    p.add_argument("--quiet", action="store_true", help="no progress line")
-    p.set_defaults(func=run)

@@ -28,17 +28,17 @@ ValueError: bus spec 'vcan0': expected virtual:<channel>, socketcan:<iface>, ...
 
 from __future__ import annotations
 
-import argparse
 import errno
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
+if TYPE_CHECKING:
+    import can
 
 PTY_INTERFACE = "sdins_pty"
 SLCAN_INTERFACE = "sdins_slcan"
-_FORMS = "virtual:<channel>, socketcan:<iface>, slcan:<port>[@bitrate], pty[:<link>], or <interface>:<channel>"
+BUS_FORMS = "virtual:<channel>, socketcan:<iface>, slcan:<port>[@bitrate], pty[:<link>], or <interface>:<channel>"
 
 
 @dataclass(frozen=True)
@@ -73,11 +73,13 @@ def parse_bus_spec(text: str) -> BusSpec:
         return BusSpec(PTY_INTERFACE, None, kwargs, text)
     interface, sep, channel = text.partition(":")
     if not sep or not interface or not channel:
-        raise ValueError(f"bus spec {text!r}: expected {_FORMS}")
+        raise ValueError(f"bus spec {text!r}: expected {BUS_FORMS}")
     if interface == "slcan":
         port, at, rate = channel.rpartition("@") if "@" in channel else (channel, "", "")
         kwargs = {"bitrate": _bitrate(text, rate)} if at else {}
         return BusSpec(SLCAN_INTERFACE, port, kwargs, text)
+    import can  # (here, not at import: the command line's help does not need python-can)
+
     if interface not in can.VALID_INTERFACES:
         known = ", ".join(sorted(i for i in can.VALID_INTERFACES if i != PTY_INTERFACE))
         raise ValueError(f"bus spec {text!r}: unknown interface {interface!r}; python-can has {known}")
@@ -106,6 +108,8 @@ def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
         For a bad spec, or a bus python-can cannot open, in one line: which bus and why (a driver
         that is not installed, a machine without kernel CAN, a port that is not there).
     """
+    import can
+
     if isinstance(spec, str):
         spec = parse_bus_spec(spec)
     name = spec.text or spec.interface
@@ -126,28 +130,3 @@ def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
             f"cannot open bus {name!r}: the {spec.interface} driver is not usable on this machine "
             f"({type(exc).__name__}: {exc}); is the vendor's library installed?"
         ) from None
-
-
-def _spec_type(text: str) -> BusSpec:
-    try:
-        return parse_bus_spec(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-
-
-def add_bus_arguments(
-    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
-    *,
-    default: str | None = None,
-    required: bool | None = None,
-    help_text: str | None = None,
-) -> None:
-    """The one ``--bus SPEC`` option every sdins CLI shares (required unless a default is given)."""
-    parser.add_argument(
-        "--bus",
-        type=_spec_type,
-        default=None if default is None else parse_bus_spec(default),
-        required=(default is None) if required is None else required,
-        metavar="SPEC",
-        help=help_text or f"CAN bus: {_FORMS}" + (f" (default: {default})" if default else ""),
-    )

@@ -28,3 +28,16 @@ def test_pip_install_target_puts_exactly_one_package_that_works_alone(tmp_path: 
     proc = subprocess.run([sys.executable, "-c", f"import sys; {code}", str(target)], cwd=tmp_path, env=env,
                           capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
     assert proc.stdout.strip() == "ok", proc.stderr
+
+
+def test_every_subpackage_is_in_the_package_list() -> None:
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"])
+    found = {"sdins"}
+    for folder in ("emulator", "filter_service", "protocol", "tools"):
+        for init in (ROOT / folder).rglob("__init__.py"):
+            found.add("sdins." + ".".join(init.parent.relative_to(ROOT).parts))
+    for data in (ROOT / "emulator" / "scenarios",):  # data folders shipped as packages
+        found.add("sdins." + ".".join(data.relative_to(ROOT).parts))
+    assert listed == found, f"pyproject.toml packages: missing {sorted(found - listed)}, extra {sorted(listed - found)}"

@@ -15,7 +15,8 @@ import pytest
 
 from sdins.protocol.pty_slcan import PtySlcanBus
 from sdins.protocol.slcan import frame_to_line, parse_line
-from sdins.protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, add_bus_arguments, open_bus, parse_bus_spec
+from sdins.protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, open_bus, parse_bus_spec
+from sdins.tools.cliutil import add_bus_arguments
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import platform
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -16,9 +16,9 @@ import numpy as np
 from sdins.emulator.paper_truth import simulate_paper_truth
 from sdins.filter_service.config import ErectionConfig
 from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
-from sdins.protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
 
 from .cases import truth_params
+from .cliutil import check_output_path
 
 
 def _best_of(fn: Callable[[], Any], repeat: int) -> float:
@@ -158,7 +158,26 @@ def _machine() -> dict[str, Any]:
             "platform": platform.platform()}  # fmt: skip
 
 
-def run(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class BenchOptions:
+    """What ``sdins bench`` measures and where it writes (its options, with the same defaults)."""
+
+    runs: int = 10_000  # Monte Carlo runs
+    epochs: int = 120  # epochs per run
+    steps: int = 2000  # scalar steps timed
+    codec_frames: int = 20_000  # frames timed per codec figure
+    seed: int = 7
+    skip_service: bool = False  # only the filter and codec figures
+    service_seconds: float = 60.0  # seconds of each service run
+    jitter_seconds: float = 30.0  # seconds of each paced run
+    slcan_seconds: float = 600.0  # seconds of 100 Hz data over the pty SLCAN link (210,000 frames)
+    json: str | None = "bench.json"
+    readme: str | None = None  # also regenerate this README's performance table
+    only: str | None = None  # run only these parts (PARTS) and merge into json
+
+
+def run_bench(args: BenchOptions) -> int:
+    """Run the benchmarks, print the table, write the JSON (and the README's table)."""
     if args.json:
         check_output_path(args.json, "--json", suffixes=(".json",))
     if args.readme:
@@ -244,11 +263,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
         results.update(_slcan(args.slcan_seconds))
+    results.update(_cli())
     _write(args, results)
     return 0
 
 
-def _write(args: argparse.Namespace, results: dict[str, Any]) -> None:
+def _write(args: BenchOptions, results: dict[str, Any]) -> None:
     """The JSON (``--json``) and the README's generated table (``--readme``)."""
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -274,12 +294,35 @@ def _slcan(seconds: float) -> dict[str, Any]:
     return out
 
 
-PARTS = ("slcan",)
+PARTS = ("slcan", "cli")
 
 
-def _run_only(args: argparse.Namespace, results: dict[str, Any]) -> int:
+def bench_cli_help(repeats: int = 15) -> dict[str, Any]:
+    """Wall time of ``sdins filter --help`` as a user types it (the installed script), seconds."""
+    import shutil
+    import subprocess
+    import sys
+
+    exe = shutil.which("sdins", path=str(Path(sys.executable).parent)) or "sdins"
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([exe, "filter", "--help"], check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+    a = np.asarray(times)
+    return {"repeats": repeats, "median_s": float(np.median(a)), "max_s": float(a.max())}
+
+
+def _cli() -> dict[str, Any]:
+    r = bench_cli_help()
+    print(f"  sdins filter --help: median {r['median_s'] * 1e3:.0f} ms, max {r['max_s'] * 1e3:.0f} ms "
+          f"over {r['repeats']} starts")  # fmt: skip
+    return {"cli_help": r}
+
+
+def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
     """Run the named parts and merge them into the existing JSON (each part keeps its own date)."""
-    parts = [p for p in args.only.split(",") if p]
+    parts = [p for p in (args.only or "").split(",") if p]
     unknown = [p for p in parts if p not in PARTS]
     if unknown:
         raise ValueError(f"--only {args.only}: unknown part(s) {', '.join(unknown)}; expected {', '.join(PARTS)}")
@@ -290,26 +333,10 @@ def _run_only(args: argparse.Namespace, results: dict[str, Any]) -> int:
     new: dict[str, Any] = {}
     if "slcan" in parts:
         new.update(_slcan(args.slcan_seconds))
+    if "cli" in parts:
+        new.update(_cli())
     today = time.strftime("%Y-%m-%d")
     for value in new.values():
         value["measured"] = today
     _write(args, {**old, **new})
     return 0
-
-
-def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("bench", help="benchmarks: print a table, write JSON")
-    p.add_argument("--runs", type=positive_int, default=10_000, help="Monte Carlo runs (default: %(default)s)")
-    p.add_argument("--epochs", type=positive_int, default=120, help="epochs per run (default: %(default)s)")
-    p.add_argument("--steps", type=positive_int, default=2000, help="scalar steps timed (default: %(default)s)")
-    p.add_argument("--codec-frames", type=positive_int, default=20_000, help="frames timed per codec figure")
-    p.add_argument("--seed", type=nonneg_int, default=7)
-    p.add_argument("--skip-service", action="store_true", help="only the filter and codec figures")
-    p.add_argument("--service-seconds", type=positive_float, default=60.0, help="seconds of each service run (60)")
-    p.add_argument("--jitter-seconds", type=positive_float, default=30.0, help="seconds of each paced run (30)")
-    p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
-    p.add_argument("--readme", default=None, help="also regenerate this README's performance table")
-    p.add_argument("--slcan-seconds", type=positive_float, default=600.0,
-                   help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)")
-    p.add_argument("--only", default=None, help=f"run only these parts ({', '.join(PARTS)}) and merge into --json")
-    p.set_defaults(func=run)

@@ -91,6 +91,12 @@ def render_markdown(r: dict[str, Any]) -> str:
                      f"({_ratio(ours['frames_per_s'], theirs['frames_per_s'])})")  # fmt: skip
         rows.append(("two processes over the pty SLCAN link, `sdins emulate --fast` -> SLCAN -> the service "
                      f"(a saturated 1 Mbit/s bus is about 9,000 frames/s){when}", text))  # fmt: skip
+    if "cli_help" in r:
+        c = r["cli_help"]
+        when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
+        rows.append((f"`sdins filter --help`, the installed command (no heavy import before the command runs){when}",
+                     f"median {c['median_s'] * 1e3:.0f} ms, max {c['max_s'] * 1e3:.0f} ms over {c['repeats']} "
+                     "starts"))  # fmt: skip
     lines = [
         f"Measured by `make bench` on {m['date']}: {m['cpus']} CPUs, Python {r['python']}, numpy {r['numpy']}, "
         f"numba {m['numba']}. Ratios are side by side in the same run.",

@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from collections.abc import Sequence
 
-import can
-
-from sdins.emulator import emulate
-from sdins.filter_service import cli as filter_cli
-from sdins.protocol import control, record
-from sdins.protocol.cliutil import OneLineArgumentParser
-
-from . import bench, demo, reproduce
+from .cliutil import OneLineArgumentParser
+from .commands import COMMANDS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,8 +17,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="SDINS initial axes erection: CAN emulator, erection Kalman filter, and tools.",
     )
     subparsers = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for module in (demo, emulate, filter_cli, record, control, reproduce, bench):
-        module.add_subparser(subparsers)
+    for name in COMMANDS:
+        importlib.import_module(f".commands.{name}", __package__).add_subparser(subparsers)
     return parser
 
 
@@ -32,6 +27,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     _quiet_driver_logs()
     parser = build_parser()
     args = parser.parse_args(argv)
+    import can  # (after parsing: --help needs no python-can)
+
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

@@ -9,7 +9,6 @@ are made of what ran.
 
 from __future__ import annotations
 
-import argparse
 import signal
 import subprocess
 import sys
@@ -19,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sdins.filter_service.service import ServiceConfig
-from sdins.protocol.cliutil import check_output_path
 from sdins.protocol.transport import parse_bus_spec
 
+from .cliutil import check_output_path
 from .summary import load_jsonl, summarize, summary_markdown
 
-CLI = [sys.executable, "-m", "sdins.tools.cli"]
+CLI = [sys.executable, "-m", "sdins.tools.cli"]  # the two processes: emulate and filter
 
 
 def _rows(path: Path) -> list[dict[str, Any]]:
@@ -116,15 +115,16 @@ def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
             proc.wait()
 
 
-def run(args: argparse.Namespace) -> int:
-    out = check_output_path(args.out, "--out", directory=True)
+def run_demo(*, out: str | Path, bus: str, scenario: str, seed: int, duration: float, speed: float) -> int:
+    """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran)."""
+    out = check_output_path(out, "--out", directory=True)
     out.mkdir(parents=True, exist_ok=True)
     jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     for path in (jsonl, rrd, png, summary_md):
         path.unlink(missing_ok=True)
-    spec = parse_bus_spec(args.bus)
-    emu_cmd = [*CLI, "emulate", "--bus", args.bus, "--scenario", args.scenario, "--seed", str(args.seed),
-               "--duration", str(args.duration), "--speed", str(args.speed), "--quiet"]  # fmt: skip
+    spec = parse_bus_spec(bus)
+    emu_cmd = [*CLI, "emulate", "--bus", bus, "--scenario", scenario, "--seed", str(seed),
+               "--duration", str(duration), "--speed", str(speed), "--quiet"]  # fmt: skip
     threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
     start = time.monotonic()
     procs: list[subprocess.Popen[str]] = []
@@ -139,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ValueError(f"the emulator did not open a pty: {line!r} {emu.stderr.read() if emu.stderr else ''}")
             filter_bus = f"slcan:{line.split()[1]}"
         else:
-            filter_bus = args.bus
+            filter_bus = bus
         filt = subprocess.Popen(
             [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
              "--quiet"],
@@ -150,13 +150,13 @@ def run(args: argparse.Namespace) -> int:
             time.sleep(0.3)  # the service listens before the IMU starts talking
             emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
-        print(f"[demo] emulator ({args.scenario}, {args.speed:g}x real time) -> {args.bus} -> service "
-              f"({args.duration:g} s of pad time in about {args.duration / args.speed:.0f} s)", flush=True)  # fmt: skip
+        print(f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "
+              f"({duration:g} s of pad time in about {duration / speed:.0f} s)", flush=True)  # fmt: skip
         try:
             while filt.poll() is None:
                 rows = _rows(jsonl)
                 if rows:
-                    print(_progress(rows, args.duration, args.speed, start), end="", flush=True)
+                    print(_progress(rows, duration, speed, start), end="", flush=True)
                 time.sleep(0.5)
         except KeyboardInterrupt:
             interrupted = True
@@ -180,7 +180,7 @@ def run(args: argparse.Namespace) -> int:
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
-    title = f"# sdins demo: {args.scenario}, seed {args.seed}, {args.duration:g} s at {args.speed:g}x over {args.bus}"
+    title = f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {bus}"
     if interrupted:
         title += f" (interrupted at t = {rows[-1]['t_s']:g} s)"
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
@@ -196,14 +196,3 @@ def _import_plotting() -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot
-
-
-def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("demo", help="emulator and service as two processes: summary, .rrd and PNG")
-    p.add_argument("--bus", default="pty", help="pty (default) or socketcan:vcan0, or any --bus spec both can open")
-    p.add_argument("--scenario", default="baseline", help="emulator scenario (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
-    p.add_argument("--speed", type=float, default=6.0, help="real-time factor (default: 6)")
-    p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
-    p.set_defaults(func=run)

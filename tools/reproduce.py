@@ -9,7 +9,6 @@ against its 95 % chi-square band.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -22,7 +21,6 @@ import numpy as np
 from tqdm import tqdm
 
 from sdins.emulator.paper_truth import PaperTruth, simulate_paper_truth
-from sdins.protocol.cliutil import check_output_path, nonneg_int, positive_float, positive_int
 from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .cases import CASES, PaperCase, truth_params
@@ -275,45 +273,3 @@ def reproduce(
     (out / "results.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     (out / "results.md").write_text(results_markdown(summaries, meta), encoding="utf-8")
     return result
-
-
-def run(args: argparse.Namespace) -> int:
-    check_output_path(args.out, "--out", directory=True)
-    result = reproduce(
-        Path(args.out),
-        n_runs=args.runs,
-        duration_s=args.duration,
-        seed=args.seed,
-        cases=args.case or None,
-        figures=not args.no_figures,
-        progress=not args.quiet,
-    )
-    out = Path(args.out)
-    print(f"wrote {out / 'results.md'}, {out / 'results.json'} and {len(result['meta']['figures'])} figures")
-    print((out / "results.md").read_text(encoding="utf-8").split("## Monte Carlo")[0].rstrip())
-    return 0
-
-
-DESCRIPTION = (
-    "The paper's figures 4-16, Monte Carlo figures, results.md and results.json. For every paper case: "
-    "one seeded single run with the paper's initial angles (the figures) and a seeded Monte Carlo over "
-    "the independent truth simulator, scored by the time to 10 arcsec (first inside, and inside from then "
-    "on), the RMS error beside the filter's sigma at 30/45/60/120 s, and the NEES of (beta, gamma) against "
-    "its 95 % chi-square band."
-)
-
-
-def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser(
-        "reproduce",
-        help="reproduce the paper's figures 4-16 with Monte Carlo statistics",
-        description=DESCRIPTION,
-    )
-    p.add_argument("--out", default="results/paper", help="output folder (default: %(default)s)")
-    p.add_argument("--runs", type=positive_int, default=1000, help="Monte Carlo runs per case (default: %(default)s)")
-    p.add_argument("--duration", type=positive_float, default=120.0, help="seconds per run (default: %(default)s)")
-    p.add_argument("--seed", type=nonneg_int, default=2026, help="master seed (default: %(default)s)")
-    p.add_argument("--case", action="append", choices=list(CASES), help="only this case (repeatable)")
-    p.add_argument("--no-figures", action="store_true", help="write results only")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=run)

@@ -1,6 +1,7 @@
 """What every ``sdins`` subcommand shares on its command line: a parser whose errors are one line,
-argument types with messages that name the value, and the check of an output path before anything
-starts (a bad ``--out`` is refused before a bus opens or a file is made).
+argument types with messages that name the value, the one ``--bus SPEC`` option, and the check of an
+output path before anything starts (a bad ``--out`` is refused before a bus opens or a file is made).
+Nothing heavy is imported here: ``sdins CMD --help`` answers at once.
 
 >>> positive_int("0")
 Traceback (most recent call last):
@@ -25,7 +26,12 @@ import os
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import TYPE_CHECKING, NoReturn
+
+from sdins.protocol.transport import BUS_FORMS
+
+if TYPE_CHECKING:
+    from sdins.protocol.transport import BusSpec
 
 
 class OneLineArgumentParser(argparse.ArgumentParser):
@@ -114,3 +120,42 @@ def check_output_path(
     os.close(fd)
     os.unlink(probe)
     return p
+
+
+def bus_spec(text: str) -> BusSpec:
+    """argparse type: a ``--bus`` spec (:func:`sdins.protocol.transport.parse_bus_spec`)."""
+    from sdins.protocol.transport import parse_bus_spec
+
+    try:
+        return parse_bus_spec(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_bus_arguments(
+    parser: argparse.ArgumentParser | argparse._ArgumentGroup,
+    *,
+    default: str | None = None,
+    required: bool | None = None,
+    help_text: str | None = None,
+) -> None:
+    """The one ``--bus SPEC`` option every sdins command shares (required unless a default is given)."""
+    parser.add_argument(
+        "--bus",
+        type=bus_spec,
+        default=None if default is None else bus_spec(default),
+        required=(default is None) if required is None else required,
+        metavar="SPEC",
+        help=help_text or f"CAN bus: {BUS_FORMS}" + (f" (default: {default})" if default else ""),
+    )
+
+
+def control_id(text: str) -> int:
+    """argparse type: an 11-bit CAN ID (``0x080``)."""
+    try:
+        v = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an 11-bit CAN ID like 0x080, got {text!r}") from None
+    if not 0 <= v < 0x800:
+        raise argparse.ArgumentTypeError(f"expected an 11-bit CAN ID (0..0x7FF), got {text!r}")
+    return v

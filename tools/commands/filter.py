@@ -2,7 +2,8 @@
 
 ``sdins filter --bus SPEC [--preset NAME | --config FILE.toml] [--out FILE.jsonl] [--rerun FILE.rrd|serve|spawn]
 [--reconnect]``; ``sdins filter --replay FILE.{log,asc,blf} --out FILE.jsonl`` (as fast as possible,
-deterministic). The run loops are :mod:`filter_service.live`.
+deterministic). The run loops are :mod:`sdins.filter_service.live`; this module is the command line
+only (heavy imports inside :func:`run`, so that ``--help`` answers at once).
 
 Exit status: 0 after a clean end (the emulator's end of stream, ``--epochs``, ``--idle-exit``, the end
 of a replay), 2 for bad input, 3 when the link was lost (without ``--reconnect``), 130 on Ctrl-C.
@@ -15,24 +16,21 @@ import itertools
 import signal
 import sys
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
+from sdins.filter_service.config import PRESETS, ErectionConfig, preset
 
-from sdins.protocol.cliutil import check_output_path, positive_float, positive_int
-from sdins.protocol.control import control_id_type
-from sdins.protocol.receive import format_counts
-from sdins.protocol.record import SUFFIXES, replay
-from sdins.protocol.transport import BusSpec, add_bus_arguments, open_bus
+from ..cliutil import add_bus_arguments, check_output_path, control_id, positive_float, positive_int
 
-from .config import ErectionConfig, preset
-from .live import End, Outputs, run_live, run_replay
-from .service import ErectionService, ServiceConfig, State
+if TYPE_CHECKING:
+    from sdins.filter_service.live import LiveResult
+    from sdins.filter_service.service import ErectionService
 
 EXIT_LINK_LOST = 3
 
 
 def _service_from_args(args: argparse.Namespace) -> ErectionService:
+    from sdins.filter_service.service import ErectionService, ServiceConfig
     if args.config is not None:
         config = ErectionConfig.from_toml(args.config)
     else:
@@ -48,6 +46,13 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
 
 
 def run(args: argparse.Namespace) -> int:
+    import can
+
+    from sdins.filter_service.live import End, Outputs, run_live, run_replay
+    from sdins.filter_service.service import State
+    from sdins.protocol.receive import format_counts
+    from sdins.protocol.record import SUFFIXES, replay
+    from sdins.protocol.transport import BusSpec, open_bus
     if (args.bus is None) == (args.replay is None):
         raise ValueError("give either --bus SPEC (live) or --replay FILE")
     r = args.rerun
@@ -114,7 +119,8 @@ def run(args: argparse.Namespace) -> int:
     return EXIT_LINK_LOST if result.end is End.LINK_LOST else 0
 
 
-def _end_text(service: ErectionService, result: Any) -> str:
+def _end_text(service: ErectionService, result: LiveResult | None) -> str:
+    from sdins.filter_service.live import End
     if result is None:
         return "interrupted"
     text = f"ended: {result.end.value}"
@@ -129,8 +135,6 @@ def _end_text(service: ErectionService, result: Any) -> str:
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from .config import PRESETS
-
     p = subparsers.add_parser("filter", help="the erection service: live on a bus, or a replay")
     src = p.add_argument_group("source (one of)")
     add_bus_arguments(src, required=False)
@@ -145,7 +149,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--epochs", type=positive_int, default=None, help="stop after this many epochs")
     p.add_argument("--idle-exit", type=positive_float, default=None, help="stop after this many seconds without frames")
     p.add_argument("--converged-arcsec", type=positive_float, default=10.0, help="CONVERGED threshold (default: 10)")
-    p.add_argument("--control-id", type=control_id_type, default=0x080, help="ID obeyed for ERECT_Control (0x080)")
+    p.add_argument("--control-id", type=control_id, default=0x080, help="ID obeyed for ERECT_Control (0x080)")
     p.add_argument("--wait-start", action="store_true", help="wait for a START command (sdins control start)")
     p.add_argument(
         "--reconnect",

@@ -1,0 +1,24 @@
+"""``sdins demo`` (``make demo``): the emulator and the service as two processes on one link
+(:func:`sdins.tools.demo.run_demo`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..demo import run_demo
+
+    return run_demo(out=args.out, bus=args.bus, scenario=args.scenario, seed=args.seed, duration=args.duration,
+                    speed=args.speed)  # fmt: skip
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    p = subparsers.add_parser("demo", help="emulator and service as two processes: summary, .rrd and PNG")
+    p.add_argument("--bus", default="pty", help="pty (default) or socketcan:vcan0, or any --bus spec both can open")
+    p.add_argument("--scenario", default="baseline", help="emulator scenario (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
+    p.add_argument("--speed", type=float, default=6.0, help="real-time factor (default: 6)")
+    p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
+    p.set_defaults(func=run)
