@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.fields import check_fields, num
 from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI
 
 FloatArray = NDArray[np.floating[Any]]
@@ -59,40 +60,22 @@ class PaperTruthParams:
         Internal integration steps per readout period.
     """
 
-    latitude_deg: float = 36.5
-    sigma_misalignment_deg: float = 0.5
-    sigma_drift_meru: float = 0.1
-    sigma_sway_mps: float = 0.5
-    quantum_mps: float = 0.02
-    sway_freq_hz: float = 0.25
-    sway_tau_s: float = 200.0
-    dt_s: float = 1.0
+    latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
+    sigma_misalignment_deg: float = num(0.5, "deg", ge=0.0)
+    sigma_drift_meru: float = num(0.1, "meru", ge=0.0)
+    sigma_sway_mps: float = num(0.5, "m/s", ge=0.0)
+    quantum_mps: float = num(0.02, "m/s", gt=0.0)
+    sway_freq_hz: float = num(0.25, "Hz", ge=0.0)
+    sway_tau_s: float = num(200.0, "s", gt=0.0)
+    dt_s: float = num(1.0, "s", gt=0.0)
     drift_model: str = "constant"
     theta0_deg: tuple[float, float, float] | None = None
-    substeps: int = 10
+    substeps: int = num(10, "", ge=1, integer=True)
 
     def __post_init__(self) -> None:
-        positive = {"quantum_mps": "m/s", "sway_tau_s": "s", "dt_s": "s"}
-        for name, unit in positive.items():
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"{name} must be > 0 {unit}, got {value!r}")
-        non_negative = {
-            "sigma_misalignment_deg": "deg",
-            "sigma_drift_meru": "meru",
-            "sigma_sway_mps": "m/s",
-            "sway_freq_hz": "Hz",
-        }
-        for name, unit in non_negative.items():
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be >= 0 {unit}, got {value!r}")
-        if not (math.isfinite(self.latitude_deg) and abs(self.latitude_deg) <= 90):
-            raise ValueError(f"latitude_deg must satisfy |latitude| <= 90 deg, got {self.latitude_deg!r}")
+        check_fields(self)
         if self.drift_model not in ("constant", "wiener"):
             raise ValueError(f"drift_model must be 'constant' or 'wiener', got {self.drift_model!r}")
-        if self.substeps < 1:
-            raise ValueError(f"substeps must be >= 1, got {self.substeps!r}")
         if self.theta0_deg is not None and len(self.theta0_deg) != 3:
             raise ValueError(f"theta0_deg must be (alpha, beta, gamma) in deg, got {self.theta0_deg!r}")
 

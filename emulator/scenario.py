@@ -12,7 +12,7 @@ optional (the defaults are the paper baseline on a still pad) and unknown keys a
 >>> Scenario.from_mapping({"sway": {"tau_s": 0}})
 Traceback (most recent call last):
 ...
-ValueError: scenario: [sway] tau_s must be > 0 s, got 0
+ValueError: scenario: [sway] tau_s must be > 0 s, got 0.0
 """
 
 from __future__ import annotations
@@ -25,47 +25,20 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from sdins.protocol.fields import check_fields, num
+
 TABLES = frozenset({"[misalignment]", "[sway]", "[rocking.*]", "[vibration]", "[imu]", "[faults]"})
 SCENARIO_NAMES = ("baseline", "large-tilt", "fn-0.2", "tau-20", "wiener", "pad-default")
 
 
-def _unit(name: str) -> str:
-    for suffix, unit in (
-        ("_deg_rt_h", "deg/sqrt(h)"), ("_mps_rt_h", "m/s/sqrt(h)"), ("_deg", "deg"), ("_mps", "m/s"),
-        ("_hz", "Hz"), ("_s", "s"), ("_meru", "meru"), ("_rad", "rad"), ("_ug", "micro-g"), ("_ppm", "ppm"),
-    ):  # fmt: skip
-        if name.endswith(suffix):
-            return unit
-    return ""
-
-
 class _Section:
-    """Validation shared by every table: numbers finite, ranges by field metadata."""
+    """Validation shared by every table: each numeric field's unit and bounds (:func:`num`)."""
 
     _table = ""
 
     def __post_init__(self) -> None:
-        for f in fields(self):  # type: ignore[arg-type]
-            if "range" not in f.metadata:  # only the numeric fields (made by _num) are checked here
-                continue
-            value = getattr(self, f.name)
-            lo, lo_incl, hi = f.metadata["range"]
-            for v in (value,):
-                where = f"[{self._table}] " if self._table else ""
-                unit = _unit(f.name)
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise ValueError(f"scenario: {where}{f.name} must be a number ({unit}), got {v!r}")
-                if not math.isfinite(v):
-                    raise ValueError(f"scenario: {where}{f.name} must be finite ({unit}), got {v!r}")
-                if lo is not None and ((v < lo) if lo_incl else (v <= lo)):
-                    op = ">=" if lo_incl else ">"
-                    raise ValueError(f"scenario: {where}{f.name} must be {op} {lo:g} {unit}, got {v!r}")
-                if hi is not None and v > hi:
-                    raise ValueError(f"scenario: {where}{f.name} must be <= {hi:g} {unit}, got {v!r}")
+        check_fields(self, where=f"scenario: [{self._table}] " if self._table else "scenario: ")
 
-
-def _num(default: float, lo: float | None = None, lo_incl: bool = True, hi: float | None = None) -> Any:
-    return field(default=default, metadata={"range": (lo, lo_incl, hi)})
 
 
 @dataclass(frozen=True)
@@ -73,10 +46,10 @@ class Misalignment(_Section):
     """Initial body angles from local level, exactly as docs/model.md defines them."""
 
     _table = "misalignment"
-    alpha_deg: float = _num(0.5, -180.0, True, 180.0)
-    beta_deg: float = _num(0.5, -20.0, True, 20.0)
-    gamma_deg: float = _num(0.5, -20.0, True, 20.0)
-    random_sigma_deg: float = _num(0.0, 0.0, True, 10.0)  # > 0: draw the angles N(0, sigma) per seed
+    alpha_deg: float = num(0.5, "deg", ge=-180.0, le=180.0)
+    beta_deg: float = num(0.5, "deg", ge=-20.0, le=20.0)
+    gamma_deg: float = num(0.5, "deg", ge=-20.0, le=20.0)
+    random_sigma_deg: float = num(0.0, "deg", ge=0.0, le=10.0)  # > 0: draw the angles N(0, sigma) per seed
 
 
 @dataclass(frozen=True)
@@ -84,9 +57,9 @@ class Sway(_Section):
     """Translational sway velocity of the IMU (eq. 16-24): v1 on z (north), v2 on y (east)."""
 
     _table = "sway"
-    sigma_mps: float = _num(0.5, 0.0, True, 10.0)
-    freq_hz: float = _num(0.25, 0.0, True, 500.0)
-    tau_s: float = _num(200.0, 0.0, False)
+    sigma_mps: float = num(0.5, "m/s", ge=0.0, le=10.0)
+    freq_hz: float = num(0.25, "Hz", ge=0.0, le=500.0)
+    tau_s: float = num(200.0, "s", gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -94,9 +67,9 @@ class Rocking(_Section):
     """Angular sway about one axis of frame 0 (a damped-harmonic rotation angle)."""
 
     _table = "rocking"
-    sigma_deg: float = _num(0.0, 0.0, True, 5.0)
-    freq_hz: float = _num(0.25, 0.0, True, 500.0)
-    tau_s: float = _num(10.0, 0.0, False)
+    sigma_deg: float = num(0.0, "deg", ge=0.0, le=5.0)
+    freq_hz: float = num(0.25, "Hz", ge=0.0, le=500.0)
+    tau_s: float = num(10.0, "s", gt=0.0)
 
 
 @dataclass(frozen=True)
@@ -111,10 +84,10 @@ class Vibration(_Section):
     """Band-limited translational vibration velocity (a sum of random-phase tones), on every axis."""
 
     _table = "vibration"
-    rms_mps: float = _num(0.0, 0.0, True, 10.0)
-    low_hz: float = _num(20.0, 0.0, False)
-    high_hz: float = _num(40.0, 0.0, False)
-    tones: int = _num(16, 1, True, 1000)
+    rms_mps: float = num(0.0, "m/s", ge=0.0, le=10.0)
+    low_hz: float = num(20.0, "Hz", gt=0.0)
+    high_hz: float = num(40.0, "Hz", gt=0.0)
+    tones: int = num(16, "", ge=1, le=1000, integer=True)
 
 
 @dataclass(frozen=True)
@@ -123,13 +96,13 @@ class Imu(_Section):
 
     _table = "imu"
     gyro_drift_model: str = "constant"
-    gyro_drift_sigma_meru: float = _num(0.1, 0.0, True, 1e6)
-    gyro_arw_deg_rt_h: float = _num(0.0, 0.0, True, 100.0)
-    gyro_quantum_rad: float = _num(1e-7, 0.0, False, 1e-2)
+    gyro_drift_sigma_meru: float = num(0.1, "meru", ge=0.0, le=1e6)
+    gyro_arw_deg_rt_h: float = num(0.0, "deg/sqrt(h)", ge=0.0, le=100.0)
+    gyro_quantum_rad: float = num(1e-7, "rad", gt=0.0, le=1e-2)
     accel_bias_ug: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    accel_vrw_mps_rt_h: float = _num(0.0, 0.0, True, 100.0)
-    accel_scale_ppm: float = _num(0.0, -1e5, True, 1e5)
-    accel_quantum_mps: float = _num(0.02, 0.0, False, 10.0)
+    accel_vrw_mps_rt_h: float = num(0.0, "m/s/sqrt(h)", ge=0.0, le=100.0)
+    accel_scale_ppm: float = num(0.0, "ppm", ge=-1e5, le=1e5)
+    accel_quantum_mps: float = num(0.02, "m/s", gt=0.0, le=10.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -147,16 +120,16 @@ class Imu(_Section):
 @dataclass(frozen=True)
 class Window(_Section):
     _table = "faults"
-    at_s: float = _num(0.0, 0.0)
-    duration_s: float = _num(1.0, 0.0, False)
+    at_s: float = num(0.0, "s", ge=0.0)
+    duration_s: float = num(1.0, "s", gt=0.0)
 
 
 @dataclass(frozen=True)
 class Stuck(_Section):
     _table = "faults"
     axis: str = "DV_Z"
-    at_s: float = _num(0.0, 0.0)
-    duration_s: float = _num(1.0, 0.0, False)
+    at_s: float = num(0.0, "s", ge=0.0)
+    duration_s: float = num(1.0, "s", gt=0.0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -172,10 +145,10 @@ class Faults(_Section):
     """Faults on the wire (random ones seeded): rates are per frame, windows in emulator time."""
 
     _table = "faults"
-    drop_rate: float = _num(0.0, 0.0, True, 1.0)
-    duplicate_rate: float = _num(0.0, 0.0, True, 1.0)
-    reorder_rate: float = _num(0.0, 0.0, True, 1.0)
-    bad_crc_rate: float = _num(0.0, 0.0, True, 1.0)
+    drop_rate: float = num(0.0, "", ge=0.0, le=1.0)
+    duplicate_rate: float = num(0.0, "", ge=0.0, le=1.0)
+    reorder_rate: float = num(0.0, "", ge=0.0, le=1.0)
+    bad_crc_rate: float = num(0.0, "", ge=0.0, le=1.0)
     burst: tuple[Window, ...] = ()  # every frame of the samples in the window lost
     silence: tuple[Window, ...] = ()  # the IMU sends nothing in the window (samples keep counting)
     stuck: tuple[Stuck, ...] = ()  # one axis repeats its last count in the window
@@ -202,11 +175,11 @@ class Scenario(_Section):
 
     name: str = "custom"
     mode: str = "paper"
-    latitude_deg: float = _num(36.5, -90.0, True, 90.0)
-    rate_hz: float = _num(100.0, 1.0, True, 1000.0)
-    truth_rate_hz: float = _num(10.0, 1.0, True, 1000.0)
-    accum_rate_hz: float = _num(10.0, 1.0, True, 1000.0)  # IMU_VelocityAccum / IMU_AngleAccum
-    duration_s: float = _num(120.0, 0.0, False)
+    latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
+    rate_hz: float = num(100.0, "Hz", ge=1.0, le=1000.0)
+    truth_rate_hz: float = num(10.0, "Hz", ge=1.0, le=1000.0)
+    accum_rate_hz: float = num(10.0, "Hz", ge=1.0, le=1000.0)  # IMU_VelocityAccum / IMU_AngleAccum
+    duration_s: float = num(120.0, "s", gt=0.0)
     misalignment: Misalignment = field(default_factory=Misalignment)
     sway: Sway = field(default_factory=Sway)
     rocking: RockingSet = field(default_factory=RockingSet)

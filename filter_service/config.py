@@ -14,27 +14,15 @@ ValueError: sway_tau_s must be > 0 s, got 0.0
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
+from sdins.protocol.fields import check_fields, num
+
 DriftModel = Literal["constant", "wiener"]
 DRIFT_MODELS: tuple[str, ...] = ("constant", "wiener")
-
-# field -> (unit, lower bound, lower bound inclusive?, upper bound or None)
-_LIMITS: dict[str, tuple[str, float, bool, float | None]] = {
-    "latitude_deg": ("deg", -90.0, True, 90.0),
-    "sigma_misalignment_deg": ("deg", 0.0, False, 45.0),
-    "sigma_drift_meru": ("meru", 0.0, True, None),
-    "sigma_sway_mps": ("m/s", 0.0, True, None),
-    "quantum_mps": ("m/s", 0.0, False, None),
-    "sway_freq_hz": ("Hz", 0.0, True, None),
-    "sway_tau_s": ("s", 0.0, False, None),
-    "dt_s": ("s", 0.0, False, None),
-}
-
 
 @dataclass(frozen=True)
 class ErectionConfig:
@@ -62,32 +50,18 @@ class ErectionConfig:
         Gyro drift as a random constant, or a Wiener process with E{w w} = sigma_d^2/100 per second.
     """
 
-    latitude_deg: float = 36.5
-    sigma_misalignment_deg: float = 0.5
-    sigma_drift_meru: float = 0.1
-    sigma_sway_mps: float = 0.5
-    quantum_mps: float = 0.02
-    sway_freq_hz: float = 0.25
-    sway_tau_s: float = 200.0
-    dt_s: float = 1.0
+    latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
+    sigma_misalignment_deg: float = num(0.5, "deg", gt=0.0, le=45.0)
+    sigma_drift_meru: float = num(0.1, "meru", ge=0.0)
+    sigma_sway_mps: float = num(0.5, "m/s", ge=0.0)
+    quantum_mps: float = num(0.02, "m/s", gt=0.0)
+    sway_freq_hz: float = num(0.25, "Hz", ge=0.0)
+    sway_tau_s: float = num(200.0, "s", gt=0.0)
+    dt_s: float = num(1.0, "s", gt=0.0)
     drift_model: DriftModel = "constant"
 
     def __post_init__(self) -> None:
-        for name, (unit, low, low_inclusive, high) in _LIMITS.items():
-            raw = getattr(self, name)
-            if isinstance(raw, bool) or not isinstance(raw, (int, float)):
-                raise ValueError(f"{name} must be a number in {unit}, got {raw!r}")
-            value = float(raw)
-            object.__setattr__(self, name, value)
-            if not math.isfinite(value):
-                raise ValueError(f"{name} must be a finite number of {unit}, got {value!r}")
-            if (value < low) if low_inclusive else (value <= low):
-                op = ">=" if low_inclusive else ">"
-                raise ValueError(f"{name} must be {op} {low:g} {unit}, got {value!r}")
-            if name == "latitude_deg" and abs(value) > 90.0:
-                raise ValueError(f"{name} must satisfy |latitude| <= 90 deg, got {value!r}")
-            if high is not None and value > high:
-                raise ValueError(f"{name} must be <= {high:g} {unit}, got {value!r}")
+        check_fields(self)
         if self.drift_model not in DRIFT_MODELS:
             raise ValueError(
                 f"drift_model must be one of {', '.join(DRIFT_MODELS)} (no unit), got {self.drift_model!r}"

@@ -30,6 +30,7 @@ from scipy import stats
 from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
 from sdins.protocol.codec import Codec
 from sdins.protocol.e2e import E2ESender, e2e_crc
+from sdins.protocol.fields import check_fields, num
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, RAD_TO_ARCSEC, TWO_PI
 
@@ -90,30 +91,18 @@ class ServiceConfig:
         samples); a real jump that long needs a RESET.
     """
 
-    converged_arcsec: float = 10.0
-    nis_probability: float = 0.999
-    nis_epochs: int = 3
-    stale_s: float = 0.5
-    max_bad_fraction: float = 0.5
-    control_id: int = 0x080
+    converged_arcsec: float = num(10.0, "arcsec", gt=0.0)
+    nis_probability: float = num(0.999, "", gt=0.5, le=0.999999)
+    nis_epochs: int = num(3, "", ge=1, integer=True)
+    stale_s: float = num(0.5, "s", gt=0.0)
+    max_bad_fraction: float = num(0.5, "", gt=0.0, le=1.0)
+    control_id: int = num(0x080, "", ge=0, le=0x7FF, integer=True)
     autostart: bool = True
-    gap_attitude_sigma_deg: float = 0.05
-    max_index_jump_s: float = 60.0
+    gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
+    max_index_jump_s: float = num(60.0, "s", gt=0.0)
 
     def __post_init__(self) -> None:
-        checks = [
-            ("converged_arcsec", self.converged_arcsec > 0, "> 0 arcsec"),
-            ("nis_probability", 0.5 < self.nis_probability < 1, "in (0.5, 1)"),
-            ("nis_epochs", self.nis_epochs >= 1, ">= 1"),
-            ("stale_s", self.stale_s > 0, "> 0 s"),
-            ("max_bad_fraction", 0 < self.max_bad_fraction <= 1, "in (0, 1]"),
-            ("control_id", 0 <= self.control_id < 0x800, "an 11-bit ID"),
-            ("gap_attitude_sigma_deg", self.gap_attitude_sigma_deg >= 0, ">= 0 deg"),
-            ("max_index_jump_s", self.max_index_jump_s > 0, "> 0 s"),
-        ]
-        for name, ok, what in checks:
-            if not ok:
-                raise ValueError(f"{name} must be {what}, got {getattr(self, name)!r}")
+        check_fields(self)
 
     @functools.cached_property
     def nis_bound(self) -> float:

@@ -61,7 +61,7 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --config {d}/missing.toml", "missing.toml: cannot read the config"),
     ("filter --bus virtual:e --config {d}/syntax.toml", "syntax.toml: not valid TOML"),
     ("filter --bus virtual:e --config {d}/key.toml", "unknown key(s) 'bogus'"),
-    ("filter --bus virtual:e --config {d}/range.toml", "latitude_deg must satisfy |latitude| <= 90 deg"),
+    ("filter --bus virtual:e --config {d}/range.toml", "latitude_deg must be <= 90 deg"),
     ("filter --bus virtual:e --config {d}/tau.toml", "sway_tau_s must be > 0 s"),
     ("filter --bus virtual:e --dt -1", "argument --dt: expected a number > 0, got '-1'"),
     ("filter --bus virtual:e --dt abc", "argument --dt: expected a number > 0, got 'abc'"),

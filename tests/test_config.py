@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -31,13 +32,13 @@ def test_out_of_range_field_names_field_and_unit(field: str, value: float, unit:
     with pytest.raises(ValueError) as info:
         ErectionConfig(**{field: value})
     message = str(info.value)
-    assert field in message and unit in message
+    assert field in message and re.search(rf"(?<![\w/]){re.escape(unit.strip())}\b", message), message
 
 
 def test_unknown_drift_model_and_wrong_types() -> None:
     with pytest.raises(ValueError, match="drift_model must be one of constant, wiener"):
         ErectionConfig(drift_model="markov")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="dt_s must be a number in s"):
+    with pytest.raises(ValueError, match=r"dt_s must be a number \(s\)"):
         ErectionConfig(dt_s="1")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="latitude_deg must be a number"):
         ErectionConfig(latitude_deg=True)
