@@ -25,6 +25,7 @@ import can
 import numpy as np
 
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import Reason
 
 from .frames import FaultLog, Frame, FrameSource
 from .scenario import Scenario
@@ -278,8 +279,8 @@ class Emulator:
     def _end_of_stream(self) -> None:
         """``EMU_EndOfStream``: every frame of the run was sent before it."""
         st = self.stats
-        msg = self.codec.encode_frame("EMU_EndOfStream", {"Reason": 1 if st.stopped_early else 0,
-                                                          "Samples": st.samples}, counter=0)  # fmt: skip
+        reason = Reason.STOPPED if st.stopped_early else Reason.COMPLETE
+        msg = self.codec.encode_frame("EMU_EndOfStream", {"Reason": int(reason), "Samples": st.samples}, counter=0)
         try:
             self.bus.send(msg, timeout=SEND_RETRY_S)
             st.frames_sent += 1

@@ -17,13 +17,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import (
+    ACCUM_MODULO,
+    COUNTER_MODULO,
+    SAMPLE_INDEX_MODULO,
+    SAMPLE_TAG_MODULO,
+    TRUTH_SAMPLE_MODULO,
+)
 from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
 from .imu import ImuSamples
 from .scenario import STUCK_AXES, Faults, Scenario
 
 RESTART_FLAG_SAMPLES = 10  # samples that carry Restarted after an IMU restart
-TRUTH_SAMPLE_MODULO = 1 << 16
 
 
 @dataclass(slots=True)
@@ -116,8 +122,8 @@ class FrameBuilder:
         base = self._base(k)
         self.log.restarts += sum(1 for r in self.restart_k if k[0] <= r <= k[-1] and r > 0)
         index = k - base
-        counters = index % 15
-        tag = index % 16
+        counters = index % COUNTER_MODULO
+        tag = index % SAMPLE_TAG_MODULO
         restarted = (base > 0) & (index < RESTART_FLAG_SAMPLES)
         qa, qg = self.sc.imu.accel_quantum_mps, self.sc.imu.gyro_quantum_rad
         status = self.status.encode_many(
@@ -126,7 +132,7 @@ class FrameBuilder:
                 "GyroSaturated": s.gyro_saturated.astype(np.int64),
                 "AccelSaturated": s.accel_saturated.astype(np.int64),
                 "Restarted": restarted.astype(np.int64),
-                "SampleIndex": index & ((1 << 28) - 1),
+                "SampleIndex": index % SAMPLE_INDEX_MODULO,
                 "SamplePeriod": np.full(m, self.period_us * 1e-6),
             },
             counters,
@@ -156,9 +162,8 @@ class FrameBuilder:
         acc_rows = np.flatnonzero((index + 1) % self.sc.accum_every == 0)
         accum: dict[int, tuple[bytes, bytes]] = {}
         if acc_rows.size:
-            wrap = 1 << 16
-            ca, cg = cum_a[acc_rows] % wrap, cum_g[acc_rows] % wrap
-            acc_counters = (index[acc_rows] // self.sc.accum_every) % 15
+            ca, cg = cum_a[acc_rows] % ACCUM_MODULO, cum_g[acc_rows] % ACCUM_MODULO
+            acc_counters = (index[acc_rows] // self.sc.accum_every) % COUNTER_MODULO
             fv = self.acc_v.encode_many(
                 {"SampleTag": tag[acc_rows], "ACC_DV_X": ca[:, 0] * qa, "ACC_DV_Y": ca[:, 1] * qa,
                  "ACC_DV_Z": ca[:, 2] * qa}, acc_counters)  # fmt: skip

@@ -32,18 +32,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles, mat_to_rotvec, rotvec_to_mat
+from sdins.protocol.attitude import angles_from_mat_0b, earth_rate_0, mat_0b_from_angles, mat_to_rotvec, rotvec_to_mat
 from sdins.protocol.units import (
     DEG_TO_RAD,
-    EARTH_RATE_RAD_S,
     GRAVITY_MPS2,
     MERU_TO_RAD_S,
     MICRO_G_TO_MPS2,
     SQRT_SECONDS_PER_HOUR,
     TWO_PI,
+    WIENER_DRIFT_FRACTION,
 )
 
-from .paper_truth import WIENER_FRACTION
 from .scenario import Scenario
 
 FloatArray = NDArray[np.floating[Any]]
@@ -183,7 +182,7 @@ class ImuEmulator:
         rngs = seed_streams(seed)
         self._rngs = rngs
         lat = sc.latitude_deg * DEG_TO_RAD
-        self.omega_ie_0 = EARTH_RATE_RAD_S * np.array([math.sin(lat), 0.0, math.cos(lat)])
+        self.omega_ie_0 = earth_rate_0(lat)
         self.g_up_0 = np.array([GRAVITY_MPS2, 0.0, 0.0])  # specific force of a body at rest
 
         m = sc.misalignment
@@ -198,7 +197,7 @@ class ImuEmulator:
         self.sigma_d = imu.gyro_drift_sigma_meru * MERU_TO_RAD_S
         self.drift = rngs[S_DRIFT0].normal(0.0, self.sigma_d, 3)  # body axes, rad/s
         self.wiener = imu.gyro_drift_model == "wiener"
-        self.walk_sd = math.sqrt(WIENER_FRACTION * self.sigma_d**2 * self.T)
+        self.walk_sd = math.sqrt(WIENER_DRIFT_FRACTION * self.sigma_d**2 * self.T)
         self.arw_sd = imu.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR * math.sqrt(self.T)
         self.vrw_sd = imu.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR * math.sqrt(self.T)
         self.accel_bias = np.asarray(imu.accel_bias_ug, dtype=float) * MICRO_G_TO_MPS2

@@ -27,13 +27,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.attitude import earth_rate_0
 from sdins.protocol.fields import check_fields, num
-from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI
+from sdins.protocol.units import DEG_TO_RAD, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI, WIENER_DRIFT_FRACTION
 
 FloatArray = NDArray[np.floating[Any]]
-
-#: Wiener drift noise density as a fraction of sigma_d^2 per second (paper eq. 41).
-WIENER_FRACTION = 1.0 / 100.0
 
 
 @dataclass(frozen=True)
@@ -156,7 +154,7 @@ def simulate_paper_truth(
     rng_theta, rng_drift0, rng_walk, rng_sway = (np.random.default_rng(s) for s in ss.spawn(4))
 
     lat = params.latitude_deg * DEG_TO_RAD
-    w_ie_0 = EARTH_RATE_RAD_S * np.array([math.sin(lat), 0.0, math.cos(lat)])
+    w_ie_0 = earth_rate_0(lat)
     g = GRAVITY_MPS2
     wn = TWO_PI * params.sway_freq_hz
     tau = params.sway_tau_s
@@ -174,7 +172,7 @@ def simulate_paper_truth(
     grav = np.zeros((n_runs, 2))  # int_0^t (g beta, -g gamma) dt
     ou_a = math.exp(-h / tau)
     ou_b = sigma_v * math.sqrt(-math.expm1(-2.0 * h / tau))
-    walk_sd = math.sqrt(WIENER_FRACTION * sigma_d**2 * h)
+    walk_sd = math.sqrt(WIENER_DRIFT_FRACTION * sigma_d**2 * h)
     wiener = params.drift_model == "wiener"
 
     def rates(th: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -30,12 +30,13 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import expm
 
+from sdins.protocol.attitude import earth_rate_0
 from sdins.protocol.units import (
     DEG_TO_RAD,
-    EARTH_RATE_RAD_S,
     GRAVITY_MPS2,
     MERU_TO_RAD_S,
     TWO_PI,
+    WIENER_DRIFT_FRACTION,
 )
 
 from .config import ErectionConfig
@@ -63,8 +64,6 @@ THETA = slice(ALPHA, GAMMA + 1)
 DRIFT = slice(DX, DZ + 1)
 MEAS = slice(M1, M2 + 1)
 SWAY = slice(N1, N4 + 1)
-#: Wiener drift noise density as a fraction of sigma_d^2 per second (eq. 41).
-WIENER_DRIFT_FRACTION = 0.01
 
 
 def skew(w: FloatArray) -> FloatArray:
@@ -75,11 +74,6 @@ def skew(w: FloatArray) -> FloatArray:
     """
     wx, wy, wz = (float(c) for c in w)
     return np.array([[0.0, -wz, wy], [wz, 0.0, -wx], [-wy, wx, 0.0]])
-
-
-def earth_rate_0(latitude_rad: float) -> FloatArray:
-    """Earth rate in frame 0 (x up, y east, z north), shape (3,), rad/s."""
-    return EARTH_RATE_RAD_S * np.array([math.sin(latitude_rad), 0.0, math.cos(latitude_rad)])
 
 
 def van_loan(a: FloatArray, gqg: FloatArray, dt: float) -> tuple[FloatArray, FloatArray]:

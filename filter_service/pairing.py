@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.contract import ACCUM_MODULO
+
 FloatArray = NDArray[np.floating[Any]]
 TAG_MODULO = 16
 SHORT_MEAN = 8  # samples in the mean used for short gaps
@@ -132,7 +134,9 @@ class SamplePairer:
 
     @staticmethod
     def _wrap(x: FloatArray) -> FloatArray:
-        return (x + 32768.0) % 65536.0 - 32768.0
+        """A difference of running sums (mod ACCUM_MODULO counts) as the nearest signed value."""
+        half = ACCUM_MODULO / 2
+        return (x + half) % ACCUM_MODULO - half
 
     # -- frames -------------------------------------------------------------------------------------
     def _index_for_tag(self, tag: int) -> int | None:

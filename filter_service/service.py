@@ -15,7 +15,6 @@ attitude uncertainty (the body may have rotated unseen).
 
 from __future__ import annotations
 
-import enum
 import functools
 import math
 from collections import Counter, deque
@@ -29,6 +28,17 @@ from scipy import stats
 
 from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import (
+    EPOCH_MODULO,
+    EPOCH_TAG_MODULO,
+    ERECT_CONTROL_ID,
+    REJECTED_MAX,
+    RX_COUNTER_MODULO,
+    TRUTH_SAMPLE_MODULO,
+    Command,
+    Reason,
+    State,
+)
 from sdins.protocol.e2e import E2ESender, e2e_crc
 from sdins.protocol.fields import check_fields, num
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
@@ -42,25 +52,8 @@ from .strapdown import Strapdown
 
 FloatArray = NDArray[np.floating[Any]]
 ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
-TRUTH_SAMPLE_MODULO = 1 << 16
 STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
 MAX_TILT_RAD = 0.5  # beyond this tilt (28.6 deg) the erection model means nothing: FAULT "diverged"
-
-
-class State(enum.IntEnum):
-    """The service's state (the values of ERECT_Status.State in sdins.dbc)."""
-
-    WAITING = 0
-    ALIGNING = 1
-    CONVERGED = 2
-    FAULT = 3
-
-
-class Command(enum.IntEnum):
-    NONE = 0
-    START = 1
-    RESET = 2
-    STOP = 3
 
 
 @dataclass(frozen=True)
@@ -96,7 +89,7 @@ class ServiceConfig:
     nis_epochs: int = num(3, "", ge=1, integer=True)
     stale_s: float = num(0.5, "s", gt=0.0)
     max_bad_fraction: float = num(0.5, "", gt=0.0, le=1.0)
-    control_id: int = num(0x080, "", ge=0, le=0x7FF, integer=True)
+    control_id: int = num(ERECT_CONTROL_ID, "", ge=0, le=0x7FF, integer=True)
     autostart: bool = True
     gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
     max_index_jump_s: float = num(60.0, "s", gt=0.0)
@@ -206,6 +199,12 @@ class ErectionService:
         self._control = self.codec["ERECT_Control"]
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
+        if not math.isclose(self.config.quantum_mps, self._q_dv, rel_tol=1e-12):
+            # R (q^2/12) and the imputed-loss noise are the filter config's; the readings are the wire's counts
+            raise ValueError(
+                f"quantum_mps = {self.config.quantum_mps:g} m/s in the filter config, but the wire (sdins.dbc) "
+                f"carries counts of {self._q_dv:g} m/s: set quantum_mps = {self._q_dv:g}"
+            )
         self.control_rejected = 0
         self.control_frames = 0  # frames on the control ID, taken before the classifier
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
@@ -268,7 +267,7 @@ class ErectionService:
             self._store_truth(name, v)
             return []
         if name == "EMU_EndOfStream":
-            self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == 0 else "STOPPED",
+            self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
                                   "samples": int(v["Samples"])}  # fmt: skip
             return []
         if not self.running:
@@ -607,7 +606,7 @@ class ErectionService:
     def output_frames(self, r: EpochResult) -> list[can.Message]:
         """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status and ERECT_Counters of an epoch."""
         c = self.codec
-        tag = r.epoch % 16
+        tag = r.epoch % EPOCH_TAG_MODULO
         est = r.est_body_rad * RAD_TO_ARCSEC
         sig = r.sigma_body_rad * RAD_TO_ARCSEC
         counts = self.rx.counts
@@ -620,17 +619,17 @@ class ErectionService:
                 "ERECT_Status",
                 {
                     "State": int(r.state),
-                    "Epoch": r.epoch % (1 << 24),
+                    "Epoch": r.epoch % EPOCH_MODULO,
                     "NIS": r.nis if r.nis is not None else 0.0,
-                    "Rejected": min(rejected, 4095),
+                    "Rejected": min(rejected, REJECTED_MAX),
                 },
             ),
             (
                 "ERECT_Counters",
                 {
-                    "WrongCrc": counts[FrameClass.WRONG_CRC] % 65536,
-                    "WrongSequence": counts[FrameClass.WRONG_SEQUENCE] % 65536,
-                    "Lost": self.rx.e2e.lost % 65536,
+                    "WrongCrc": counts[FrameClass.WRONG_CRC] % RX_COUNTER_MODULO,
+                    "WrongSequence": counts[FrameClass.WRONG_SEQUENCE] % RX_COUNTER_MODULO,
+                    "Lost": self.rx.e2e.lost % RX_COUNTER_MODULO,
                 },
             ),
         ]

@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.attitude import orthonormalize, rotvec_to_mat
-from sdins.protocol.units import DEG_TO_RAD, EARTH_RATE_RAD_S
+from sdins.protocol.attitude import earth_rate_0, orthonormalize, rotvec_to_mat
+from sdins.protocol.units import DEG_TO_RAD
 
 FloatArray = NDArray[np.floating[Any]]
 RENORMALIZE_EVERY = 100  # samples between orthonormalisation steps
@@ -46,7 +46,7 @@ class Strapdown:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be > 0 s, got {period_s!r}")
         lat = latitude_deg * DEG_TO_RAD
-        self.omega_ie_0 = EARTH_RATE_RAD_S * np.array([math.sin(lat), 0.0, math.cos(lat)])
+        self.omega_ie_0 = earth_rate_0(lat)
         self.period_s = period_s
         self._earth_step = rotvec_to_mat(-self.omega_ie_0 * period_s)  # expm(-[w0] T)
         self._earth_half = rotvec_to_mat(-self.omega_ie_0 * period_s / 2)

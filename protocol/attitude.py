@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .units import EARTH_RATE_RAD_S
+
 FloatArray = NDArray[np.floating[Any]]
 UP_0 = np.array([1.0, 0.0, 0.0])
 
@@ -120,3 +122,13 @@ def mat_to_rotvec(mat: FloatArray) -> FloatArray:
 def orthonormalize(mat: FloatArray) -> FloatArray:
     """The nearest rotation to ``mat`` (one symmetric correction step; for small drift from SO(3))."""
     return 1.5 * mat - 0.5 * mat @ mat.T @ mat
+
+
+def earth_rate_0(latitude_rad: float) -> FloatArray:
+    """The earth rate in frame 0 (x up, y east, z north) at a latitude, shape (3,), rad/s.
+
+    >>> w = earth_rate_0(0.0)
+    >>> float(w[0]), float(w[2]) == EARTH_RATE_RAD_S
+    (0.0, True)
+    """
+    return EARTH_RATE_RAD_S * np.array([math.sin(latitude_rad), 0.0, math.cos(latitude_rad)])

@@ -19,8 +19,9 @@ from __future__ import annotations
 import can
 
 from .codec import Codec
+from .contract import ERECT_CONTROL_ID
 
-CONTROL_ID = 0x080
+CONTROL_ID = ERECT_CONTROL_ID  # the service's default control ID
 
 
 def commands(codec: Codec | None = None) -> dict[str, int]:

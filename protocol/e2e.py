@@ -16,7 +16,8 @@ from __future__ import annotations
 import enum
 from collections import Counter as _Tally
 
-COUNTER_MODULO = 15  # alive counter 0..14
+from .contract import COUNTER_MODULO  # alive counter 0..14 (the DBC's Counter range)
+
 CRC_POLY = 0x1D
 CRC_INIT = 0xFF
 CRC_XOROUT = 0xFF

@@ -29,3 +29,7 @@ SECONDS_PER_HOUR = 3600.0
 SQRT_SECONDS_PER_HOUR = 60.0  # for random walks given per sqrt(hour)
 #: 1 micro-g in m/s^2 (with the paper's g).
 MICRO_G_TO_MPS2 = 1e-6 * GRAVITY_MPS2
+
+#: The Wiener drift's noise density as a fraction of sigma_d^2 per second (paper eq. 39-41:
+#: E{w_d w_d} = sigma_d^2 / 100 delta): the same in the emulator's truth and the filter's model.
+WIENER_DRIFT_FRACTION = 0.01

@@ -179,3 +179,17 @@ def test_bad_dbc_is_a_value_error(tmp_path) -> None:  # type: ignore[no-untyped-
         load_contract(p)
     with pytest.raises(ValueError, match=r"cannot load"):
         load_contract(tmp_path / "missing.dbc")
+
+
+def test_the_generated_contract_module_is_what_the_dbc_generates() -> None:
+    from sdins.protocol import contract
+    from sdins.protocol.generate import generate, module_path
+
+    assert module_path().read_text(encoding="utf-8") == generate(load_contract()), (
+        "protocol/contract.py is not what sdins.dbc generates: run python -m sdins.protocol.generate"
+    )
+    c = load_contract().by_name
+    assert contract.State.FAULT == 3 and contract.Command.START == 1  # the value tables
+    assert contract.COUNTER_MODULO == 15
+    assert contract.SAMPLE_TAG_MODULO == 1 << c["IMU_DeltaVelocity"].signal("SampleTag").length
+    assert contract.DV_QUANTUM_MPS == c["IMU_DeltaVelocity"].signal("DV_Z").scale

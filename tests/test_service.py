@@ -18,6 +18,7 @@ import pytest
 
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
+from sdins.filter_service.config import ErectionConfig
 from sdins.filter_service.live import Outputs, run_replay
 from sdins.filter_service.service import Command, ErectionService, ServiceConfig, State
 from sdins.protocol.codec import Codec
@@ -326,3 +327,8 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
     assert _listeners(port) == set(), f"port {port} still listened on after the service ended"
     left = subprocess.run(["pgrep", "-f", f"--serve-grpc.*--port {port}"], capture_output=True, text=True, check=False)
     assert left.stdout.strip() == "", f"rerun server left running: pids {left.stdout.split()}"
+
+
+def test_a_filter_quantum_that_is_not_the_wires_is_a_config_error() -> None:
+    with pytest.raises(ValueError, match=r"quantum_mps = 0.01 m/s in the filter config, but the wire .* 0.02 m/s"):
+        ErectionService(ErectionConfig(quantum_mps=0.01))  # (the DBC says 0.02)
