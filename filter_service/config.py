@@ -14,11 +14,13 @@ ValueError: sway_tau_s must be > 0 s, got 0.0
 from __future__ import annotations
 
 import dataclasses
+import functools
 import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
+from sdins.protocol.contract import ERECT_CONTROL_ID
 from sdins.protocol.fields import check_fields, num
 
 DriftModel = Literal["constant", "wiener"]
@@ -134,3 +136,52 @@ def preset(name: str) -> ErectionConfig:
         return PRESETS[name]
     except KeyError:
         raise ValueError(f"unknown preset {name!r}; expected one of: {', '.join(PRESETS)}") from None
+
+
+@dataclass(frozen=True)
+class ServiceConfig:
+    """Settings of the service around the filter.
+
+    Parameters
+    ----------
+    converged_arcsec : float
+        CONVERGED when the body's sigma of beta and gamma are at or under this.
+    nis_probability : float
+        FAULT when the NIS exceeds this chi-square(2) quantile ...
+    nis_epochs : int
+        ... for this many epochs in a row.
+    stale_s : float, s
+        FAULT when no sample came for this long.
+    max_bad_fraction : float
+        FAULT when more than this fraction of an epoch's frames were rejected.
+    control_id : int
+        The only ID whose ERECT_Control frames are obeyed.
+    autostart : bool
+        Start aligning on the first sample (else wait for START).
+    gap_attitude_sigma_deg : float, deg
+        Attitude uncertainty added per axis after a long gap (rotation the gyros did not report).
+    max_index_jump_s : float, s
+        An ``IMU_Status`` whose SampleIndex jumps further ahead than this is refused as implausible
+        (a corrupted frame that passed the 8-bit CRC would otherwise open a gap of billions of
+        samples); a real jump that long needs a RESET.
+    """
+
+    converged_arcsec: float = num(10.0, "arcsec", gt=0.0)
+    nis_probability: float = num(0.999, "", gt=0.5, le=0.999999)
+    nis_epochs: int = num(3, "", ge=1, integer=True)
+    stale_s: float = num(0.5, "s", gt=0.0)
+    max_bad_fraction: float = num(0.5, "", gt=0.0, le=1.0)
+    control_id: int = num(ERECT_CONTROL_ID, "", ge=0, le=0x7FF, integer=True)
+    autostart: bool = True
+    gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
+    max_index_jump_s: float = num(60.0, "s", gt=0.0)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
+
+    @functools.cached_property
+    def nis_bound(self) -> float:
+        """The NIS's chi-square(2) quantile at ``nis_probability``."""
+        from scipy import stats
+
+        return float(stats.chi2.ppf(self.nis_probability, 2))

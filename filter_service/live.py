@@ -30,7 +30,8 @@ import can
 from sdins.protocol.record import replay
 from sdins.protocol.slcan import LinkLostError
 
-from .service import EpochResult, ErectionService
+from .results import EpochResult
+from .service import ErectionService
 
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
 BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)

@@ -26,7 +26,7 @@ import numpy as np
 from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .model import STATE_NAMES
-from .service import ANGLE_NAMES, EpochResult
+from .results import ANGLE_NAMES, EpochResult
 
 FLUSH_EPOCHS = 10
 

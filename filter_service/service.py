@@ -15,151 +15,38 @@ attitude uncertainty (the body may have rotated unseen).
 
 from __future__ import annotations
 
-import functools
 import math
-from collections import Counter, deque
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
 import can
 import numpy as np
 from numpy.typing import NDArray
-from scipy import stats
 
 from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import (
-    EPOCH_MODULO,
-    EPOCH_TAG_MODULO,
-    ERECT_CONTROL_ID,
-    REJECTED_MAX,
-    RX_COUNTER_MODULO,
-    TRUTH_SAMPLE_MODULO,
     Command,
     Reason,
     State,
 )
 from sdins.protocol.e2e import E2ESender, e2e_crc
-from sdins.protocol.fields import check_fields, num
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
-from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, RAD_TO_ARCSEC, TWO_PI
+from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, TWO_PI
 
-from .config import ErectionConfig
+from .config import ErectionConfig, ServiceConfig
 from .erection import ErectionFilter, Estimate
-from .model import ALPHA, GAMMA, M1, M2, N_STATES, STATE_NAMES
+from .faults import Fault, state_of
+from .model import ALPHA, GAMMA, M1, M2, N_STATES
 from .pairing import SHORT_MEAN, Sample, SamplePairer
+from .results import EpochResult, erect_signals
 from .strapdown import Strapdown
+from .truth import TruthStore
 
 FloatArray = NDArray[np.floating[Any]]
-ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
 STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
 MAX_TILT_RAD = 0.5  # beyond this tilt (28.6 deg) the erection model means nothing: FAULT "diverged"
-
-
-@dataclass(frozen=True)
-class ServiceConfig:
-    """Settings of the service around the filter.
-
-    Parameters
-    ----------
-    converged_arcsec : float
-        CONVERGED when the body's sigma of beta and gamma are at or under this.
-    nis_probability : float
-        FAULT when the NIS exceeds this chi-square(2) quantile ...
-    nis_epochs : int
-        ... for this many epochs in a row.
-    stale_s : float, s
-        FAULT when no sample came for this long.
-    max_bad_fraction : float
-        FAULT when more than this fraction of an epoch's frames were rejected.
-    control_id : int
-        The only ID whose ERECT_Control frames are obeyed.
-    autostart : bool
-        Start aligning on the first sample (else wait for START).
-    gap_attitude_sigma_deg : float, deg
-        Attitude uncertainty added per axis after a long gap (rotation the gyros did not report).
-    max_index_jump_s : float, s
-        An ``IMU_Status`` whose SampleIndex jumps further ahead than this is refused as implausible
-        (a corrupted frame that passed the 8-bit CRC would otherwise open a gap of billions of
-        samples); a real jump that long needs a RESET.
-    """
-
-    converged_arcsec: float = num(10.0, "arcsec", gt=0.0)
-    nis_probability: float = num(0.999, "", gt=0.5, le=0.999999)
-    nis_epochs: int = num(3, "", ge=1, integer=True)
-    stale_s: float = num(0.5, "s", gt=0.0)
-    max_bad_fraction: float = num(0.5, "", gt=0.0, le=1.0)
-    control_id: int = num(ERECT_CONTROL_ID, "", ge=0, le=0x7FF, integer=True)
-    autostart: bool = True
-    gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
-    max_index_jump_s: float = num(60.0, "s", gt=0.0)
-
-    def __post_init__(self) -> None:
-        check_fields(self)
-
-    @functools.cached_property
-    def nis_bound(self) -> float:
-        """The NIS's chi-square(2) quantile at ``nis_probability``."""
-        return float(stats.chi2.ppf(self.nis_probability, 2))
-
-
-@dataclass
-class EpochResult:
-    """One epoch's output (what goes on the bus, into the JSON lines and into rerun)."""
-
-    epoch: int
-    t_s: float
-    sample_index: int
-    state: State
-    updated: bool
-    est_body_rad: FloatArray
-    sigma_body_rad: FloatArray
-    x: FloatArray
-    sigma_x: FloatArray
-    m: FloatArray
-    innovation: FloatArray | None
-    nis: float | None
-    q_extra: FloatArray | None
-    r_extra: FloatArray | None
-    imputed_dv: int
-    imputed_dtheta: int
-    lost_samples: int
-    frames: dict[str, int]
-    faults: list[str]
-    truth_rad: FloatArray | None = None
-    truth_drift_rad_s: FloatArray | None = None
-    truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
-
-    def to_json(self) -> dict[str, Any]:
-        def arcsec(v: FloatArray | None) -> dict[str, float] | None:
-            if v is None:
-                return None
-            return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
-
-        return {
-            "epoch": self.epoch,
-            "t_s": self.t_s,
-            "sample_index": self.sample_index,
-            "state": self.state.name,
-            "updated": self.updated,
-            "est_arcsec": arcsec(self.est_body_rad),
-            "sigma_arcsec": arcsec(self.sigma_body_rad),
-            "truth_arcsec": arcsec(self.truth_rad),
-            "truth_lag_samples": self.truth_lag_samples,
-            "truth_drift_meru": None
-            if self.truth_drift_rad_s is None
-            else {n: float(d / MERU_TO_RAD_S) for n, d in zip(("dx", "dy", "dz"), self.truth_drift_rad_s, strict=True)},
-            "m_mps": [float(self.m[0]), float(self.m[1])],
-            "innovation_mps": None if self.innovation is None else [float(v) for v in self.innovation],
-            "nis": self.nis,
-            "q_extra": None if self.q_extra is None else [float(v) for v in self.q_extra],
-            "r_extra": None if self.r_extra is None else [float(v) for v in self.r_extra],
-            "frame1_x": [float(v) for v in self.x],
-            "frame1_sigma": [float(v) for v in self.sigma_x],
-            "imputed": {"dv": self.imputed_dv, "dtheta": self.imputed_dtheta, "lost_samples": self.lost_samples},
-            "frames": self.frames,
-            "faults": self.faults,
-        }
 
 
 @dataclass
@@ -216,8 +103,7 @@ class ErectionService:
         self.no_input_reported = False
         self.running = self.settings.autostart
         self.state = State.WAITING
-        self._truth: dict[int, dict[str, float]] = {}
-        self._truth_order: deque[int] = deque()
+        self.truth = TruthStore()
         self._reset_stream()
 
     # -- lifecycle ----------------------------------------------------------------------------------
@@ -234,7 +120,7 @@ class ErectionService:
         self.n_samples = 0  # samples processed since sample 0
         self._acc = _EpochAcc()
         self._nis_high = 0
-        self._faults: set[str] = set()
+        self._faults: set[Fault] = set()
         self._last_sample_time: float | None = None
         self._last_wire_index = 0
         self._gap_left = 0  # imputed samples left in the current long gap
@@ -264,7 +150,7 @@ class ErectionService:
             self.control_rejected += 1
             return []
         if name in ("EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift"):
-            self._store_truth(name, v)
+            self.truth.add(name, v)
             return []
         if name == "EMU_EndOfStream":
             self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
@@ -329,20 +215,6 @@ class ErectionService:
         else:
             self.control_rejected += 1
         return []
-
-    def _store_truth(self, name: str, v: dict[str, Any]) -> None:
-        key = int(v["TruthSample"])
-        entry = self._truth.setdefault(key, {})
-        if key not in self._truth_order or not self._truth_order:
-            self._truth_order.append(key)
-            while len(self._truth_order) > 64:
-                self._truth.pop(self._truth_order.popleft(), None)
-        if name == "EMU_Truth":
-            entry["beta"], entry["gamma"] = v["TRUE_BETA"], v["TRUE_GAMMA"]
-        elif name == "EMU_TruthAzimuth":
-            entry["alpha"] = v["TRUE_ALPHA"]
-        else:
-            entry["dx"], entry["dy"], entry["dz"] = v["TRUE_DX"], v["TRUE_DY"], v["TRUE_DZ"]
 
     # -- samples and epochs -------------------------------------------------------------------------
     def _status_problem(self, v: dict[str, Any]) -> str | None:
@@ -467,35 +339,29 @@ class ErectionService:
             est = self.filter.step(m, q_extra, r_extra)
             updated = True
         body, sigma_body = self._body_angles(est)
-        faults = set()
-        bound = self.settings.nis_bound
-        if est.nis is not None and est.nis > bound:
+        faults: set[Fault] = set()
+        if est.nis is not None and est.nis > self.settings.nis_bound:
             self._nis_high += 1
         else:
             self._nis_high = 0
         if self._nis_high >= self.settings.nis_epochs:
-            faults.add("nis")
+            faults.add(Fault.NIS)
         if not updated:
-            faults.add("missing_epoch")
+            faults.add(Fault.MISSING_EPOCH)
         if acc.frames_total and acc.frames_rejected / acc.frames_total > self.settings.max_bad_fraction:
-            faults.add("bad_frames")
+            faults.add(Fault.BAD_FRAMES)
         if acc.lost > 0.5 * (self.samples_per_epoch or 1):
-            faults.add("stale_input")
+            faults.add(Fault.STALE_INPUT)
         if acc.status_rejected:
-            faults.add("imu_status")
+            faults.add(Fault.IMU_STATUS)
         if not self._in_domain(np.asarray(est.x[ALPHA : GAMMA + 1])):
-            faults.add("diverged")
+            faults.add(Fault.DIVERGED)
         if self.link_down is not None:
-            faults.add("link_lost")
+            faults.add(Fault.LINK_LOST)
         self._faults = faults
         conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
-        if faults & {"nis", "bad_frames", "stale_input", "missing_epoch", "imu_status", "diverged", "link_lost"}:
-            self.state = State.FAULT
-        elif sigma_body[1] <= conv and sigma_body[2] <= conv:
-            self.state = State.CONVERGED
-        else:
-            self.state = State.ALIGNING
-        truth, truth_lag = self._truth_at(self._last_wire_index)
+        self.state = state_of(faults, converged=bool(sigma_body[1] <= conv and sigma_body[2] <= conv))
+        truth, truth_lag = self.truth.at(self._last_wire_index)
         truth_rad = truth_drift = None
         if truth is not None and {"alpha", "beta", "gamma"} <= truth.keys():
             truth_rad = np.array([truth["alpha"], truth["beta"], truth["gamma"]]) * ARCSEC_TO_RAD
@@ -520,21 +386,13 @@ class ErectionService:
             imputed_dtheta=acc.imputed_dtheta,
             lost_samples=acc.lost,
             frames=self.rx.summary(),
-            faults=sorted(faults),
+            faults=sorted(f.value for f in faults),
             truth_rad=truth_rad,
             truth_drift_rad_s=truth_drift,
             truth_lag_samples=truth_lag,
         )
         self._acc = _EpochAcc()
         return result
-
-    def _truth_at(self, index: int) -> tuple[dict[str, float] | None, int]:
-        """The truth at the epoch's sample, or the latest before it within 16 samples (and its lag)."""
-        for lag in range(16):
-            t = self._truth.get((index - lag) % TRUTH_SAMPLE_MODULO)
-            if t is not None and len(t) == 6:
-                return t, lag
-        return None, 0
 
     @staticmethod
     def _in_domain(theta: FloatArray) -> bool:
@@ -579,19 +437,20 @@ class ErectionService:
             if not self.no_input_reported and now - self._first_tick > self.settings.stale_s:
                 self.no_input_reported = True
                 self.state = State.FAULT
-                self._faults.add("stale_input")
+                self._faults.add(Fault.STALE_INPUT)
                 return True
             return False
         if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:
             self.state = State.FAULT
-            self._faults.add("stale_input")
+            self._faults.add(Fault.STALE_INPUT)
             return True
         return False
 
     @property
     def faults(self) -> list[str]:
         """The faults in force: the last epoch's, and those raised between epochs."""
-        return sorted(self._faults | ({"link_lost"} if self.link_down is not None else set()))
+        faults = self._faults | ({Fault.LINK_LOST} if self.link_down is not None else set())
+        return sorted(f.value for f in faults)
 
     def lose_link(self, why: str) -> None:
         """The link is gone (FAULT ``link_lost`` until :meth:`restore_link`); the state is kept."""
@@ -604,40 +463,19 @@ class ErectionService:
 
     # -- outputs ------------------------------------------------------------------------------------
     def output_frames(self, r: EpochResult) -> list[can.Message]:
-        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status and ERECT_Counters of an epoch."""
-        c = self.codec
-        tag = r.epoch % EPOCH_TAG_MODULO
-        est = r.est_body_rad * RAD_TO_ARCSEC
-        sig = r.sigma_body_rad * RAD_TO_ARCSEC
-        counts = self.rx.counts
-        rejected = self.rx.rejected + self.control_rejected
-        frames = [
-            ("ERECT_Estimate", {"EpochTag": tag, "EST_BETA": est[1], "EST_GAMMA": est[2]}),
-            ("ERECT_Sigma", {"EpochTag": tag, "SIG_BETA": sig[1], "SIG_GAMMA": sig[2]}),
-            ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
-            (
-                "ERECT_Status",
-                {
-                    "State": int(r.state),
-                    "Epoch": r.epoch % EPOCH_MODULO,
-                    "NIS": r.nis if r.nis is not None else 0.0,
-                    "Rejected": min(rejected, REJECTED_MAX),
-                },
-            ),
-            (
-                "ERECT_Counters",
-                {
-                    "WrongCrc": counts[FrameClass.WRONG_CRC] % RX_COUNTER_MODULO,
-                    "WrongSequence": counts[FrameClass.WRONG_SEQUENCE] % RX_COUNTER_MODULO,
-                    "Lost": self.rx.e2e.lost % RX_COUNTER_MODULO,
-                },
-            ),
+        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status and ERECT_Counters of an epoch, each
+        with its alive counter."""
+        signals = erect_signals(
+            r,
+            rejected=self.rx.rejected + self.control_rejected,
+            wrong_crc=self.rx.counts[FrameClass.WRONG_CRC],
+            wrong_sequence=self.rx.counts[FrameClass.WRONG_SEQUENCE],
+            lost=self.rx.e2e.lost,
+        )
+        return [
+            self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
+            for name, values in signals
         ]
-        out = []
-        for name, values in frames:
-            fid = self._ids[name]
-            out.append(c.encode_frame(name, values, counter=self.sender.next(fid), saturate=True))
-        return out
 
     def frame_counts(self) -> Counter[FrameClass]:
         return self.rx.counts

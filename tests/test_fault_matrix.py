@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from sdins.emulator.scenario import Faults, Stuck, Window, load_scenario
-from sdins.filter_service.service import State
+from sdins.protocol.contract import State
 from sdins.protocol.receive import FrameClass
 from sdins.protocol.units import RAD_TO_ARCSEC
 from sdins.tools.harness import RunResult, run_scenario

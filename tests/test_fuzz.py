@@ -22,8 +22,10 @@ from hypothesis import strategies as st
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.kalman import is_positive_definite
-from sdins.filter_service.service import Command, EpochResult, ErectionService
+from sdins.filter_service.results import EpochResult
+from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import Command
 from sdins.protocol.e2e import e2e_crc
 from sdins.protocol.receive import FrameClass
 

@@ -21,9 +21,11 @@ import pytest
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.config import ServiceConfig
 from sdins.filter_service.live import End, Outputs, run_live
-from sdins.filter_service.service import ErectionService, ServiceConfig, State
+from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import State
 from sdins.protocol.pty_slcan import PtySlcanBus
 from sdins.protocol.transport import open_bus
 from sdins.tools.summary import load_jsonl

@@ -18,10 +18,11 @@ import pytest
 
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
-from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.config import ErectionConfig, ServiceConfig
 from sdins.filter_service.live import Outputs, run_replay
-from sdins.filter_service.service import Command, ErectionService, ServiceConfig, State
+from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
+from sdins.protocol.contract import Command, State
 from sdins.protocol.receive import FrameClass
 from sdins.protocol.units import RAD_TO_ARCSEC
 from sdins.tools.harness import run_scenario

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sdins.filter_service.service import ServiceConfig
+from sdins.filter_service.config import ServiceConfig
 from sdins.protocol.transport import parse_bus_spec
 
 from .cliutil import check_output_path

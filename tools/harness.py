@@ -19,9 +19,10 @@ import numpy as np
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
-from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.config import ErectionConfig, ServiceConfig
 from sdins.filter_service.live import Outputs, run_live
-from sdins.filter_service.service import EpochResult, ErectionService, ServiceConfig
+from sdins.filter_service.results import EpochResult
+from sdins.filter_service.service import ErectionService
 from sdins.protocol.transport import open_bus
 
 _channel_ids = itertools.count()

@@ -30,7 +30,8 @@ EXIT_LINK_LOST = 3
 
 
 def _service_from_args(args: argparse.Namespace) -> ErectionService:
-    from sdins.filter_service.service import ErectionService, ServiceConfig
+    from sdins.filter_service.config import ServiceConfig
+    from sdins.filter_service.service import ErectionService
     if args.config is not None:
         config = ErectionConfig.from_toml(args.config)
     else:
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import can
 
     from sdins.filter_service.live import End, Outputs, run_live, run_replay
-    from sdins.filter_service.service import State
+    from sdins.protocol.contract import State
     from sdins.protocol.receive import format_counts
     from sdins.protocol.record import SUFFIXES, replay
     from sdins.protocol.transport import BusSpec, open_bus

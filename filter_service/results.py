@@ -1,0 +1,95 @@
+"""An epoch's result and its two encodings: a JSON line (:meth:`EpochResult.to_json`) and the
+``ERECT_*`` frames' signal values (:func:`erect_signals`; the service adds the alive counters)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdins.protocol.contract import EPOCH_MODULO, EPOCH_TAG_MODULO, REJECTED_MAX, RX_COUNTER_MODULO, State
+from sdins.protocol.units import MERU_TO_RAD_S, RAD_TO_ARCSEC
+
+from .model import ALPHA, GAMMA, STATE_NAMES
+
+FloatArray = NDArray[np.floating[Any]]
+ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
+
+
+@dataclass
+class EpochResult:
+    """One epoch's output (what goes on the bus, into the JSON lines and into rerun)."""
+
+    epoch: int
+    t_s: float
+    sample_index: int
+    state: State
+    updated: bool
+    est_body_rad: FloatArray
+    sigma_body_rad: FloatArray
+    x: FloatArray
+    sigma_x: FloatArray
+    m: FloatArray
+    innovation: FloatArray | None
+    nis: float | None
+    q_extra: FloatArray | None
+    r_extra: FloatArray | None
+    imputed_dv: int
+    imputed_dtheta: int
+    lost_samples: int
+    frames: dict[str, int]
+    faults: list[str]
+    truth_rad: FloatArray | None = None
+    truth_drift_rad_s: FloatArray | None = None
+    truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
+
+    def to_json(self) -> dict[str, Any]:
+        def arcsec(v: FloatArray | None) -> dict[str, float] | None:
+            if v is None:
+                return None
+            return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
+
+        return {
+            "epoch": self.epoch,
+            "t_s": self.t_s,
+            "sample_index": self.sample_index,
+            "state": self.state.name,
+            "updated": self.updated,
+            "est_arcsec": arcsec(self.est_body_rad),
+            "sigma_arcsec": arcsec(self.sigma_body_rad),
+            "truth_arcsec": arcsec(self.truth_rad),
+            "truth_lag_samples": self.truth_lag_samples,
+            "truth_drift_meru": None
+            if self.truth_drift_rad_s is None
+            else {n: float(d / MERU_TO_RAD_S) for n, d in zip(("dx", "dy", "dz"), self.truth_drift_rad_s, strict=True)},
+            "m_mps": [float(self.m[0]), float(self.m[1])],
+            "innovation_mps": None if self.innovation is None else [float(v) for v in self.innovation],
+            "nis": self.nis,
+            "q_extra": None if self.q_extra is None else [float(v) for v in self.q_extra],
+            "r_extra": None if self.r_extra is None else [float(v) for v in self.r_extra],
+            "frame1_x": [float(v) for v in self.x],
+            "frame1_sigma": [float(v) for v in self.sigma_x],
+            "imputed": {"dv": self.imputed_dv, "dtheta": self.imputed_dtheta, "lost_samples": self.lost_samples},
+            "frames": self.frames,
+            "faults": self.faults,
+        }
+
+
+def erect_signals(
+    r: EpochResult, *, rejected: int, wrong_crc: int, wrong_sequence: int, lost: int
+) -> list[tuple[str, dict[str, float | int]]]:
+    """The signal values of an epoch's ERECT frames, in the order they are sent (ERECT_Estimate first)."""
+    tag = r.epoch % EPOCH_TAG_MODULO
+    est = r.est_body_rad * RAD_TO_ARCSEC
+    sig = r.sigma_body_rad * RAD_TO_ARCSEC
+    return [
+        ("ERECT_Estimate", {"EpochTag": tag, "EST_BETA": est[1], "EST_GAMMA": est[2]}),
+        ("ERECT_Sigma", {"EpochTag": tag, "SIG_BETA": sig[1], "SIG_GAMMA": sig[2]}),
+        ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
+        ("ERECT_Status", {"State": int(r.state), "Epoch": r.epoch % EPOCH_MODULO,
+                          "NIS": r.nis if r.nis is not None else 0.0, "Rejected": min(rejected, REJECTED_MAX)}),
+        ("ERECT_Counters", {"WrongCrc": wrong_crc % RX_COUNTER_MODULO,
+                            "WrongSequence": wrong_sequence % RX_COUNTER_MODULO, "Lost": lost % RX_COUNTER_MODULO}),
+    ]  # fmt: skip
