@@ -216,7 +216,10 @@ class WireFaults:
 
     def __init__(self, faults: Faults, period_s: float, rng: np.random.Generator, log: FaultLog) -> None:
         self.f = faults
-        self.rng = rng
+        # loss, bad CRC and duplicates draw per frame in order from one generator; the reordering pass,
+        # which runs over each chunk, from one of its own: the same frames whatever the chunks (but a
+        # pair is never swapped across two chunks)
+        self.rng, self.reorder_rng = rng, rng.spawn(1)[0]
         self.log = log
         to_k = lambda w: (round(w.at_s / period_s), round((w.at_s + w.duration_s) / period_s))  # noqa: E731
         self.bursts = [to_k(w) for w in faults.burst]
@@ -259,7 +262,7 @@ class WireFaults:
             j = 0
             while j < len(out) - 1:
                 a, b = out[j], out[j + 1]
-                if a.imu and b.imu and rng.random() < f.reorder_rate:
+                if a.imu and b.imu and self.reorder_rng.random() < f.reorder_rate:
                     out[j], out[j + 1] = b, a
                     log.reordered += 1
                     j += 2
@@ -285,11 +288,11 @@ class FrameSource:
     """
 
     def __init__(self, scenario: Scenario, codec: Codec, seed: int | np.random.SeedSequence | None = 0) -> None:
-        from .imu import S_FAULTS, ImuEmulator
+        from .imu import ImuEmulator
 
         self.imu = ImuEmulator(scenario, seed)
         self.builder = FrameBuilder(scenario, codec, scenario.faults)
-        self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu._rngs[S_FAULTS], self.builder.log)
+        self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu.fault_rng, self.builder.log)
 
     @property
     def log(self) -> FaultLog:

@@ -47,9 +47,9 @@ from .scenario import Scenario
 
 FloatArray = NDArray[np.floating[Any]]
 COUNT_LIMIT = 32767  # int16 increments on the wire
-N_STREAMS = 10
+N_STREAMS = 9
 # seed streams: the first four as emulator.paper_truth, so the same seed gives the same draws
-S_THETA, S_DRIFT0, S_WALK, S_SWAY, S_ROCK, S_GYRO_NOISE, S_ACCEL_NOISE, S_VIB, S_FAULTS, S_SPARE = range(N_STREAMS)
+S_THETA, S_DRIFT0, S_WALK, S_SWAY, S_ROCK, S_GYRO_NOISE, S_ACCEL_NOISE, S_VIB, S_FAULTS = range(N_STREAMS)
 
 
 def seed_streams(seed: int | np.random.SeedSequence | None) -> list[np.random.Generator]:
@@ -181,6 +181,8 @@ class ImuEmulator:
         self.k_next = 0
         rngs = seed_streams(seed)
         self._rngs = rngs
+        #: the wire faults' generator: a stream of its own, so faults change none of the IMU's draws
+        self.fault_rng = rngs[S_FAULTS]
         lat = sc.latitude_deg * DEG_TO_RAD
         self.omega_ie_0 = earth_rate_0(lat)
         self.g_up_0 = np.array([GRAVITY_MPS2, 0.0, 0.0])  # specific force of a body at rest
@@ -213,7 +215,11 @@ class ImuEmulator:
         self.rock_on = self.pad and any(r.sigma_deg > 0 for r in rock)
         if self.rock_on:
             self.rock_wn = np.array([TWO_PI * r.freq_hz for r in rock])
-            self.rock = [ShapingStates(r.sigma_deg * DEG_TO_RAD, r.tau_s, self.T / 2, 2, rngs[S_ROCK]) for r in rock]
+            # a generator of its own per axis: axes sharing one would interleave their draws by chunk, and
+            # the same seed would give another pad depending on how many samples are asked for at once
+            axis_rngs = rngs[S_ROCK].spawn(len(rock))
+            self.rock = [ShapingStates(r.sigma_deg * DEG_TO_RAD, r.tau_s, self.T / 2, 2, g)
+                         for r, g in zip(rock, axis_rngs, strict=True)]  # fmt: skip
             self._rho_prev = self._rho_values([s.state[None, :] for s in self.rock], np.array([0.0]))[0]
         vib = sc.vibration
         self.vib_on = self.pad and vib.rms_mps > 0

@@ -8,7 +8,7 @@ stream is ``window`` samples past it. Missing increments are filled in (imputed)
 recent samples — a short mean for short gaps, a mean over about one sway period for long ones — and
 the sample says so, so that the filter can widen its covariance for the data that never came.
 
->>> p = SamplePairer()
+>>> p = SamplePairer(q_dv=0.02, q_dth=1e-7)
 >>> p.status(0, 0.01, False) + p.velocity(0, (0.0, 0.0, 0.1))
 []
 >>> out = p.angle(0, (0.0, 0.0, 0.0))
@@ -47,6 +47,44 @@ class Sample:
     baseline: bool = False  # the first sums seen mid-stream: what was imputed before stays unrecovered
 
 
+class _Instrument:
+    """What the pairer keeps of one instrument (the accelerometers' ``dv`` or the gyros' ``dtheta``):
+    its quantum, the means of recent samples for imputation, and the IMU's running sums with the
+    offset, history and late corrections that recover lost counts from them."""
+
+    __slots__ = ("accum", "history", "late", "long", "offset", "quantum", "short", "sum")
+
+    def __init__(self, quantum: float | None) -> None:
+        self.quantum = quantum  # m/s or rad per count on the wire; None: no running-sum recovery
+        self.short: deque[FloatArray] = deque(maxlen=SHORT_MEAN)  # recent received increments
+        self.long: deque[FloatArray] = deque(maxlen=SHORT_MEAN)  # about one sway period of them
+        self.accum: dict[int, FloatArray] = {}  # the IMU's sums (counts) by sample, not yet released
+        self.sum = np.zeros(3)  # counts released since the stream start
+        self.offset: FloatArray | None = None  # the IMU's sums at our sample 0 (None: not known yet)
+        self.history: dict[int, FloatArray] = {}  # our sums by released sample (for late sums)
+        self.late = np.zeros(3)  # a correction found after its sample was released, for the next one
+
+    def reset(self) -> None:
+        self.accum.clear()
+        self.history.clear()
+        self.sum = np.zeros(3)
+        self.offset = None
+        self.late = np.zeros(3)
+
+    def resize_long(self, n: int) -> None:
+        self.long = deque(self.long, maxlen=n)
+
+    def received(self, value: FloatArray) -> None:
+        self.short.append(value)
+        self.long.append(value)
+
+    def mean(self, long: bool) -> FloatArray:
+        values = self.long if long else self.short
+        if not values:
+            return np.zeros(3)
+        return np.mean(np.asarray(values), axis=0)
+
+
 @dataclass
 class _Pending:
     dv: FloatArray | None = None
@@ -72,33 +110,31 @@ class SamplePairer:
 
     Parameters
     ----------
+    q_dv, q_dth : float or None, m/s and rad
+        The wire's quanta (one count of ``IMU_DeltaVelocity`` and ``IMU_DeltaAngle``): the running
+        sums are counts of them. None for an instrument: no recovery from its sums.
     window : int
         Samples the stream may run ahead before a sample is released incomplete (<= 8).
     long_mean_s : float, s
         Span of the mean used for long gaps (about one sway period), sized once the period is known.
     """
 
-    def __init__(self, window: int = 4, long_mean_s: float = 4.0) -> None:
+    def __init__(
+        self, *, q_dv: float | None, q_dth: float | None, window: int = 4, long_mean_s: float = 4.0
+    ) -> None:
         if not 1 <= window <= TAG_MODULO // 2:
             raise ValueError(f"window must be 1..8 samples, got {window}")
+        for name, q in (("q_dv", q_dv), ("q_dth", q_dth)):
+            if q is not None and not q > 0:
+                raise ValueError(f"{name} must be > 0 (one count on the wire), got {q!r}")
         self.window = window
         self.period_s: float | None = None
         self.latest: int | None = None  # newest SampleIndex seen
         self.next: int | None = None  # next index to release
         self._pending: dict[int, _Pending] = {}
         self._orphans: list[tuple[int, str, FloatArray]] = []  # increments before any status
-        self._short_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
-        self._short_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
         self.long_mean_s = long_mean_s
-        self.q_dv: float | None = None  # quanta of the wire (set by the service)
-        self.q_dth: float | None = None
-        self._accum: dict[str, dict[int, FloatArray]] = {"dv": {}, "dtheta": {}}
-        self._sum = {"dv": np.zeros(3), "dtheta": np.zeros(3)}  # counts released since the stream start
-        self._offset: dict[str, FloatArray | None] = {"dv": None, "dtheta": None}
-        self._history: dict[str, dict[int, FloatArray]] = {"dv": {}, "dtheta": {}}
-        self._late: dict[str, FloatArray] = {"dv": np.zeros(3), "dtheta": np.zeros(3)}
-        self._long_dv: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
-        self._long_dth: deque[FloatArray] = deque(maxlen=SHORT_MEAN)
+        self._inst = {"dv": _Instrument(q_dv), "dtheta": _Instrument(q_dth)}
         self.stats = PairingStats()
 
     def reset(self) -> None:
@@ -107,12 +143,8 @@ class SamplePairer:
         self.next = None
         self._pending.clear()
         self._orphans.clear()
-        for kind in ("dv", "dtheta"):
-            self._accum[kind].clear()
-            self._history[kind].clear()
-            self._sum[kind] = np.zeros(3)
-            self._offset[kind] = None
-            self._late[kind] = np.zeros(3)
+        for inst in self._inst.values():
+            inst.reset()
 
     def accumulated(self, tag: int, kind: str, raw_counts: Sequence[int]) -> list[Sample]:
         """An ``IMU_VelocityAccum`` (``kind="dv"``) or ``IMU_AngleAccum`` (``"dtheta"``) frame: the IMU's
@@ -120,14 +152,14 @@ class SamplePairer:
         k = self._index_for_tag(tag)
         if k is None:
             return []  # before any status: the first sums after the start set the offset anyway
+        inst = self._inst[kind]
         value = np.asarray(raw_counts, dtype=float)
         if self.next is not None and k < self.next:  # that sample is out already: correct the next one
-            past = self._history[kind].get(k)
-            offset = self._offset[kind]
-            if past is not None and offset is not None:
-                self._late[kind] += self._wrap(value - past - offset)
+            past = inst.history.get(k)
+            if past is not None and inst.offset is not None:
+                inst.late += self._wrap(value - past - inst.offset)
             return []
-        self._accum[kind][k] = value
+        inst.accum[k] = value
         if self.latest is None or k > self.latest:
             self.latest = k
         return self._release()
@@ -151,8 +183,8 @@ class SamplePairer:
         if period_s > 0 and period_s != self.period_s:
             self.period_s = period_s
             n = max(SHORT_MEAN, round(self.long_mean_s / period_s))
-            self._long_dv = deque(self._long_dv, maxlen=n)
-            self._long_dth = deque(self._long_dth, maxlen=n)
+            for inst in self._inst.values():
+                inst.resize_long(n)
         if self.latest is not None and (index < self.latest - TAG_MODULO or (restarted and index < self.latest)):
             out += self.flush()  # the IMU restarted: release what is pending, start again
             self.reset()
@@ -160,7 +192,8 @@ class SamplePairer:
         if self.next is None:
             self.next = index
             if index == 0:  # the IMU's own start: its sums begin with our sample 0
-                self._offset = {"dv": np.zeros(3), "dtheta": np.zeros(3)}
+                for inst in self._inst.values():
+                    inst.offset = np.zeros(3)
             # increments that came before the first status may belong to earlier samples: the stream
             # starts with the first sample any frame of which arrived
             for tag, _, _ in self._orphans:
@@ -250,51 +283,49 @@ class SamplePairer:
 
     def _sync(self, index: int, kind: str, inc: FloatArray) -> tuple[FloatArray, tuple[bool, bool]]:
         """Add a released increment to the running sum; where the IMU's sums are known, correct it."""
-        q = self.q_dv if kind == "dv" else self.q_dth
+        inst = self._inst[kind]
+        q = inst.quantum
         if q is None:
             return inc, (False, False)
-        counts = inc / q + self._late[kind]
-        self._late[kind] = np.zeros(3)
-        s = self._sum[kind] + counts
-        acc = self._accum[kind].pop(index, None)
+        counts = inc / q + inst.late
+        inst.late = np.zeros(3)
+        s = inst.sum + counts
+        acc = inst.accum.pop(index, None)
         synced = False
         baseline = False
         if acc is not None:
-            offset = self._offset[kind]
-            if offset is None:
-                self._offset[kind] = self._wrap(acc - s)  # the IMU counted before our sample 0
+            if inst.offset is None:
+                inst.offset = self._wrap(acc - s)  # the IMU counted before our sample 0
                 baseline = True
             else:
-                diff = self._wrap(acc - s - offset)
+                diff = self._wrap(acc - s - inst.offset)
                 if np.any(diff != 0):
                     counts = counts + diff
                     s = s + diff
                     self.stats.corrected_counts += float(np.abs(diff).sum())
                 synced = True
                 self.stats.syncs += 1
-        self._sum[kind] = s
-        hist = self._history[kind]
-        hist[index] = s.copy()
-        hist.pop(index - 2 * TAG_MODULO, None)
-        for old in [k for k in self._accum[kind] if k < index]:
-            del self._accum[kind][old]
+        inst.sum = s
+        inst.history[index] = s.copy()
+        inst.history.pop(index - 2 * TAG_MODULO, None)
+        for old in [k for k in inst.accum if k < index]:
+            del inst.accum[old]
         return counts * q, (synced, baseline)
 
     def _emit(self, index: int, p: _Pending, gap: int = 0) -> Sample:
         long = gap > SHORT_MEAN * 2
         imputed_dv = p.dv is None
         imputed_dth = p.dtheta is None
-        dv = p.dv if p.dv is not None else self._mean(self._long_dv if long else self._short_dv)
-        dth = p.dtheta if p.dtheta is not None else self._mean(self._long_dth if long else self._short_dth)
+        acc, gyro = self._inst["dv"], self._inst["dtheta"]
+        dv = p.dv if p.dv is not None else acc.mean(long)
+        dth = p.dtheta if p.dtheta is not None else gyro.mean(long)
         received_dv, received_dth = dv, dth
         dv, (synced_dv, baseline_dv) = self._sync(index, "dv", dv)
         dth, _ = self._sync(index, "dtheta", dth)
         if not imputed_dv:
-            self._short_dv.append(received_dv)
-            self._long_dv.append(received_dv)
+            acc.received(received_dv)
         if not imputed_dth:
-            self._short_dth.append(received_dth)
-            self._long_dth.append(received_dth)
+            gyro.received(received_dth)
         if imputed_dv or imputed_dth:
             self.stats.imputed_dv += int(imputed_dv)
             self.stats.imputed_dtheta += int(imputed_dth)
@@ -302,9 +333,3 @@ class SamplePairer:
             self.stats.complete += 1
         gap_out = gap if (imputed_dv or imputed_dth) else 0
         return Sample(index, dth, dv, imputed_dth, imputed_dv, gap_out, synced_dv, baseline_dv)
-
-    @staticmethod
-    def _mean(values: deque[FloatArray]) -> FloatArray:
-        if not values:
-            return np.zeros(3)
-        return np.mean(np.asarray(values), axis=0)

@@ -109,8 +109,7 @@ class ErectionService:
     # -- lifecycle ----------------------------------------------------------------------------------
     def _reset_stream(self) -> None:
         self.filter.reset()
-        self.pairer = SamplePairer()
-        self.pairer.q_dv, self.pairer.q_dth = self._q_dv, self._q_dth
+        self.pairer = SamplePairer(q_dv=self._q_dv, q_dth=self._q_dth)
         # noise of imputed data not yet recovered by a sync: a running sum (a list would grow without
         # bound on a stream that has losses and no running-sum frames)
         self._uncharged = np.zeros(N_STATES)
