@@ -26,7 +26,7 @@ from sdins.protocol.contract import (
 )
 from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
-from .imu import ImuSamples
+from .imu import ImuEmulator, ImuSamples
 from .scenario import STUCK_AXES, Faults, Scenario
 
 RESTART_FLAG_SAMPLES = 10  # samples that carry Restarted after an IMU restart
@@ -271,11 +271,6 @@ class WireFaults:
         return out
 
 
-def frames_per_sample(scenario: Scenario) -> float:
-    """Mean frames per sample on the wire without faults: 3 IMU frames plus the truth."""
-    return 3.0 + 3.0 / scenario.truth_every
-
-
 class FrameSource:
     """The IMU, its frames and the wire faults together: ``next(m)`` gives the next ``m`` samples' frames
     in sending order, faults applied (one place for the emulator process, tests and benchmarks).
@@ -288,8 +283,6 @@ class FrameSource:
     """
 
     def __init__(self, scenario: Scenario, codec: Codec, seed: int | np.random.SeedSequence | None = 0) -> None:
-        from .imu import ImuEmulator
-
         self.imu = ImuEmulator(scenario, seed)
         self.builder = FrameBuilder(scenario, codec, scenario.faults)
         self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu.fault_rng, self.builder.log)

@@ -95,7 +95,8 @@ class ErectionService:
         self.control_rejected = 0
         self.control_frames = 0  # frames on the control ID, taken before the classifier
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
-        self.last_content_problem: str | None = None
+        self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
+        self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
         self.filter = ErectionFilter(self.config)
         self.end_of_stream: dict[str, Any] | None = None  # EMU_EndOfStream's values once it came
         self.link_down: str | None = None  # why the link is down (FAULT link_lost), None while it is up
@@ -160,7 +161,9 @@ class ErectionService:
         samples: list[Sample] = []
         if name == "IMU_Status" and (problem := self._status_problem(v)) is not None:
             self.content_rejected += 1
-            self.last_content_problem = problem
+            kind, text = problem
+            self.status_problems[kind] += 1
+            self.last_status_problem[kind] = text
             self._acc.frames_rejected += 1
             self._acc.status_rejected += 1
             return []
@@ -216,8 +219,8 @@ class ErectionService:
         return []
 
     # -- samples and epochs -------------------------------------------------------------------------
-    def _status_problem(self, v: dict[str, Any]) -> str | None:
-        """Why an E2E-valid ``IMU_Status`` cannot be used, or None.
+    def _status_problem(self, v: dict[str, Any]) -> tuple[str, str] | None:
+        """Why an E2E-valid ``IMU_Status`` cannot be used (a kind and a sentence), or None.
 
         Before the stream starts its period must divide the epoch; once it runs the period must stay
         the same (the strapdown and the epoch are built on it: a new rate needs a RESET). Its index
@@ -227,20 +230,24 @@ class ErectionService:
         index = int(v["SampleIndex"])
         latest = self.pairer.latest
         if latest is not None and period > 0 and index - latest > self.settings.max_index_jump_s / period:
-            return (
+            return "index_jump", (
                 f"IMU_Status SampleIndex {index} jumps {index - latest} samples ahead of {latest} "
                 f"(more than max_index_jump_s = {self.settings.max_index_jump_s} s)"
             )
         established = self.pairer.period_s if self.strapdown is not None else None
         if established is not None:
             if abs(period - established) > 1e-9 * established:
-                return f"IMU_Status SamplePeriod {period} s differs from the stream's {established} s (RESET to change)"
+                return "period_changed", (
+                    f"IMU_Status SamplePeriod {period} s differs from the stream's {established} s (RESET to change)"
+                )
             return None
         if not (period > 0):
-            return f"IMU_Status SamplePeriod {period} s is not > 0"
+            return "period_not_positive", f"IMU_Status SamplePeriod {period} s is not > 0"
         n = self.config.dt_s / period
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
-            return f"IMU_Status SamplePeriod {period} s: the epoch ({self.config.dt_s} s) is not whole samples of it"
+            return "period_not_dividing", (
+                f"IMU_Status SamplePeriod {period} s: the epoch ({self.config.dt_s} s) is not whole samples of it"
+            )
         return None
 
     def _start(self) -> None:
@@ -475,6 +482,3 @@ class ErectionService:
             self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
             for name, values in signals
         ]
-
-    def frame_counts(self) -> Counter[FrameClass]:
-        return self.rx.counts

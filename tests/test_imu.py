@@ -6,6 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import sway_fit
+from sway_fit import fit_damped_harmonic
 
 from sdins.emulator.frames import FrameBuilder
 from sdins.emulator.imu import ImuEmulator
@@ -14,7 +16,6 @@ from sdins.emulator.scenario import Imu, Misalignment, Rocking, RockingSet, Sway
 from sdins.filter_service.strapdown import Strapdown
 from sdins.protocol.codec import Codec
 from sdins.protocol.units import GRAVITY_MPS2, RAD_TO_DEG
-from sdins.tools.sway_fit import fit_damped_harmonic
 
 FINE = 1e-9  # quanta "very fine": quantization far below what is compared
 
@@ -132,3 +133,10 @@ def test_truth_angles_and_seeding() -> None:
     assert not np.array_equal(a.accel_counts, c.accel_counts)
     with pytest.raises(ValueError, match="at least one sample"):
         ImuEmulator(sc, seed=4).generate(0)
+
+
+def test_the_sway_fitters_own_example() -> None:
+    import doctest
+
+    result = doctest.testmod(sway_fit, report=True)
+    assert result.attempted > 0 and result.failed == 0

@@ -39,7 +39,19 @@ NOISE = [b"\x00\xff\xfe\r", b"\x00", b"t10G2AB01\r", b"t1002AB\r", b"t9002AB01\r
 
 def _filter(bus: str, tmp: Path, *extra: str) -> subprocess.Popen[str]:
     return subprocess.Popen([*CLI, "filter", "--bus", bus, "--out", str(tmp / "f.jsonl"), "--quiet", *extra],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # fmt: skip
+
+
+def _communicate(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
+    """``proc.communicate``; a process that hangs is made to print every thread's stack (faulthandler,
+    on SIGABRT), and the test fails with it."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.send_signal(signal.SIGABRT)
+        _, err = proc.communicate(timeout=10)
+        raise AssertionError(f"{proc.args[3:5]} did not end within {timeout} s; its threads:\n{err[-6000:]}") from None
 
 
 def _messages(source: FrameSource, n_samples: int) -> list[can.Message]:
@@ -70,7 +82,7 @@ def test_line_noise_of_every_kind_costs_no_epoch_and_is_counted(tmp_path: Path) 
         emu.on_sample = noise
         stats = emu.run(20.0)
         dev.drain(10.0)
-        out, err = proc.communicate(timeout=60)
+        out, err = _communicate(proc, timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -99,7 +111,7 @@ def test_a_link_closed_mid_run_is_fault_link_lost_and_the_process_ends_with_stat
         dev.drain(5.0, settle_s=0.3)
         t0 = time.monotonic()
         dev.shutdown(drain_timeout=0)
-        out, err = proc.communicate(timeout=30)
+        out, err = _communicate(proc, timeout=30)
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:
@@ -134,7 +146,7 @@ def test_reconnect_keeps_the_state_and_carries_on_when_the_adapter_is_back(tmp_p
             dev.send(msg)
         dev.send(_end_of_stream(2000))
         dev.drain(10.0)
-        out, err = proc.communicate(timeout=60)
+        out, err = _communicate(proc, timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -159,7 +171,7 @@ def test_every_epoch_arrives_at_the_end_of_a_pty_run(tmp_path: Path) -> None:
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
         filt = _filter(f"slcan:{line.split()[1]}", tmp_path)
-        out, err = filt.communicate(timeout=60)
+        out, err = _communicate(filt, timeout=60)
         emu.communicate(timeout=30)
     finally:
         if emu.poll() is None:
@@ -202,7 +214,7 @@ def test_no_input_is_reported_before_the_first_epoch(tmp_path: Path) -> None:
             if (tmp_path / "f.jsonl").exists():
                 events = load_jsonl(tmp_path / "f.jsonl", events=True)
         proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=10)
+        _, err = _communicate(proc, timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -225,7 +237,7 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
         assert proc.poll() is None
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=30)
+        _communicate(proc, timeout=30)
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:
@@ -250,7 +262,7 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
             time.sleep(0.2)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        _, stderr = proc.communicate(timeout=30)
+        _, stderr = _communicate(proc, timeout=30)
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:

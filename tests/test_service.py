@@ -333,3 +333,17 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
 def test_a_filter_quantum_that_is_not_the_wires_is_a_config_error() -> None:
     with pytest.raises(ValueError, match=r"quantum_mps = 0.01 m/s in the filter config, but the wire .* 0.02 m/s"):
         ErectionService(ErectionConfig(quantum_mps=0.01))  # (the DBC says 0.02)
+
+
+def test_a_refused_imu_status_says_why_by_kind() -> None:
+    from sdins.protocol.codec import Codec
+
+    codec = Codec.load()
+    svc = ErectionService()
+    values = {"SampleIndex": 0, "SamplePeriod": 0.003, "Fault": 0, "GyroSaturated": 0, "AccelSaturated": 0,
+              "Restarted": 0}  # fmt: skip  # (1 s is not whole samples of 3 ms)
+    status = codec.encode_frame("IMU_Status", values, counter=0)
+    assert svc.handle(status) == []
+    assert svc.status_problems == {"period_not_dividing": 1}
+    assert "SamplePeriod 0.003 s" in svc.last_status_problem["period_not_dividing"]
+    assert svc.content_rejected == 1
