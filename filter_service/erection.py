@@ -13,7 +13,6 @@ ValueError: reading y must be finite, got [nan, 0.0] m/s; filter state unchanged
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -21,7 +20,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .config import ErectionConfig
-from .fast_step import StepKernel
+from .fast_step import StepKernel, epoch_kernel
 from .kalman import correct_selected, predict
 from .model import ALPHA, BETA, GAMMA, MEAS, N_STATES, ErectionModel
 
@@ -97,6 +96,12 @@ def _reading(y: ArrayLike, shape: tuple[int, ...]) -> FloatArray:
     return z
 
 
+_empty = np.empty
+_FLOAT64 = np.dtype(np.float64)
+# a named tuple from its fields at C speed (what Estimate._make does; its generated __new__ costs more)
+_new_estimate = tuple.__new__
+
+
 class ErectionFilter:
     """The paper's 12-state erection filter for one run.
 
@@ -110,6 +115,7 @@ class ErectionFilter:
         self.config = config if config is not None else ErectionConfig()
         self.model = ErectionModel(self.config)
         self._kernel = StepKernel(self.model)
+        self._buf, self._nz = self._kernel.buffers
         self._dt = self.model.dt
         self.reset()
 
@@ -175,14 +181,17 @@ class ErectionFilter:
         ValueError
             When ``y`` is not two finite numbers; the filter state is then unchanged.
         """
-        if (isinstance(y, np.ndarray) and y.shape == (2,)) or (isinstance(y, (tuple, list)) and len(y) == 2):
+        t = type(y)
+        if t is np.ndarray and y.dtype is _FLOAT64 and y.shape == (2,):  # type: ignore[union-attr]
+            z1, z2 = y.tolist()  # type: ignore[union-attr]
+        elif (t is tuple or t is list) and len(y) == 2:  # type: ignore[arg-type]
             try:
-                z1, z2 = float(y[0]), float(y[1])
+                z1, z2 = float(y[0]), float(y[1])  # type: ignore[index, arg-type]
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"reading y must be numbers in m/s, got {y!r}") from exc
         else:
             z1, z2 = _reading(y, (2,)).tolist()
-        if not (math.isfinite(z1) and math.isfinite(z2)):
+        if z1 - z1 != 0.0 or z2 - z2 != 0.0:  # NaN or inf (math.isfinite, without two calls)
             raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
         r1 = r2 = 0.0
         if r_extra is not None:
@@ -192,11 +201,23 @@ class ErectionFilter:
                     f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged"
                 )
             r1, r2 = r.tolist()
-        x, P, innov, S, nis_value, ok = self._kernel.step(
-            self._x, self._P, self._epoch + 1, z1, z2, None if q_extra is None else self._q_extra(q_extra), r1, r2
-        )
-        self._commit(x, P, ok)
-        return Estimate(self._epoch, self._epoch * self._dt, x, P, innov, S, nis_value)
+        i = self._epoch + 1
+        x: FloatArray
+        P: FloatArray
+        innov: FloatArray
+        S: FloatArray
+        if q_extra is None:  # every epoch of a clean stream: the compiled epoch called directly
+            x, P, innov, S = _empty(N_STATES), _empty((N_STATES, N_STATES)), _empty(2), _empty((2, 2))
+            nis_value, ok = epoch_kernel(self._x, self._P, self._buf, self._nz, x, P, innov, S, i, True, z1, z2, r1, r2)
+        else:
+            qx = self._q_extra(q_extra)
+            x, P, innov, S, nis_value, ok = self._kernel.step(self._x, self._P, i, z1, z2, qx, r1, r2)
+        if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
+            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+        x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
+        P.setflags(write=False)
+        self._x, self._P, self._epoch = x, P, i
+        return _new_estimate(Estimate, (i, i * self._dt, x, P, innov, S, nis_value))
 
     def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
         if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere

@@ -207,6 +207,12 @@ class StepKernel:
         """Entries of ``Phi`` the products run over (the rest are structural zeros)."""
         return int(self._nz[:, 0].sum())
 
+    @property
+    def buffers(self) -> tuple[FloatArray, Any]:
+        """The kernel's constants and work area, and Phi's sparsity pattern: the arguments
+        :func:`epoch_kernel` takes after ``x`` and ``P`` (for a caller that calls it directly)."""
+        return self._buf, self._nz
+
     def step(
         self,
         x: FloatArray,
@@ -270,3 +276,6 @@ class StepKernel:
 
 
 _empty = np.empty
+#: The compiled epoch: ``nis, ok = epoch_kernel(x, P, buf, nz, x_out, P_out, y_out, S_out, i, update, z1, z2,
+#: r_extra1, r_extra2)`` with ``buf, nz = StepKernel.buffers`` (what :meth:`StepKernel.step` calls).
+epoch_kernel = _kernel

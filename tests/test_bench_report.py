@@ -33,6 +33,7 @@ def test_a_small_real_bench_writes_json_and_regenerates_the_table(tmp_path: Path
     assert text.startswith("# x\n\nbefore\n\n") and text.endswith("\n\nafter\n") and "old table" not in text
     block = readme_block(readme)
     assert block == render_markdown(results)
-    assert f"x{st['filterpy_us'] / st['ours_us']:.1f}" in block and f"{st['ours_us']:.1f} us" in block
+    assert f"**x{st['speedup']:.1f}** (median of {st['rounds']} rounds" in block and f"{st['ours_us']:.2f} us" in block
+    assert st["speedup_min"] <= st["speedup"] <= st["speedup_max"]
     update_readme(readme, results)  # idempotent
     assert readme.read_text(encoding="utf-8") == text

@@ -42,11 +42,13 @@ def bench_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, float]
     return {"runs": n_runs, "epochs": n_epochs, "truth_s": t1 - t0, "filter_s": t2 - t1, "total_s": t2 - t0}
 
 
-def bench_step(n_steps: int, seed: int) -> dict[str, float]:
+def bench_step(n_steps: int, seed: int, rounds: int = 7) -> dict[str, Any]:
     """One scalar ``ErectionFilter.step`` beside filterpy's ``KalmanFilter`` predict+update on the same model.
 
-    Timed separately (best of 5 loops each); then run in lockstep to compare x, P, the innovation and
-    S at every step, each against its scale: ``RuntimeError`` when any differs by more than 1e-9.
+    Timed in ``rounds`` rounds, each the best of 5 loops of ours then of filterpy's, side by side; the
+    ratio is reported as its median over the rounds with its range (a busy machine shows as spread).
+    Then run in lockstep to compare x, P, the innovation and S at every step, each against its
+    scale: ``RuntimeError`` when any differs by more than 1e-9.
     """
     from filterpy.kalman import KalmanFilter
 
@@ -73,8 +75,9 @@ def bench_step(n_steps: int, seed: int) -> dict[str, float]:
             kf.update(y[i])
 
     run_ours()  # compiled once (numba caches it on disk), not timed
-    t_ours = _best_of(run_ours, 5) / n_steps
-    t_fp = _best_of(run_filterpy, 5) / n_steps
+    pairs = [(_best_of(run_ours, 5) / n_steps, _best_of(run_filterpy, 5) / n_steps) for _ in range(rounds)]
+    ratios = sorted(fp / o for o, fp in pairs)
+    t_ours, t_fp = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
     ours.reset()
     kf.x, kf.P = np.zeros(12), model.P0.copy()
     scale = np.sqrt(np.diag(model.P0)) + 1e-3  # m1, m2 start known: 1 mm/s is their scale
@@ -96,7 +99,10 @@ def bench_step(n_steps: int, seed: int) -> dict[str, float]:
         "steps": n_steps,
         "ours_us": t_ours * 1e6,
         "filterpy_us": t_fp * 1e6,
-        "speedup": t_fp / t_ours,
+        "speedup": float(np.median(ratios)),
+        "speedup_min": ratios[0],
+        "speedup_max": ratios[-1],
+        "rounds": rounds,
         "max_x_diff": dx,
         "max_P_diff": dP,
         "max_innovation_diff": dy,
@@ -201,11 +207,7 @@ def run_bench(args: BenchOptions) -> int:
     results["monte_carlo"] = scaling[-1]
     st = bench_step(args.steps, args.seed)
     results["step"] = st
-    print(
-        f"  one step: ours {st['ours_us']:.1f} us (validation, Phi/Q, predict, Joseph), "
-        f"filterpy predict+update {st['filterpy_us']:.1f} us (Phi/Q prebuilt): x{st['speedup']:.2f}; "
-        f"x, P agree to {st['max_x_diff']:.1e}, {st['max_P_diff']:.1e} of scale over {st['steps']} steps"
-    )
+    _print_step(st)
     cd = bench_codec(args.codec_frames)
     results["codec"] = cd
     print("  codec, microseconds per frame (ours / cantools):")
@@ -268,6 +270,15 @@ def run_bench(args: BenchOptions) -> int:
     return 0
 
 
+def _print_step(st: dict[str, Any]) -> None:
+    print(
+        f"  one step: ours {st['ours_us']:.2f} us (validation, Phi/Q, predict, Joseph), "
+        f"filterpy predict+update {st['filterpy_us']:.2f} us (Phi/Q prebuilt): x{st['speedup']:.2f} "
+        f"(x{st['speedup_min']:.2f}-{st['speedup_max']:.2f} over {st['rounds']} rounds); x, P agree to "
+        f"{st['max_x_diff']:.1e}, {st['max_P_diff']:.1e} of scale over {st['steps']} steps"
+    )
+
+
 def _write(args: BenchOptions, results: dict[str, Any]) -> None:
     """The JSON (``--json``) and the README's generated table (``--readme``)."""
     if args.json:
@@ -294,7 +305,7 @@ def _slcan(seconds: float) -> dict[str, Any]:
     return out
 
 
-PARTS = ("slcan", "cli")
+PARTS = ("slcan", "cli", "step")
 
 
 def bench_cli_help(repeats: int = 15) -> dict[str, Any]:
@@ -335,6 +346,9 @@ def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
         new.update(_slcan(args.slcan_seconds))
     if "cli" in parts:
         new.update(_cli())
+    if "step" in parts:
+        new["step"] = bench_step(args.steps, args.seed)
+        _print_step(new["step"])
     today = time.strftime("%Y-%m-%d")
     for value in new.values():
         value["measured"] = today

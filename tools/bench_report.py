@@ -25,10 +25,16 @@ def render_markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
     rows: list[tuple[str, str]] = []
     st = r["step"]
+    if "speedup_min" in st:  # the median ratio over several rounds, with its range
+        ratio = (f"**x{st['speedup']:.1f}** (median of {st['rounds']} rounds; x{st['speedup_min']:.1f}-"
+                 f"{st['speedup_max']:.1f})")  # fmt: skip
+    else:
+        ratio = f"**{_ratio(st['filterpy_us'], st['ours_us'])}**"
+    when = f" (measured {st['measured']})" if "measured" in st and st["measured"] != m["date"] else ""
     rows.append((
         "one `ErectionFilter.step` (validation, Phi/Q, predict, Joseph update) beside filterpy `KalmanFilter` "
-        "predict+update (Phi/Q prebuilt), same 12-state model",
-        f"{st['ours_us']:.1f} us vs {st['filterpy_us']:.1f} us: **{_ratio(st['filterpy_us'], st['ours_us'])}**; "
+        f"predict+update (Phi/Q prebuilt), same 12-state model{when}",
+        f"{st['ours_us']:.2f} us vs {st['filterpy_us']:.2f} us: {ratio}; "
         f"outputs agree to {st['max_x_diff']:.0e} (x) and {st['max_P_diff']:.0e} (P) of their scale over "
         f"{st['steps']} steps",
     ))  # fmt: skip
