@@ -26,10 +26,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.contract import ACCUM_MODULO
+from sdins.protocol.contract import ACCUM_MODULO, SAMPLE_TAG_MODULO
 
 FloatArray = NDArray[np.floating[Any]]
-TAG_MODULO = 16
+TAG_MODULO = SAMPLE_TAG_MODULO  # the increments' SampleTag: SampleIndex mod this (sdins.dbc)
 SHORT_MEAN = 8  # samples in the mean used for short gaps
 
 
@@ -148,7 +148,7 @@ class SamplePairer:
 
     def accumulated(self, tag: int, kind: str, raw_counts: Sequence[int]) -> list[Sample]:
         """An ``IMU_VelocityAccum`` (``kind="dv"``) or ``IMU_AngleAccum`` (``"dtheta"``) frame: the IMU's
-        running count sums (mod 65536) through the sample with ``tag``."""
+        running count sums (mod ``ACCUM_MODULO`` counts) through the sample with ``tag``."""
         k = self._index_for_tag(tag)
         if k is None:
             return []  # before any status: the first sums after the start set the offset anyway

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 from sdins.filter_service.config import PRESETS, ErectionConfig, preset
 
 from ..cliutil import add_bus_arguments, check_output_path, control_id, positive_float, positive_int
+from .control import CONTROL_ID
 
 if TYPE_CHECKING:
     from sdins.filter_service.live import LiveResult
@@ -152,7 +153,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--epochs", type=positive_int, default=None, help="stop after this many epochs")
     p.add_argument("--idle-exit", type=positive_float, default=None, help="stop after this many seconds without frames")
     p.add_argument("--converged-arcsec", type=positive_float, default=10.0, help="CONVERGED threshold (default: 10)")
-    p.add_argument("--control-id", type=control_id, default=0x080, help="ID obeyed for ERECT_Control (0x080)")
+    p.add_argument("--control-id", type=control_id, default=CONTROL_ID, help="ID obeyed for ERECT_Control (0x080)")
     p.add_argument("--wait-start", action="store_true", help="wait for a START command (sdins control start)")
     p.add_argument(
         "--reconnect",
