@@ -74,6 +74,11 @@ class ShapingStates:
     """
 
     def __init__(self, sigma: float, tau_s: float, step_s: float, n: int, rng: np.random.Generator) -> None:
+        # imported when a run is set up (scipy.signal costs ~0.6 s): not at every CLI start, and not at the
+        # first sample, when a receiver already waits for the stream
+        from scipy.signal import lfilter
+
+        self._lfilter = lfilter
         self.a = math.exp(-step_s / tau_s)
         self.b = sigma * math.sqrt(-math.expm1(-2.0 * step_s / tau_s))
         self.state = rng.normal(0.0, sigma, n)
@@ -83,9 +88,7 @@ class ShapingStates:
     def advance(self, steps: int) -> FloatArray:
         """The states at the next ``steps`` steps, shape (steps, n); the last becomes the state."""
         xi = self.rng.standard_normal((steps, self.n))
-        from scipy.signal import lfilter  # here: scipy.signal costs ~0.6 s to import, at every CLI start
-
-        out, _ = lfilter([self.b], [1.0, -self.a], xi, axis=0, zi=(self.a * self.state)[None, :])
+        out, _ = self._lfilter([self.b], [1.0, -self.a], xi, axis=0, zi=(self.a * self.state)[None, :])
         self.state = out[-1].copy()
         return out
 
