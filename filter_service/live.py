@@ -249,8 +249,8 @@ def run_live(
     Returns
     -------
     LiveResult
-        Why it ended (the bus passed in, or the last one reopened, is the caller's to shut down
-        through ``on_bus``'s last call).
+        Why it ended. The bus passed in, or the last one reopened (``on_bus``'s last call), is the
+        caller's to shut down; a lost one is shut down here before it is reopened.
     """
     listener = ServiceListener()
     logger = can.Logger(record_input) if record_input is not None else None
@@ -270,15 +270,15 @@ def run_live(
                 outputs.emit(service.finish())
                 result.end = End.LINK_LOST
                 break
+            try:  # the dead link's port goes before it is opened again
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass
             new_bus = _reopen(reopen, stop, outputs)
             if new_bus is None:  # stopped while waiting for the link
                 outputs.emit(service.finish())
                 result.end = End.STOPPED
                 break
-            try:
-                bus.shutdown()
-            except (can.CanError, OSError):
-                pass
             bus = new_bus
             outputs.link = functools.partial(_link_stats, bus)
             if on_bus is not None:
