@@ -449,8 +449,8 @@ class SlcanBus(BusABC):
         return self._lost
 
     def fileno(self) -> int:
-        if self._fd is None:  # pragma: no cover
-            raise NotImplementedError("no file descriptor for this port")
+        if self._fd is None:  # pragma: no cover - a port without one: python-can's answer for that
+            return super().fileno()
         return self._fd
 
     def shutdown(self) -> None:
