@@ -92,8 +92,18 @@ class PtySlcanBus(BusABC):
         self.link = link
         if link is not None:
             tmp = f"{link}.{os.getpid()}.tmp"
-            os.symlink(self._path, tmp)
-            os.replace(tmp, link)  # atomic: a peer never sees the link missing
+            try:
+                if os.path.isdir(link) and not os.path.islink(link):
+                    raise IsADirectoryError(f"pty link {link} is a directory")
+                os.symlink(self._path, tmp)
+                os.replace(tmp, link)  # atomic: a peer never sees the link missing
+            except OSError:
+                for cleanup in (lambda: os.unlink(tmp), lambda: os.close(self._master), lambda: os.close(self._slave)):
+                    try:
+                        cleanup()
+                    except OSError:
+                        pass
+                raise
         self.channel_info = self._path
         self._is_shutdown = False
         super().__init__(channel=self._path, **kwargs)

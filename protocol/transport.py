@@ -65,6 +65,8 @@ def parse_bus_spec(text: str) -> BusSpec:
             raise ValueError(f"bus spec {text!r}: expected pty or pty:<link>")
         kwargs: dict[str, Any] = {}
         if link:
+            if Path(link).is_dir() and not Path(link).is_symlink():
+                raise ValueError(f"bus spec {text!r}: the link {link} is a directory (give a file path for it)")
             if not Path(link).parent.is_dir():
                 raise ValueError(f"bus spec {text!r}: the link's folder {Path(link).parent} does not exist")
             kwargs["link"] = link

@@ -51,6 +51,7 @@ def test_parse_bus_spec(text: str, interface: str, channel: str | None, kwargs: 
         ("slcan:/dev/ttyACM0@0", "bitrate 0 bit/s is not an SLCAN rate"),
         ("slcan:/dev/ttyACM0@300000", "bitrate 300000 bit/s is not an SLCAN rate"),
         ("pty:/no/such/folder/imu", "the link's folder /no/such/folder does not exist"),
+        ("pty:/tmp", "the link /tmp is a directory"),
         ("ptyx", "expected virtual:<channel>"),
     ],
 )
@@ -187,3 +188,14 @@ def test_socketcan_vcan0_round_trip() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_a_pty_link_that_cannot_be_made_leaves_nothing_behind(tmp_path: Path) -> None:
+    target = tmp_path / "dir"
+    target.mkdir()
+    before = set(os.listdir(tmp_path))
+    fds = set(os.listdir("/proc/self/fd"))
+    with pytest.raises(OSError, match="is a directory"):
+        PtySlcanBus(announce=False, link=str(target))
+    assert set(os.listdir(tmp_path)) == before  # no temporary link left
+    assert set(os.listdir("/proc/self/fd")) == fds  # the pty's descriptors closed

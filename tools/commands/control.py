@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     if args.bus is None:
         raise ValueError("--bus SPEC is needed to send (or --dry-run to print the frame)")
     spec: BusSpec = args.bus
-    bus = open_bus(spec)
+    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
     try:
         if spec.is_pty:
             print(f"pty: {bus.channel_info}", flush=True)
