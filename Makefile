@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	@$(MODULES) > $(VENV)/.modules
 	@touch $@
 
-MODULES := find emulator filter_service protocol tools -name '*.py' -not -path '*/__pycache__/*' | LC_ALL=C sort
+MODULES := find emulator filter_service protocol tools \( -name '*.py' -o -name '*.toml' -o -name '*.dbc' \) -not -path '*/__pycache__/*' | LC_ALL=C sort
 
 link: $(STAMP)
 	@$(MODULES) > $(VENV)/.modules.new

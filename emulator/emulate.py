@@ -23,9 +23,11 @@ from typing import Any
 
 import can
 import numpy as np
+from numpy.typing import NDArray
 
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Reason
+from sdins.protocol.feeds import FeedProfile
 
 from .frames import FaultLog, Frame, FrameSource
 from .scenario import Scenario
@@ -150,16 +152,22 @@ class Emulator:
         record: str | Path | None = None,
         status: bool = False,
         codec: Codec | None = None,
+        feed: FeedProfile | None = None,
+        mount: NDArray[np.floating[Any]] | None = None,
     ) -> None:
         if speed is not None and not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be > 0 (a real-time factor), got {speed!r}")
         self.scenario = scenario
         self.bus = bus
         self.codec = codec if codec is not None else Codec.load()
-        check_wire_quanta(scenario, self.codec)
+        if feed is None:
+            check_wire_quanta(scenario, self.codec)
+        elif not math.isclose(scenario.period_s, feed.period_s, rel_tol=1e-9):
+            raise ValueError(f"scenario rate_hz = {scenario.rate_hz:g} Hz, but feed {feed.name!r} runs at "
+                             f"{1.0 / feed.period_s:g} Hz (period_s = {feed.period_s:g} s)")  # fmt: skip
         self.speed = speed
         self.status = status
-        self.source = FrameSource(scenario, self.codec, seed)
+        self.source = FrameSource(scenario, self.codec, seed, feed=feed, mount=mount)
         self.stats = EmulatorStats(faults=self.source.log)
         self._stop = threading.Event()
         self._writer = can.Logger(str(record)) if record is not None else None
@@ -198,7 +206,7 @@ class Emulator:
                         break
 
     def _send(self, fr: Frame) -> bool:
-        msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
+        msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended)
         deadline = time.monotonic() + SEND_RETRY_S
         while True:
             try:

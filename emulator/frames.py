@@ -12,6 +12,7 @@ can be scored.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,7 @@ from sdins.protocol.contract import (
     SAMPLE_TAG_MODULO,
     TRUTH_SAMPLE_MODULO,
 )
+from sdins.protocol.feeds import FeedEncoder, FeedProfile
 from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
 from .imu import ImuEmulator, ImuSamples
@@ -40,6 +42,7 @@ class Frame:
     arbitration_id: int
     data: bytes
     imu: bool = True
+    extended: bool = False  # a 29-bit ID (a feed profile's J1939 or extended frames)
 
 
 @dataclass
@@ -203,6 +206,63 @@ class FrameBuilder:
         return frames
 
 
+class FeedFrameBuilder:
+    """Encodes samples into a feed profile's frames (:mod:`sdins.protocol.feeds`), with the truth side
+    channel of the contract as the native builder sends it.
+
+    The IMU's body-axis samples go to the sensor's axes through ``mount.T`` (``body = mount @ sensor``);
+    rate feeds get the mean rate over the sample (increment / T), increment feeds the increment.
+
+    Parameters
+    ----------
+    scenario : Scenario
+    codec : Codec
+    profile : FeedProfile
+    mount : ndarray, shape (3, 3), optional
+        The profile's by default.
+    """
+
+    def __init__(self, scenario: Scenario, codec: Codec, profile: FeedProfile,
+                 mount: NDArray[np.floating[Any]] | None = None, source: int | None = None) -> None:  # fmt: skip
+        self.sc = scenario
+        self.profile = profile
+        self.encoder = FeedEncoder(profile, source)
+        self.mount = np.array(profile.mount if mount is None else mount, dtype=float)
+        self.truth = codec["EMU_Truth"]
+        self.truth_az = codec["EMU_TruthAzimuth"]
+        self.truth_drift = codec["EMU_TruthDrift"]
+        self.log = FaultLog()
+
+    def build(self, s: ImuSamples) -> list[Frame]:
+        T = self.sc.period_s
+        to_sensor = self.mount.T
+        gyro = s.dtheta_rad @ to_sensor.T  # each row: mount.T @ dtheta_b
+        accel = s.dv_mps @ to_sensor.T
+        if self.profile.gyro.quantity == "rate":
+            gyro = gyro / T
+        if self.profile.accel.quantity == "rate":
+            accel = accel / T
+        frames: list[Frame] = []
+        every = self.sc.truth_every
+        for j in range(s.k.size):
+            k = int(s.k[j])
+            if (k + 1) % every == 0:
+                ang = s.truth_angles_rad[j] * RAD_TO_ARCSEC
+                drift = s.truth_drift_rad_s[j] * RAD_S_TO_MERU
+                ts = k % TRUTH_SAMPLE_MODULO
+                frames += [
+                    Frame(k, self.truth.frame_id, self.truth.encode(
+                        {"TRUE_BETA": ang[1], "TRUE_GAMMA": ang[2], "TruthSample": ts}), False),
+                    Frame(k, self.truth_az.frame_id, self.truth_az.encode({"TRUE_ALPHA": ang[0], "TruthSample": ts}),
+                          False),
+                    Frame(k, self.truth_drift.frame_id, self.truth_drift.encode(
+                        {"TRUE_DX": drift[0], "TRUE_DY": drift[1], "TRUE_DZ": drift[2], "TruthSample": ts}), False),
+                ]  # fmt: skip
+            for fid, data, ext in self.encoder.frames(k, float(s.t_end_s[j]), gyro[j], accel[j]):
+                frames.append(Frame(k, fid, data, True, ext))
+        return frames
+
+
 class WireFaults:
     """Random and windowed faults on the IMU frames, seeded.
 
@@ -252,11 +312,11 @@ class WireFaults:
             if f.bad_crc_rate and rng.random() < f.bad_crc_rate:
                 data = bytearray(fr.data)
                 data[0] ^= int(rng.integers(1, 256))
-                fr = Frame(fr.k, fr.arbitration_id, bytes(data), True)
+                fr = Frame(fr.k, fr.arbitration_id, bytes(data), True, fr.extended)
                 log.bad_crc += 1
             out.append(fr)
             if f.duplicate_rate and rng.random() < f.duplicate_rate:
-                out.append(Frame(fr.k, fr.arbitration_id, fr.data, True))
+                out.append(Frame(fr.k, fr.arbitration_id, fr.data, True, fr.extended))
                 log.duplicated += 1
         if f.reorder_rate:
             j = 0
@@ -282,9 +342,20 @@ class FrameSource:
     seed : int or SeedSequence
     """
 
-    def __init__(self, scenario: Scenario, codec: Codec, seed: int | np.random.SeedSequence | None = 0) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: Codec,
+        seed: int | np.random.SeedSequence | None = 0,
+        feed: FeedProfile | None = None,
+        mount: NDArray[np.floating[Any]] | None = None,
+    ) -> None:
         self.imu = ImuEmulator(scenario, seed)
-        self.builder = FrameBuilder(scenario, codec, scenario.faults)
+        self.builder: FrameBuilder | FeedFrameBuilder
+        if feed is None:
+            self.builder = FrameBuilder(scenario, codec, scenario.faults)
+        else:
+            self.builder = FeedFrameBuilder(scenario, codec, feed, mount)
         self.wire = WireFaults(scenario.faults, scenario.period_s, self.imu.fault_rng, self.builder.log)
 
     @property

@@ -50,6 +50,15 @@ class ErectionConfig:
         Filter epoch (sampling) period, > 0.
     drift_model : {"constant", "wiener"}
         Gyro drift as a random constant, or a Wiener process with E{w w} = sigma_d^2/100 per second.
+    gyro_arw_deg_rt_h : float, deg/sqrt(h)
+        Angle random walk of the gyros (white rate noise, and a rate feed's quantization), on alpha,
+        beta and gamma; 0 in the paper's model.
+    sigma_azimuth_deg : float, deg
+        Initial 1-sigma of alpha when it differs from the tilt's (a heading from a coarse gyrocompass);
+        0: ``sigma_misalignment_deg``.
+    accel_vrw_mps_rt_h : float, m/s/sqrt(h)
+        Velocity random walk of the accelerometers (white noise, and the rounding of increments that
+        carry no remainder), on m1 and m2; 0 in the paper's model.
     """
 
     latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
@@ -61,6 +70,9 @@ class ErectionConfig:
     sway_tau_s: float = num(200.0, "s", gt=0.0)
     dt_s: float = num(1.0, "s", gt=0.0)
     drift_model: DriftModel = "constant"
+    gyro_arw_deg_rt_h: float = num(0.0, "deg/sqrt(h)", ge=0.0)
+    sigma_azimuth_deg: float = num(0.0, "deg", ge=0.0, le=180.0)
+    accel_vrw_mps_rt_h: float = num(0.0, "m/s/sqrt(h)", ge=0.0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -92,10 +104,11 @@ class ErectionConfig:
         return cls(**data)
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> ErectionConfig:
+    def from_toml(cls, path: str | Path, base: ErectionConfig | None = None) -> ErectionConfig:
         """Load a config from a TOML file: top-level keys, or an ``[erection]`` table.
 
-        A ``preset = "NAME"`` key starts from that preset and the other keys override it.
+        The keys override ``base`` (the paper baseline by default; a feed profile's grade with a
+        feed); a ``preset = "NAME"`` key starts from that preset instead.
         """
         path = Path(path)
         try:
@@ -112,7 +125,7 @@ class ErectionConfig:
             if not isinstance(data, dict):
                 raise ValueError(f"{path}: [erection] must be a table")
         data = dict(data)
-        base = cls()
+        base = cls() if base is None else base
         if "preset" in data:
             base = preset(str(data.pop("preset")))
         merged = {**dataclasses.asdict(base), **data}
@@ -164,6 +177,10 @@ class ServiceConfig:
         An ``IMU_Status`` whose SampleIndex jumps further ahead than this is refused as implausible
         (a corrupted frame that passed the 8-bit CRC would otherwise open a gap of billions of
         samples); a real jump that long needs a RESET.
+    coarse_level_s : float, s
+        A feed profile's stream is levelled coarsely over its first this long (the accelerometers'
+        mean, the gyros' mean for a heading where the grade allows it) before the fine erection runs
+        over the same samples from t = 0; the first epochs come out then.
     """
 
     converged_arcsec: float = num(10.0, "arcsec", gt=0.0)
@@ -175,6 +192,7 @@ class ServiceConfig:
     autostart: bool = True
     gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
     max_index_jump_s: float = num(60.0, "s", gt=0.0)
+    coarse_level_s: float = num(10.0, "s", gt=0.0, le=600.0)
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -26,6 +26,7 @@ class Fault(enum.StrEnum):
     IMU_STATUS = "imu_status"  # an E2E-valid IMU_Status that cannot be used (period, index jump)
     DIVERGED = "diverged"  # beta or gamma beyond MAX_TILT_RAD, where the erection model means nothing
     LINK_LOST = "link_lost"  # the link closed or vanished
+    NO_FEED_FRAMES = "no_feed_frames"  # frames come, but none is the feed profile's (wrong profile or bus)
 
 
 def state_of(faults: Collection[Fault], *, converged: bool) -> State:

@@ -339,7 +339,9 @@ def _pump(
                     end = End.LINK_LOST
                     break
                 if service.tick(time.time()):
-                    if outputs.last is None and service.no_input_reported and not seen:
+                    if outputs.last is None and service.feed_problem is not None:
+                        outputs.event("no_feed_frames", service.feed_problem)
+                    elif outputs.last is None and service.no_input_reported and not seen:
                         stale = service.settings.stale_s
                         outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
                     elif outputs.status and outputs.last is not None:

@@ -35,6 +35,7 @@ from sdins.protocol.units import (
     DEG_TO_RAD,
     GRAVITY_MPS2,
     MERU_TO_RAD_S,
+    SQRT_SECONDS_PER_HOUR,
     TWO_PI,
     WIENER_DRIFT_FRACTION,
 )
@@ -152,6 +153,12 @@ class ErectionModel:
         gqg8 = np.zeros((8, 8))
         if config.drift_model == "wiener":
             gqg8[3:6, 3:6] = WIENER_DRIFT_FRACTION * sigma_d**2 * np.eye(3)  # eq. 41
+        arw = config.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR  # rad/sqrt(s)
+        vrw = config.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR  # m/s/sqrt(s)
+        if arw > 0.0:
+            gqg8[0:3, 0:3] += arw**2 * np.eye(3)  # theta' = ... + w_arw (not in the paper)
+        if vrw > 0.0:
+            gqg8[6:8, 6:8] += vrw**2 * np.eye(2)  # m' = ... + w_vrw (not in the paper)
         phi8, q8 = van_loan(a8, gqg8, self.dt)
         # expm leaves ~1e-26 round-off where eq. 28 has exact zeros and ones: pin them.
         phi8[0:6, 6:8] = 0.0
@@ -182,6 +189,8 @@ class ErectionModel:
         self.R = config.quantum_mps**2 / 12.0 * np.eye(2)
         sigma0 = np.zeros(N_STATES)
         sigma0[THETA] = config.sigma_misalignment_deg * DEG_TO_RAD
+        if config.sigma_azimuth_deg > 0.0:
+            sigma0[0] = config.sigma_azimuth_deg * DEG_TO_RAD
         sigma0[DRIFT] = sigma_d
         sigma0[SWAY] = sigma_v
         self.P0 = np.diag(sigma0**2)

@@ -45,6 +45,7 @@ class Sample:
     gap: int = 0  # for an imputed sample: the length of the run of samples lost around it
     synced: bool = False  # the IMU's running sums were matched at this sample (lost data recovered)
     baseline: bool = False  # the first sums seen mid-stream: what was imputed before stays unrecovered
+    duration_s: float = 0.0  # what it spans, s (a feed profile's samples; 0: the stream's fixed period)
 
 
 class _Instrument:

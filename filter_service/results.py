@@ -44,6 +44,7 @@ class EpochResult:
     truth_rad: FloatArray | None = None
     truth_drift_rad_s: FloatArray | None = None
     truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
+    feed: dict[str, Any] | None = None  # a feed profile's stream: the profile, heading source, frame counts
 
     def to_json(self) -> dict[str, Any]:
         def arcsec(v: FloatArray | None) -> dict[str, float] | None:
@@ -51,7 +52,7 @@ class EpochResult:
                 return None
             return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
 
-        return {
+        out = {
             "epoch": self.epoch,
             "t_s": self.t_s,
             "sample_index": self.sample_index,
@@ -75,6 +76,9 @@ class EpochResult:
             "frames": self.frames,
             "faults": self.faults,
         }
+        if self.feed is not None:
+            out["feed"] = self.feed
+        return out
 
 
 def erect_signals(

@@ -32,12 +32,14 @@ from sdins.protocol.contract import (
     State,
 )
 from sdins.protocol.e2e import E2ESender, e2e_crc
+from sdins.protocol.feeds import FeedDecoder
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
-from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, MERU_TO_RAD_S, TWO_PI
+from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, EARTH_RATE_RAD_S, MERU_TO_RAD_S, RAD_TO_DEG, TWO_PI
 
 from .config import ErectionConfig, ServiceConfig
 from .erection import ErectionFilter, Estimate
 from .faults import Fault, state_of
+from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
 from .model import ALPHA, GAMMA, M1, M2, N_STATES
 from .pairing import SHORT_MEAN, Sample, SamplePairer
 from .results import EpochResult, erect_signals
@@ -72,21 +74,36 @@ class ErectionService:
         The filter's configuration (paper baseline by default).
     service : ServiceConfig
     codec : Codec, optional
+    feed : FeedSetup, optional
+        A feed profile's stream instead of the native pulse counts (:mod:`filter_service.feed`):
+        the profile's frames are decoded into samples on its time base, levelled coarsely, and
+        epochs close on time. ``config`` is then the filter's for the feed's grade
+        (:func:`~filter_service.feed.feed_filter_config`); the feed's resolution is added to it.
     """
 
     def __init__(
-        self, config: ErectionConfig | None = None, service: ServiceConfig | None = None, codec: Codec | None = None
+        self,
+        config: ErectionConfig | None = None,
+        service: ServiceConfig | None = None,
+        codec: Codec | None = None,
+        feed: FeedSetup | None = None,
     ) -> None:
         self.config = config if config is not None else ErectionConfig()
         self.settings = service if service is not None else ServiceConfig()
         self.codec = codec if codec is not None else Codec.load()
+        self.feed = feed
+        self.decoder: FeedDecoder | None = None
+        if feed is not None:
+            self.config = with_wire_noise(self.config, feed.profile)
+            self.decoder = FeedDecoder(feed.profile, feed.j1939_source)
+            self._native_ids = {self.codec[n].frame_id for n in self.codec.messages}
         self.rx = ReceiveClassifier(self.codec)
         self.sender = E2ESender()
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
         self._control = self.codec["ERECT_Control"]
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
-        if not math.isclose(self.config.quantum_mps, self._q_dv, rel_tol=1e-12):
+        if feed is None and not math.isclose(self.config.quantum_mps, self._q_dv, rel_tol=1e-12):
             # R (q^2/12) and the imputed-loss noise are the filter config's; the readings are the wire's counts
             raise ValueError(
                 f"quantum_mps = {self.config.quantum_mps:g} m/s in the filter config, but the wire (sdins.dbc) "
@@ -98,6 +115,9 @@ class ErectionService:
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
         self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
         self.filter = ErectionFilter(self.config)
+        self.feed_frames_other = 0  # feed mode: frames neither the profile's nor the contract's
+        self.coarse: Coarse | None = None
+        self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
         self.end_of_stream: dict[str, Any] | None = None  # EMU_EndOfStream's values once it came
         self.link_down: str | None = None  # why the link is down (FAULT link_lost), None while it is up
         self._first_tick: float | None = None
@@ -125,6 +145,11 @@ class ErectionService:
         self._last_wire_index = 0
         self._gap_left = 0  # imputed samples left in the current long gap
         self._pending_samples: list[Sample] = []  # released, not yet through the strapdown
+        if self.feed is not None:
+            self.sampler = FeedSampler(self.feed.profile, self.feed.mount)
+            self._coarse_buf: list[Sample] | None = []  # the coarse window's samples (None once levelled)
+            self._t_s = 0.0  # feed time since sample 0's start, s
+            self.coarse = None
 
     def reset(self) -> None:
         """RESET: the filter back to its prior; sample 0 is the next one received."""
@@ -139,6 +164,8 @@ class ErectionService:
         if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
             self.control_frames += 1
             return self._handle_control(msg)
+        if self.decoder is not None and (msg.is_extended_id or msg.arbitration_id not in self._native_ids):
+            return self._handle_feed(msg)
         r = self.rx.classify(msg)
         self._acc.frames_total += 1
         if not r.frame_class.accepted or r.values is None:
@@ -156,7 +183,7 @@ class ErectionService:
             self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
                                   "samples": int(v["Samples"])}  # fmt: skip
             return []
-        if not self.running:
+        if not self.running or self.feed is not None:  # a feed's stream: the contract's IMU frames are not it
             return []
         samples: list[Sample] = []
         if name == "IMU_Status" and (problem := self._status_problem(v)) is not None:
@@ -192,8 +219,141 @@ class ErectionService:
         """The end of the stream: release the samples still waiting for frames (imputed)."""
         if not self.running:
             return []
+        if self.feed is not None:
+            assert self.decoder is not None
+            out = self._feed_samples([s for r in self.decoder.flush() for s in self.sampler.add(r)])
+            if self._coarse_buf:  # a stream shorter than the coarse window: level on what came
+                out += self._level_coarsely()
+            return out
         samples = self.pairer.flush()
         return self._process(samples) if samples else []
+
+    # -- a feed profile's stream ----------------------------------------------------------------------
+    def _handle_feed(self, msg: can.Message) -> list[EpochResult]:
+        assert self.decoder is not None
+        self._acc.frames_total += 1
+        before = self.decoder.counts["frames"]
+        readings = self.decoder.feed(msg)
+        if self.decoder.counts["frames"] == before:
+            if self.decoder.message_for(msg) is None:
+                self.feed_frames_other += 1  # another node's frame: counted, never a fault
+            else:
+                self._acc.frames_rejected += 1  # the profile's frame, refused (DLC, CRC, source, value)
+        if not self.running or not readings:
+            return []
+        self._last_sample_time = msg.timestamp
+        return self._feed_samples([s for r in readings for s in self.sampler.add(r)])
+
+    def _feed_samples(self, samples: list[Sample]) -> list[EpochResult]:
+        if not samples:
+            return []
+        if self._coarse_buf is not None:
+            self._coarse_buf += samples
+            if sum(s.duration_s for s in self._coarse_buf) < self.settings.coarse_level_s:
+                return []
+            return self._level_coarsely()
+        return self._process_timed(samples)
+
+    def _level_coarsely(self) -> list[EpochResult]:
+        """The coarse window is full: level, start frame (1) there, then run the window's samples."""
+        assert self.feed is not None and self._coarse_buf is not None
+        buf, self._coarse_buf = self._coarse_buf, None
+        cfg = self.config
+        remove = self.feed.remove_gyro_bias
+        if remove is None:
+            remove = cfg.sigma_drift_meru > BIAS_REMOVAL_MERU
+        try:
+            coarse = coarse_level(buf, cfg, self.feed, remove)
+        except ValueError as exc:
+            self.feed_problem = str(exc)
+            self._faults.add(Fault.DIVERGED)
+            self.state = State.FAULT
+            self._coarse_buf = []  # try again on the next window
+            return []
+        self.coarse = coarse
+        sigma_drift = cfg.sigma_drift_meru
+        if coarse.heading == "unknown":  # the horizontal earth rate is then removed along a wrong north
+            omega_h = EARTH_RATE_RAD_S * math.cos(cfg.latitude_deg * DEG_TO_RAD)
+            sigma_drift = math.hypot(sigma_drift, omega_h / MERU_TO_RAD_S)
+        tilt_deg = max(coarse.sigma_tilt_rad * RAD_TO_DEG, 1e-6)
+        az_deg = min(coarse.sigma_heading_rad * RAD_TO_DEG, 180.0) if coarse.heading != "unknown" else tilt_deg
+        self.config = cfg.replace(sigma_misalignment_deg=tilt_deg, sigma_azimuth_deg=az_deg,
+                                  sigma_drift_meru=sigma_drift)  # fmt: skip
+        self.filter = ErectionFilter(self.config)
+        T = self.feed.profile.period_s
+        self.samples_per_epoch = max(1, round(self.config.dt_s / T))
+        self.strapdown = Strapdown(self.config.latitude_deg, T)
+        self.strapdown.start_at(coarse.mat_0b)
+        self.state = State.ALIGNING
+        return self._process_timed(buf)
+
+    def _process_timed(self, samples: list[Sample]) -> list[EpochResult]:
+        """Epochs close on time: a sample across an epoch's end is split there (its increments shared
+        in proportion to time, the rates being constant over a sample), so ``t_s`` is exact."""
+        assert self.coarse is not None and self.strapdown is not None
+        out: list[EpochResult] = []
+        dt = self.config.dt_s
+        bias = self.coarse.gyro_bias_b
+        acc = self._acc
+        for s in samples:
+            d = s.duration_s
+            dth = s.dtheta - bias * d
+            dv = s.dv
+            if s.imputed_dv or s.imputed_dtheta:
+                acc.imputed_dv += int(s.imputed_dv)
+                acc.imputed_dtheta += int(s.imputed_dtheta)
+                if s.imputed_dv and s.imputed_dtheta:
+                    acc.lost += max(1, s.gap)
+                if s.imputed_dv:  # a held rate: off by the sway's change over the hole, at most
+                    q = self.config.quantum_mps
+                    self._uncharged[M1] += (0.5 * q) ** 2 * max(1, s.gap)
+                    self._uncharged[M2] += (0.5 * q) ** 2 * max(1, s.gap)
+                    self._has_uncharged = True
+                if s.gap > 2 * SHORT_MEAN:
+                    self._uncharged += self._gap_noise(s.gap)
+                    self._has_uncharged = True
+            else:
+                acc.received += 1
+            self._last_wire_index = s.index
+            while d > 0.0:
+                boundary = (self.filter.epoch + 1) * dt
+                left = boundary - self._t_s
+                if d < left - 1e-9 * dt:
+                    self._pending_samples.append(Sample(s.index, dth, dv, duration_s=d))
+                    self._t_s += d
+                    break
+                f = left / d if d > 0 else 1.0
+                self._pending_samples.append(Sample(s.index, dth * f, dv * f, duration_s=left))
+                dth, dv, d = dth * (1.0 - f), dv * (1.0 - f), d - left
+                self._t_s = boundary
+                self._flush_strapdown()
+                if self._has_uncharged:  # a feed has no running sums: what was imputed stays off
+                    acc.q_extra = acc.q_extra + self._uncharged
+                    self._uncharged = np.zeros(N_STATES)
+                    self._has_uncharged = False
+                out.append(self._close_epoch())
+                acc = self._acc
+                if d <= 1e-12 * dt:
+                    break
+            if len(self._pending_samples) >= STRAPDOWN_BATCH:
+                self._flush_strapdown()
+        return out
+
+    def feed_summary(self) -> dict[str, Any]:
+        """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
+        assert self.feed is not None and self.decoder is not None
+        c = self.coarse
+        out: dict[str, Any] = {"profile": self.feed.profile.name, "frames": dict(self.decoder.counts),
+                               "other_frames": self.feed_frames_other,
+                               "samples": dict(self.sampler.stats)}  # fmt: skip
+        if self.decoder.source is not None and self.feed.profile.ids == "j1939":
+            out["j1939_source"] = self.decoder.source
+        if c is not None:
+            out["heading"] = c.heading
+            out["coarse"] = {"window_s": round(c.window_s, 6), "sigma_tilt_arcsec": c.sigma_tilt_rad / ARCSEC_TO_RAD,
+                             "sigma_heading_deg": c.sigma_heading_rad * RAD_TO_DEG,
+                             "gyro_bias_deg_s": (c.gyro_bias_b * RAD_TO_DEG).tolist()}  # fmt: skip
+        return out
 
     def _handle_control(self, msg: can.Message) -> list[EpochResult]:
         data = bytes(msg.data) if msg.data is not None else b""
@@ -314,7 +474,8 @@ class ErectionService:
         if self._pending_samples and self.strapdown is not None:
             batch = self._pending_samples
             self._pending_samples = []
-            self.strapdown.process(np.array([s.dtheta for s in batch]), np.array([s.dv for s in batch]))
+            durations = None if self.feed is None else np.array([s.duration_s for s in batch])
+            self.strapdown.process(np.array([s.dtheta for s in batch]), np.array([s.dv for s in batch]), durations)
 
     def _gap_noise(self, gap: int) -> FloatArray:
         """Variances the filter needs when ``gap`` samples were lost and not (yet) recovered."""
@@ -345,6 +506,12 @@ class ErectionService:
             est = self.filter.step(m, q_extra, r_extra)
             updated = True
         body, sigma_body = self._body_angles(est)
+        feed_info = None
+        if self.feed is not None:
+            feed_info = self.feed_summary()
+            if self.coarse is not None and self.coarse.heading == "unknown":
+                sigma_body = sigma_body.copy()
+                sigma_body[0] = math.pi  # the azimuth is not known: said so, with a sigma that says it
         faults: set[Fault] = set()
         if est.nis is not None and est.nis > self.settings.nis_bound:
             self._nis_high += 1
@@ -396,6 +563,7 @@ class ErectionService:
             truth_rad=truth_rad,
             truth_drift_rad_s=truth_drift,
             truth_lag_samples=truth_lag,
+            feed=feed_info,
         )
         self._acc = _EpochAcc()
         return result
@@ -444,6 +612,16 @@ class ErectionService:
                 self.no_input_reported = True
                 self.state = State.FAULT
                 self._faults.add(Fault.STALE_INPUT)
+                if self.feed is not None and self.feed_frames_other + self._acc.frames_total > 0:
+                    self._faults.add(Fault.NO_FEED_FRAMES)
+                    assert self.decoder is not None
+                    n = self.feed_frames_other + self._acc.frames_total
+                    self.feed_problem = (
+                        f"no frame of feed profile {self.feed.profile.name!r} "
+                        f"({', '.join(self.feed.profile.messages)}) in {n}"
+                        f" frames received; other frames: {self.feed_frames_other}, refused: "
+                        f"{dict((k, v) for k, v in self.decoder.counts.items() if k != 'frames')}"
+                    )
                 return True
             return False
         if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:

@@ -58,7 +58,15 @@ class Strapdown:
         self.m = np.zeros(2)  # (m1, m2), m/s
         self.samples = 0
 
-    def process(self, dtheta_b: FloatArray, dv_b: FloatArray) -> FloatArray:
+    def start_at(self, mat_12: FloatArray) -> None:
+        """Frame (1) starts at ``mat_12`` (body to frame 1): a coarse levelling's attitude, so that
+        frame (1) is near frame (0) whatever the body's tilt, heading or mounting."""
+        mat = np.asarray(mat_12, dtype=float)
+        if mat.shape != (3, 3) or not np.allclose(mat @ mat.T, np.eye(3), atol=1e-9):
+            raise ValueError(f"mat_12 must be a rotation, shape (3, 3), got {mat!r}")
+        self.mat_12 = orthonormalize(mat)
+
+    def process(self, dtheta_b: FloatArray, dv_b: FloatArray, durations_s: FloatArray | None = None) -> FloatArray:
         """Carry the frame over consecutive samples.
 
         Parameters
@@ -67,6 +75,8 @@ class Strapdown:
             Gyro angle increments in body axes.
         dv_b : ndarray, shape (M, 3), m/s
             Accelerometer velocity increments in body axes.
+        durations_s : ndarray, shape (M,), s, optional
+            Each sample's span (a feed whose samples are not all one period); ``period_s`` by default.
 
         Returns
         -------
@@ -85,7 +95,16 @@ class Strapdown:
         m1, m2 = float(self.m[0]), float(self.m[1])
         out = np.empty((dv_b.shape[0], 2))
         earth, earth_half = self._earth_step, self._earth_half
+        per_sample = None
+        if durations_s is not None:
+            d = np.asarray(durations_s, dtype=float)
+            if d.shape != (dv_b.shape[0],) or not np.all(np.isfinite(d)) or np.any(d < 0):
+                raise ValueError(f"durations_s must be {dv_b.shape[0]} finite spans >= 0 s; strapdown state unchanged")
+            w_d = -self.omega_ie_0 * d[:, None]
+            per_sample = (rotvec_to_mat(w_d), rotvec_to_mat(0.5 * w_d))
         for j in range(dv_b.shape[0]):
+            if per_sample is not None:
+                earth, earth_half = per_sample[0][j], per_sample[1][j]
             dv_1 = earth_half @ mat @ half[j] @ dv_b[j]  # the frame at mid-sample
             m1 += float(dv_1[2])
             m2 += float(dv_1[1])

@@ -27,6 +27,8 @@ GRAVITY_MPS2 = 9.806
 TWO_PI = 2.0 * math.pi
 SECONDS_PER_HOUR = 3600.0
 SQRT_SECONDS_PER_HOUR = 60.0  # for random walks given per sqrt(hour)
+#: Standard gravity (the 'g' of a sensor's data sheet and of its CAN signals), m/s^2.
+STANDARD_GRAVITY_MPS2 = 9.80665
 #: 1 micro-g in m/s^2 (with the paper's g).
 MICRO_G_TO_MPS2 = 1e-6 * GRAVITY_MPS2
 

@@ -20,6 +20,7 @@ from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
 from sdins.filter_service.config import ErectionConfig, ServiceConfig
+from sdins.filter_service.feed import FeedSetup
 from sdins.filter_service.live import Outputs, run_live
 from sdins.filter_service.results import EpochResult
 from sdins.filter_service.service import ErectionService
@@ -54,19 +55,34 @@ def run_scenario(
     config: ErectionConfig | None = None,
     settings: ServiceConfig | None = None,
     out: str | None = None,
+    feed: FeedSetup | None = None,
+    jitter_s: float = 0.0,
 ) -> RunResult:
-    """Emulate ``duration_s`` of ``scenario`` and run the service over it."""
-    service = ErectionService(config, settings)
+    """Emulate ``duration_s`` of ``scenario`` and run the service over it.
+
+    With ``feed``, the emulator sends the feed profile's frames (``scenario.rate_hz`` must be the
+    profile's rate) and the service reads them. ``via="direct"`` stamps each frame with its sample's
+    end time plus a seeded delay uniform in ``[0, jitter_s]`` (a receiver's arrival jitter).
+    """
+    service = ErectionService(config, settings, feed=feed)
     epochs: list[EpochResult] = []
+    profile = None if feed is None else feed.profile
+    mount = None if feed is None else feed.mount
     if via == "direct":
-        source = FrameSource(scenario, service.codec, seed)
+        source = FrameSource(scenario, service.codec, seed, feed=profile, mount=mount)
         n = round(duration_s * scenario.rate_hz)
         chunk = max(1, round(scenario.rate_hz))
+        jitter = np.random.default_rng(np.random.SeedSequence([seed, 0x717])) if jitter_s > 0 else None
+        T = scenario.period_s
         done = 0
+        last = 0.0
         while done < n:
             m = min(chunk, n - done)
             for fr in source.next(m):
-                msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
+                t = (fr.k + 1) * T + (float(jitter.uniform(0.0, jitter_s)) if jitter is not None else 0.0)
+                last = max(last, t)  # frames keep their order on a bus
+                msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended,
+                                  timestamp=last)  # fmt: skip
                 epochs += service.handle(msg)
             done += m
         epochs += service.finish()
@@ -77,7 +93,7 @@ def run_scenario(
     tx, rx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
     outputs = _Collect(service, rx, out)
     try:
-        emu = Emulator(scenario, tx, seed=seed, speed=None)
+        emu = Emulator(scenario, tx, seed=seed, speed=None, feed=profile, mount=mount)
         emu.run(duration_s)  # every frame is queued at the service's bus
         run_live(service, rx, outputs, stop=threading.Event(), idle_exit_s=0.15)
     finally:

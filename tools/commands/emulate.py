@@ -15,6 +15,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from sdins.emulator.scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
+from sdins.tools.commands.filter import add_feed_arguments
 
 from ..cliutil import add_bus_arguments, check_output_path, nonneg_int
 
@@ -77,11 +78,24 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
 def run(args: argparse.Namespace) -> int:
     from sdins.emulator.emulate import DRAIN_S, Emulator, check_wire_quanta
     from sdins.protocol.codec import Codec
+    from sdins.protocol.feeds import NATIVE, load_profile, parse_mount
     from sdins.protocol.record import SUFFIXES
     from sdins.protocol.transport import BusSpec, open_bus
 
     sc = scenario_from_args(args)  # every input checked before the bus opens
-    check_wire_quanta(sc, Codec.load())
+    profile, mount = None, None
+    if args.feed not in (None, NATIVE):
+        profile = load_profile(args.feed)
+        mount = None if args.mount is None else parse_mount(args.mount, where="--mount")
+        rate = 1.0 / profile.period_s
+        if args.rate is not None and not math.isclose(args.rate, rate, rel_tol=1e-9):
+            raise ValueError(f"--rate {args.rate:g} Hz: feed {profile.name!r} runs at {rate:g} Hz (its period_s)")
+        sc = sc.replace(rate_hz=rate, truth_rate_hz=min(sc.truth_rate_hz, rate),
+                        accum_rate_hz=min(sc.accum_rate_hz, rate))  # fmt: skip
+    elif args.mount is not None:
+        raise ValueError("--mount needs --feed (the native feed's axes are the body's)")
+    else:
+        check_wire_quanta(sc, Codec.load())
     duration = args.duration if args.duration is not None else sc.duration_s
     if not (math.isfinite(duration) and duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {duration!r}")
@@ -93,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     previous: dict[signal.Signals, Any] = {}
     try:
         emu = Emulator(sc, bus, seed=args.seed, speed=None if args.fast else args.speed,
-                       record=args.record, status=not args.quiet)  # fmt: skip
+                       record=args.record, status=not args.quiet, feed=profile, mount=mount)  # fmt: skip
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
         if spec.is_pty:
@@ -155,6 +169,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
     p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    add_feed_arguments(p, receiver=False)
     g = p.add_argument_group("faults (added to the scenario's)")
     g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")
     g.add_argument("--duplicate", dest="duplicate_rate", type=_rate, default=None, help="duplicated frames, fraction")

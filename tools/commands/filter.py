@@ -33,8 +33,14 @@ EXIT_LINK_LOST = 3
 def _service_from_args(args: argparse.Namespace) -> ErectionService:
     from sdins.filter_service.config import ServiceConfig
     from sdins.filter_service.service import ErectionService
+    feed = feed_setup(args)
+    base = None if feed is None else feed_filter_config_of(feed)
     if args.config is not None:
-        config = ErectionConfig.from_toml(args.config)
+        config = ErectionConfig.from_toml(args.config, base=base)
+    elif base is not None:
+        if args.preset != "baseline":
+            raise ValueError("--preset is the native feed's paper cases; with --feed give --config FILE.toml")
+        config = base
     else:
         config = preset(args.preset)
     if args.dt is not None:
@@ -44,7 +50,44 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
         control_id=args.control_id,
         autostart=not args.wait_start,
     )
-    return ErectionService(config, settings)
+    return ErectionService(config, settings, feed=feed)
+
+
+def feed_filter_config_of(feed: Any) -> ErectionConfig:
+    from sdins.filter_service.feed import feed_filter_config
+    return feed_filter_config(feed.profile)
+
+
+def feed_setup(args: argparse.Namespace) -> Any:
+    """The ``--feed``/``--mount``/``--heading-deg``/``--j1939-source`` arguments as a FeedSetup (None: native)."""
+    from sdins.protocol.feeds import NATIVE, load_profile, parse_mount
+    if args.feed in (None, NATIVE):
+        for flag, v in (("--mount", args.mount), ("--heading-deg", args.heading_deg),
+                        ("--j1939-source", args.j1939_source)):  # fmt: skip
+            if v is not None:
+                raise ValueError(f"{flag} needs --feed (the native feed's axes are the body's)")
+        return None
+    from sdins.filter_service.feed import FeedSetup
+    profile = load_profile(args.feed)
+    mount = None if args.mount is None else parse_mount(args.mount, where="--mount")
+    if args.j1939_source is not None and profile.ids != "j1939":
+        raise ValueError(f"--j1939-source: feed {profile.name!r} is not J1939")
+    return FeedSetup(profile, mount=mount, heading_deg=args.heading_deg, j1939_source=args.j1939_source)
+
+
+def add_feed_arguments(p: argparse.ArgumentParser, *, receiver: bool) -> None:
+    from sdins.protocol.feeds.names import SHIPPED
+    g = p.add_argument_group("feed (a real IMU's frames)")
+    g.add_argument("--feed", default=None, metavar="NAME|FILE.toml",
+                   help=f"feed profile: native (default), {', '.join(SHIPPED)}, or a profile file")  # fmt: skip
+    g.add_argument("--mount", default=None, metavar="R11,...,R33",
+                   help="rotation from the feed's sensor axes to the body's (body = R sensor, row-major; "
+                        "default: the profile's)")  # fmt: skip
+    if receiver:
+        g.add_argument("--heading-deg", type=float, default=None,
+                       help="the body's heading (its z axis, clockwise from north), if known")  # fmt: skip
+        g.add_argument("--j1939-source", type=lambda t: int(t, 0), default=None, metavar="SA",
+                       help="J1939: take only this source address (default: lock the first seen)")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -161,4 +204,5 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="on a lost link keep the state and reopen the port with back-off (default: end, status 3)",
     )
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    add_feed_arguments(p, receiver=True)
     p.set_defaults(func=run)

@@ -1,0 +1,299 @@
+"""A feed profile's readings to the service's samples: increments in body axes on the feed's time base.
+
+Rates become increments over the sample's duration (``dtheta = omega T``, the rate being the mean
+over the sample); increments are taken as they are, a delta quaternion as its rotation vector. Body
+axes are ``mount @ sensor``.
+
+The time base:
+
+- ``time = "device"``: the device's sample time; a sample's duration is the difference of two
+  device times; a jump of more than 1.5 periods is a gap, filled by one imputed sample over it.
+- ``time = "arrival"``: no device time; sample ``j`` is due at ``a0 + j T`` and arrives within the
+  profile's ``arrival_jitter_s`` after it, so a frame is placed in the first slot after the last one
+  that its arrival allows (``a0`` follows the earliest arrivals, and creeps forward by
+  ``CLOCK_CREEP`` of a period per sample so that a device clock slower than nominal is followed).
+
+A sample with only one instrument's data (a lost frame) holds the other instrument's last rate over
+its duration and says so (``imputed_dv``/``imputed_dtheta``).
+
+>>> from sdins.protocol.feeds import Reading, load_profile
+>>> s = FeedSampler(load_profile("j1939"))
+>>> out = s.add(Reading(0.01, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))
+>>> out[0].index, out[0].duration_s, out[0].dv.round(6).tolist()
+(0, 0.01, [0.0981, 0.0, 0.0])
+>>> [x.index for x in s.add(Reading(0.0301, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))]  # one lost
+[1, 2]
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from sdins.protocol.attitude import earth_rate_0, mat_0b_from_angles
+from sdins.protocol.feeds import FeedProfile, Reading
+from sdins.protocol.units import (
+    ARCSEC_TO_RAD,
+    DEG_TO_RAD,
+    EARTH_RATE_RAD_S,
+    MERU_TO_RAD_S,
+    SQRT_SECONDS_PER_HOUR,
+)
+
+from .config import ErectionConfig
+from .pairing import Sample
+
+FloatArray = NDArray[np.floating[Any]]
+CLOCK_CREEP = 2e-4  # of a period per sample: a device clock up to 200 ppm slower than nominal is followed
+GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
+
+
+class FeedSampler:
+    """Readings in, samples out (body axes, in order, with their durations).
+
+    Parameters
+    ----------
+    profile : FeedProfile
+    mount : ndarray, shape (3, 3), optional
+        ``body = mount @ sensor``; the profile's by default.
+    """
+
+    def __init__(self, profile: FeedProfile, mount: FloatArray | None = None) -> None:
+        self.profile = profile
+        self.mount = np.array(profile.mount if mount is None else mount, dtype=float)
+        self.period_s = profile.period_s
+        self.stats: Counter[str] = Counter()
+        self.reset()
+
+    def reset(self) -> None:
+        self.next_index = 0
+        self._a0: float | None = None  # arrival: the earliest-arrival line a0 + j T
+        self._last_device: float | None = None
+        self.start_s: float | None = None  # device time of sample 0's start
+        # the last received, per second, sensor axes
+        self._rate: dict[str, FloatArray] = {"gyro": np.zeros(3), "accel": np.zeros(3)}
+
+    def _increment(self, kind: str, value: FloatArray | None, duration: float) -> tuple[FloatArray, bool]:
+        """(increment in sensor axes over ``duration``, imputed?)"""
+        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
+        if value is None:
+            return self._rate[kind] * duration, True
+        if inst.quantity == "rate":
+            self._rate[kind] = value
+            return value * duration, False
+        self._rate[kind] = value / duration if duration > 0 else self._rate[kind]
+        return value, False
+
+    def _sample(self, index: int, duration: float, gyro: FloatArray | None, accel: FloatArray | None,
+                gap: int = 0) -> Sample:  # fmt: skip
+        dth, imp_th = self._increment("gyro", gyro, duration)
+        dv, imp_v = self._increment("accel", accel, duration)
+        if imp_th or imp_v:
+            self.stats["imputed"] += 1
+        m = self.mount
+        return Sample(index, m @ dth, m @ dv, imp_th, imp_v, gap if gap else int(imp_th or imp_v), duration_s=duration)
+
+    def add(self, r: Reading) -> list[Sample]:
+        """One reading; returns the samples it makes (an imputed one first when a gap was seen)."""
+        T = self.period_s
+        out: list[Sample] = []
+        if r.gyro is None and r.accel is None:
+            return out
+        if self.profile.time == "device":
+            t = r.device_s
+            if t is None or not math.isfinite(t):
+                self.stats["no_time"] += 1
+                return out
+            if self._last_device is None:
+                self._last_device = t - T
+                self.start_s = t - T
+            d = t - self._last_device
+            if not d > 0:
+                self.stats["time_not_increasing"] += 1
+                return out
+            if d > GAP_PERIODS * T:  # a gap: what was lost is held over it, then this sample
+                lost = max(1, round(d / T) - 1)
+                out.append(self._sample(self.next_index, d - T, None, None, gap=lost))
+                self.next_index += lost
+                self.stats["lost"] += lost
+                d = T
+            out.append(self._sample(self.next_index, d, r.gyro, r.accel))
+            self.next_index += 1
+            self._last_device = t
+            return out
+        a = r.arrival_s
+        if self._a0 is None:
+            self._a0 = a
+        j = max(self.next_index, math.ceil((a - self._a0 - self.profile.arrival_jitter_s) / T - 1e-9))
+        if j > self.next_index:  # slots with nothing: lost samples
+            lost = j - self.next_index
+            out.append(self._sample(self.next_index, lost * T, None, None, gap=lost))
+            self.stats["lost"] += lost
+        out.append(self._sample(j, T, r.gyro, r.accel))
+        self.next_index = j + 1
+        self._a0 = min(self._a0 + CLOCK_CREEP * T, a - j * T)
+        return out
+
+
+# -- the set-up and the coarse levelling ---------------------------------------------------------------
+BIAS_REMOVAL_MERU = 10_000.0  # a drift prior above this: the coarse stage removes the gyros' mean bias
+GYROCOMPASS_MAX_SIGMA_RAD = 0.15  # a coarse heading less certain than this (8.6 deg) is "unknown"
+MIN_UP_COMPONENT = 0.5  # the body's x axis must be within 60 deg of up (else the mounting is wrong)
+
+
+@dataclass(frozen=True)
+class FeedSetup:
+    """A feed profile's stream as the service is to take it.
+
+    Parameters
+    ----------
+    profile : FeedProfile
+    mount : ndarray, shape (3, 3), optional
+        ``body = mount @ sensor`` (the profile's by default); the body's x axis is up.
+    heading_deg : float, optional, deg
+        The azimuth of the body's z axis, clockwise from north, when the user knows it.
+    heading_sigma_deg : float, deg
+        Its 1-sigma.
+    j1939_source : int, optional
+        J1939: the only source address to take (default: the first one seen).
+    remove_gyro_bias : bool, optional
+        Remove the gyros' mean over the coarse window (their bias, less the earth rate); by default
+        when the filter's drift prior exceeds ``BIAS_REMOVAL_MERU`` (a consumer gyro drifts by degrees).
+    """
+
+    profile: FeedProfile
+    mount: FloatArray | None = None
+    heading_deg: float | None = None
+    heading_sigma_deg: float = 0.5
+    j1939_source: int | None = None
+    remove_gyro_bias: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.heading_deg is not None and not (math.isfinite(self.heading_deg) and -360 <= self.heading_deg <= 360):
+            raise ValueError(f"heading_deg must be a finite angle in [-360, 360] deg, got {self.heading_deg!r}")
+        if not (math.isfinite(self.heading_sigma_deg) and 0 < self.heading_sigma_deg <= 180):
+            raise ValueError(f"heading_sigma_deg must be in (0, 180] deg, got {self.heading_sigma_deg!r}")
+
+
+def feed_filter_config(profile: FeedProfile, overrides: dict[str, Any] | None = None) -> ErectionConfig:
+    """The filter's configuration for a feed: the profile's ``[grade]``, then the user's keys over it."""
+    base = {**profile.grade, **(overrides or {})}
+    return ErectionConfig.from_mapping(base, where=f"feed {profile.name!r} config")
+
+
+def with_wire_noise(config: ErectionConfig, profile: FeedProfile) -> ErectionConfig:
+    """Add what the feed's resolution does to the readings: a rate quantum ``q`` rounded per sample of
+    ``T`` is a white noise of ``q^2 T / 12`` per second on the increments' sum (angle or velocity random
+    walk); increments carry their remainder, so their rounding stays within a count (R).
+    The reading's own quantum (R) is one count of the velocity increment."""
+    T = profile.period_s
+    arw = config.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR  # rad/sqrt(s)
+    vrw = config.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR  # m/s/sqrt(s)
+    if profile.gyro.quantity == "rate":
+        arw = math.hypot(arw, profile.gyro.resolution_si * math.sqrt(T / 12.0))
+    if profile.accel.quantity == "rate":
+        vrw = math.hypot(vrw, profile.accel.resolution_si * math.sqrt(T / 12.0))
+        quantum = profile.accel.resolution_si * T
+    else:
+        quantum = profile.accel.resolution_si
+    return config.replace(
+        gyro_arw_deg_rt_h=arw / DEG_TO_RAD * SQRT_SECONDS_PER_HOUR,
+        accel_vrw_mps_rt_h=vrw * SQRT_SECONDS_PER_HOUR,
+        quantum_mps=quantum,
+    )
+
+
+@dataclass(frozen=True)
+class Coarse:
+    """The coarse levelling's answer.
+
+    Attributes
+    ----------
+    mat_0b : ndarray, shape (3, 3)
+        The body's attitude at t = 0 (body to frame 0: up, east, north).
+    heading : {"given", "gyrocompass", "unknown"}
+    sigma_tilt_rad, sigma_heading_rad : float, rad
+        1-sigma of the tilt (each axis) and of alpha (pi when unknown).
+    gyro_bias_b : ndarray, shape (3,), rad/s
+        Removed from every gyro increment (zeros when not removed).
+    window_s : float, s
+    """
+
+    mat_0b: FloatArray
+    heading: str
+    sigma_tilt_rad: float
+    sigma_heading_rad: float
+    gyro_bias_b: FloatArray
+    window_s: float
+
+
+def coarse_level(
+    samples: list[Sample], config: ErectionConfig, setup: FeedSetup, remove_bias: bool
+) -> Coarse:
+    """Level coarsely from a window of samples: tilt from the accelerometers' mean, heading from the
+    user or from the gyros' mean (where the drift prior and the pad's motion allow), and the gyros'
+    bias (less the earth rate) where asked.
+
+    Raises
+    ------
+    ValueError
+        When the window is empty or the body's x axis is not up (the mounting is wrong).
+    """
+    if not samples:
+        raise ValueError("coarse levelling needs samples")
+    dth = np.array([s.dtheta for s in samples])
+    dv = np.array([s.dv for s in samples])
+    d = np.array([s.duration_s for s in samples])
+    T_c = float(d.sum())
+    f_b = dv.sum(axis=0) / T_c
+    g = float(np.linalg.norm(f_b))
+    if not g > 0:
+        raise ValueError("coarse levelling: the accelerometers read no specific force")
+    up_b = f_b / g
+    if up_b[0] < MIN_UP_COMPONENT:
+        raise ValueError(
+            f"coarse levelling: the body's x axis is {math.degrees(math.acos(max(-1.0, min(1.0, up_b[0])))):.1f} deg "
+            f"from up (up in body axes {np.round(up_b, 3).tolist()}): set --mount so that body x is up"
+        )
+    beta, gamma = float(up_b[2]), -float(up_b[1])
+    w_b = dth.sum(axis=0) / T_c
+    # the body's motion over the window, from the gyros: its angle about the mean rate
+    angle = np.cumsum(dth - np.outer(d, w_b), axis=0)
+    sigma_rock = float(np.sqrt(np.mean(np.sum((angle - angle.mean(axis=0)) ** 2, axis=1)) / 3.0))
+    sigma_v = config.sigma_sway_mps
+    vrw = config.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR
+    sigma_tilt = math.sqrt((math.sqrt(2.0) * sigma_v / (g * T_c)) ** 2 + (vrw / (g * math.sqrt(T_c))) ** 2
+                           + sigma_rock**2 + (2.0 * ARCSEC_TO_RAD) ** 2)  # fmt: skip
+    lat = config.latitude_deg * DEG_TO_RAD
+    omega_h = EARTH_RATE_RAD_S * math.cos(lat)
+    mat_level = mat_0b_from_angles(0.0, beta, gamma)
+    heading = "unknown"
+    alpha = 0.0
+    sigma_alpha = math.pi
+    if setup.heading_deg is not None:
+        alpha = -setup.heading_deg * DEG_TO_RAD  # alpha: the azimuth of body y from east; heading: of body z
+        heading = "given"
+        sigma_alpha = setup.heading_sigma_deg * DEG_TO_RAD
+    else:
+        w_c = mat_level @ w_b
+        arw = config.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR
+        sigma_w = math.sqrt((config.sigma_drift_meru * MERU_TO_RAD_S) ** 2 + arw**2 / T_c
+                            + (math.sqrt(2.0) * sigma_rock / T_c) ** 2)  # fmt: skip
+        if omega_h > 0 and sigma_w / omega_h < GYROCOMPASS_MAX_SIGMA_RAD:
+            alpha = math.atan2(float(w_c[1]), float(w_c[2]))
+            heading = "gyrocompass"
+            sigma_alpha = sigma_w / omega_h
+    alpha = math.remainder(alpha, 2.0 * math.pi)
+    mat_0b = mat_0b_from_angles(alpha, beta, gamma)
+    bias = np.zeros(3)
+    if remove_bias:
+        w0 = earth_rate_0(lat)
+        if heading == "unknown":  # only the vertical part of the earth rate is known
+            w0 = np.array([w0[0], 0.0, 0.0])
+        bias = w_b - mat_0b.T @ w0
+    return Coarse(mat_0b, heading, sigma_tilt, sigma_alpha, bias, T_c)

@@ -1,0 +1,260 @@
+"""Frames of a feed profile in, readings out: one :class:`Reading` per IMU sample, sensor axes, SI.
+
+Every frame is counted in one class (:attr:`FeedDecoder.counts`): a sample's frame (``frames``), an ID
+the profile does not know (``unknown_id``), a J1939 frame of the profile's PGN from another source
+than the one locked (``other_source``), a wrong DLC, a CRC or counter that does not check, a value
+that cannot be (``bad_value``). Nothing here raises on a frame.
+
+>>> import can
+>>> from .profile import load_profile
+>>> dec = FeedDecoder(load_profile("j1939"))
+>>> dec.feed(can.Message(arbitration_id=0x0CF02A80, data=bytes.fromhex("007D007D007D0005"), is_extended_id=True))
+[]
+>>> r, = dec.feed(can.Message(arbitration_id=0x08F02D80, data=bytes.fromhex("007D007DD5800000"),
+...                           is_extended_id=True, timestamp=1.0))
+>>> r.gyro.tolist(), [round(a, 6) for a in r.accel.tolist()], hex(dec.source)
+([0.0, 0.0, 0.0], [0.0, 0.0, 9.81], '0x80')
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import numpy as np
+from numpy.typing import NDArray
+
+from .profile import FeedProfile, Instrument
+
+FloatArray = NDArray[np.floating[Any]]
+J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
+
+
+def j1939_pgn(can_id: int) -> int:
+    """The parameter group number of a 29-bit J1939 ID (priority and source address dropped).
+
+    >>> hex(j1939_pgn(0x0CF02A80)), hex(j1939_pgn(0x18EAFF00))
+    ('0xf02a', '0xea00')
+    """
+    pgn = (can_id >> 8) & 0x3FFFF
+    if ((pgn >> 8) & 0xFF) < J1939_PDU2_MIN_PF:
+        pgn &= 0x3FF00  # PDU1: the PS byte is a destination address
+    return pgn
+
+
+def crc8(data: bytes, poly: int, init: int, xorout: int) -> int:
+    """CRC-8, not reflected (SAE J1850 with 0x1D, 0xFF, 0xFF: check value 0x4B).
+
+    >>> hex(crc8(b"123456789", 0x1D, 0xFF, 0xFF))
+    '0x4b'
+    """
+    crc = init
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
+    return crc ^ xorout
+
+
+def quaternion_to_rotvec(q: FloatArray) -> FloatArray:
+    """The rotation vector (rad) of a quaternion (w, x, y, z), normalised first.
+
+    >>> [round(v, 12) for v in quaternion_to_rotvec(np.array([math.cos(0.05), 0.0, 0.0, math.sin(0.05)])).tolist()]
+    [0.0, 0.0, 0.1]
+    """
+    q = q / np.linalg.norm(q)
+    if q[0] < 0:
+        q = -q
+    v = q[1:]
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        return 2.0 * v
+    return (2.0 * math.atan2(s, float(q[0])) / s) * v
+
+
+@dataclass(slots=True)
+class Reading:
+    """One sample as the feed sent it, sensor axes, SI.
+
+    Attributes
+    ----------
+    arrival_s : float, s
+        Receive time of the frame that completed (or ended) the sample.
+    device_s : float or None, s
+        The device's sample time (unwrapped), where the feed carries one.
+    gyro : ndarray, shape (3,), or None
+        Rate (rad/s) or increment (rad; a delta quaternion as its rotation vector); None when its
+        frames did not come.
+    accel : ndarray, shape (3,), or None
+        Specific force (m/s^2) or velocity increment (m/s); None when its frames did not come.
+    """
+
+    arrival_s: float
+    device_s: float | None
+    gyro: FloatArray | None
+    accel: FloatArray | None
+
+    @property
+    def complete(self) -> bool:
+        return self.gyro is not None and self.accel is not None
+
+
+class FeedDecoder:
+    """Decodes one feed profile's frames into readings.
+
+    Parameters
+    ----------
+    profile : FeedProfile
+    source : int, optional
+        J1939 only: the source address to take; by default the first one seen is locked.
+    """
+
+    def __init__(self, profile: FeedProfile, source: int | None = None) -> None:
+        if source is not None and not 0 <= source <= 0xFD:
+            raise ValueError(f"J1939 source address must be 0..253, got {source!r}")
+        self.profile = profile
+        self.source = source
+        self.counts: Counter[str] = Counter()
+        self._by_key: dict[int, Any] = {}
+        for m in profile.db.messages:
+            key = j1939_pgn(m.frame_id) if profile.ids == "j1939" else m.frame_id
+            self._by_key[key] = m
+        self._needed = set(profile.messages)
+        self._group: dict[str, dict[str, float]] = {}
+        self._group_key: int | None = None
+        self._last_arrival = 0.0
+        self._ticks: int | None = None  # last raw device time
+        self._device_s = 0.0
+        crc = profile.crc
+        self._crc_byte = None
+        if crc is not None:
+            m0 = profile.db.get_message_by_name(profile.messages[0])
+            sig = m0.get_signal_by_name(crc.signal)
+            self._crc_byte = sig.start // 8
+
+    @property
+    def extended(self) -> bool:
+        return self.profile.ids != "standard"
+
+    def message_for(self, msg: can.Message) -> Any | None:
+        """The profile's message for a frame's ID, or None (an ID this profile does not know)."""
+        if bool(msg.is_extended_id) != self.extended:
+            return None
+        key = j1939_pgn(msg.arbitration_id) if self.profile.ids == "j1939" else msg.arbitration_id
+        return self._by_key.get(key)
+
+    def feed(self, msg: can.Message) -> list[Reading]:
+        """One received frame; returns the samples it completed (or ended incomplete)."""
+        m = self.message_for(msg)
+        if m is None or msg.is_remote_frame or msg.is_error_frame:
+            self.counts["unknown_id"] += 1
+            return []
+        if self.profile.ids == "j1939":
+            sa = msg.arbitration_id & 0xFF
+            if self.source is None:
+                self.source = sa
+            elif sa != self.source:
+                self.counts["other_source"] += 1
+                return []
+        data = bytes(msg.data or b"")
+        if len(data) != m.length:
+            self.counts["wrong_dlc"] += 1
+            return []
+        crc = self.profile.crc
+        if crc is not None and self._crc_byte is not None:
+            b = self._crc_byte
+            if crc8(data[:b] + data[b + 1 :], crc.poly, crc.init, crc.xorout) != data[b]:
+                self.counts["bad_crc"] += 1
+                return []
+        try:
+            values = m.decode(data, decode_choices=False)
+        except Exception:  # cantools' own errors: a payload its layout cannot take
+            self.counts["bad_value"] += 1
+            return []
+        self.counts["frames"] += 1
+        t = float(msg.timestamp)
+        return self._assemble(m.name, values, t)
+
+    # -- grouping ------------------------------------------------------------------------------------
+    def _assemble(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
+        out: list[Reading] = []
+        p = self.profile
+        if p.group == "counter":
+            assert p.counter_signal is not None
+            key = int(values[p.counter_signal])
+            if self._group and key != self._group_key:
+                out += self._emit()
+            self._group_key = key
+        elif p.group == "timestamp":
+            assert p.time_signal is not None
+            if name == p.time_signal.message:
+                if self._group:
+                    out += self._emit()
+            elif p.time_signal.message not in self._group:
+                self.counts["no_time"] += 1  # data before any time frame: not a sample we can place
+                return out
+        if name in self._group:  # the same frame again before the sample completed: it ended
+            out += self._emit()
+            if p.group == "timestamp":
+                return out
+        self._group[name] = values
+        self._last_arrival = t
+        if self._needed <= self._group.keys():
+            out += self._emit()
+        return out
+
+    def flush(self) -> list[Reading]:
+        """The end of the stream: the sample being assembled, as far as it came."""
+        return self._emit() if self._group else []
+
+    def _emit(self) -> list[Reading]:
+        group, self._group = self._group, {}
+        self._group_key = None
+        p = self.profile
+        device_s = None
+        if p.time_signal is not None:
+            tv = group.get(p.time_signal.message)
+            if tv is None:
+                self.counts["no_time"] += 1
+                return []
+            device_s = self._unwrap(int(tv[p.time_signal.signal]))
+        gyro = self._vector(p.gyro, group)
+        accel = self._vector(p.accel, group)
+        if gyro is None and accel is None:
+            return []
+        if gyro is None or accel is None:
+            self.counts["incomplete"] += 1
+        self.counts["samples"] += 1
+        return [Reading(self._last_arrival, device_s, gyro, accel)]
+
+    def _unwrap(self, ticks: int) -> float:
+        p = self.profile
+        if self._ticks is None:
+            self._device_s = ticks * p.tick_s
+        else:
+            self._device_s += ((ticks - self._ticks) % p.time_modulo) * p.tick_s
+        self._ticks = ticks
+        return self._device_s
+
+    def _vector(self, inst: Instrument, group: dict[str, dict[str, Any]]) -> FloatArray | None:
+        try:
+            raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
+            scale = 1.0
+            if inst.exponent is not None:
+                scale = 2.0 ** -float(group[inst.exponent.message][inst.exponent.signal])
+        except KeyError:
+            return None
+        if inst.quantity == "delta_quaternion":
+            norm = float(np.linalg.norm(raw))
+            if not abs(norm - 1.0) < 1e-3:  # 4 counts of 1/32767 at most: not a unit quaternion
+                self.counts["bad_value"] += 1
+                return None
+            return quaternion_to_rotvec(raw)
+        value = raw * (inst.to_si * scale)
+        if not np.all(np.isfinite(value)):
+            self.counts["bad_value"] += 1
+            return None
+        return value

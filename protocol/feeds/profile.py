@@ -1,0 +1,328 @@
+"""Feed profiles: what an IMU's frames mean, read from a TOML file and the DBC it names.
+
+A profile is data only (this module validates it); :mod:`.decode` turns frames into readings with it
+and :mod:`.encode` does the reverse for the emulator.
+
+>>> p = load_profile("j1939")
+>>> p.name, p.ids, p.period_s, p.gyro.quantity, p.gyro.unit
+('j1939', 'j1939', 0.01, 'rate', 'deg/s')
+>>> [s.message for s in p.gyro.signals]
+['ARI', 'ARI', 'ARI']
+>>> load_profile("nonesuch")  # doctest: +ELLIPSIS
+Traceback (most recent call last):
+...
+ValueError: unknown feed 'nonesuch': expected native, one of bosch-mm7, j1939, ..., or a path to a .toml profile
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import cantools
+import numpy as np
+from numpy.typing import NDArray
+
+from ..units import DEG_TO_RAD, STANDARD_GRAVITY_MPS2
+from .names import NATIVE, SHIPPED
+
+FloatArray = NDArray[np.floating[Any]]
+
+#: Physical units a profile may give, and what one of them is in SI (rad, rad/s, m/s, m/s^2).
+UNITS: dict[str, dict[str, float]] = {
+    "rate": {"deg/s": DEG_TO_RAD, "rad/s": 1.0},
+    "increment_gyro": {"deg": DEG_TO_RAD, "rad": 1.0},
+    "rate_accel": {"m/s^2": 1.0, "g": STANDARD_GRAVITY_MPS2},
+    "increment_accel": {"m/s": 1.0},
+}
+QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
+TOP_KEYS = {"description", "dbc", "ids", "period_s", "time", "arrival_jitter_s", "group", "axes", "mount",
+            "time_signal", "gyro", "accel", "counter", "crc", "j1939", "grade"}  # fmt: skip
+GRADE_KEYS = {"sigma_drift_meru", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h"}
+
+
+@dataclass(frozen=True)
+class SignalRef:
+    """One signal of one message of the profile's DBC."""
+
+    message: str
+    signal: str
+
+    def __str__(self) -> str:
+        return f"{self.message}.{self.signal}"
+
+
+@dataclass(frozen=True)
+class Instrument:
+    """How one instrument's sample is carried.
+
+    Attributes
+    ----------
+    quantity : {"rate", "increment", "delta_quaternion"}
+        A rate (deg/s, rad/s, m/s^2, g) over the sample, an increment over it (rad, deg, m/s), or a
+        rotation increment as a quaternion (w, x, y, z).
+    signals : tuple of SignalRef
+        The x, y, z components (w, x, y, z for a quaternion), sensor axes.
+    to_si : float
+        One unit of the signals in SI.
+    exponent : SignalRef or None
+        A per-frame exponent ``e``: the value is ``signal * 2**-e``.
+    resolution_si : float
+        One count in SI (rad/s, rad, m/s^2 or m/s): what the quantization noise of the filter is built on.
+    """
+
+    quantity: str
+    signals: tuple[SignalRef, ...]
+    unit: str
+    to_si: float
+    exponent: SignalRef | None
+    resolution_si: float
+
+
+@dataclass(frozen=True)
+class Crc:
+    """A CRC-8 in each frame (over every other byte, in order)."""
+
+    signal: str
+    poly: int
+    init: int
+    xorout: int
+
+
+@dataclass(frozen=True)
+class FeedProfile:
+    """A validated feed profile (see the README's "Using a real IMU" for every key)."""
+
+    name: str
+    path: Path
+    description: str
+    db: Any  # cantools.database.Database
+    ids: str  # "standard", "extended" or "j1939"
+    period_s: float
+    time: str  # "arrival" or "device"
+    arrival_jitter_s: float
+    group: str  # "arrival", "counter" or "timestamp"
+    axes: str
+    mount: FloatArray  # shape (3, 3): body = mount @ sensor
+    gyro: Instrument
+    accel: Instrument
+    time_signal: SignalRef | None = None
+    tick_s: float = 0.0
+    time_modulo: int = 0
+    counter_signal: str | None = None
+    counter_modulo: int = 0
+    crc: Crc | None = None
+    j1939_source: int = 0x80
+    j1939_priority: dict[str, int] = field(default_factory=dict)
+    grade: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def messages(self) -> tuple[str, ...]:
+        """The messages a sample is made of, in the order the emulator sends them."""
+        names: list[str] = []
+        if self.time_signal is not None:
+            names.append(self.time_signal.message)
+        for ref in (*self.accel.signals, *self.gyro.signals):
+            if ref.message not in names:
+                names.append(ref.message)
+        return tuple(names)
+
+
+def _where(name: str, key: str) -> str:
+    return f"feed profile {name!r}: {key}"
+
+
+def _number(name: str, key: str, v: Any, *, gt: float | None = None, ge: float | None = None) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{_where(name, key)} must be a finite number, got {v!r}")
+    if gt is not None and not v > gt:
+        raise ValueError(f"{_where(name, key)} must be > {gt:g}, got {v!r}")
+    if ge is not None and not v >= ge:
+        raise ValueError(f"{_where(name, key)} must be >= {ge:g}, got {v!r}")
+    return float(v)
+
+
+def _choice(name: str, key: str, v: Any, options: tuple[str, ...]) -> str:
+    if v not in options:
+        raise ValueError(f"{_where(name, key)} must be one of {', '.join(options)}, got {v!r}")
+    return str(v)
+
+
+def parse_mount(values: Any, where: str = "mount") -> FloatArray:
+    """Nine numbers, row-major, a rotation (orthonormal, determinant +1 within 1e-6): shape (3, 3).
+
+    >>> parse_mount("0,0,1, 1,0,0, 0,1,0")[0].tolist()
+    [0.0, 0.0, 1.0]
+    >>> parse_mount([1, 0, 0, 0, 1, 0, 0, 0, -1])
+    Traceback (most recent call last):
+    ...
+    ValueError: mount must be a rotation (orthonormal, determinant +1): determinant -1
+    """
+    if isinstance(values, str):
+        try:
+            values = [float(v) for v in values.replace(" ", "").split(",") if v != ""]
+        except ValueError:
+            raise ValueError(f"{where} must be 9 comma-separated numbers (R11,...,R33), got {values!r}") from None
+    if not isinstance(values, (list, tuple)) or len(values) != 9:
+        raise ValueError(f"{where} must be 9 numbers (row-major R11..R33), got {values!r}")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+        raise ValueError(f"{where} must be 9 finite numbers, got {values!r}")
+    mat = np.array(values, dtype=float).reshape(3, 3)
+    det = float(np.linalg.det(mat))
+    if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or abs(det - 1.0) > 1e-6:
+        raise ValueError(f"{where} must be a rotation (orthonormal, determinant +1): determinant {det:.6g}")
+    return mat
+
+
+def _ref(name: str, key: str, text: Any, db: Any) -> SignalRef:
+    if not isinstance(text, str) or text.count(".") != 1:
+        raise ValueError(f"{_where(name, key)} must be 'MESSAGE.SIGNAL', got {text!r}")
+    msg, sig = text.split(".")
+    try:
+        m = db.get_message_by_name(msg)
+    except KeyError:
+        raise ValueError(
+            f"{_where(name, key)}: no message {msg!r} in the DBC (it has {', '.join(x.name for x in db.messages)})"
+        ) from None
+    if sig not in [s.name for s in m.signals]:
+        raise ValueError(f"{_where(name, key)}: message {msg} has no signal {sig!r}")
+    return SignalRef(msg, sig)
+
+
+def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
+    if not isinstance(data, dict):
+        raise ValueError(f"{_where(name, f'[{kind}]')} is missing (a table with quantity, signals, unit)")
+    unknown = sorted(set(data) - {"quantity", "signals", "unit", "exponent", "resolution"})
+    if unknown:
+        raise ValueError(f"{_where(name, f'[{kind}]')}: unknown key(s) {', '.join(unknown)}")
+    quantity = _choice(name, f"[{kind}] quantity", data.get("quantity"), QUANTITIES[kind])
+    n = 4 if quantity == "delta_quaternion" else 3
+    signals = data.get("signals")
+    if not isinstance(signals, list) or len(signals) != n:
+        raise ValueError(f"{_where(name, f'[{kind}] signals')} must be {n} 'MESSAGE.SIGNAL' names, got {signals!r}")
+    refs = tuple(_ref(name, f"[{kind}] signals", s, db) for s in signals)
+    unit = data.get("unit", "")
+    if quantity == "delta_quaternion":
+        to_si = 1.0
+    else:
+        table = UNITS[f"{quantity}_{kind}" if quantity == "increment" else ("rate" if kind == "gyro" else "rate_accel")]
+        if unit not in table:
+            raise ValueError(f"{_where(name, f'[{kind}] unit')} must be one of {', '.join(table)}, got {unit!r}")
+        to_si = table[unit]
+    exponent = _ref(name, f"[{kind}] exponent", data["exponent"], db) if "exponent" in data else None
+    scales = {db.get_message_by_name(r.message).get_signal_by_name(r.signal).scale for r in refs}
+    if "resolution" in data:
+        resolution = _number(name, f"[{kind}] resolution", data["resolution"], gt=0.0) * to_si
+    elif exponent is not None:
+        raise ValueError(f"{_where(name, f'[{kind}] resolution')} is needed with a per-frame exponent")
+    elif quantity == "delta_quaternion":
+        resolution = 2.0 * max(scales)  # rad of rotation per count of the vector part
+    else:
+        resolution = max(scales) * to_si
+    return Instrument(quantity, refs, str(unit), to_si, exponent, resolution)
+
+
+def _load_dbc(name: str, base: Path, dbc: Any) -> Any:
+    if not isinstance(dbc, str):
+        raise ValueError(f"{_where(name, 'dbc')} must be a DBC file name (next to the profile), got {dbc!r}")
+    path = (base / dbc) if not Path(dbc).is_absolute() else Path(dbc)
+    try:
+        return cantools.database.load_file(str(path), strict=True)
+    except OSError as exc:
+        raise ValueError(f"{_where(name, 'dbc')}: cannot read {path}: {exc.strerror or exc}") from exc
+    except Exception as exc:  # cantools raises its own parse errors (not ValueError)
+        raise ValueError(f"{_where(name, 'dbc')}: {path} is not a valid DBC: {exc}") from exc
+
+
+def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> FeedProfile:
+    """Validate a profile's TOML content (``path``: where it came from; its DBC is next to it)."""
+    unknown = sorted(set(data) - TOP_KEYS)
+    if unknown:
+        raise ValueError(f"feed profile {name!r}: unknown key(s) {', '.join(unknown)}; expected some of "
+                         f"{', '.join(sorted(TOP_KEYS))}")  # fmt: skip
+    db = _load_dbc(name, path.parent, data.get("dbc"))
+    ids = _choice(name, "ids", data.get("ids", "standard"), ("standard", "extended", "j1939"))
+    for m in db.messages:
+        if m.is_extended_frame != (ids != "standard"):
+            raise ValueError(f"{_where(name, 'ids')} is {ids!r}, but the DBC's {m.name} has a "
+                             f"{'29' if m.is_extended_frame else '11'}-bit ID")  # fmt: skip
+    period = _number(name, "period_s", data.get("period_s"), gt=0.0)
+    time = _choice(name, "time", data.get("time", "arrival"), ("arrival", "device"))
+    jitter = _number(name, "arrival_jitter_s", data.get("arrival_jitter_s", 0.4 * period), ge=0.0)
+    if time == "arrival" and jitter >= period:
+        raise ValueError(f"{_where(name, 'arrival_jitter_s')} must be < period_s ({period:g} s) to count samples "
+                         f"on arrival, got {jitter!r}")  # fmt: skip
+    group = _choice(name, "group", data.get("group", "arrival"), ("arrival", "counter", "timestamp"))
+    mount = parse_mount(data.get("mount", [1, 0, 0, 0, 1, 0, 0, 0, 1]), where=_where(name, "mount"))
+    gyro = _instrument(name, "gyro", data.get("gyro"), db)
+    accel = _instrument(name, "accel", data.get("accel"), db)
+    kw: dict[str, Any] = {}
+    ts = data.get("time_signal")
+    if time == "device" or group == "timestamp":
+        if not isinstance(ts, dict) or "signal" not in ts:
+            raise ValueError(f"{_where(name, '[time_signal]')} (signal, tick_s, modulo) is needed for "
+                             f"time = 'device' or group = 'timestamp'")  # fmt: skip
+        kw["time_signal"] = _ref(name, "[time_signal] signal", ts["signal"], db)
+        kw["tick_s"] = _number(name, "[time_signal] tick_s", ts.get("tick_s"), gt=0.0)
+        kw["time_modulo"] = int(_number(name, "[time_signal] modulo", ts.get("modulo", 2**32), gt=1.0))
+    if group == "counter":
+        c = data.get("counter")
+        if not isinstance(c, dict) or not isinstance(c.get("signal"), str):
+            raise ValueError(f"{_where(name, '[counter]')} (signal, modulo) is needed for group = 'counter'")
+        kw["counter_signal"] = c["signal"]
+        kw["counter_modulo"] = int(_number(name, "[counter] modulo", c.get("modulo", 16), gt=1.0))
+    if "crc" in data:
+        c = data["crc"]
+        kw["crc"] = Crc(str(c.get("signal", "CRC")), int(c.get("poly", 0x1D)), int(c.get("init", 0xFF)),
+                        int(c.get("xorout", 0xFF)))  # fmt: skip
+    messages = {r.message for r in (*gyro.signals, *accel.signals)}
+    for extra in ("counter_signal",):
+        sig = kw.get(extra)
+        if sig is not None:
+            for msg in messages:
+                if sig not in [s.name for s in db.get_message_by_name(msg).signals]:
+                    raise ValueError(f"{_where(name, '[counter] signal')}: message {msg} has no signal {sig!r}")
+    if ids == "j1939":
+        j = data.get("j1939", {})
+        kw["j1939_source"] = int(_number(name, "[j1939] source_address", j.get("source_address", 0x80), ge=0.0))
+        kw["j1939_priority"] = {str(k): int(v) for k, v in dict(j.get("priority", {})).items()}
+    grade = data.get("grade", {})
+    bad = sorted(set(grade) - GRADE_KEYS)
+    if bad:
+        raise ValueError(f"{_where(name, '[grade]')}: unknown key(s) {', '.join(bad)}; expected some of "
+                         f"{', '.join(sorted(GRADE_KEYS))}")  # fmt: skip
+    kw["grade"] = {k: _number(name, f"[grade] {k}", v, ge=0.0) for k, v in grade.items()}
+    return FeedProfile(name=name, path=path, description=str(data.get("description", "")), db=db, ids=ids,
+                       period_s=period, time=time, arrival_jitter_s=jitter, group=group,
+                       axes=str(data.get("axes", "")), mount=mount, gyro=gyro, accel=accel, **kw)  # fmt: skip
+
+
+def load_profile(name_or_path: str | Path) -> FeedProfile:
+    """A shipped profile by name, or a user's ``.toml`` by path.
+
+    Raises
+    ------
+    ValueError
+        Unknown name, unreadable or invalid file (the message names the key and what it expected).
+    """
+    text = str(name_or_path)
+    if text in SHIPPED:
+        path = Path(str(resources.files("sdins.protocol.feeds").joinpath(f"{text}.toml")))
+        name = text
+    elif text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        name = path.stem
+    else:
+        raise ValueError(f"unknown feed {text!r}: expected {NATIVE}, one of {', '.join(SHIPPED)}, "
+                         f"or a path to a .toml profile")  # fmt: skip
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"feed profile {path}: cannot read it: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"feed profile {path}: not valid TOML: {exc}") from exc
+    return profile_from_mapping(data, name=name, path=path)
