@@ -252,11 +252,12 @@ class FeedFrameBuilder:
                 ts = k % TRUTH_SAMPLE_MODULO
                 frames += [
                     Frame(k, self.truth.frame_id, self.truth.encode(
-                        {"TRUE_BETA": ang[1], "TRUE_GAMMA": ang[2], "TruthSample": ts}), False),
-                    Frame(k, self.truth_az.frame_id, self.truth_az.encode({"TRUE_ALPHA": ang[0], "TruthSample": ts}),
-                          False),
+                        {"TRUE_BETA": ang[1], "TRUE_GAMMA": ang[2], "TruthSample": ts}, saturate=True), False),
+                    Frame(k, self.truth_az.frame_id,
+                          self.truth_az.encode({"TRUE_ALPHA": ang[0], "TruthSample": ts}, saturate=True), False),
                     Frame(k, self.truth_drift.frame_id, self.truth_drift.encode(
-                        {"TRUE_DX": drift[0], "TRUE_DY": drift[1], "TRUE_DZ": drift[2], "TruthSample": ts}), False),
+                        {"TRUE_DX": drift[0], "TRUE_DY": drift[1], "TRUE_DZ": drift[2], "TruthSample": ts},
+                        saturate=True), False),
                 ]  # fmt: skip
             for fid, data, ext in self.encoder.frames(k, float(s.t_end_s[j]), gyro[j], accel[j]):
                 frames.append(Frame(k, fid, data, True, ext))

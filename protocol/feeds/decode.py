@@ -223,7 +223,8 @@ class FeedDecoder:
             device_s = self._unwrap(int(tv[p.time_signal.signal]))
         gyro = self._vector(p.gyro, group)
         accel = self._vector(p.accel, group)
-        if gyro is None and accel is None:
+        if gyro is None and accel is None:  # not one instrument whole: nothing to place, counted
+            self.counts["incomplete"] += 1
             return []
         if gyro is None or accel is None:
             self.counts["incomplete"] += 1

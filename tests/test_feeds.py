@@ -1,0 +1,301 @@
+"""Feed profiles (protocol/feeds, filter_service/feed.py): the known frames, the profiles' checks, every
+frame counted, and each shipped profile and a user's own run end to end (emulator -> service)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
+from sdins.filter_service.service import ErectionService
+from sdins.protocol.feeds import SHIPPED, FeedDecoder, FeedEncoder, Reading, load_profile, parse_mount
+from sdins.protocol.feeds.decode import crc8, j1939_pgn
+from sdins.protocol.units import DEG_TO_RAD, RAD_TO_ARCSEC
+from sdins.tools.harness import run_scenario
+
+ARI_ZERO = bytes.fromhex("007D007D007D0005")  # the issue's known frame: 0 deg/s on every axis
+ACCS_1G = bytes.fromhex("007D007DD5800000")  # vertical raw 0x80D5 = +9.81 m/s^2
+
+
+def _msg(can_id: int, data: bytes, ext: bool = True, t: float = 0.0) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=ext, timestamp=t)
+
+
+def test_j1939_known_frames_decode_at_any_priority_and_lock_the_first_source() -> None:
+    dec = FeedDecoder(load_profile("j1939"))
+    assert dec.feed(_msg(0x0CF02A80, ARI_ZERO)) == []  # ARI, priority 3, SA 0x80
+    (r,) = dec.feed(_msg(0x08F02D80, ACCS_1G))  # ACCS, priority 2
+    assert r.gyro is not None and r.accel is not None
+    assert r.gyro.tolist() == [0.0, 0.0, 0.0]
+    assert r.accel[2] == pytest.approx(9.81, abs=1e-12) and abs(r.accel[0]) < 1e-12
+    (r,) = dec.feed(_msg(0x0CF02A80, ARI_ZERO)) + dec.feed(_msg(0x0CF02D80, ACCS_1G))  # ACCS at priority 3
+    assert dec.source == 0x80
+    dec.feed(_msg(0x0CF02AE2, ARI_ZERO))  # another source: counted, ignored
+    dec.feed(_msg(0x18FEF100, bytes(8)))  # an unknown PGN: counted
+    dec.feed(_msg(0x100, bytes(8), ext=False))  # a standard ID: not this feed's
+    assert (dec.counts["other_source"], dec.counts["unknown_id"], dec.counts["samples"]) == (1, 2, 2)
+    assert j1939_pgn(0x0CF02A80) == 61482 and j1939_pgn(0x08F02D80) == 61485
+
+
+def test_j1939_source_given_takes_only_it() -> None:
+    dec = FeedDecoder(load_profile("j1939"), source=0xE2)
+    dec.feed(_msg(0x0CF02A80, ARI_ZERO))
+    assert dec.counts["other_source"] == 1 and dec.counts["frames"] == 0
+    with pytest.raises(ValueError, match=r"0\.\.253"):
+        FeedDecoder(load_profile("j1939"), source=0x1FF)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_profile_encodes_and_decodes_its_own_frames(name: str) -> None:
+    p = load_profile(name)
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    rng = np.random.default_rng(7)
+    T = p.period_s
+    for k in range(50):
+        w = rng.normal(0.0, 0.2, 3)  # rad/s
+        f = np.array([0.3, -0.2, 9.8]) + rng.normal(0.0, 0.1, 3)  # m/s^2
+        gyro = w if p.gyro.quantity == "rate" else w * T
+        accel = f if p.accel.quantity == "rate" else f * T
+        out = []
+        for fid, data, ext in enc.frames(k, (k + 1) * T, gyro, accel):
+            out += dec.feed(_msg(fid, data, ext, (k + 1) * T))
+        (r,) = out
+        assert r.gyro is not None and r.accel is not None
+        # within one count (increments carry their remainder, so two counts bound one sample)
+        assert np.abs(r.gyro - gyro).max() <= 2 * p.gyro.resolution_si * (1 if p.gyro.quantity == "rate" else 1.01)
+        assert np.abs(r.accel - accel).max() <= 2 * p.accel.resolution_si
+        if p.time == "device":
+            assert r.device_s == pytest.approx((k + 1) * T, abs=p.tick_s)
+    assert dec.counts["samples"] == 50 and enc.saturated == 0
+
+
+def test_bosch_crc_and_counter_are_checked() -> None:
+    p = load_profile("bosch-mm7")
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    frames = enc.frames(3, 0.04, np.zeros(3), np.array([0.0, 0.0, 9.80665]))
+    fid, data, ext = frames[0]
+    bad = bytearray(data)
+    bad[0] ^= 0x01
+    assert dec.feed(_msg(fid, bytes(bad), ext)) == [] and dec.counts["bad_crc"] == 1
+    assert crc8(data[:7], 0x1D, 0xFF, 0xFF) == data[7]
+    # frames of two samples (counters 3 and 4) do not make one: the first sample ends incomplete
+    f4 = enc.frames(4, 0.05, np.zeros(3), np.array([0.0, 0.0, 9.80665]))
+    out = dec.feed(_msg(*frames[1][:2], ext)) + dec.feed(_msg(*f4[0][:2], ext))
+    assert out == [] and dec.counts["incomplete"] == 1  # one frame of three: no instrument whole
+    out = [r for fr in f4[1:] for r in dec.feed(_msg(*fr[:2], ext))]
+    assert len(out) == 1 and out[0].complete  # counter 4's three frames: a sample
+
+
+def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
+    p = load_profile("xsens-mti")
+    dec = FeedDecoder(p)
+    db = p.db
+    t = db.get_message_by_name("SampleTime").encode({"SampleTimeFine": 100})
+    dv = db.get_message_by_name("DeltaV").encode({"DeltaV_X": 1000, "DeltaV_Y": -2, "DeltaV_Z": 25700, "Exponent": 18})
+    dq = db.get_message_by_name("DeltaQ").encode({"DeltaQ_W": 1.0, "DeltaQ_X": 0.0, "DeltaQ_Y": 0.0, "DeltaQ_Z": 0.0})
+    out = dec.feed(_msg(5, t, False)) + dec.feed(_msg(0x31, dv, False)) + dec.feed(_msg(0x33, dq, False))
+    (r,) = out
+    assert r.accel is not None and r.accel.tolist() == [1000 * 2.0**-18, -2 * 2.0**-18, 25700 * 2.0**-18]
+    assert r.device_s == pytest.approx(0.01)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        ({"period_s": 0}, "period_s must be > 0"),
+        ({"ids": "standard"}, "29-bit ID"),
+        ({"group": "sometimes"}, "group must be one of"),
+        ({"gyro": {"quantity": "rate", "signals": ["ARI.Nope", "ARI.RollRate", "ARI.YawRate"], "unit": "deg/s"}},
+         "has no signal 'Nope'"),
+        ({"gyro": {"quantity": "rate", "signals": ["ARI.PitchRate", "ARI.RollRate", "ARI.YawRate"], "unit": "rpm"}},
+         "unit must be one of"),
+        ({"mount": [1, 0, 0, 0, 1, 0, 0, 0, 2]}, "must be a rotation"),
+        ({"colour": "red"}, "unknown key"),
+        ({"arrival_jitter_s": 0.02}, "must be < period_s"),
+    ],
+)  # fmt: skip
+def test_a_bad_profile_is_refused_with_the_key_named(tmp_path: Path, change: dict, match: str) -> None:
+    import tomllib
+
+    shipped = load_profile("j1939").path
+    data = tomllib.loads(shipped.read_text())
+    data.update(change)
+    (tmp_path / "j1939.dbc").write_text((shipped.parent / "j1939.dbc").read_text())
+    path = tmp_path / "bad.toml"
+    path.write_text(_toml(data))
+    with pytest.raises(ValueError, match=match):
+        load_profile(path)
+
+
+def _toml(data: dict) -> str:
+    """A small TOML writer for the tests (tables one level deep)."""
+
+    def value(v: object) -> str:
+        if isinstance(v, str):
+            return '"' + v + '"'
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{" + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + "}"
+        return repr(v)
+
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines += [f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def test_parse_mount_refuses_what_is_no_rotation() -> None:
+    assert parse_mount("0,0,1,1,0,0,0,1,0").tolist() == [[0, 0, 1], [1, 0, 0], [0, 1, 0]]
+    for bad in ("1,2,3", "a,b,c,d,e,f,g,h,i", [1, 0, 0, 0, 1, 0, 0, 0, -1]):
+        with pytest.raises(ValueError, match="mount"):
+            parse_mount(bad)
+
+
+def test_arrival_sampler_places_jittered_frames_and_sees_a_lost_one() -> None:
+    s = FeedSampler(load_profile("j1939"))
+    rng = np.random.default_rng(3)
+    idx = []
+    for k in [0, 1, 2, 3, 5, 6, 7]:  # sample 4 lost
+        t = (k + 1) * 0.01 + float(rng.uniform(0.0, 0.003))
+        idx += [x.index for x in s.add(Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8])))]
+    assert idx == [0, 1, 2, 3, 4, 5, 6, 7] and s.stats["lost"] == 1
+
+
+# -- end to end ---------------------------------------------------------------------------------------
+USER_DBC = """VERSION ""
+
+NS_ :
+
+BS_:
+
+BU_: ACME
+
+BO_ 1552 ACME_Gyro: 8 ACME
+ SG_ Seq : 56|8@1+ (1,0) [0|255] "" Vector__XXX
+ SG_ Wx : 0|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
+ SG_ Wy : 16|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
+ SG_ Wz : 32|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
+
+BO_ 1553 ACME_Accel: 8 ACME
+ SG_ Seq : 56|8@1+ (1,0) [0|255] "" Vector__XXX
+ SG_ Ax : 0|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
+ SG_ Ay : 16|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
+ SG_ Az : 32|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
+"""
+USER_PROFILE = """# a made-up IMU nobody shipped: the README's steps, one by one
+description = "ACME-1: rates and accelerations, 16 bits, a shared sequence number, 50 Hz"
+dbc = "acme.dbc"
+ids = "standard"
+period_s = 0.02
+time = "arrival"
+arrival_jitter_s = 0.005
+group = "counter"
+axes = "x down, y right, z forward"
+mount = [-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]
+
+[counter]
+signal = "Seq"
+modulo = 256
+
+[gyro]
+quantity = "rate"
+signals = ["ACME_Gyro.Wx", "ACME_Gyro.Wy", "ACME_Gyro.Wz"]
+unit = "deg/s"
+
+[accel]
+quantity = "rate"
+signals = ["ACME_Accel.Ax", "ACME_Accel.Ay", "ACME_Accel.Az"]
+unit = "m/s^2"
+
+[grade]
+sigma_drift_meru = 1000.0
+"""
+
+
+def _run(profile_name: str | Path, scenario: str = "baseline", *, seed: int = 1, mount: np.ndarray | None = None,
+         alpha_deg: float | None = None, via: str = "direct", heading_deg: float | None = None):  # fmt: skip
+    p = load_profile(profile_name)
+    sc = load_scenario(scenario)
+    sc = dataclasses.replace(sc, rate_hz=1.0 / p.period_s)
+    if alpha_deg is not None:
+        sc = dataclasses.replace(sc, misalignment=dataclasses.replace(sc.misalignment, alpha_deg=alpha_deg))
+    setup = FeedSetup(p, mount=mount, heading_deg=heading_deg)
+    return run_scenario(sc, seed, 61, via=via, config=feed_filter_config(p), feed=setup, jitter_s=0.002)
+
+
+def _check_levelled(r, bound_sigma: float = 3.5, sigma_max_arcsec: float = 30.0) -> None:
+    e, s = r.errors()[59, 1:], r.sigmas()[59, 1:]
+    assert np.all(np.isfinite(e)), "the truth side channel reached the service"
+    text = f"beta, gamma error {e * RAD_TO_ARCSEC} arcsec vs sigma {s * RAD_TO_ARCSEC}"
+    assert np.all(np.abs(e) < bound_sigma * s), text
+    assert np.all(s * RAD_TO_ARCSEC < sigma_max_arcsec), s * RAD_TO_ARCSEC
+    assert not r.epochs[-1].faults, r.epochs[-1].faults
+
+
+def test_a_user_profile_for_a_made_up_imu_runs_end_to_end(tmp_path: Path) -> None:
+    (tmp_path / "acme.dbc").write_text(USER_DBC)
+    (tmp_path / "acme.toml").write_text(USER_PROFILE)
+    r = _run(tmp_path / "acme.toml")
+    assert r.epochs[-1].feed is not None and r.epochs[-1].feed["profile"] == "acme"
+    assert r.epochs[-1].feed["frames"]["samples"] == 61 * 50
+    _check_levelled(r)
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_each_shipped_profile_levels_on_the_virtual_bus(name: str) -> None:
+    r = _run(name, via="virtual")
+    _check_levelled(r, sigma_max_arcsec=60.0)
+
+
+def test_any_heading_and_a_mounting_not_the_identity_level_like_the_native_feed() -> None:
+    # the sensor turned upside down about its x axis and the pad 115 deg from north: the profile's mount
+    # composed with that turn is what the user gives
+    flip = np.diag([1.0, -1.0, -1.0])
+    p = load_profile("j1939")
+    mount = p.mount @ flip.T
+    r = _run("j1939", mount=mount, alpha_deg=-115.0)
+    _check_levelled(r)
+    assert r.epochs[-1].feed is not None and r.epochs[-1].feed["heading"] == "unknown"
+    assert r.epochs[-1].sigma_body_rad[0] == math.pi  # said, not guessed
+    known = _run("j1939", mount=mount, alpha_deg=-115.0, heading_deg=115.0)
+    assert known.epochs[-1].feed is not None and known.epochs[-1].feed["heading"] == "given"
+    _check_levelled(known)
+    # the azimuth too, when told (against the scenario's: EMU_TruthAzimuth carries +-23 deg only)
+    alpha_err = math.remainder(known.epochs[59].est_body_rad[0] + 115.0 * DEG_TO_RAD, 2 * math.pi)
+    assert abs(alpha_err) < 3.5 * known.sigmas()[59, 0], alpha_err
+
+
+def test_a_feed_whose_frames_never_match_is_a_fault_naming_the_profile() -> None:
+    svc = ErectionService(feed_filter_config(load_profile("j1939")), feed=FeedSetup(load_profile("j1939")))
+    for k in range(100):  # a Bosch unit on the bus, not a J1939 one
+        svc.handle(_msg(0x174, bytes(8), ext=False, t=k * 0.01))
+    svc.tick(0.0)
+    assert svc.tick(1.0)
+    assert "no_feed_frames" in svc.faults and svc.feed_problem is not None and "'j1939'" in svc.feed_problem
+    assert svc.feed_frames_other == 100
+
+
+def test_a_mounting_that_leaves_the_body_x_axis_level_is_refused_clearly() -> None:
+    p = load_profile("j1939")
+    svc = ErectionService(feed_filter_config(p), feed=FeedSetup(p, mount=np.eye(3)))  # sensor z up -> body z
+    enc = FeedEncoder(p)
+    for k in range(1100):
+        for fid, data, ext in enc.frames(k, (k + 1) * 0.01, np.zeros(3), np.array([0.0, 0.0, 9.81])):
+            svc.handle(_msg(fid, data, ext, (k + 1) * 0.01))
+    assert svc.feed_problem is not None and "--mount" in svc.feed_problem
+    assert svc.state.name == "FAULT"
+
+
+def test_heading_argument_is_checked() -> None:
+    with pytest.raises(ValueError, match="heading_deg"):
+        FeedSetup(load_profile("j1939"), heading_deg=float("nan"))
