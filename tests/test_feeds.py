@@ -178,19 +178,19 @@ NS_ :
 
 BS_:
 
-BU_: ACME
+BU_: ACME HOST
 
 BO_ 1552 ACME_Gyro: 8 ACME
- SG_ Seq : 56|8@1+ (1,0) [0|255] "" Vector__XXX
- SG_ Wx : 0|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
- SG_ Wy : 16|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
- SG_ Wz : 32|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" Vector__XXX
+ SG_ Seq : 56|8@1+ (1,0) [0|255] "" HOST
+ SG_ Wx : 0|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
+ SG_ Wy : 16|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
+ SG_ Wz : 32|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
 
 BO_ 1553 ACME_Accel: 8 ACME
- SG_ Seq : 56|8@1+ (1,0) [0|255] "" Vector__XXX
- SG_ Ax : 0|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
- SG_ Ay : 16|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
- SG_ Az : 32|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" Vector__XXX
+ SG_ Seq : 56|8@1+ (1,0) [0|255] "" HOST
+ SG_ Ax : 0|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
+ SG_ Ay : 16|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
+ SG_ Az : 32|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
 """
 USER_PROFILE = """# a made-up IMU nobody shipped: the README's steps, one by one
 description = "ACME-1: rates and accelerations, 16 bits, a shared sequence number, 50 Hz"
