@@ -172,6 +172,7 @@ class Emulator:
         self._stop = threading.Event()
         self._writer = can.Logger(str(record)) if record is not None else None
         self.on_sample: Callable[[int], None] | None = None
+        self._wall_start: float | None = None
         self.duration_s: float | None = None
 
     def stop(self) -> None:
@@ -218,9 +219,17 @@ class Emulator:
                     return False
                 time.sleep(0.001)
         if self._writer is not None:
-            msg.timestamp = time.time()
+            msg.timestamp = self._record_time(fr.k)
             self._writer.on_message_received(msg)
         return True
+
+    def _record_time(self, k: int) -> float:
+        """A recorded frame's time: the wall clock when paced; with ``--fast``, the run's start plus its
+        sample's end in scenario time, so that a recording looks like the stream it emulates (a feed
+        timed on arrival replays with its samples' spacing)."""
+        if self.speed is not None or self._wall_start is None:
+            return time.time()
+        return self._wall_start + (k + 1) * self.scenario.period_s
 
     def run(self, duration_s: float) -> EmulatorStats:
         """Send ``duration_s`` of scenario time (or until :meth:`stop`)."""
@@ -240,6 +249,7 @@ class Emulator:
         period_ns = None if self.speed is None else round(sc.period_s * 1e9 / self.speed)
         producer.start()
         start_ns = time.perf_counter_ns()
+        self._wall_start = time.time()
         last_status = 0.0
         st = self.stats
         try:
@@ -295,7 +305,7 @@ class Emulator:
         except can.CanError:
             st.send_failed += 1
         if self._writer is not None:
-            msg.timestamp = time.time()
+            msg.timestamp = self._record_time(st.samples)
             self._writer.on_message_received(msg)
 
     def _drain(self) -> None:

@@ -299,3 +299,27 @@ def test_a_mounting_that_leaves_the_body_x_axis_level_is_refused_clearly() -> No
 def test_heading_argument_is_checked() -> None:
     with pytest.raises(ValueError, match="heading_deg"):
         FeedSetup(load_profile("j1939"), heading_deg=float("nan"))
+
+
+def test_cli_replay_of_a_j1939_recording_levels_a_navigation_grade_pad(tmp_path: Path) -> None:
+    """``sdins emulate --feed j1939 --record`` then ``sdins filter --feed j1939 --mount ... --replay``:
+    the issue's bar, |error| / sigma < 3.5 at 60 and 120 s and sigma < 12 arcsec at 120 s."""
+    from sdins.tools.cli import main
+
+    blf, out = tmp_path / "pad_j1939.blf", tmp_path / "erect.jsonl"
+    assert main(["emulate", "--bus", "virtual:feed_record", "--feed", "j1939", "--scenario", "pad-default",
+                 "--seed", "5", "--duration", "121", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
+    assert main(["filter", "--replay", str(blf), "--feed", "j1939", "--mount", "0,0,1,1,0,0,0,1,0",
+                 "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    import json
+
+    epochs = {e["epoch"]: e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e}
+    for t in (60, 120):
+        e = epochs[t]
+        assert e["feed"]["profile"] == "j1939" and e["feed"]["frames"]["samples"] >= 100 * t
+        for axis in ("beta", "gamma"):
+            err = e["est_arcsec"][axis] - e["truth_arcsec"][axis]
+            assert abs(err) < 3.5 * e["sigma_arcsec"][axis], (t, axis, err, e["sigma_arcsec"][axis])
+    assert max(epochs[120]["sigma_arcsec"]["beta"], epochs[120]["sigma_arcsec"]["gamma"]) < 12.0
+    shown = {t: (epochs[t]["est_arcsec"], epochs[t]["sigma_arcsec"]) for t in (60, 120)}
+    print("j1939 replay at 60/120 s, arcsec:", shown)

@@ -118,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
             n = run_replay(service, itertools.chain([] if first is None else [first], frames), replay_out)
         finally:
             replay_out.close()
-        print(f"replayed {args.replay}: {n} epochs; frames {format_counts(service.rx.summary())}")
+        print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
         return 0
     spec: BusSpec = args.bus
     if spec.interface == "sdins_slcan" and spec.channel and spec.channel.startswith("/dev/pts/") and spec.kwargs:
@@ -158,10 +158,22 @@ def run(args: argparse.Namespace) -> int:
     link = getattr(holder["bus"], "stats", None)
     link_text = f"; link noise {link.noise_lines} lines ({format_counts(dict(link.noise))})" if link else ""
     print(f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; "
-          f"frames {format_counts(service.rx.summary())}{link_text}; {_end_text(service, result)}")  # fmt: skip
+          f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}")  # fmt: skip
     if result is None or result.end is End.STOPPED:
         return 130
     return EXIT_LINK_LOST if result.end is End.LINK_LOST else 0
+
+
+def _frames_text(service: ErectionService) -> str:
+    """The contract's frame classes, and a feed's own counts (its profile's frames, the other nodes')."""
+    from sdins.protocol.receive import format_counts
+    text = format_counts(service.rx.summary())
+    if service.feed is not None and service.decoder is not None:
+        text += (f"; feed {service.feed.profile.name}: {format_counts(dict(service.decoder.counts))}, "
+                 f"other nodes' frames {service.feed_frames_other}")  # fmt: skip
+        if service.feed_problem is not None:
+            text += f"; {service.feed_problem}"
+    return text
 
 
 def _end_text(service: ErectionService, result: LiveResult | None) -> str:
