@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
 from sdins.protocol.contract import ERECT_CONTROL_ID
-from sdins.protocol.fields import check_fields, num
+from sdins.protocol.fields import check_fields, num, read_toml
 
 DriftModel = Literal["constant", "wiener"]
 DRIFT_MODELS: tuple[str, ...] = ("constant", "wiener")
@@ -111,12 +110,7 @@ class ErectionConfig:
         feed); a ``preset = "NAME"`` key starts from that preset instead.
         """
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot read the config: {exc.strerror or exc}") from exc
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path, "the config")
         if "erection" in data:
             extra = sorted(set(data) - {"erection"})
             if extra:

@@ -219,6 +219,16 @@ class ErectionFilter:
         self._x, self._P, self._epoch = x, P, i
         return _new_estimate(Estimate, (i, i * self._dt, x, P, innov, S, nis_value))
 
+    def zero_states(self, states: slice) -> FloatArray:
+        """Set ``x[states]`` to zero (their estimate was fed back into what they describe, an error-state
+        filter's reset: the covariance is unchanged); returns the values that were there."""
+        x = self._x.copy()
+        taken = x[states].copy()
+        x[states] = 0.0
+        x.setflags(write=False)
+        self._x = x
+        return taken
+
     def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
         if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
             raise ValueError("filter update produced a non-finite state; filter state unchanged")

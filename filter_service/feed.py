@@ -41,6 +41,7 @@ from sdins.protocol.units import (
     ARCSEC_TO_RAD,
     DEG_TO_RAD,
     EARTH_RATE_RAD_S,
+    GRAVITY_MPS2,
     MERU_TO_RAD_S,
     SQRT_SECONDS_PER_HOUR,
 )
@@ -51,6 +52,9 @@ from .pairing import Sample
 FloatArray = NDArray[np.floating[Any]]
 CLOCK_CREEP = 2e-4  # of a period per sample: a device clock up to 200 ppm slower than nominal is followed
 GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
+DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
+DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
+WHITE_COUNTS = 2.0 / 3.0  # readings moving by this many counts per sample on average: independent errors
 
 
 class FeedSampler:
@@ -77,12 +81,15 @@ class FeedSampler:
         self.start_s: float | None = None  # device time of sample 0's start
         # the last received, per second, sensor axes
         self._rate: dict[str, FloatArray] = {"gyro": np.zeros(3), "accel": np.zeros(3)}
+        self._first: dict[str, list[FloatArray]] = {"gyro": [], "accel": []}  # the first readings (sensor axes)
 
     def _increment(self, kind: str, value: FloatArray | None, duration: float) -> tuple[FloatArray, bool]:
         """(increment in sensor axes over ``duration``, imputed?)"""
         inst = self.profile.gyro if kind == "gyro" else self.profile.accel
         if value is None:
             return self._rate[kind] * duration, True
+        if len(self._first[kind]) < DITHER_WINDOW:
+            self._first[kind].append(value)
         if inst.quantity == "rate":
             self._rate[kind] = value
             return value * duration, False
@@ -97,6 +104,53 @@ class FeedSampler:
             self.stats["imputed"] += 1
         m = self.mount
         return Sample(index, m @ dth, m @ dv, imp_th, imp_v, gap if gap else int(imp_th or imp_v), duration_s=duration)
+
+    def rounding(self, kind: str, up_b: FloatArray | None = None) -> str:
+        """How an instrument's first readings round, on every axis that matters:
+
+        - ``"white"``: they move by about a count or more from sample to sample (noise): the rounding
+          errors are independent;
+        - ``"standing"``: they stay within half a count: the error is a constant within ``q / 2``;
+        - ``"mixed"``: neither (a smooth motion over a few counts, axes that differ, or no data).
+
+        For the accelerometers with ``up_b`` (up in body axes) only the axes within 60 deg of level
+        matter: a vertical one's rounding scales g, it does not tilt."""
+        values = np.asarray(self._first[kind])
+        if values.shape[0] < 3:
+            return "mixed"
+        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
+        q = inst.resolution_si
+        # a smooth reading crossing counts jumps by one count now and then: its mean step is its slope
+        white = np.mean(np.abs(np.diff(values, axis=0)), axis=0) >= WHITE_COUNTS * q
+        standing = np.std(values, axis=0) < DITHER_COUNTS * q
+        if up_b is not None:
+            level = np.abs(self.mount.T @ np.asarray(up_b, dtype=float)) < math.cos(math.radians(30.0))
+            white, standing = white[level], standing[level]
+            if white.size == 0:
+                return "mixed"
+        return "white" if white.all() else ("standing" if standing.all() else "mixed")
+
+    def rounding_time_s(self, kind: str, up_b: FloatArray | None = None) -> float:
+        """How long a rounding error lasts, s: the time the reading takes to move by one count,
+        ``q / mean|d reading / dt|`` over the first readings (the worst moving axis; for the
+        accelerometers with ``up_b`` the level ones), at least one period.
+        Independent errors (noise) last one sample; a smooth motion's last longer, and their sum grows
+        with it (``q^2 tau / 12`` per second)."""
+        values = np.asarray(self._first[kind])
+        T = self.period_s
+        if values.shape[0] < 3:
+            return T
+        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
+        # the mean step is the slope of the reading below the rounding (a step of one count now and then)
+        slope = np.mean(np.abs(np.diff(values, axis=0)), axis=0) / T  # per second, per axis
+        span = values.shape[0] * T
+        moving = np.std(values, axis=0) >= DITHER_COUNTS * inst.resolution_si  # standing axes: a bias
+        if up_b is not None:
+            moving &= np.abs(self.mount.T @ np.asarray(up_b, dtype=float)) < math.cos(math.radians(30.0))
+        if not moving.any():
+            return T
+        tau = inst.resolution_si / np.maximum(slope[moving], 1e-300)
+        return float(np.clip(np.max(tau), T, span))
 
     def add(self, r: Reading) -> list[Sample]:
         """One reading; returns the samples it makes (an imputed one first when a gap was seen)."""
@@ -186,26 +240,62 @@ def feed_filter_config(profile: FeedProfile, overrides: dict[str, Any] | None = 
     return ErectionConfig.from_mapping(base, where=f"feed {profile.name!r} config")
 
 
-def with_wire_noise(config: ErectionConfig, profile: FeedProfile) -> ErectionConfig:
-    """Add what the feed's resolution does to the readings: a rate quantum ``q`` rounded per sample of
-    ``T`` is a white noise of ``q^2 T / 12`` per second on the increments' sum (angle or velocity random
-    walk); increments carry their remainder, so their rounding stays within a count (R).
-    The reading's own quantum (R) is one count of the velocity increment."""
+def with_wire_noise(
+    config: ErectionConfig,
+    profile: FeedProfile,
+    rounding: dict[str, str] | None = None,
+    rounding_time_s: dict[str, float] | None = None,
+) -> tuple[ErectionConfig, float]:
+    """Add what the feed's resolution does to the readings (``rounding``: :meth:`FeedSampler.rounding`
+    per instrument; "mixed" when not known yet).
+
+    A rate quantum ``q`` rounded per sample of ``T``: where the readings move, the rounding errors are a
+    noise of ``q^2 tau / 12`` per second on the increments' sum (an angle or velocity random walk), with
+    ``tau`` how long one lasts (``rounding_time_s``, :meth:`FeedSampler.rounding_time_s`; ``T`` when
+    the readings jump by noise and the errors are independent); where they stand on a count the error
+    is a constant within ``q / 2``: for
+    the gyros a drift (the drift prior grows by ``q / sqrt(12)``), for the accelerometers a tilt no
+    reading can tell from a real one (a floor ``q / (sqrt(12) g)`` under the reported sigma). A gyro
+    moving smoothly over a few counts has errors that last: both. An accelerometer moving over counts
+    within a sample has errors that do not: the random walk.
+    Increments carry their remainder, so their rounding stays within a count: the reading's quantum
+    (R) is one count of the velocity increment.
+
+    Returns
+    -------
+    config : ErectionConfig
+    tilt_floor_rad : float, rad
+        What the accelerometers' standing rounding leaves in the level (0 when dithered).
+    """
+    rounding = rounding or {}
+    tau = rounding_time_s or {}
     T = profile.period_s
     arw = config.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR  # rad/sqrt(s)
     vrw = config.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR  # m/s/sqrt(s)
+    sigma_drift = config.sigma_drift_meru
+    floor = 0.0
     if profile.gyro.quantity == "rate":
-        arw = math.hypot(arw, profile.gyro.resolution_si * math.sqrt(T / 12.0))
+        q = profile.gyro.resolution_si
+        if rounding.get("gyro", "mixed") != "standing":
+            arw = math.hypot(arw, q * math.sqrt(max(T, tau.get("gyro", T)) / 12.0))
+        if rounding.get("gyro", "mixed") != "white":
+            sigma_drift = math.hypot(sigma_drift, q / math.sqrt(12.0) / MERU_TO_RAD_S)
     if profile.accel.quantity == "rate":
-        vrw = math.hypot(vrw, profile.accel.resolution_si * math.sqrt(T / 12.0))
-        quantum = profile.accel.resolution_si * T
+        q = profile.accel.resolution_si
+        if rounding.get("accel", "mixed") != "standing":
+            vrw = math.hypot(vrw, q * math.sqrt(max(T, tau.get("accel", T)) / 12.0))
+        else:
+            floor = q / math.sqrt(12.0) / GRAVITY_MPS2
+        quantum = q * T
     else:
         quantum = profile.accel.resolution_si
-    return config.replace(
+    out = config.replace(
         gyro_arw_deg_rt_h=arw / DEG_TO_RAD * SQRT_SECONDS_PER_HOUR,
         accel_vrw_mps_rt_h=vrw * SQRT_SECONDS_PER_HOUR,
+        sigma_drift_meru=sigma_drift,
         quantum_mps=quantum,
     )
+    return out, floor
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ from .config import ErectionConfig, ServiceConfig
 from .erection import ErectionFilter, Estimate
 from .faults import Fault, state_of
 from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
-from .model import ALPHA, GAMMA, M1, M2, N_STATES
+from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA
 from .pairing import SHORT_MEAN, Sample, SamplePairer
 from .results import EpochResult, erect_signals
 from .strapdown import Strapdown
@@ -48,6 +48,7 @@ from .truth import TruthStore
 
 FloatArray = NDArray[np.floating[Any]]
 STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
+FEEDBACK_DRIFT_SIGN = 1.0  # theta' = -[w0] theta - d: a drift d in frame 1 is the gyros' excess rate
 MAX_TILT_RAD = 0.5  # beyond this tilt (28.6 deg) the erection model means nothing: FAULT "diverged"
 
 
@@ -94,7 +95,8 @@ class ErectionService:
         self.feed = feed
         self.decoder: FeedDecoder | None = None
         if feed is not None:
-            self.config = with_wire_noise(self.config, feed.profile)
+            self._feed_config = self.config  # the user's (the profile's grade), before the wire's noise
+            self.config, self._tilt_floor = with_wire_noise(self.config, feed.profile)
             self.decoder = FeedDecoder(feed.profile, feed.j1939_source)
             self._native_ids = {self.codec[n].frame_id for n in self.codec.messages}
         self.rx = ReceiveClassifier(self.codec)
@@ -258,7 +260,13 @@ class ErectionService:
         """The coarse window is full: level, start frame (1) there, then run the window's samples."""
         assert self.feed is not None and self._coarse_buf is not None
         buf, self._coarse_buf = self._coarse_buf, None
-        cfg = self.config
+        f_b = np.sum([s.dv for s in buf], axis=0)
+        up_b = f_b / (float(np.linalg.norm(f_b)) or 1.0)
+        rounding = {"gyro": self.sampler.rounding("gyro"), "accel": self.sampler.rounding("accel", up_b)}
+        tau = {"gyro": self.sampler.rounding_time_s("gyro"), "accel": self.sampler.rounding_time_s("accel", up_b)}
+        self._rounding = {**rounding, "gyro_s": round(tau["gyro"], 6), "accel_s": round(tau["accel"], 6)}
+        cfg, self._tilt_floor = with_wire_noise(self._feed_config, self.feed.profile, rounding, tau)
+        self.config = cfg
         remove = self.feed.remove_gyro_bias
         if remove is None:
             remove = cfg.sigma_drift_meru > BIAS_REMOVAL_MERU
@@ -284,6 +292,7 @@ class ErectionService:
         self.samples_per_epoch = max(1, round(self.config.dt_s / T))
         self.strapdown = Strapdown(self.config.latitude_deg, T)
         self.strapdown.start_at(coarse.mat_0b)
+        self._gyro_bias_b = coarse.gyro_bias_b.copy()
         self.state = State.ALIGNING
         return self._process_timed(buf)
 
@@ -293,7 +302,7 @@ class ErectionService:
         assert self.coarse is not None and self.strapdown is not None
         out: list[EpochResult] = []
         dt = self.config.dt_s
-        bias = self.coarse.gyro_bias_b
+        bias = self._gyro_bias_b
         acc = self._acc
         for s in samples:
             d = s.duration_s
@@ -332,12 +341,28 @@ class ErectionService:
                     self._uncharged = np.zeros(N_STATES)
                     self._has_uncharged = False
                 out.append(self._close_epoch())
+                self._feed_back()
+                bias = self._gyro_bias_b
                 acc = self._acc
                 if d <= 1e-12 * dt:
                     break
             if len(self._pending_samples) >= STRAPDOWN_BATCH:
                 self._flush_strapdown()
         return out
+
+    def _feed_back(self) -> None:
+        """After an epoch, the estimated tilt and drift go into the strapdown (frame 1 turned onto the
+        estimate of frame 0, the drift taken off the gyros) and their states back to zero: frame (1)
+        stays within the paper's small angles however far a poor gyro would carry it."""
+        assert self.strapdown is not None
+        theta = np.asarray(self.filter.x[ALPHA : GAMMA + 1])
+        if not self._in_domain(theta):
+            return
+        mat_12 = self.strapdown.mat_12
+        drift_1 = self.filter.zero_states(DRIFT)
+        self._gyro_bias_b = self._gyro_bias_b + FEEDBACK_DRIFT_SIGN * (mat_12.T @ drift_1)
+        self.filter.zero_states(THETA)
+        self.strapdown.start_at(mat_0b_from_angles(*theta) @ mat_12)
 
     def feed_summary(self) -> dict[str, Any]:
         """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
@@ -350,6 +375,7 @@ class ErectionService:
             out["j1939_source"] = self.decoder.source
         if c is not None:
             out["heading"] = c.heading
+            out["rounding"] = self._rounding
             out["coarse"] = {"window_s": round(c.window_s, 6), "sigma_tilt_arcsec": c.sigma_tilt_rad / ARCSEC_TO_RAD,
                              "sigma_heading_deg": c.sigma_heading_rad * RAD_TO_DEG,
                              "gyro_bias_deg_s": (c.gyro_bias_b * RAD_TO_DEG).tolist()}  # fmt: skip
@@ -509,9 +535,11 @@ class ErectionService:
         feed_info = None
         if self.feed is not None:
             feed_info = self.feed_summary()
+            sigma_body = sigma_body.copy()
             if self.coarse is not None and self.coarse.heading == "unknown":
-                sigma_body = sigma_body.copy()
                 sigma_body[0] = math.pi  # the azimuth is not known: said so, with a sigma that says it
+            if self._tilt_floor > 0.0:  # accelerometers standing on a count: a level no reading can refine
+                sigma_body[1:] = np.hypot(sigma_body[1:], self._tilt_floor)
         faults: set[Fault] = set()
         if est.nis is not None and est.nis > self.settings.nis_bound:
             self._nis_high += 1

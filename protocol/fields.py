@@ -33,7 +33,26 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
+from pathlib import Path
 from typing import Any
+
+
+def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+    """A TOML file's content; ``ValueError`` naming the file and ``what`` it was to be otherwise.
+
+    >>> read_toml("/nonexistent.toml", "the config")
+    Traceback (most recent call last):
+    ...
+    ValueError: /nonexistent.toml: cannot read the config: No such file or directory
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read {what}: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML ({what}): {exc}") from exc
 
 
 def num(

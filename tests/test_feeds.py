@@ -10,6 +10,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from acme_imu import USER_DBC, USER_PROFILE
 
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
@@ -172,56 +173,6 @@ def test_arrival_sampler_places_jittered_frames_and_sees_a_lost_one() -> None:
 
 
 # -- end to end ---------------------------------------------------------------------------------------
-USER_DBC = """VERSION ""
-
-NS_ :
-
-BS_:
-
-BU_: ACME HOST
-
-BO_ 1552 ACME_Gyro: 8 ACME
- SG_ Seq : 56|8@1+ (1,0) [0|255] "" HOST
- SG_ Wx : 0|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
- SG_ Wy : 16|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
- SG_ Wz : 32|16@1- (0.0005,0) [-16.384|16.3835] "deg/s" HOST
-
-BO_ 1553 ACME_Accel: 8 ACME
- SG_ Seq : 56|8@1+ (1,0) [0|255] "" HOST
- SG_ Ax : 0|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
- SG_ Ay : 16|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
- SG_ Az : 32|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
-"""
-USER_PROFILE = """# a made-up IMU nobody shipped: the README's steps, one by one
-description = "ACME-1: rates and accelerations, 16 bits, a shared sequence number, 50 Hz"
-dbc = "acme.dbc"
-ids = "standard"
-period_s = 0.02
-time = "arrival"
-arrival_jitter_s = 0.005
-group = "counter"
-axes = "x down, y right, z forward"
-mount = [-1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]
-
-[counter]
-signal = "Seq"
-modulo = 256
-
-[gyro]
-quantity = "rate"
-signals = ["ACME_Gyro.Wx", "ACME_Gyro.Wy", "ACME_Gyro.Wz"]
-unit = "deg/s"
-
-[accel]
-quantity = "rate"
-signals = ["ACME_Accel.Ax", "ACME_Accel.Ay", "ACME_Accel.Az"]
-unit = "m/s^2"
-
-[grade]
-sigma_drift_meru = 1000.0
-"""
-
-
 def _run(profile_name: str | Path, scenario: str = "baseline", *, seed: int = 1, mount: np.ndarray | None = None,
          alpha_deg: float | None = None, via: str = "direct", heading_deg: float | None = None):  # fmt: skip
     p = load_profile(profile_name)

@@ -17,7 +17,6 @@ ValueError: unknown feed 'nonesuch': expected native, one of bosch-mm7, j1939, .
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -27,6 +26,7 @@ import cantools
 import numpy as np
 from numpy.typing import NDArray
 
+from ..fields import read_toml
 from ..units import DEG_TO_RAD, STANDARD_GRAVITY_MPS2
 from .names import NATIVE, SHIPPED
 
@@ -319,10 +319,5 @@ def load_profile(name_or_path: str | Path) -> FeedProfile:
     else:
         raise ValueError(f"unknown feed {text!r}: expected {NATIVE}, one of {', '.join(SHIPPED)}, "
                          f"or a path to a .toml profile")  # fmt: skip
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ValueError(f"feed profile {path}: cannot read it: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"feed profile {path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "the feed profile")
     return profile_from_mapping(data, name=name, path=path)
