@@ -9,9 +9,11 @@ The time base:
 - ``time = "device"``: the device's sample time; a sample's duration is the difference of two
   device times; a jump of more than 1.5 periods is a gap, filled by one imputed sample over it.
 - ``time = "arrival"``: no device time; sample ``j`` is due at ``a0 + j T`` and arrives within the
-  profile's ``arrival_jitter_s`` after it, so a frame is placed in the first slot after the last one
-  that its arrival allows (``a0`` follows the earliest arrivals, and creeps forward by
-  ``CLOCK_CREEP`` of a period per sample so that a device clock slower than nominal is followed).
+  profile's ``arrival_jitter_s`` after it (an adapter's and the host's latency), so a frame is placed
+  in the first slot after the last one that its arrival allows (``a0`` follows the earliest arrivals,
+  and creeps forward by ``CLOCK_CREEP`` of a period per sample so that a device clock slower than
+  nominal is followed). A lost sample is found once the stream is more than the jitter late; until
+  then the samples after it sit one slot early (the time base is off by at most the jitter).
 
 A sample with only one instrument's data (a lost frame) holds the other instrument's last rate over
 its duration and says so (``imputed_dv``/``imputed_dtheta``).
@@ -21,8 +23,10 @@ its duration and says so (``imputed_dv``/``imputed_dtheta``).
 >>> out = s.add(Reading(0.01, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))
 >>> out[0].index, out[0].duration_s, out[0].dv.round(6).tolist()
 (0, 0.01, [0.0981, 0.0, 0.0])
->>> [x.index for x in s.add(Reading(0.0301, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))]  # one lost
-[1, 2]
+>>> [x.index for x in s.add(Reading(0.0801, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))]  # 6 lost
+[1, 3]
+
+(the loss is found as far as the arrival is later than the profile's 50 ms of jitter allow)
 """
 
 from __future__ import annotations

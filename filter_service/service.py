@@ -324,6 +324,7 @@ class ErectionService:
             else:
                 acc.received += 1
             self._last_wire_index = s.index
+            self.n_samples += max(1, s.gap) if (s.imputed_dv and s.imputed_dtheta) else 1
             while d > 0.0:
                 boundary = (self.filter.epoch + 1) * dt
                 left = boundary - self._t_s

@@ -118,7 +118,7 @@ def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
          "unit must be one of"),
         ({"mount": [1, 0, 0, 0, 1, 0, 0, 0, 2]}, "must be a rotation"),
         ({"colour": "red"}, "unknown key"),
-        ({"arrival_jitter_s": 0.02}, "must be < period_s"),
+        ({"arrival_jitter_s": 2.0}, "must be <= 1 s"),
     ],
 )  # fmt: skip
 def test_a_bad_profile_is_refused_with_the_key_named(tmp_path: Path, change: dict, match: str) -> None:
@@ -163,7 +163,7 @@ def test_parse_mount_refuses_what_is_no_rotation() -> None:
 
 
 def test_arrival_sampler_places_jittered_frames_and_sees_a_lost_one() -> None:
-    s = FeedSampler(load_profile("j1939"))
+    s = FeedSampler(dataclasses.replace(load_profile("j1939"), arrival_jitter_s=0.004))  # a 4 ms adapter
     rng = np.random.default_rng(3)
     idx = []
     for k in [0, 1, 2, 3, 5, 6, 7]:  # sample 4 lost
@@ -274,3 +274,34 @@ def test_cli_replay_of_a_j1939_recording_levels_a_navigation_grade_pad(tmp_path:
     assert max(epochs[120]["sigma_arcsec"]["beta"], epochs[120]["sigma_arcsec"]["gamma"]) < 12.0
     shown = {t: (epochs[t]["est_arcsec"], epochs[t]["sigma_arcsec"]) for t in (60, 120)}
     print("j1939 replay at 60/120 s, arcsec:", shown)
+
+
+def test_a_feed_across_processes_over_the_pty_slcan_link(tmp_path: Path) -> None:
+    """``sdins emulate --bus pty --feed j1939`` -> SLCAN over a pseudo-terminal (29-bit 'T' lines) ->
+    ``sdins filter --bus slcan:PTY --feed j1939``: every epoch, every sample. In real time: a feed timed
+    on arrival is paced by its IMU (the coarse window is 10 s, so 12 s of it)."""
+    import json
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    cli = [sys.executable, "-m", "sdins.tools.cli"]
+    args = ["emulate", "--bus", "pty", "--feed", "j1939", "--duration", "12", "--speed", "1", "--quiet"]
+    emu = subprocess.Popen([*cli, *args], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        assert line.startswith("pty: "), line
+        out = tmp_path / "f.jsonl"
+        filt = subprocess.run([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", "j1939", "--out",
+                               str(out), "--quiet"], cwd=root, capture_output=True, text=True, timeout=90)  # fmt: skip
+        emu.communicate(timeout=30)
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    assert filt.returncode == 0 and emu.returncode == 0, filt.stderr
+    epochs = [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
+    assert [e["epoch"] for e in epochs] == list(range(1, 13))
+    feed = epochs[-1]["feed"]
+    assert feed["frames"]["samples"] == 1200 and feed["frames"]["frames"] == 2400, feed
+    assert feed["samples"].get("lost", 0) == 0, feed  # the arrival time base placed every sample
+    assert "1200 samples sent, 1200 processed" in filt.stdout, filt.stdout

@@ -42,6 +42,8 @@ UNITS: dict[str, dict[str, float]] = {
 QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
 TOP_KEYS = {"description", "dbc", "ids", "period_s", "time", "arrival_jitter_s", "group", "axes", "mount",
             "time_signal", "gyro", "accel", "counter", "crc", "j1939", "grade"}  # fmt: skip
+ARRIVAL_JITTER_S = 0.05  # default: how late a frame may come before its sample counts as lost
+MAX_ARRIVAL_JITTER_S = 1.0
 GRADE_KEYS = {"sigma_drift_meru", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h"}
 
 
@@ -252,10 +254,10 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
                              f"{'29' if m.is_extended_frame else '11'}-bit ID")  # fmt: skip
     period = _number(name, "period_s", data.get("period_s"), gt=0.0)
     time = _choice(name, "time", data.get("time", "arrival"), ("arrival", "device"))
-    jitter = _number(name, "arrival_jitter_s", data.get("arrival_jitter_s", 0.4 * period), ge=0.0)
-    if time == "arrival" and jitter >= period:
-        raise ValueError(f"{_where(name, 'arrival_jitter_s')} must be < period_s ({period:g} s) to count samples "
-                         f"on arrival, got {jitter!r}")  # fmt: skip
+    jitter = _number(name, "arrival_jitter_s", data.get("arrival_jitter_s", ARRIVAL_JITTER_S), ge=0.0)
+    if time == "arrival" and jitter > MAX_ARRIVAL_JITTER_S:
+        raise ValueError(f"{_where(name, 'arrival_jitter_s')} must be <= {MAX_ARRIVAL_JITTER_S:g} s (the time base "
+                         f"is off by up to it), got {jitter!r}")  # fmt: skip
     group = _choice(name, "group", data.get("group", "arrival"), ("arrival", "counter", "timestamp"))
     mount = parse_mount(data.get("mount", [1, 0, 0, 0, 1, 0, 0, 0, 1]), where=_where(name, "mount"))
     gyro = _instrument(name, "gyro", data.get("gyro"), db)
