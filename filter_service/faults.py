@@ -27,6 +27,7 @@ class Fault(enum.StrEnum):
     DIVERGED = "diverged"  # beta or gamma beyond MAX_TILT_RAD, where the erection model means nothing
     LINK_LOST = "link_lost"  # the link closed or vanished
     NO_FEED_FRAMES = "no_feed_frames"  # frames come, but none is the feed profile's (wrong profile or bus)
+    COARSE_LEVEL = "coarse_level"  # a feed's coarse window cannot be levelled (body x not up: --mount)
 
 
 def state_of(faults: Collection[Fault], *, converged: bool) -> State:

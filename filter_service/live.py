@@ -35,6 +35,7 @@ from .service import ErectionService
 
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
 BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)
+TICK_S = 0.1  # the stale-input check runs at least this often, however busy the bus
 
 
 class End(enum.Enum):
@@ -310,6 +311,18 @@ def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Ou
     return None
 
 
+def _tick(service: ErectionService, outputs: Outputs, seen: bool) -> None:
+    """The stale-input check, and the event that says why when it changed the state."""
+    if service.tick(time.time()):
+        if outputs.last is None and service.feed_problem is not None:
+            outputs.event("no_feed_frames", service.feed_problem)
+        elif outputs.last is None and service.no_input_reported and not seen:
+            stale = service.settings.stale_s
+            outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
+        elif outputs.status and outputs.last is not None:
+            outputs.print_status(outputs.last)
+
+
 def _pump(
     service: ErectionService,
     bus: can.BusABC,
@@ -323,7 +336,7 @@ def _pump(
     """One bus's run: frames to the service until an end (the queue drained, the tail released)."""
     listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
     notifier = can.Notifier(bus, listeners, timeout=0.05)
-    last_frame = time.monotonic()
+    last_frame = last_tick = time.monotonic()
     seen = False
     end = End.STOPPED
     get = listener.queue.get
@@ -338,14 +351,8 @@ def _pump(
                 if listener.link_lost is not None:
                     end = End.LINK_LOST
                     break
-                if service.tick(time.time()):
-                    if outputs.last is None and service.feed_problem is not None:
-                        outputs.event("no_feed_frames", service.feed_problem)
-                    elif outputs.last is None and service.no_input_reported and not seen:
-                        stale = service.settings.stale_s
-                        outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
-                    elif outputs.status and outputs.last is not None:
-                        outputs.print_status(outputs.last)
+                _tick(service, outputs, seen)
+                last_tick = time.monotonic()
                 if idle_exit_s is not None and seen and time.monotonic() - last_frame > idle_exit_s:
                     end = End.IDLE
                     break
@@ -353,6 +360,11 @@ def _pump(
             seen = True
             last_frame = time.monotonic()
             outputs.emit(service.handle(msg))
+            while service.events:  # what the service found between epochs (a feed it cannot level)
+                outputs.event(*service.events.pop(0))
+            if last_frame - last_tick > TICK_S:  # a bus busy with frames that are not the stream's
+                _tick(service, outputs, seen)
+                last_tick = last_frame
             if max_epochs is not None and outputs.epochs >= max_epochs:
                 return End.MAX_EPOCHS
     finally:

@@ -120,6 +120,7 @@ class ErectionService:
         self.feed_frames_other = 0  # feed mode: frames neither the profile's nor the contract's
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
+        self.events: list[tuple[str, str]] = []  # (kind, text) found between epochs, for the outputs
         self.end_of_stream: dict[str, Any] | None = None  # EMU_EndOfStream's values once it came
         self.link_down: str | None = None  # why the link is down (FAULT link_lost), None while it is up
         self._first_tick: float | None = None
@@ -273,8 +274,10 @@ class ErectionService:
         try:
             coarse = coarse_level(buf, cfg, self.feed, remove)
         except ValueError as exc:
+            if self.feed_problem != str(exc):
+                self.events.append((Fault.COARSE_LEVEL.value, str(exc)))
             self.feed_problem = str(exc)
-            self._faults.add(Fault.DIVERGED)
+            self._faults.add(Fault.COARSE_LEVEL)
             self.state = State.FAULT
             self._coarse_buf = []  # try again on the next window
             return []

@@ -244,7 +244,7 @@ def test_a_mounting_that_leaves_the_body_x_axis_level_is_refused_clearly() -> No
         for fid, data, ext in enc.frames(k, (k + 1) * 0.01, np.zeros(3), np.array([0.0, 0.0, 9.81])):
             svc.handle(_msg(fid, data, ext, (k + 1) * 0.01))
     assert svc.feed_problem is not None and "--mount" in svc.feed_problem
-    assert svc.state.name == "FAULT"
+    assert svc.state.name == "FAULT" and "coarse_level" in svc.faults
 
 
 def test_heading_argument_is_checked() -> None:
@@ -305,3 +305,42 @@ def test_a_feed_across_processes_over_the_pty_slcan_link(tmp_path: Path) -> None
     assert feed["frames"]["samples"] == 1200 and feed["frames"]["frames"] == 2400, feed
     assert feed["samples"].get("lost", 0) == 0, feed  # the arrival time base placed every sample
     assert "1200 samples sent, 1200 processed" in filt.stdout, filt.stdout
+
+
+def test_a_bus_busy_with_other_frames_says_no_feed_frames_live(tmp_path: Path) -> None:
+    """A J1939 service on a bus where a Bosch unit sends 1 kHz of frames: the queue is never empty, and
+    still the fault and its event line come (the stale check runs however busy the bus)."""
+    import json
+    import threading
+
+    from sdins.filter_service.live import Outputs, run_live
+    from sdins.protocol.transport import open_bus
+
+    p = load_profile("j1939")
+    svc = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
+    tx, rx = open_bus("virtual:busy_other"), open_bus("virtual:busy_other")
+    out = tmp_path / "f.jsonl"
+    outputs = Outputs(svc, out=str(out))
+    done = threading.Event()
+
+    def talk() -> None:
+        import time
+
+        end = time.monotonic() + 1.5
+        while time.monotonic() < end:
+            tx.send(can.Message(arbitration_id=0x174, data=bytes(8), is_extended_id=False))
+            time.sleep(0.001)
+        done.set()
+
+    t = threading.Thread(target=talk)
+    try:
+        t.start()
+        run_live(svc, rx, outputs, stop=threading.Event(), idle_exit_s=0.3)
+        t.join()
+    finally:
+        outputs.close()
+        tx.shutdown()
+        rx.shutdown()
+    events = [e for e in map(json.loads, out.read_text().splitlines()) if "event" in e]
+    assert [e["event"] for e in events] == ["no_feed_frames"], events
+    assert "'j1939'" in events[0]["detail"] and "no_feed_frames" in svc.faults

@@ -60,3 +60,44 @@ def test_user_profile_monte_carlo_is_consistent(tmp_path: Path) -> None:
     (tmp_path / "acme.dbc").write_text(USER_DBC)
     (tmp_path / "acme.toml").write_text(USER_PROFILE)
     _check("acme (user)", _mc(tmp_path / "acme.toml"))
+
+
+@pytest.mark.parametrize("name", ["bosch-mm7", "xsens-mti", "xsens-mti-rates", "acme"])
+def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str, tmp_path: Path) -> None:
+    """The pty run of ``test_feeds.py`` (j1939) for the other profiles and the user's: ``sdins emulate --bus
+    pty --feed P`` -> SLCAN -> ``sdins filter --bus slcan:PTY --feed P``, every epoch and every sample.
+    Feeds timed on arrival run in real time; those with a device time 4x faster."""
+    import json
+    import subprocess
+    import sys
+
+    if name == "acme":
+        (tmp_path / "acme.dbc").write_text(USER_DBC)
+        (tmp_path / "acme.toml").write_text(USER_PROFILE)
+        feed = str(tmp_path / "acme.toml")
+    else:
+        feed = name
+    p = load_profile(feed)
+    speed = "1" if p.time == "arrival" else "4"
+    n = round(12 / p.period_s)
+    root = Path(__file__).resolve().parents[1]
+    cli = [sys.executable, "-m", "sdins.tools.cli"]
+    args = ["emulate", "--bus", "pty", "--feed", feed, "--duration", "12", "--speed", speed, "--quiet"]
+    emu = subprocess.Popen([*cli, *args], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        assert line.startswith("pty: "), line
+        out = tmp_path / "f.jsonl"
+        filt = subprocess.run([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
+                               str(out), "--quiet"], cwd=root, capture_output=True, text=True, timeout=90)  # fmt: skip
+        emu.communicate(timeout=30)
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+    assert filt.returncode == 0 and emu.returncode == 0, filt.stderr
+    epochs = [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
+    assert [e["epoch"] for e in epochs] == list(range(1, 13))
+    feed_info = epochs[-1]["feed"]
+    assert feed_info["frames"]["samples"] == n and feed_info["frames"]["frames"] == n * len(p.messages), feed_info
+    assert feed_info["samples"].get("lost", 0) == 0, feed_info
+    assert f"{n} samples sent, {n} processed" in filt.stdout, filt.stdout
