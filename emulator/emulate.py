@@ -208,6 +208,8 @@ class Emulator:
 
     def _send(self, fr: Frame) -> bool:
         msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended)
+        if self.speed is None:  # a bus that keeps the sender's time (python-can's virtual one) sees scenario time
+            msg.timestamp = self._record_time(fr.k)
         deadline = time.monotonic() + SEND_RETRY_S
         while True:
             try:

@@ -282,6 +282,7 @@ class ErectionService:
             self._coarse_buf = []  # try again on the next window
             return []
         self.coarse = coarse
+        self.feed_problem = None  # levelled: whatever stood in the way before is gone
         sigma_drift = cfg.sigma_drift_meru
         if coarse.heading == "unknown":  # the horizontal earth rate is then removed along a wrong north
             omega_h = EARTH_RATE_RAD_S * math.cos(cfg.latitude_deg * DEG_TO_RAD)

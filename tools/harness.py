@@ -90,7 +90,9 @@ def run_scenario(
     if via != "virtual":
         raise ValueError(f"via must be 'direct' or 'virtual', got {via!r}")
     channel = f"harness_{next(_channel_ids)}"
-    tx, rx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
+    # the emulator sends as fast as it can, stamping each frame with its sample's time; the sending bus
+    # keeps that stamp, so that a feed timed on arrival sees its samples' spacing, not the host's hiccups
+    tx, rx = open_bus(f"virtual:{channel}", preserve_timestamps=True), open_bus(f"virtual:{channel}")
     outputs = _Collect(service, rx, out)
     try:
         emu = Emulator(scenario, tx, seed=seed, speed=None, feed=profile, mount=mount)
