@@ -29,6 +29,7 @@ from .model import STATE_NAMES
 from .results import ANGLE_NAMES, EpochResult
 
 FLUSH_EPOCHS = 10
+FLUSH_TIMEOUT_S = 5.0  # the most the close waits for rerun to write what it holds
 
 
 def _blueprint() -> Any:
@@ -136,7 +137,10 @@ class RerunLogger:
 
     def close(self) -> None:
         self.flush()
-        self.rec.flush()
+        try:  # bounded: a sink that never drains must not keep the process from ending
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except Exception as exc:  # rerun raises its own error type when the timeout is reached
+            print(f"[filter] rerun: flush did not finish within {FLUSH_TIMEOUT_S:g} s ({exc})", file=sys.stderr)
         self.rec.disconnect()
         if self._server is not None:
             stop_server(self._server)

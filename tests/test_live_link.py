@@ -231,7 +231,8 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
     else:
         args = ["filter", "--bus", "virtual:cc", "--out", str(tmp_path / "f.jsonl"), "--rerun",
                 str(tmp_path / "f.rrd"), "--quiet"]  # fmt: skip
-    proc = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # a hang shows its threads  # fmt: skip
     try:
         time.sleep(4.0)  # started, and (emulate) 3 s ahead of nothing: its queue is full
         assert proc.poll() is None
