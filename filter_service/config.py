@@ -24,6 +24,13 @@ from sdins.protocol.fields import check_fields, num, read_toml
 
 DriftModel = Literal["constant", "wiener"]
 DRIFT_MODELS: tuple[str, ...] = ("constant", "wiener")
+SwayModel = Literal["given", "adaptive"]
+SWAY_MODELS: tuple[str, ...] = ("given", "adaptive")
+
+def unit_key(unit: str) -> str:
+    """The suffix a field's name carries for ``unit`` (``"m/s"`` -> ``"mps"``)."""
+    return {"Hz": "hz", "s": "s", "m/s": "mps"}[unit]
+
 
 @dataclass(frozen=True)
 class ErectionConfig:
@@ -58,6 +65,24 @@ class ErectionConfig:
     accel_vrw_mps_rt_h : float, m/s/sqrt(h)
         Velocity random walk of the accelerometers (white noise, and the rounding of increments that
         carry no remainder), on m1 and m2; 0 in the paper's model.
+    sway_model : {"given", "adaptive"}
+        ``given``: the filter is told ``sway_freq_hz``, ``sway_tau_s`` and ``sigma_sway_mps`` (the
+        paper). ``adaptive``: it is told only the ranges below and finds the sway from the readings
+        (:mod:`filter_service.adaptive`).
+    adaptive_fn_min_hz, adaptive_fn_max_hz : float, Hz
+        Range of the sway's centre frequency (folded below the Nyquist frequency ``1/(2 dt)``).
+    adaptive_tau_min_s, adaptive_tau_max_s : float, s
+        Range of its correlation time.
+    adaptive_sigma_min_mps, adaptive_sigma_max_mps : float, m/s
+        Range of its RMS velocity.
+    adaptive_fn_step_hz : float, Hz
+        Spacing of the bank's models in fn.
+    adaptive_per_decade : float
+        Models per decade of tau and of sigma_v.
+    accel_bias_ug : float, micro-g
+        1-sigma of the accelerometers' bias (the IMU's figure). The model has no state for it: a bias
+        b is a tilt b/g that no reading separates, so the reported level sigma includes that floor
+        (root-sum-square); 0: not included.
     """
 
     latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
@@ -72,6 +97,16 @@ class ErectionConfig:
     gyro_arw_deg_rt_h: float = num(0.0, "deg/sqrt(h)", ge=0.0)
     sigma_azimuth_deg: float = num(0.0, "deg", ge=0.0, le=180.0)
     accel_vrw_mps_rt_h: float = num(0.0, "m/s/sqrt(h)", ge=0.0)
+    sway_model: SwayModel = "given"
+    adaptive_fn_min_hz: float = num(0.05, "Hz", ge=0.0)
+    adaptive_fn_max_hz: float = num(0.6, "Hz", ge=0.0)
+    adaptive_tau_min_s: float = num(10.0, "s", gt=0.0)
+    adaptive_tau_max_s: float = num(1000.0, "s", gt=0.0)
+    adaptive_sigma_min_mps: float = num(0.05, "m/s", gt=0.0)
+    adaptive_sigma_max_mps: float = num(2.0, "m/s", gt=0.0)
+    adaptive_fn_step_hz: float = num(0.0125, "Hz", gt=0.0)
+    adaptive_per_decade: float = num(3.5, "", gt=0.0, le=20.0)
+    accel_bias_ug: float = num(0.0, "micro-g", ge=0.0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -79,6 +114,13 @@ class ErectionConfig:
             raise ValueError(
                 f"drift_model must be one of {', '.join(DRIFT_MODELS)} (no unit), got {self.drift_model!r}"
             )
+        if self.sway_model not in SWAY_MODELS:
+            raise ValueError(f"sway_model must be one of {', '.join(SWAY_MODELS)} (no unit), got {self.sway_model!r}")
+        for name, unit in (("fn", "Hz"), ("tau", "s"), ("sigma", "m/s")):
+            lo_name, hi_name = f"adaptive_{name}_min_{unit_key(unit)}", f"adaptive_{name}_max_{unit_key(unit)}"
+            lo, hi = getattr(self, lo_name), getattr(self, hi_name)
+            if lo > hi:
+                raise ValueError(f"{lo_name} must be <= {hi_name}, got {lo} > {hi} {unit}")
 
     def replace(self, **changes: Any) -> ErectionConfig:
         """Return a copy with ``changes`` applied (validated like the constructor)."""
@@ -134,6 +176,8 @@ PRESETS: dict[str, ErectionConfig] = {
     "fn-0.2": ErectionConfig(sway_freq_hz=0.2),
     "tau-20": ErectionConfig(sway_tau_s=20.0),
     "wiener": ErectionConfig(drift_model="wiener"),
+    # not told the sway: finds fn, tau and sigma_v within the ranges from the readings
+    "adaptive": ErectionConfig(sway_model="adaptive"),
 }
 
 

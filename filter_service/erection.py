@@ -219,6 +219,10 @@ class ErectionFilter:
         self._x, self._P, self._epoch = x, P, i
         return _new_estimate(Estimate, (i, i * self._dt, x, P, innov, S, nis_value))
 
+    def prepare(self) -> None:
+        """Nothing to compute ahead (the adaptive filter's covariances are; see
+        :meth:`AdaptiveErectionFilter.prepare`): a service calls it between epochs."""
+
     def zero_states(self, states: slice) -> FloatArray:
         """Set ``x[states]`` to zero (their estimate was fed back into what they describe, an error-state
         filter's reset: the covariance is unchanged); returns the values that were there."""

@@ -114,6 +114,14 @@ class RerunLogger:
         for name, count in r.frames.items():
             values[f"/frames/{name}"] = float(count)
         values["/state/state"] = float(int(r.state))
+        if r.sway is not None:  # the adaptive filter's identified sway, with its 1-sigma band
+            for key, sd, unit in (("fn_hz", "fn_sigma_hz", None), ("tau_s", "tau_factor", "log"),
+                                  ("sigma_v_mps", "sigma_v_factor", "log")):  # fmt: skip
+                v, s = float(r.sway[key]), float(r.sway[sd])
+                values[f"/sway/{key}/estimate"] = v
+                values[f"/sway/{key}/minus_1_sigma"] = v / s if unit else v - s
+                values[f"/sway/{key}/plus_1_sigma"] = v * s if unit else v + s
+            values["/sway/models_alive"] = float(r.sway["models_alive"])
         for path, v in values.items():
             col = self._cols[path]
             col.extend([nan] * (i - len(col)))

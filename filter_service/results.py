@@ -45,6 +45,7 @@ class EpochResult:
     truth_drift_rad_s: FloatArray | None = None
     truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
     feed: dict[str, Any] | None = None  # a feed profile's stream: the profile, heading source, frame counts
+    sway: dict[str, Any] | None = None  # the adaptive filter: the sway identified (fn, tau, sigma_v, 1-sigma)
 
     def to_json(self) -> dict[str, Any]:
         def arcsec(v: FloatArray | None) -> dict[str, float] | None:
@@ -78,6 +79,8 @@ class EpochResult:
         }
         if self.feed is not None:
             out["feed"] = self.feed
+        if self.sway is not None:
+            out["sway"] = self.sway
         return out
 
 

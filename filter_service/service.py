@@ -34,8 +34,18 @@ from sdins.protocol.contract import (
 from sdins.protocol.e2e import E2ESender, e2e_crc
 from sdins.protocol.feeds import FeedDecoder
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
-from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, EARTH_RATE_RAD_S, MERU_TO_RAD_S, RAD_TO_DEG, TWO_PI
+from sdins.protocol.units import (
+    ARCSEC_TO_RAD,
+    DEG_TO_RAD,
+    EARTH_RATE_RAD_S,
+    GRAVITY_MPS2,
+    MERU_TO_RAD_S,
+    MICRO_G_TO_MPS2,
+    RAD_TO_DEG,
+    TWO_PI,
+)
 
+from .adaptive import AdaptiveErectionFilter, erection_filter
 from .config import ErectionConfig, ServiceConfig
 from .erection import ErectionFilter, Estimate
 from .faults import Fault, state_of
@@ -116,7 +126,7 @@ class ErectionService:
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
         self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
-        self.filter = ErectionFilter(self.config)
+        self.filter: ErectionFilter | AdaptiveErectionFilter = erection_filter(self.config)
         self.feed_frames_other = 0  # feed mode: frames neither the profile's nor the contract's
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
@@ -128,6 +138,9 @@ class ErectionService:
         self.running = self.settings.autostart
         self.state = State.WAITING
         self.truth = TruthStore()
+        self._prepare_next = False
+        _ = self.settings.nis_bound  # scipy.stats is imported now, not at the first epoch's close
+        self._level_floor = self.config.accel_bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2  # rad (b/g)
         self._reset_stream()
 
     # -- lifecycle ----------------------------------------------------------------------------------
@@ -164,6 +177,9 @@ class ErectionService:
     # -- frames -------------------------------------------------------------------------------------
     def handle(self, msg: can.Message) -> list[EpochResult]:
         """Process one received frame; returns the epochs it closed (usually none)."""
+        if self._prepare_next:  # the frame after an epoch's: its covariances ahead, off the latency path
+            self._prepare_next = False
+            self.filter.prepare()
         if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
             self.control_frames += 1
             return self._handle_control(msg)
@@ -291,7 +307,7 @@ class ErectionService:
         az_deg = min(coarse.sigma_heading_rad * RAD_TO_DEG, 180.0) if coarse.heading != "unknown" else tilt_deg
         self.config = cfg.replace(sigma_misalignment_deg=tilt_deg, sigma_azimuth_deg=az_deg,
                                   sigma_drift_meru=sigma_drift)  # fmt: skip
-        self.filter = ErectionFilter(self.config)
+        self.filter = erection_filter(self.config)
         T = self.feed.profile.period_s
         self.samples_per_epoch = max(1, round(self.config.dt_s / T))
         self.strapdown = Strapdown(self.config.latitude_deg, T)
@@ -545,6 +561,14 @@ class ErectionService:
                 sigma_body[0] = math.pi  # the azimuth is not known: said so, with a sigma that says it
             if self._tilt_floor > 0.0:  # accelerometers standing on a count: a level no reading can refine
                 sigma_body[1:] = np.hypot(sigma_body[1:], self._tilt_floor)
+        if self._level_floor > 0.0:  # an accelerometer bias b is a tilt b/g no reading separates
+            sigma_body = sigma_body.copy()
+            sigma_body[1:] = np.hypot(sigma_body[1:], self._level_floor)
+        sway = None
+        if isinstance(self.filter, AdaptiveErectionFilter):
+            ident = self.filter.identified()
+            sway = ident.as_dict()
+        self._prepare_next = True
         faults: set[Fault] = set()
         if est.nis is not None and est.nis > self.settings.nis_bound:
             self._nis_high += 1
@@ -566,7 +590,9 @@ class ErectionService:
             faults.add(Fault.LINK_LOST)
         self._faults = faults
         conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
-        self.state = state_of(faults, converged=bool(sigma_body[1] <= conv and sigma_body[2] <= conv))
+        # adaptive: a sigma to stand behind only while the sway found is inside the ranges it was given
+        trusted = sway is None or not sway["at_edge"]
+        self.state = state_of(faults, converged=bool(sigma_body[1] <= conv and sigma_body[2] <= conv and trusted))
         truth, truth_lag = self.truth.at(self._last_wire_index)
         truth_rad = truth_drift = None
         if truth is not None and {"alpha", "beta", "gamma"} <= truth.keys():
@@ -597,6 +623,7 @@ class ErectionService:
             truth_drift_rad_s=truth_drift,
             truth_lag_samples=truth_lag,
             feed=feed_info,
+            sway=sway,
         )
         self._acc = _EpochAcc()
         return result

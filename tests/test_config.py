@@ -78,7 +78,7 @@ def test_toml_bad_value_and_bad_syntax(tmp_path: Path) -> None:
 
 
 def test_presets_are_the_paper_cases() -> None:
-    assert set(PRESETS) == {"baseline", "large-tilt", "fn-0.2", "tau-20", "wiener"}
+    assert set(PRESETS) == {"baseline", "large-tilt", "fn-0.2", "tau-20", "wiener", "adaptive"}
     assert preset("baseline") == ErectionConfig()
     assert preset("fn-0.2").sway_freq_hz == 0.2
     assert preset("tau-20").sway_tau_s == 20.0

@@ -19,6 +19,8 @@ def test_shipped_scenarios_load(name: str) -> None:
 
 def test_paper_scenarios_match_the_filter_presets() -> None:
     for name, cfg in PRESETS.items():
+        if cfg.sway_model == "adaptive":  # told no sway: no paper case of its own
+            continue
         sc = load_scenario(name)
         assert sc.mode == "paper"
         assert sc.sway.freq_hz == cfg.sway_freq_hz and sc.sway.tau_s == cfg.sway_tau_s

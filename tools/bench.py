@@ -265,6 +265,7 @@ def run_bench(args: BenchOptions) -> int:
         print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
         results.update(_slcan(args.slcan_seconds))
+        results.update(_adaptive(args))
     results.update(_cli())
     _write(args, results)
     return 0
@@ -305,7 +306,47 @@ def _slcan(seconds: float) -> dict[str, Any]:
     return out
 
 
-PARTS = ("slcan", "cli", "step")
+PARTS = ("slcan", "cli", "step", "adaptive")
+
+
+def bench_adaptive_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, Any]:
+    """The adaptive filter's batch Monte Carlo (truth + filter) on the tau-20 pad, seconds; its compile
+    (or numba cache load) is done first on a small batch and reported apart."""
+    from sdins.filter_service.adaptive import AdaptiveErectionFilterBatch
+    from sdins.filter_service.config import preset
+
+    cfg = preset("adaptive")
+    t0 = time.perf_counter()
+    warm = AdaptiveErectionFilterBatch(cfg, 2)
+    warm.step(np.zeros((2, 2)))
+    warm.P_theta()
+    t1 = time.perf_counter()
+    truth = simulate_paper_truth(truth_params("tau-20"), n_runs, n_epochs, seed=seed)
+    t2 = time.perf_counter()
+    batch = AdaptiveErectionFilterBatch(cfg, n_runs)
+    for i in range(1, n_epochs + 1):
+        batch.step(truth.readings[:, i])
+        if i in (30, 60, 120):
+            batch.P_theta()  # what a Monte Carlo scores
+    t3 = time.perf_counter()
+    return {"runs": n_runs, "epochs": n_epochs, "models": batch.n_models, "warmup_s": t1 - t0,
+            "truth_s": t2 - t1, "filter_s": t3 - t2, "total_s": t3 - t1,
+            "models_alive_at_end": float(batch.bank.alive.sum(axis=1).mean())}  # fmt: skip
+
+
+def _adaptive(args: BenchOptions) -> dict[str, Any]:
+    from sdins.filter_service.config import preset
+
+    from .bench_service import bench_latency_two_processes
+
+    mc = bench_adaptive_monte_carlo(args.runs, args.epochs, args.seed)
+    print(f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
+          f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
+          f"(compile or cache load first: {mc['warmup_s']:.1f} s)")  # fmt: skip
+    lp = bench_latency_two_processes(args.service_seconds, preset("adaptive"))
+    print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link): p50 {lp['p50_ms']:.2f} ms, "
+          f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs")  # fmt: skip
+    return {"adaptive_monte_carlo": mc, "adaptive_latency_100hz_two_processes": lp}
 
 
 def bench_cli_help(repeats: int = 15) -> dict[str, Any]:
@@ -349,6 +390,8 @@ def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
     if "step" in parts:
         new["step"] = bench_step(args.steps, args.seed)
         _print_step(new["step"])
+    if "adaptive" in parts:
+        new.update(_adaptive(args))
     today = time.strftime("%Y-%m-%d")
     for value in new.values():
         value["measured"] = today

@@ -87,6 +87,17 @@ def render_markdown(r: dict[str, Any]) -> str:
         rows.append(("rerun logging (batched `send_columns`, headless .rrd)",
                      f"{rr['per_epoch_us'] / 1e3:.2f} ms per epoch ({100 * rr['fraction_of_1s_epoch']:.3f} % "
                      f"of a 1 s epoch)"))  # fmt: skip
+    if "adaptive_monte_carlo" in r:
+        a, al = r["adaptive_monte_carlo"], r["adaptive_latency_100hz_two_processes"]
+        when = f" (measured {a['measured']})" if "measured" in a and a["measured"] != m["date"] else ""
+        rows.append((f"adaptive filter ({a['models']:,} sway models), batch Monte Carlo, truth + filter, "
+                     f"{a['runs']:,} runs x {a['epochs']} epochs (tau-20 pad){when}",
+                     f"{a['total_s']:.1f} s (filter {a['filter_s']:.1f} s; the plain filter's: "
+                     f"{r['monte_carlo']['filter_s']:.2f} s); numba compile or cache load first: "
+                     f"{a['warmup_s']:.1f} s"))  # fmt: skip
+        rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}",
+                     f"p50 {al['p50_ms']:.2f} / p99 {al['p99_ms']:.2f} / max {al['max_ms']:.2f} ms "
+                     f"over {al['epochs']} epochs"))  # fmt: skip
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""

@@ -12,6 +12,7 @@ import numpy as np
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.config import ErectionConfig
 from sdins.filter_service.live import Outputs, run_live
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
@@ -123,9 +124,10 @@ def bench_latency(seconds: float = 60.0) -> dict[str, float]:
             "max_ms": float(a.max())}  # fmt: skip
 
 
-def bench_latency_two_processes(seconds: float = 60.0) -> dict[str, float]:
-    """As deployed: the emulator paced at 100 Hz in its own process on the pty link, the service here; from
-    the receive time of each epoch's last frame to the moment its ERECT_Estimate has been sent, ms."""
+def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | None = None) -> dict[str, float]:
+    """As deployed: the emulator paced at 100 Hz in its own process on the pty link, the service here (its
+    filter ``config``: the baseline by default); from the receive time of each epoch's last frame to the
+    moment its ERECT_Estimate has been sent, ms."""
     import subprocess
     import sys
 
@@ -140,7 +142,7 @@ def bench_latency_two_processes(seconds: float = 60.0) -> dict[str, float]:
         if not line.startswith("pty: "):
             raise RuntimeError(f"the emulator did not open a pty: {line!r}")
         bus = open_bus(f"slcan:{line.split()[1]}")
-        service = ErectionService()
+        service = ErectionService(config)
 
         class Timed(Outputs):
             closing: can.Message | None = None

@@ -21,10 +21,12 @@ import numpy as np
 from tqdm import tqdm
 
 from sdins.emulator.paper_truth import PaperTruth, simulate_paper_truth
+from sdins.filter_service.config import ErectionConfig, preset
 from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .cases import CASES, PaperCase, truth_params
 from .metrics import BatchResult, nees_band, run_filter, settle_times, time_to_bound
+from .mismatch import ISSUE_PADS, SCORE_EPOCHS, PadResult, run_pads, table_markdown
 
 BOUND_ARCSEC = 10.0
 REPORT_TIMES_S = (30, 45, 60, 120)
@@ -232,6 +234,37 @@ def results_markdown(summaries: list[dict[str, Any]], meta: dict[str, Any]) -> s
     return "\n".join(lines)
 
 
+def mismatch_figure(path: Path, pads: list[PadResult]) -> Path:
+    """RMS / sigma at 120 s (left) and the RMS over the matched filter's at 60 s (right), per pad and filter."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(pads[0].scores)
+    fig, (ax_c, ax_r) = plt.subplots(1, 2, figsize=(11, 4.5))
+    x = np.arange(len(pads))
+    w = 0.8 / len(names)
+    for j, name in enumerate(names):
+        cons = [p.scores[name].consistency[-1].max() for p in pads]
+        ratio = [np.max(p.scores[name].rms_arcsec[1] / p.matched.rms_arcsec[1]) for p in pads]
+        ax_c.bar(x + j * w, cons, w, label=name)
+        ax_r.bar(x + j * w, ratio, w, label=name)
+    for ax, title, goal in ((ax_c, "RMS / reported sigma at 120 s (worse axis)", (0.75, 1.25)),
+                            (ax_r, "RMS / matched filter's RMS at 60 s (worse axis)", (None, 1.15))):  # fmt: skip
+        for g in goal:
+            if g is not None:
+                ax.axhline(g, color="k", lw=0.8, ls="--")
+        ax.set_xticks(x + w * (len(names) - 1) / 2, [p.name for p in pads], rotation=20, ha="right")
+        ax.set_title(title)
+        ax.legend()
+        ax.grid(True, axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def reproduce(
     out: Path,
     *,
@@ -241,6 +274,7 @@ def reproduce(
     cases: list[str] | None = None,
     figures: bool = True,
     progress: bool = True,
+    mismatch: bool = True,
 ) -> dict[str, Any]:
     """Run the reproduction and write figures, ``results.json`` and ``results.md`` into ``out``."""
     names = cases or list(CASES)
@@ -261,6 +295,13 @@ def reproduce(
         bar.set_postfix_str(f"{name}: {n_runs} runs")
         runs.append(analyse_case(CASES[name], n_runs, duration_s, seed))
     written = write_figures(out, runs) if figures else []
+    pads: list[PadResult] = []
+    if mismatch:  # the baseline and the adaptive filter on pads that sway otherwise than the paper's
+        if progress:
+            print(f"reproduce: mismatch table, {len(ISSUE_PADS)} pads x {n_runs} runs", file=sys.stderr)
+        pads = run_pads(list(ISSUE_PADS), {"baseline": ErectionConfig(), "adaptive": preset("adaptive")}, n_runs, seed)
+        if figures:
+            written.append(mismatch_figure(out / "mismatch.png", pads))
     meta = {
         "seed": seed,
         "runs": n_runs,
@@ -269,7 +310,22 @@ def reproduce(
         "figures": [p.name for p in written],
     }
     summaries = [r.summary for r in runs]
-    result = {"meta": meta, "cases": {s["case"]: s for s in summaries}}
+    result: dict[str, Any] = {"meta": meta, "cases": {s["case"]: s for s in summaries}}
+    md = results_markdown(summaries, meta)
+    if pads:
+        result["mismatch"] = [
+            {"pad": p.name, "filter": name, "epochs_s": list(SCORE_EPOCHS), "rms_arcsec": sc.rms_arcsec.tolist(),
+             "rms_over_sigma": sc.consistency.tolist(), "beyond_3_sigma": sc.beyond_3_sigma.tolist()}
+            for p in pads for name, sc in [("matched", p.matched), *p.scores.items()]
+        ]  # fmt: skip
+        md += (
+            "\n\n## Pads that sway otherwise: the baseline beside the adaptive filter\n\n"
+            f"{n_runs} runs per pad, 120 s, the same truth for every filter of a pad. `matched` is the filter "
+            "told the pad's true sway; `baseline` is told the paper's (fn 0.25 Hz, tau 200 s, sigma_v 0.5 m/s); "
+            "`adaptive` only the ranges (fn 0.05-0.6 Hz, tau 10-1000 s, sigma_v 0.05-2 m/s). RMS in arcsec; "
+            "RMS / sigma near 1 is an honest sigma, above 1 an overconfident one.\n\n"
+            + table_markdown(pads) + "\n"
+        )
     (out / "results.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-    (out / "results.md").write_text(results_markdown(summaries, meta), encoding="utf-8")
+    (out / "results.md").write_text(md, encoding="utf-8")
     return result

@@ -22,6 +22,7 @@ def run(args: argparse.Namespace) -> int:
         cases=args.case or None,
         figures=not args.no_figures,
         progress=not args.quiet,
+        mismatch=not args.no_mismatch,
     )
     out = Path(args.out)
     print(f"wrote {out / 'results.md'}, {out / 'results.json'} and {len(result['meta']['figures'])} figures")
@@ -34,7 +35,8 @@ DESCRIPTION = (
     "one seeded single run with the paper's initial angles (the figures) and a seeded Monte Carlo over "
     "the independent truth simulator, scored by the time to 10 arcsec (first inside, and inside from then "
     "on), the RMS error beside the filter's sigma at 30/45/60/120 s, and the NEES of (beta, gamma) against "
-    "its 95 % chi-square band."
+    "its 95 % chi-square band. Then the baseline and the adaptive filter side by side on pads that sway "
+    "otherwise than the paper's (mismatch.png and a table)."
 )
 
 
@@ -50,5 +52,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--seed", type=nonneg_int, default=2026, help="master seed (default: %(default)s)")
     p.add_argument("--case", action="append", choices=CASE_NAMES, help="only this case (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="write results only")
+    p.add_argument("--no-mismatch", action="store_true",
+                   help="leave out the table of the baseline and the adaptive filter on mismatched pads")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

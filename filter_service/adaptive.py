@@ -1,0 +1,711 @@
+"""Adaptive erection on a pad whose sway nobody measured: a bank of sway models weighted by the
+likelihood of their innovations (multiple-model adaptive estimation).
+
+The filter is not told the sway's centre frequency fn, correlation time tau or RMS velocity sigma_v,
+only ranges (``ErectionConfig.adaptive_*``). It runs the paper's 12-state filter for every model of a
+grid over those ranges, all at once, and weights each model by the probability of the readings it
+predicted (Bayes over the models, a log-uniform prior in tau and sigma_v, uniform in fn):
+
+- ``log w_k(t_i) = log w_k(t_{i-1}) - (y_k' S_k^-1 y_k + log det S_k) / 2`` (up to a constant);
+- the estimate is the mixture: ``x = sum_k w_k x_k``,
+  ``P = sum_k w_k (P_k + (x_k - x)(x_k - x)')`` -- the spread between the models is in the sigma;
+- a model whose likelihood falls ``PRUNE_NATS`` below the best run's is dropped for that run. A true
+  model falls that far behind a rival with probability at most ``exp(-PRUNE_NATS)`` (the likelihood
+  ratio is a martingale under the truth: Ville's inequality), so nothing of the Bayes answer is lost.
+
+Each model's covariance does not depend on the readings: one Riccati recursion per model serves every
+run of a batch, and per run only the 12 states of each model still alive are carried.
+
+Sampling at ``dt`` cannot tell fn from its aliases ``k/dt +- fn``: the grid covers the ranges folded
+into ``[0, 1/(2 dt)]`` and reports fn there.
+
+>>> from sdins.filter_service.config import preset
+>>> f = AdaptiveErectionFilter(preset("adaptive"))
+>>> est = f.step((0.0, 0.0))
+>>> est.x.shape, est.P.shape, f.n_models > 500
+((12,), (12, 12), True)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit, prange
+from numpy.typing import ArrayLike, NDArray
+
+from .config import ErectionConfig
+from .erection import ErectionFilter, ErectionFilterBatch, Estimate, _reading
+from .model import M1, M2, N_STATES, ErectionModel
+
+FloatArray = NDArray[np.floating[Any]]
+BoolArray = NDArray[np.bool_]
+
+#: A model whose log-likelihood is this far below the best model's is dropped (for that run).
+PRUNE_NATS = 25.0
+#: Share of the posterior on the models at an edge of a range above which the sway is reported as
+#: possibly outside the ranges (and the sigma not one to stand behind).
+EDGE_MASS = 0.5
+
+
+def fold_frequency(fn_hz: float, dt_s: float) -> float:
+    """The frequency in ``[0, 1/(2 dt)]`` that sampling at ``dt`` cannot tell from ``fn_hz``.
+
+    >>> fold_frequency(0.6, 1.0), fold_frequency(0.25, 1.0), fold_frequency(1.1, 1.0)
+    (0.4, 0.25, 0.1)
+    """
+    fs = 1.0 / dt_s
+    f = math.fmod(abs(fn_hz), fs)
+    return round(min(f, fs - f), 12)
+
+
+def _folded_range(lo: float, hi: float, dt_s: float) -> tuple[float, float]:
+    """The smallest and largest folded frequency of ``[lo, hi]`` (folding is a continuous triangle
+    wave: its extremes are at the ends or at a multiple of the Nyquist frequency inside)."""
+    nyquist = 0.5 / dt_s
+    points = [lo, hi] + [k * nyquist for k in range(math.ceil(lo / nyquist), math.floor(hi / nyquist) + 1)]
+    folded = [fold_frequency(f, dt_s) for f in points if lo <= f <= hi]
+    return min(folded), max(folded)
+
+
+def _log_grid(lo: float, hi: float, per_decade: float) -> FloatArray:
+    if hi <= lo:
+        return np.array([lo])
+    n = max(2, math.ceil(math.log10(hi / lo) * per_decade) + 1)
+    return np.geomspace(lo, hi, n)
+
+
+@dataclass(frozen=True)
+class SwayGrid:
+    """The bank's models: one (fn, tau, sigma_v) per model, and its prior weight.
+
+    Attributes
+    ----------
+    fn_hz, tau_s, sigma_v_mps : ndarray, shape (K,)
+    log_prior : ndarray, shape (K,)
+    axes : tuple of three ndarrays
+        The grid's values along fn, tau and sigma_v (K is the product of their lengths).
+    """
+
+    fn_hz: FloatArray
+    tau_s: FloatArray
+    sigma_v_mps: FloatArray
+    log_prior: FloatArray
+    axes: tuple[FloatArray, FloatArray, FloatArray]
+
+    @classmethod
+    def from_config(cls, config: ErectionConfig) -> SwayGrid:
+        """The grid over the config's ranges: fn every ``adaptive_fn_step_hz`` (folded below Nyquist),
+        tau and sigma_v log-spaced at ``adaptive_per_decade`` values per decade."""
+        lo, hi = _folded_range(config.adaptive_fn_min_hz, config.adaptive_fn_max_hz, config.dt_s)
+        if hi > lo:
+            n = max(2, math.ceil((hi - lo) / config.adaptive_fn_step_hz) + 1)
+            fn = np.linspace(lo, hi, n)
+        else:
+            fn = np.array([lo])
+        tau = _log_grid(config.adaptive_tau_min_s, config.adaptive_tau_max_s, config.adaptive_per_decade)
+        sig = _log_grid(config.adaptive_sigma_min_mps, config.adaptive_sigma_max_mps, config.adaptive_per_decade)
+        f, t, s = (a.ravel() for a in np.meshgrid(fn, tau, sig, indexing="ij"))
+        k = f.size
+        return cls(f, t, s, np.full(k, -math.log(k)), (fn, tau, sig))
+
+    @property
+    def n_models(self) -> int:
+        return int(self.fn_hz.size)
+
+
+class SwayIdentified(NamedTuple):
+    """The sway the readings point to: posterior mean and 1-sigma over the bank's models (tau and
+    sigma_v in log: ``tau_s`` is the geometric mean, ``tau_factor`` its 1-sigma factor).
+
+    ``at_edge`` is True when more than half the posterior sits on an edge of a range that is not
+    the grid's only value: the pad may sway outside the ranges given.
+    """
+
+    fn_hz: float
+    fn_sigma_hz: float
+    tau_s: float
+    tau_factor: float
+    sigma_v_mps: float
+    sigma_v_factor: float
+    models_alive: int
+    at_edge: bool
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in self._asdict().items()}
+
+
+# --- compiled kernels -----------------------------------------------------------------------------
+
+
+def _riccati_py(  # pragma: no cover
+    P, out_P, Kg, Si, logdet, models, phi8, q8, a, qs, c, s, cp, sp, r11, r12, r22, update, qx
+):
+    """One epoch of every listed model's covariance: predict (``Phi P Phi' + G Q G'``, eq. 50) and,
+    when ``update``, the Joseph-form correction (eq. 52) with the gain (eq. 51) kept for the runs."""
+    n = 12
+    for j in prange(models.size):
+        k = models[j]
+        phi = np.zeros((n, n))
+        phi[:8, :8] = phi8
+        for i in range(8, 12):
+            phi[i, i] = a[k]
+        p34a = a[k] * c[k] - cp[k]
+        p34b = a[k] * s[k] - sp[k]
+        phi[M1, 8] = p34a  # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34)
+        phi[M1, 9] = p34b
+        phi[M2, 10] = p34a
+        phi[M2, 11] = p34b
+        q = np.zeros((n, n))
+        q[:8, :8] = q8
+        for i in range(8, 12):
+            q[i, i] = qs[k]
+        q[M1, 8] = q[8, M1] = qs[k] * c[k]
+        q[M1, 9] = q[9, M1] = qs[k] * s[k]
+        q[M2, 10] = q[10, M2] = qs[k] * c[k]
+        q[M2, 11] = q[11, M2] = qs[k] * s[k]
+        q[M1, M1] += qs[k]
+        q[M2, M2] += qs[k]
+        for i in range(n):
+            q[i, i] += qx[i]
+        pk = P[k]
+        tmp = phi @ pk
+        pp = tmp @ phi.T + q  # P = Phi P Phi' + G Q G'  (eq. 50)
+        if not update:
+            out_P[k] = 0.5 * (pp + pp.T)
+            continue
+        s11 = pp[M1, M1] + r11  # S = H P H' + R
+        s12 = pp[M1, M2] + r12
+        s22 = pp[M2, M2] + r22
+        det = s11 * s22 - s12 * s12
+        i11, i12, i22 = s22 / det, -s12 / det, s11 / det
+        Si[k, 0, 0], Si[k, 0, 1], Si[k, 1, 0], Si[k, 1, 1] = i11, i12, i12, i22
+        logdet[k] = math.log(det)
+        kk = np.empty((n, 2))
+        for i in range(n):
+            kk[i, 0] = pp[i, M1] * i11 + pp[i, M2] * i12  # K = P H' S^-1  (eq. 51)
+            kk[i, 1] = pp[i, M1] * i12 + pp[i, M2] * i22
+        Kg[k] = kk
+        # Joseph (eq. 52) expanded for H selecting m: P - K H P - (K H P)' + K S K'
+        out = np.empty((n, n))
+        for i in range(n):
+            for m in range(n):
+                khp = kk[i, 0] * pp[M1, m] + kk[i, 1] * pp[M2, m]
+                khp_t = kk[m, 0] * pp[M1, i] + kk[m, 1] * pp[M2, i]
+                ks0 = kk[i, 0] * s11 + kk[i, 1] * s12
+                ks1 = kk[i, 0] * s12 + kk[i, 1] * s22
+                out[i, m] = pp[i, m] - khp - khp_t + ks0 * kk[m, 0] + ks1 * kk[m, 1]
+        out_P[k] = 0.5 * (out + out.T)
+
+
+def _runs_epoch_py(  # pragma: no cover
+    x, ll, alive, z, phi8, a, c, s, cp, sp, Kg, Si, logdet, update, prune, pred, Spred, innov, nis
+):
+    """One epoch of every run's alive models: ``x = Phi x`` (eq. 48), the innovation, ``x = x + K y``
+    (eq. 49), the log-likelihood, the mixture's predicted reading, and the pruning."""
+    n_runs, n_models = ll.shape
+    for r in prange(n_runs):
+        best = -np.inf
+        # the predictive mixture of the reading, with the weights before this reading
+        lmax = -np.inf
+        for k in range(n_models):
+            if alive[r, k] and ll[r, k] > lmax:
+                lmax = ll[r, k]
+        wsum = 0.0
+        yh0 = 0.0
+        yh1 = 0.0
+        e00 = 0.0
+        e01 = 0.0
+        e11 = 0.0
+        for k in range(n_models):
+            if not alive[r, k]:
+                continue
+            xk = x[r, k]
+            old = xk.copy()
+            for i in range(8):
+                acc = 0.0
+                for j in range(8):
+                    acc += phi8[i, j] * old[j]
+                xk[i] = acc
+            xk[M1] += (a[k] * c[k] - cp[k]) * old[8] + (a[k] * s[k] - sp[k]) * old[9]
+            xk[M2] += (a[k] * c[k] - cp[k]) * old[10] + (a[k] * s[k] - sp[k]) * old[11]
+            for i in range(8, 12):
+                xk[i] = a[k] * old[i]
+            w = math.exp(ll[r, k] - lmax)
+            wsum += w
+            yh0 += w * xk[M1]
+            yh1 += w * xk[M2]
+            e00 += w * xk[M1] * xk[M1]
+            e01 += w * xk[M1] * xk[M2]
+            e11 += w * xk[M2] * xk[M2]
+        yh0 /= wsum
+        yh1 /= wsum
+        pred[r, 0] = yh0
+        pred[r, 1] = yh1
+        # sum w (S_k + yk yk') - yh yh' : S_k from Si's inverse, added below
+        Spred[r, 0, 0] = e00 / wsum - yh0 * yh0
+        Spred[r, 0, 1] = Spred[r, 1, 0] = e01 / wsum - yh0 * yh1
+        Spred[r, 1, 1] = e11 / wsum - yh1 * yh1
+        if not update:
+            continue
+        for k in range(n_models):
+            if not alive[r, k]:
+                continue
+            xk = x[r, k]
+            w = math.exp(ll[r, k] - lmax) / wsum
+            det_i = Si[k, 0, 0] * Si[k, 1, 1] - Si[k, 0, 1] * Si[k, 1, 0]
+            Spred[r, 0, 0] += w * Si[k, 1, 1] / det_i  # S_k = inverse of Si_k
+            Spred[r, 0, 1] -= w * Si[k, 0, 1] / det_i
+            Spred[r, 1, 0] -= w * Si[k, 1, 0] / det_i
+            Spred[r, 1, 1] += w * Si[k, 0, 0] / det_i
+            y0 = z[r, 0] - xk[M1]  # y = z - H x
+            y1 = z[r, 1] - xk[M2]
+            for i in range(12):
+                xk[i] += Kg[k, i, 0] * y0 + Kg[k, i, 1] * y1  # x = x + K y  (eq. 49)
+            q = y0 * (Si[k, 0, 0] * y0 + Si[k, 0, 1] * y1) + y1 * (Si[k, 1, 0] * y0 + Si[k, 1, 1] * y1)
+            ll[r, k] += -0.5 * (q + logdet[k])  # log N(y; 0, S_k)
+            if ll[r, k] > best:
+                best = ll[r, k]
+        v0 = z[r, 0] - yh0
+        v1 = z[r, 1] - yh1
+        innov[r, 0] = v0
+        innov[r, 1] = v1
+        d = Spred[r, 0, 0] * Spred[r, 1, 1] - Spred[r, 0, 1] * Spred[r, 1, 0]
+        nis[r] = (v0 * v0 * Spred[r, 1, 1] - 2.0 * v0 * v1 * Spred[r, 0, 1] + v1 * v1 * Spred[r, 0, 0]) / d
+        for k in range(n_models):
+            if alive[r, k] and ll[r, k] < best - prune:
+                alive[r, k] = False
+
+
+def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
+    """Per run: ``x = sum w_k x_k``, ``P = sum w_k (P_k + (x_k - x)(x_k - x)')``; with ``full`` False only
+    the first three states' block of P."""
+    n_runs, n_models = ll.shape
+    nb = 12 if full else 3
+    for r in prange(n_runs):
+        lmax = -np.inf
+        for k in range(n_models):
+            if alive[r, k] and ll[r, k] > lmax:
+                lmax = ll[r, k]
+        wsum = 0.0
+        for k in range(n_models):
+            if alive[r, k]:
+                wsum += math.exp(ll[r, k] - lmax)
+        mean = np.zeros(12)
+        for k in range(n_models):
+            if alive[r, k]:
+                w = math.exp(ll[r, k] - lmax) / wsum
+                for i in range(12):
+                    mean[i] += w * x[r, k, i]
+        pm = np.zeros((nb, nb))
+        for k in range(n_models):
+            if not alive[r, k]:
+                continue
+            w = math.exp(ll[r, k] - lmax) / wsum
+            for i in range(nb):
+                di = x[r, k, i] - mean[i]
+                for j in range(nb):
+                    pm[i, j] += w * (P[k, i, j] + di * (x[r, k, j] - mean[j]))
+        xm[r] = mean
+        Pm[r, :nb, :nb] = pm
+
+
+# Each kernel compiled twice: across cores for a batch (called from one thread at a time), and on the
+# calling thread for one run (a service's thread, beside others: numba's pools are not re-entrant).
+_riccati_par = njit(cache=True, nogil=True, parallel=True)(_riccati_py)
+_riccati_one = njit(cache=True, nogil=True)(_riccati_py)
+_runs_epoch_par = njit(cache=True, nogil=True, parallel=True)(_runs_epoch_py)
+_runs_epoch_one = njit(cache=True, nogil=True)(_runs_epoch_py)
+_mixture_par = njit(cache=True, nogil=True, parallel=True)(_mixture_py)
+_mixture_one = njit(cache=True, nogil=True)(_mixture_py)
+
+
+@njit(cache=True, nogil=True)
+def _identify(ll, alive, r, fn, log_tau, log_sig, edges, out):  # pragma: no cover
+    """Posterior mean and variance of fn, log tau, log sigma_v over run ``r``'s alive models, and the
+    largest posterior share on one edge of a range (``edges[k, j]``: model k on edge j)."""
+    n_models = ll.shape[1]
+    lmax = -np.inf
+    for k in range(n_models):
+        if alive[r, k] and ll[r, k] > lmax:
+            lmax = ll[r, k]
+    wsum = 0.0
+    m = np.zeros(3)
+    m2 = np.zeros(3)
+    edge = np.zeros(edges.shape[1])
+    for k in range(n_models):
+        if not alive[r, k]:
+            continue
+        w = math.exp(ll[r, k] - lmax)
+        wsum += w
+        v0, v1, v2 = fn[k], log_tau[k], log_sig[k]
+        m[0] += w * v0
+        m[1] += w * v1
+        m[2] += w * v2
+        m2[0] += w * v0 * v0
+        m2[1] += w * v1 * v1
+        m2[2] += w * v2 * v2
+        for j in range(edges.shape[1]):
+            if edges[k, j]:
+                edge[j] += w
+    for i in range(3):
+        out[i] = m[i] / wsum
+        out[3 + i] = max(m2[i] / wsum - out[i] * out[i], 0.0)
+    out[6] = edge.max() / wsum if edges.shape[1] else 0.0
+
+
+class SwayBank:
+    """The engine: every model's covariance (shared by the runs) and every run's alive models' states.
+
+    Parameters
+    ----------
+    config : ErectionConfig
+        Its ``adaptive_*`` ranges make the grid; the rest (latitude, drift, quantum, dt) is common.
+    n_runs : int
+    """
+
+    def __init__(self, config: ErectionConfig, n_runs: int, *, parallel: bool | None = None) -> None:
+        if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 1:
+            raise ValueError(f"n_runs must be a positive integer, got {n_runs!r}")
+        self.config = config
+        self.grid = SwayGrid.from_config(config)
+        self.n_runs = int(n_runs)
+        par = self.n_runs > 1 if parallel is None else parallel
+        self._riccati = _riccati_par if par else _riccati_one
+        self._runs_epoch = _runs_epoch_par if par else _runs_epoch_one
+        self._mixture = _mixture_par if par else _mixture_one
+        g = self.grid
+        base = ErectionModel(config.replace(sigma_sway_mps=1.0))  # the sway-free part is common
+        self.model = base
+        self.dt = base.dt
+        self._phi8 = np.ascontiguousarray(base.phi_const[:8, :8])
+        self._q8 = np.ascontiguousarray(base.q_const[:8, :8])
+        self._a = np.exp(-self.dt / g.tau_s)  # Phi44 = exp(-dt/tau) I4 (eq. 35)
+        self._qs = g.sigma_v_mps**2 * -np.expm1(-2.0 * self.dt / g.tau_s)  # Q44 (eq. 38), exact OU
+        self._wn = 2.0 * math.pi * g.fn_hz
+        r = base.R
+        self._r = (float(r[0, 0]), float(r[0, 1]), float(r[1, 1]))
+        k = g.n_models
+        P0 = np.zeros((k, N_STATES, N_STATES))
+        P0[:] = base.P0
+        for i in range(8, 12):
+            P0[:, i, i] = g.sigma_v_mps**2
+        self._P0 = P0
+        self._log_tau, self._log_sig = np.log(g.tau_s), np.log(g.sigma_v_mps)
+        edges = []  # a model on the low or high edge of a range that has more than one value
+        for vals, axis in ((g.fn_hz, g.axes[0]), (g.tau_s, g.axes[1]), (g.sigma_v_mps, g.axes[2])):
+            if axis.size > 1:
+                edges += [vals == axis[0], vals == axis[-1]]
+        self._edges = np.ascontiguousarray(np.stack(edges, axis=1) if edges else np.zeros((k, 0), dtype=np.bool_))
+        self.reset()
+
+    @property
+    def n_models(self) -> int:
+        return self.grid.n_models
+
+    def reset(self) -> None:
+        k = self.n_models
+        self.P_models: FloatArray = self._P0.copy()
+        self._P_spare: FloatArray = self._P0.copy()  # the next epoch's covariances are written here, then swapped
+        self.x_models = np.zeros((self.n_runs, k, N_STATES))
+        self.log_like = np.tile(self.grid.log_prior, (self.n_runs, 1))
+        self.alive = np.ones((self.n_runs, k), dtype=np.bool_)
+        self.epoch = 0
+        self._mix: tuple[FloatArray, FloatArray] | None = None
+        self._mix_full = False
+        self._prepared: tuple[int, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        self._cs: tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = (-1, ())  # type: ignore[assignment]
+
+    def _cs_of(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """cos, sin of wn t_i and of wn t_(i-1) for every model (kept for the epoch they were made for)."""
+        if self._cs[0] != i:
+            t, tp = i * self.dt, (i - 1) * self.dt
+            self._cs = (i, (np.cos(self._wn * t), np.sin(self._wn * t), np.cos(self._wn * tp), np.sin(self._wn * tp)))
+        return self._cs[1]
+
+    def models_in_use(self) -> NDArray[np.intp]:
+        """Indices of the models alive in any run."""
+        return np.flatnonzero(self.alive.any(axis=0))
+
+    def _covariances(
+        self, i: int, update: bool, q_extra: FloatArray | None, r_extra: tuple[float, float]
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        k = self.n_models
+        c, s, cp, sp = self._cs_of(i)
+        qx = np.zeros(N_STATES) if q_extra is None else q_extra
+        r11, r12, r22 = self._r
+        out, Kg, Si, logdet = self._P_spare, np.zeros((k, N_STATES, 2)), np.zeros((k, 2, 2)), np.zeros(k)
+        self._riccati(self.P_models, out, Kg, Si, logdet, self.models_in_use(), self._phi8, self._q8, self._a,
+                      self._qs, c, s, cp, sp, r11 + r_extra[0], r12, r22 + r_extra[1], update, qx)  # fmt: skip
+        return out, Kg, Si, logdet
+
+    def prepare(self) -> None:
+        """Compute the next epoch's covariances and gains now (they do not depend on the readings), so
+        that :meth:`advance` with a reading and no extras only moves the states: a service calls this
+        between epochs, off the latency path."""
+        if self._prepared is None or self._prepared[0] != self.epoch + 1:
+            self._prepared = (self.epoch + 1, *self._covariances(self.epoch + 1, True, None, (0.0, 0.0)))
+
+    def advance(
+        self, z: FloatArray | None, q_extra: FloatArray | None = None, r_extra: tuple[float, float] = (0.0, 0.0)
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One epoch for every run; ``z`` (N, 2) m/s, or None for a predict-only epoch.
+
+        Returns the mixture's predicted reading (N, 2), its covariance (N, 2, 2), the innovation
+        (N, 2) and the NIS (N,), the last two NaN for a predict-only epoch. The states change only
+        when every number came out finite (else ``ValueError``, nothing changed).
+        """
+        i = self.epoch + 1
+        update = z is not None
+        prep, self._prepared = self._prepared, None
+        if prep is not None and prep[0] == i and update and q_extra is None and r_extra == (0.0, 0.0):
+            P_new, Kg, Si, logdet = prep[1:]
+        else:
+            P_new, Kg, Si, logdet = self._covariances(i, update, q_extra, r_extra)
+        c, s, cp, sp = self._cs_of(i)
+        n = self.n_runs
+        pred, Spred = np.empty((n, 2)), np.empty((n, 2, 2))
+        innov, nis = np.full((n, 2), np.nan), np.full(n, np.nan)
+        zz = np.zeros((n, 2)) if z is None else z
+        # one run: on copies, kept only when finite; a batch (readings checked finite) in place, as its
+        # states are large
+        x, ll, alive = self.x_models, self.log_like, self.alive
+        kept = None
+        if self.n_runs == 1:  # the alive models' rows are all that changes
+            rows = np.flatnonzero(alive[0])
+            kept = (rows, x[0, rows].copy(), ll.copy(), alive.copy())
+        self._runs_epoch(x, ll, alive, zz, self._phi8, self._a, c, s, cp, sp, Kg, Si, logdet, update,
+                         PRUNE_NATS, pred, Spred, innov, nis)  # fmt: skip
+        if kept is not None and not (np.isfinite(ll[0, kept[0]]).all() and np.isfinite(pred).all()):
+            rows, x_rows, ll_old, alive_old = kept
+            x[0, rows] = x_rows
+            ll[:], alive[:] = ll_old, alive_old
+            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+        self._P_spare, self.P_models = self.P_models, P_new
+        self.epoch = i
+        self._mix = None
+        return pred, Spred, innov, nis
+
+    def mixture(self, full: bool = True) -> tuple[FloatArray, FloatArray]:
+        """The mixture's x (N, 12) and P (N, 12, 12); with ``full`` False only P's (alpha, beta, gamma)
+        block is filled (the rest zero), which is what a Monte Carlo scores."""
+        if self._mix is None or (full and not self._mix_full):
+            n = self.n_runs
+            xm, Pm = np.empty((n, N_STATES)), np.zeros((n, N_STATES, N_STATES))
+            self._mixture(self.x_models, self.log_like, self.alive, self.P_models, xm, Pm, full)
+            self._mix, self._mix_full = (xm, Pm), full
+        return self._mix
+
+    def shift(self, states: slice, by: FloatArray) -> None:
+        """Subtract ``by`` (N, len(states)) from ``states`` of every model of every run (the mixture's
+        estimate fed back: an error-state reset; the covariances are unchanged)."""
+        self.x_models[:, :, states] -= by[:, None, :]
+        self._mix = None
+
+    def identified(self, run: int = 0) -> SwayIdentified:
+        """The sway the readings of ``run`` point to."""
+        out = np.empty(7)
+        _identify(self.log_like, self.alive, run, self.grid.fn_hz, self._log_tau, self._log_sig, self._edges, out)
+        fn, lt, ls, v_fn, v_lt, v_ls, edge = out.tolist()
+        return SwayIdentified(fn, math.sqrt(v_fn), math.exp(lt), math.exp(math.sqrt(v_lt)), math.exp(ls),
+                              math.exp(math.sqrt(v_ls)), int(self.alive[run].sum()), edge > EDGE_MASS)  # fmt: skip
+
+
+def _check_extra(extra: ArrayLike | None, n: int, what: str) -> FloatArray | None:
+    if extra is None:
+        return None
+    v = np.array(extra, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise ValueError(f"{what} must be {n} finite variances >= 0 (SI), got {extra!r}; filter state unchanged")
+    return v
+
+
+_warm = False
+
+
+def _warm_one_run_kernels() -> None:
+    """Load the one-run kernels (compiled or from numba's cache) once per process, before a first
+    reading waits on them."""
+    global _warm
+    if _warm:
+        return
+    tiny = SwayBank(ErectionConfig(sway_model="adaptive", adaptive_fn_max_hz=0.05, adaptive_tau_max_s=10.0,
+                                   adaptive_sigma_max_mps=0.05), 1, parallel=False)  # fmt: skip
+    tiny.advance(np.zeros((1, 2)))
+    tiny.mixture()
+    tiny.identified(0)
+    _warm = True
+
+
+class AdaptiveErectionFilter:
+    """The erection filter for one run when the sway is not known: :class:`ErectionFilter`'s API
+    (``step``, ``predict``, ``x``, ``P``, ``estimate``, ``zero_states``) over a :class:`SwayBank`.
+
+    Parameters
+    ----------
+    config : ErectionConfig
+        Its ``adaptive_*`` ranges; ``sway_freq_hz``, ``sway_tau_s`` and ``sigma_sway_mps`` are not used.
+    """
+
+    def __init__(self, config: ErectionConfig) -> None:
+        self.config = config
+        self.bank = SwayBank(config, 1, parallel=False)
+        self.model = self.bank.model
+        self._dt = self.bank.dt
+        self.reset()
+
+    @property
+    def n_models(self) -> int:
+        return self.bank.n_models
+
+    def reset(self) -> None:
+        self.bank.reset()
+        self._x, self._P = self._mixture()
+        _warm_one_run_kernels()
+        self.bank.prepare()  # epoch 1's covariances now: the first reading is as quick as the rest
+
+    def _mixture(self) -> tuple[FloatArray, FloatArray]:
+        xm, Pm = self.bank.mixture(full=True)
+        x, P = xm[0].copy(), Pm[0].copy()
+        x.setflags(write=False)
+        P.setflags(write=False)
+        return x, P
+
+    @property
+    def epoch(self) -> int:
+        return self.bank.epoch
+
+    @property
+    def t_s(self) -> float:
+        return self.bank.epoch * self._dt
+
+    @property
+    def x(self) -> FloatArray:
+        return self._x.copy()
+
+    @property
+    def P(self) -> FloatArray:
+        return self._P.copy()
+
+    def estimate(self) -> Estimate:
+        return Estimate(self.epoch, self.t_s, self._x, self._P)
+
+    def identified(self) -> SwayIdentified:
+        """The sway identified so far (see :class:`SwayIdentified`)."""
+        return self.bank.identified(0)
+
+    def prepare(self) -> None:
+        """Compute the next epoch's covariances now (between epochs, off the latency path)."""
+        self.bank.prepare()
+
+    def _advance(self, z: FloatArray | None, q_extra: FloatArray | None, r_extra: tuple[float, float]) -> Estimate:
+        _, S, innov, nis = self.bank.advance(None if z is None else z[None, :], q_extra, r_extra)
+        self._x, self._P = x, P = self._mixture()
+        if z is None:
+            return self.estimate()
+        return Estimate(self.epoch, self.t_s, x, P, innov[0], S[0], float(nis[0]))
+
+    def predict(self, q_extra: ArrayLike | None = None) -> Estimate:
+        """Advance one epoch with no reading (the models' weights unchanged)."""
+        return self._advance(None, _check_extra(q_extra, N_STATES, "q_extra"), (0.0, 0.0))
+
+    def step(
+        self, y: ArrayLike, q_extra: ArrayLike | None = None, r_extra: ArrayLike | None = None
+    ) -> Estimate:
+        """Advance one epoch and use the readings ``y = (m1, m2)``, m/s (see :meth:`ErectionFilter.step`)."""
+        z = _reading(y, (2,))
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"reading y must be finite, got {z.tolist()} m/s; filter state unchanged")
+        qx = _check_extra(q_extra, N_STATES, "q_extra")
+        rx = _check_extra(r_extra, 2, "r_extra")
+        r = (0.0, 0.0) if rx is None else (float(rx[0]), float(rx[1]))
+        return self._advance(z, qx, r)
+
+    def zero_states(self, states: slice) -> FloatArray:
+        """Feed the mixture's ``x[states]`` back: every model's states move by it, the mixture's go to zero;
+        returns the values that were there."""
+        taken = self._x[states].copy()
+        self.bank.shift(states, taken[None, :])
+        self._x, self._P = self._mixture()
+        return taken
+
+
+class AdaptiveErectionFilterBatch:
+    """N runs of the adaptive filter at once: :class:`ErectionFilterBatch`'s ``step``, ``x`` (N, 12) and
+    ``P`` (N, 12, 12), one covariance per run (the mixture's weights differ between runs)."""
+
+    def __init__(self, config: ErectionConfig, n_runs: int = 1) -> None:
+        self.config = config
+        self.bank = SwayBank(config, n_runs)
+        self.model = self.bank.model
+        self.n_runs = self.bank.n_runs
+
+    @property
+    def n_models(self) -> int:
+        return self.bank.n_models
+
+    def reset(self) -> None:
+        self.bank.reset()
+
+    @property
+    def epoch(self) -> int:
+        return self.bank.epoch
+
+    @property
+    def t_s(self) -> float:
+        return self.bank.epoch * self.bank.dt
+
+    @property
+    def shared_covariance(self) -> bool:
+        return False
+
+    @property
+    def x(self) -> FloatArray:
+        return self.bank.mixture(full=False)[0].copy()
+
+    @property
+    def P(self) -> FloatArray:
+        return self.bank.mixture(full=True)[1].copy()
+
+    def P_theta(self) -> FloatArray:
+        """The (alpha, beta, gamma) block of every run's P, shape (N, 3, 3): cheaper than ``P``."""
+        return self.bank.mixture(full=False)[1][:, :3, :3].copy()
+
+    def predict(self) -> None:
+        self.bank.advance(None)
+
+    def step(self, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Use every run's readings (N, 2), m/s; returns the innovations (N, 2) and their covariances
+        (N, 2, 2) (the mixture's). ``ValueError`` naming the runs with a non-finite reading."""
+        z = _reading(y, (self.n_runs, 2))
+        bad = ~np.all(np.isfinite(z), axis=1)
+        if bad.any():
+            rows = np.flatnonzero(bad)
+            raise ValueError(
+                f"readings must be finite; non-finite in run(s) {rows[:10].tolist()}"
+                f"{' ...' if rows.size > 10 else ''}; no run changed"
+            )
+        _, S, innov, _ = self.bank.advance(np.ascontiguousarray(z))
+        return innov, S
+
+    def identified(self, run: int) -> SwayIdentified:
+        return self.bank.identified(run)
+
+
+def erection_filter(config: ErectionConfig | None = None) -> ErectionFilter | AdaptiveErectionFilter:
+    """The one-run filter the config asks for: :class:`AdaptiveErectionFilter` when
+    ``sway_model == "adaptive"``, else :class:`ErectionFilter`."""
+    config = config if config is not None else ErectionConfig()
+    return AdaptiveErectionFilter(config) if config.sway_model == "adaptive" else ErectionFilter(config)
+
+
+def erection_filter_batch(
+    config: ErectionConfig | None = None, n_runs: int = 1
+) -> ErectionFilterBatch | AdaptiveErectionFilterBatch:
+    """The batch filter the config asks for (see :func:`erection_filter`)."""
+    config = config if config is not None else ErectionConfig()
+    if config.sway_model == "adaptive":
+        return AdaptiveErectionFilterBatch(config, n_runs)
+    return ErectionFilterBatch(config, n_runs)

@@ -1,0 +1,213 @@
+"""The adaptive erection filter (filter_service/adaptive.py): it is the plain filter when told the truth,
+its grid, bad input, a small seeded Monte Carlo, and the service's report of the sway it found.
+
+The Monte Carlo holding every goal of the issue on pads drawn from the ranges is tests/test_adaptive_mc.py
+(``-m slow``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from sdins.emulator.paper_truth import PaperTruthParams, simulate_paper_truth
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service.adaptive import (
+    AdaptiveErectionFilter,
+    AdaptiveErectionFilterBatch,
+    SwayGrid,
+    erection_filter,
+    erection_filter_batch,
+    fold_frequency,
+)
+from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
+from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
+from sdins.filter_service.model import BETA, GAMMA, STATE_NAMES
+from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
+from sdins.tools.harness import run_scenario
+from sdins.tools.metrics import run_filter
+
+ADAPTIVE = preset("adaptive")
+
+
+def told(fn: float, tau: float, sigma: float) -> ErectionConfig:
+    """The adaptive filter with ranges that hold one value each: the matched plain filter."""
+    return ADAPTIVE.replace(
+        adaptive_fn_min_hz=fn, adaptive_fn_max_hz=fn, adaptive_tau_min_s=tau, adaptive_tau_max_s=tau,
+        adaptive_sigma_min_mps=sigma, adaptive_sigma_max_mps=sigma,
+    )  # fmt: skip
+
+
+def test_told_the_truth_it_is_the_plain_filter() -> None:
+    truth = simulate_paper_truth(PaperTruthParams(sway_freq_hz=0.3, sway_tau_s=50.0, sigma_sway_mps=0.3), 1, 60, seed=4)
+    plain = ErectionFilter(ErectionConfig(sway_freq_hz=0.3, sway_tau_s=50.0, sigma_sway_mps=0.3))
+    adaptive = AdaptiveErectionFilter(told(0.3, 50.0, 0.3))
+    assert adaptive.n_models == 1
+    for i in range(1, 61):
+        a, b = plain.step(truth.readings[0, i]), adaptive.step(truth.readings[0, i])
+        sd = a.sigma
+        # the same equations in another order (compiled, Joseph expanded): agreement to 1e-9 of each sigma
+        np.testing.assert_array_less(np.abs(a.x - b.x) / sd, 1e-9)
+        np.testing.assert_array_less(np.abs(a.P - b.P) / np.outer(sd, sd), 1e-9)
+        assert a.nis == pytest.approx(b.nis, rel=1e-8), f"epoch {i}"
+
+
+def test_batch_told_the_truth_is_the_plain_batch() -> None:
+    truth = simulate_paper_truth(PaperTruthParams(), 50, 40, seed=5)
+    plain, adaptive = ErectionFilterBatch(ErectionConfig(), 50), AdaptiveErectionFilterBatch(told(0.25, 200.0, 0.5), 50)
+    for i in range(1, 41):
+        plain.step(truth.readings[:, i])
+        adaptive.step(truth.readings[:, i])
+    sd = np.sqrt(np.diag(plain.P_shared))
+    np.testing.assert_array_less(np.abs(plain.x - adaptive.x) / sd, 1e-9)
+    np.testing.assert_array_less(np.abs(adaptive.P - plain.P_shared) / np.outer(sd, sd), 1e-9)
+
+
+def test_factories_pick_by_the_config() -> None:
+    assert type(erection_filter(ErectionConfig())) is ErectionFilter
+    assert type(erection_filter(ADAPTIVE)) is AdaptiveErectionFilter
+    assert type(erection_filter_batch(ADAPTIVE, 3)) is AdaptiveErectionFilterBatch
+
+
+def test_frequencies_fold_below_nyquist() -> None:
+    assert fold_frequency(0.6, 1.0) == pytest.approx(0.4)
+    assert fold_frequency(0.3, 0.5) == pytest.approx(0.3)  # Nyquist 1 Hz: not folded
+    g = SwayGrid.from_config(ADAPTIVE)
+    fn, tau, sig = g.axes
+    # 0.05-0.6 Hz sampled at 1 Hz is 0.05-0.5 Hz (0.5-0.6 are aliases of 0.4-0.5)
+    assert fn[0] == pytest.approx(0.05) and fn[-1] == pytest.approx(0.5)
+    assert np.max(np.diff(fn)) <= ADAPTIVE.adaptive_fn_step_hz + 1e-12
+    assert tau[0] == pytest.approx(10.0) and tau[-1] == pytest.approx(1000.0)
+    assert sig[0] == pytest.approx(0.05) and sig[-1] == pytest.approx(2.0)
+    assert g.n_models == fn.size * tau.size * sig.size
+    assert np.exp(g.log_prior).sum() == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize(
+    ("change", "text"),
+    [
+        ({"adaptive_tau_min_s": 500.0, "adaptive_tau_max_s": 100.0}, "adaptive_tau_min_s must be <= adaptive_tau_max"),
+        ({"adaptive_sigma_min_mps": 0.0}, "adaptive_sigma_min_mps"),
+        ({"sway_model": "guess"}, "sway_model must be one of given, adaptive"),
+        ({"accel_bias_ug": -1.0}, "accel_bias_ug"),
+    ],
+)
+def test_bad_adaptive_config_is_refused(change: dict[str, object], text: str) -> None:
+    with pytest.raises(ValueError, match=text):
+        ADAPTIVE.replace(**change)
+
+
+def test_bad_reading_leaves_the_state_unchanged() -> None:
+    f = AdaptiveErectionFilter(ADAPTIVE)
+    f.step((0.01, -0.02))
+    x, P, epoch, alive = f.x, f.P, f.epoch, int(f.bank.alive.sum())
+    for bad in ((float("nan"), 0.0), (0.0, float("inf")), (1.0,), "ab"):
+        with pytest.raises(ValueError, match="reading y must"):
+            f.step(bad)
+    with pytest.raises(ValueError, match="q_extra must be 12 finite variances"):
+        f.step((0.0, 0.0), q_extra=np.full(12, -1.0))
+    with pytest.raises(ValueError, match="r_extra must be 2 finite variances"):
+        f.step((0.0, 0.0), r_extra=[float("nan"), 0.0])
+    assert f.epoch == epoch and int(f.bank.alive.sum()) == alive
+    np.testing.assert_array_equal(f.x, x)
+    np.testing.assert_array_equal(f.P, P)
+    batch = AdaptiveErectionFilterBatch(ADAPTIVE, 3)
+    with pytest.raises(ValueError, match=r"non-finite in run\(s\) \[1\]"):
+        batch.step([[0.0, 0.0], [float("nan"), 0.0], [0.0, 0.0]])
+    assert batch.epoch == 0
+
+
+def test_feedback_moves_every_model() -> None:
+    """An error-state reset: the mixture's tilt taken out of every model, the covariance unchanged."""
+    truth = simulate_paper_truth(PaperTruthParams(theta0_deg=(0.3, 0.4, -0.2)), 1, 20, seed=6)
+    f = AdaptiveErectionFilter(ADAPTIVE)
+    for i in range(1, 21):
+        f.step(truth.readings[0, i])
+    P = f.P
+    theta = f.zero_states(slice(0, 3))
+    assert np.all(np.abs(theta[1:]) > 1e-3)  # a tilt of 0.4 / -0.2 deg was there
+    np.testing.assert_allclose(f.x[:3], 0.0, atol=1e-15)
+    # the models' spread about the mixture is the same, recomputed: equal to rounding
+    np.testing.assert_allclose(f.P, P, rtol=1e-12, atol=0.0)
+
+
+def _consistency(config: ErectionConfig, pad: PaperTruthParams, n_runs: int, seed: int) -> dict[int, tuple]:
+    truth = simulate_paper_truth(pad, n_runs, 120, seed=seed)
+    matched = run_filter(ErectionConfig(sway_freq_hz=pad.sway_freq_hz, sway_tau_s=pad.sway_tau_s,
+                                        sigma_sway_mps=pad.sigma_sway_mps), truth)  # fmt: skip
+    batch = AdaptiveErectionFilterBatch(config, n_runs)
+    out = {}
+    for i in range(1, 121):
+        batch.step(truth.readings[:, i])
+        if i in (60, 120):
+            err = batch.x[:, :3] - truth.theta[:, i]
+            sigma = np.sqrt(np.diagonal(batch.P_theta(), axis1=1, axis2=2))
+            rms = np.sqrt(np.mean(err**2, axis=0))
+            out[i] = (rms / matched.rms[i], rms / np.sqrt(np.mean(sigma**2, axis=0)),
+                      np.mean(np.abs(err[:, 1:]) > 3 * sigma[:, 1:]))  # fmt: skip
+    return out
+
+
+ISSUE_PADS = [PaperTruthParams(sway_tau_s=20.0), PaperTruthParams(sway_freq_hz=0.15, sigma_sway_mps=1.0)]
+
+
+@pytest.mark.parametrize("pad", ISSUE_PADS, ids=["tau-20", "fn-0.15-sigma-1"])
+def test_small_monte_carlo_on_a_pad_the_baseline_gets_wrong(pad: PaperTruthParams) -> None:
+    """300 seeded runs on the issue's pads: as good as the filter told the sway, and honest about it."""
+    for epoch, (ratio, consistency, beyond) in _consistency(ADAPTIVE, pad, 300, seed=21).items():
+        for k in (BETA, GAMMA):
+            assert ratio[k] <= 1.15, f"{STATE_NAMES[k]} at {epoch} s: RMS {ratio[k]:.2f}x the matched filter's"
+            # RMS/sigma over 300 runs scatters by ~4 % (1-sigma); the goal's band is 0.75-1.25
+            assert 0.75 <= consistency[k] <= 1.25, f"{STATE_NAMES[k]} at {epoch} s: RMS/sigma {consistency[k]:.2f}"
+        assert beyond <= 0.03, f"{beyond:.1%} of runs beyond 3 sigma at {epoch} s"
+
+
+def test_service_reports_the_sway_it_found_and_converges_only_inside_the_ranges(tmp_path) -> None:
+    sc = load_scenario("tau-20")
+    run = run_scenario(sc, seed=2, duration_s=150.0, via="virtual", config=ADAPTIVE, out=str(tmp_path / "a.jsonl"))
+    last = run.epochs[-1]
+    assert last.sway is not None
+    assert last.sway["fn_hz"] == pytest.approx(0.25, abs=0.0125)  # within one grid step of the pad's
+    assert 20.0 / 2.5 < last.sway["tau_s"] < 20.0 * 2.5, last.sway  # tau within its factor, and said so
+    assert last.sway["tau_factor"] > 1.0 and not last.sway["at_edge"]
+    assert last.state.name == "CONVERGED"
+    line = json.loads((tmp_path / "a.jsonl").read_text().splitlines()[-1])
+    assert set(line["sway"]) >= {"fn_hz", "fn_sigma_hz", "tau_s", "tau_factor", "sigma_v_mps", "sigma_v_factor"}
+    errors = run.errors()[-1] * RAD_TO_ARCSEC
+    sigmas = run.sigmas()[-1] * RAD_TO_ARCSEC
+    assert np.all(np.abs(errors[1:]) < 3 * sigmas[1:]), (errors, sigmas)
+
+    # told a range that leaves the pad out (tau 200-1000 s on a tau-20 pad): the sway is at the range's
+    # edge, and the service does not stand behind its sigma
+    narrow = ADAPTIVE.replace(adaptive_tau_min_s=200.0)
+    run = run_scenario(sc, seed=2, duration_s=150.0, config=narrow)
+    assert run.epochs[-1].sway is not None and run.epochs[-1].sway["at_edge"]
+    assert all(e.state.name != "CONVERGED" for e in run.epochs[20:])
+
+
+def test_accelerometer_bias_floor_in_the_level_sigma() -> None:
+    """A 50 micro-g bias is a tilt of b/g (10.5 arcsec) that no filter separates: with the IMU's figure
+    in the config the reported sigma includes it (root-sum-square), and the error stays inside it."""
+    base = load_scenario("baseline")
+    bias_ug = 50.0
+    biased = base.replace(imu=dataclasses.replace(base.imu, accel_bias_ug=(0.0, bias_ug, -bias_ug)))
+    floor_arcsec = bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2 * RAD_TO_ARCSEC
+    clean = run_scenario(base, seed=3, duration_s=120.0)
+    plain = run_scenario(biased, seed=3, duration_s=120.0)  # the same draws, the bias added
+    told_bias = run_scenario(biased, seed=3, duration_s=120.0, config=ErectionConfig(accel_bias_ug=bias_ug))
+    # what the bias does to the estimate: the same seed's error moves by b/g on each level axis
+    shift = (plain.errors()[-1] - clean.errors()[-1]) * RAD_TO_ARCSEC
+    np.testing.assert_allclose(np.abs(shift[1:]), floor_arcsec, rtol=0.1)  # 10 %: the filter's response to a tilt
+    s_plain = plain.sigmas()[-1] * RAD_TO_ARCSEC
+    s_told = told_bias.sigmas()[-1] * RAD_TO_ARCSEC
+    assert np.all(s_plain[1:] < floor_arcsec)  # without it the sigma claims less than the bias alone
+    np.testing.assert_allclose(s_told[1:], np.hypot(s_plain[1:], floor_arcsec), rtol=1e-9)
+    err = told_bias.errors()[-1] * RAD_TO_ARCSEC
+    assert np.all(np.abs(err[1:]) < 3 * s_told[1:]), (err, s_told)
+    # CONVERGED at 10 arcsec is out of reach with a 10.5 arcsec floor: the service does not claim it
+    assert floor_arcsec > ServiceConfig().converged_arcsec
+    assert all(e.state.name != "CONVERGED" for e in told_bias.epochs)
+    assert any(e.state.name == "CONVERGED" for e in plain.epochs)
