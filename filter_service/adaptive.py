@@ -281,33 +281,47 @@ def _runs_epoch_py(  # pragma: no cover
 
 def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
     """Per run: ``x = sum w_k x_k``, ``P = sum w_k (P_k + (x_k - x)(x_k - x)')``; with ``full`` False only
-    the first three states' block of P."""
+    the first three states' block of P. (The upper triangle, mirrored: P is symmetric.)"""
     n_runs, n_models = ll.shape
     nb = 12 if full else 3
     for r in prange(n_runs):
         lmax = -np.inf
+        n_alive = 0
         for k in range(n_models):
-            if alive[r, k] and ll[r, k] > lmax:
-                lmax = ll[r, k]
+            if alive[r, k]:
+                n_alive += 1
+                if ll[r, k] > lmax:
+                    lmax = ll[r, k]
+        idx = np.empty(n_alive, dtype=np.int64)
+        w = np.empty(n_alive)
         wsum = 0.0
+        m = 0
         for k in range(n_models):
             if alive[r, k]:
-                wsum += math.exp(ll[r, k] - lmax)
+                idx[m] = k
+                w[m] = math.exp(ll[r, k] - lmax)
+                wsum += w[m]
+                m += 1
         mean = np.zeros(12)
-        for k in range(n_models):
-            if alive[r, k]:
-                w = math.exp(ll[r, k] - lmax) / wsum
-                for i in range(12):
-                    mean[i] += w * x[r, k, i]
+        for m in range(n_alive):
+            w[m] /= wsum
+            k = idx[m]
+            for i in range(12):
+                mean[i] += w[m] * x[r, k, i]
         pm = np.zeros((nb, nb))
-        for k in range(n_models):
-            if not alive[r, k]:
-                continue
-            w = math.exp(ll[r, k] - lmax) / wsum
+        d = np.empty(nb)
+        for m in range(n_alive):
+            k = idx[m]
+            wm = w[m]
             for i in range(nb):
-                di = x[r, k, i] - mean[i]
-                for j in range(nb):
-                    pm[i, j] += w * (P[k, i, j] + di * (x[r, k, j] - mean[j]))
+                d[i] = x[r, k, i] - mean[i]
+            for i in range(nb):
+                wdi = wm * d[i]
+                for j in range(i, nb):
+                    pm[i, j] += wm * P[k, i, j] + wdi * d[j]
+        for i in range(nb):
+            for j in range(i + 1, nb):
+                pm[j, i] = pm[i, j]
         xm[r] = mean
         Pm[r, :nb, :nb] = pm
 

@@ -215,6 +215,9 @@ class ServiceConfig:
         An ``IMU_Status`` whose SampleIndex jumps further ahead than this is refused as implausible
         (a corrupted frame that passed the 8-bit CRC would otherwise open a gap of billions of
         samples); a real jump that long needs a RESET.
+    azimuth_converged_ratio : float
+        The azimuth is converged (``ERECT_AzimuthState.AzimuthConverged``) when its sigma is within this
+        factor of the floor it is heading to (the east drift's sigma over the horizontal earth rate).
     coarse_level_s : float, s
         A feed profile's stream is levelled coarsely over its first this long (the accelerometers'
         mean, the gyros' mean for a heading where the grade allows it) before the fine erection runs
@@ -231,6 +234,7 @@ class ServiceConfig:
     gap_attitude_sigma_deg: float = num(0.05, "deg", ge=0.0)
     max_index_jump_s: float = num(60.0, "s", gt=0.0)
     coarse_level_s: float = num(10.0, "s", gt=0.0, le=600.0)
+    azimuth_converged_ratio: float = num(1.5, "", gt=1.0)
 
     def __post_init__(self) -> None:
         check_fields(self)

@@ -102,6 +102,21 @@ _FLOAT64 = np.dtype(np.float64)
 _new_estimate = tuple.__new__
 
 
+_warm = False
+
+
+def _warm_kernel(f: ErectionFilter) -> None:
+    """Load the compiled epoch (numba's cache, or a compile) once per process, at a filter's making: a
+    service's first reading does not wait on it."""
+    global _warm
+    if _warm:
+        return
+    _warm = True
+    x, P = f._x, f._P
+    f.step((0.0, 0.0))
+    f._x, f._P, f._epoch = x, P, 0
+
+
 class ErectionFilter:
     """The paper's 12-state erection filter for one run.
 
@@ -118,6 +133,7 @@ class ErectionFilter:
         self._buf, self._nz = self._kernel.buffers
         self._dt = self.model.dt
         self.reset()
+        _warm_kernel(self)
 
     def reset(self) -> None:
         """Back to epoch 0: x = 0, P = P0."""

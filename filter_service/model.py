@@ -33,6 +33,7 @@ from scipy.linalg import expm
 from sdins.protocol.attitude import earth_rate_0
 from sdins.protocol.units import (
     DEG_TO_RAD,
+    EARTH_RATE_RAD_S,
     GRAVITY_MPS2,
     MERU_TO_RAD_S,
     SQRT_SECONDS_PER_HOUR,
@@ -109,6 +110,22 @@ def van_loan(a: FloatArray, gqg: FloatArray, dt: float) -> tuple[FloatArray, Flo
     phi = e[n:, n:].T
     q = phi @ e[:n, n:]  # Qd = Phi F12 (Van Loan 1978)
     return phi, 0.5 * (q + q.T)
+
+
+def azimuth_floor_rad(P: FloatArray, latitude_rad: float) -> float:
+    """The 1-sigma the azimuth's gyrocompassing is heading to, rad: the east drift (dy: frame 0's y is
+    east, the earth rate has no y component) cannot be told from an azimuth error, which turns the
+    horizontal earth rate Omega cos L into an east rate; the floor is ``sigma_dy / (Omega cos L)``
+    (infinite at a pole).
+
+    >>> m = ErectionModel(ErectionConfig())
+    >>> round(azimuth_floor_rad(m.P0, 36.5 * DEG_TO_RAD) / DEG_TO_RAD * 3600, 1)  # 0.1 meru at 36.5 deg
+    25.7
+    """
+    horizontal = EARTH_RATE_RAD_S * math.cos(latitude_rad)
+    if horizontal <= 0.0:
+        return math.inf
+    return math.sqrt(max(float(P[DY, DY]), 0.0)) / horizontal
 
 
 class ErectionModel:

@@ -10,6 +10,7 @@ measurable against the real-time budget even at a 1 kHz IMU (see ``sdins bench``
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import signal
@@ -114,6 +115,10 @@ class RerunLogger:
         for name, count in r.frames.items():
             values[f"/frames/{name}"] = float(count)
         values["/state/state"] = float(int(r.state))
+        values["/azimuth/sigma_arcsec"] = float(r.sigma_body_rad[0] * arc)
+        floor = r.azimuth_floor_rad
+        values["/azimuth/floor_arcsec"] = float(floor * arc) if math.isfinite(floor) else nan
+        values["/azimuth/converged"] = float(r.azimuth_converged)
         if r.sway is not None:  # the adaptive filter's identified sway, with its 1-sigma band
             for key, sd, unit in (("fn_hz", "fn_sigma_hz", None), ("tau_s", "tau_factor", "log"),
                                   ("sigma_v_mps", "sigma_v_factor", "log")):  # fmt: skip

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -16,6 +17,7 @@ from .model import ALPHA, GAMMA, STATE_NAMES
 
 FloatArray = NDArray[np.floating[Any]]
 ANGLE_NAMES = STATE_NAMES[ALPHA : GAMMA + 1]  # ("alpha", "beta", "gamma")
+FLOOR_ALPHA_MAX_ARCSEC = 167772.15  # ERECT_AzimuthState.FLOOR_ALPHA's largest value (a pole's infinite floor)
 
 
 @dataclass
@@ -46,6 +48,9 @@ class EpochResult:
     truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
     feed: dict[str, Any] | None = None  # a feed profile's stream: the profile, heading source, frame counts
     sway: dict[str, Any] | None = None  # the adaptive filter: the sway identified (fn, tau, sigma_v, 1-sigma)
+    azimuth_floor_rad: float = float("inf")  # the sigma the azimuth is heading to (gyrocompassing)
+    azimuth_converged: bool = False
+    heading_known: bool = True
 
     def to_json(self) -> dict[str, Any]:
         def arcsec(v: FloatArray | None) -> dict[str, float] | None:
@@ -79,6 +84,13 @@ class EpochResult:
         }
         if self.feed is not None:
             out["feed"] = self.feed
+        out["azimuth"] = {
+            "converged": self.azimuth_converged,
+            "heading_known": self.heading_known,
+            "sigma_arcsec": float(self.sigma_body_rad[0] * RAD_TO_ARCSEC),
+            "floor_arcsec": (float(self.azimuth_floor_rad * RAD_TO_ARCSEC)
+                             if math.isfinite(self.azimuth_floor_rad) else None),  # a pole: no floor
+        }
         if self.sway is not None:
             out["sway"] = self.sway
         return out
@@ -99,4 +111,7 @@ def erect_signals(
                           "NIS": r.nis if r.nis is not None else 0.0, "Rejected": min(rejected, REJECTED_MAX)}),
         ("ERECT_Counters", {"WrongCrc": wrong_crc % RX_COUNTER_MODULO,
                             "WrongSequence": wrong_sequence % RX_COUNTER_MODULO, "Lost": lost % RX_COUNTER_MODULO}),
+        ("ERECT_AzimuthState", {"EpochTag": tag, "AzimuthConverged": int(r.azimuth_converged),
+                                "HeadingKnown": int(r.heading_known),
+                                "FLOOR_ALPHA": min(r.azimuth_floor_rad * RAD_TO_ARCSEC, FLOOR_ALPHA_MAX_ARCSEC)}),
     ]  # fmt: skip

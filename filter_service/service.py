@@ -50,7 +50,7 @@ from .config import ErectionConfig, ServiceConfig
 from .erection import ErectionFilter, Estimate
 from .faults import Fault, state_of
 from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
-from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA
+from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
 from .pairing import SHORT_MEAN, Sample, SamplePairer
 from .results import EpochResult, erect_signals
 from .strapdown import Strapdown
@@ -590,6 +590,10 @@ class ErectionService:
             faults.add(Fault.LINK_LOST)
         self._faults = faults
         conv = self.settings.converged_arcsec * ARCSEC_TO_RAD
+        heading_known = not (self.feed is not None and self.coarse is not None and self.coarse.heading == "unknown")
+        az_floor = azimuth_floor_rad(np.asarray(est.P), self.config.latitude_deg * DEG_TO_RAD)
+        az_reach = self.settings.azimuth_converged_ratio * az_floor
+        az_converged = bool(heading_known and not faults and sigma_body[0] <= az_reach)
         # adaptive: a sigma to stand behind only while the sway found is inside the ranges it was given
         trusted = sway is None or not sway["at_edge"]
         self.state = state_of(faults, converged=bool(sigma_body[1] <= conv and sigma_body[2] <= conv and trusted))
@@ -624,6 +628,9 @@ class ErectionService:
             truth_lag_samples=truth_lag,
             feed=feed_info,
             sway=sway,
+            azimuth_floor_rad=az_floor,
+            azimuth_converged=az_converged,
+            heading_known=heading_known,
         )
         self._acc = _EpochAcc()
         return result
@@ -707,8 +714,8 @@ class ErectionService:
 
     # -- outputs ------------------------------------------------------------------------------------
     def output_frames(self, r: EpochResult) -> list[can.Message]:
-        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status and ERECT_Counters of an epoch, each
-        with its alive counter."""
+        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status, ERECT_Counters and ERECT_AzimuthState of an
+        epoch, each with its alive counter."""
         signals = erect_signals(
             r,
             rejected=self.rx.rejected + self.control_rejected,

@@ -211,3 +211,29 @@ def test_accelerometer_bias_floor_in_the_level_sigma() -> None:
     assert floor_arcsec > ServiceConfig().converged_arcsec
     assert all(e.state.name != "CONVERGED" for e in told_bias.epochs)
     assert any(e.state.name == "CONVERGED" for e in plain.epochs)
+
+
+def test_the_azimuth_reports_its_own_state_on_a_long_run() -> None:
+    """Gyrocompassing: alpha's sigma falls for many minutes after the level has converged. The service says
+    where it is heading (the floor sigma_dy / (Omega cos L), 25.7 arcsec for 0.1 meru at 36.5 deg) and
+    when it is within ``azimuth_converged_ratio`` of it, in the JSON and on ERECT_AzimuthState."""
+    sc = load_scenario("baseline").replace(rate_hz=10.0)  # a 10 Hz IMU: 900 s in a few seconds
+    run = run_scenario(sc, seed=5, duration_s=900.0)
+    floor = np.array([e.azimuth_floor_rad for e in run.epochs]) * RAD_TO_ARCSEC
+    sigma = run.sigmas()[:, 0] * RAD_TO_ARCSEC
+    conv = np.array([e.azimuth_converged for e in run.epochs])
+    assert floor[-1] == pytest.approx(25.7, abs=0.1)
+    ratio = ServiceConfig().azimuth_converged_ratio
+    np.testing.assert_array_equal(conv, sigma <= ratio * floor)  # no fault in this run
+    assert not conv[:300].any() and conv[-1]  # 223 arcsec at 300 s; 29 at 900 s
+    assert sigma[299] == pytest.approx(222.8, rel=0.02) and sigma[-1] == pytest.approx(29.3, rel=0.02)
+    err = run.errors()[-1, 0] * RAD_TO_ARCSEC
+    assert abs(err) < 3 * sigma[-1], (err, sigma[-1])
+    last = run.epochs[-1]
+    js = last.to_json()["azimuth"]
+    assert js["converged"] is True and js["heading_known"] is True
+    assert js["floor_arcsec"] == pytest.approx(floor[-1]) and js["sigma_arcsec"] == pytest.approx(sigma[-1])
+    decoded = dict(run.service.codec.decode_frame(m) for m in run.service.output_frames(last))
+    v = next(values for c, values in decoded.items() if c.name == "ERECT_AzimuthState")
+    assert v["AzimuthConverged"] == 1 and v["HeadingKnown"] == 1
+    assert v["FLOOR_ALPHA"] == pytest.approx(floor[-1], abs=0.005)  # 0.01 arcsec per count

@@ -20,7 +20,7 @@ NAMES = sorted(CODEC.messages)
 EXPECTED = {
     "ERECT_Control", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_Status", "EMU_Truth",
     "EMU_TruthAzimuth", "EMU_TruthDrift", "ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth",
-    "ERECT_Status", "ERECT_Counters", "IMU_VelocityAccum", "IMU_AngleAccum", "EMU_EndOfStream",
+    "ERECT_Status", "ERECT_Counters", "ERECT_AzimuthState", "IMU_VelocityAccum", "IMU_AngleAccum", "EMU_EndOfStream",
 }  # fmt: skip
 
 

@@ -56,7 +56,8 @@ def test_output_frames_are_the_contract_and_cantools_reads_them() -> None:
     r = run_scenario(load_scenario("baseline"), seed=2, duration_s=5.0)
     frames = r.service.output_frames(r.epochs[-1])
     names = [CODEC.by_id[f.arbitration_id].name for f in frames]
-    assert names == ["ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters"]
+    assert names == ["ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters",
+                     "ERECT_AzimuthState"]  # fmt: skip
     est = db.decode_message(frames[0].arbitration_id, frames[0].data)
     assert est["EST_BETA"] == pytest.approx(r.epochs[-1].est_body_rad[1] * RAD_TO_ARCSEC, abs=0.006)
     status = db.decode_message(frames[3].arbitration_id, frames[3].data)

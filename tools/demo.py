@@ -115,7 +115,10 @@ def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
             proc.wait()
 
 
-def run_demo(*, out: str | Path, bus: str, scenario: str, seed: int, duration: float, speed: float) -> int:
+def run_demo(
+    *, out: str | Path, bus: str, scenario: str, seed: int, duration: float, speed: float,
+    preset: str = "baseline", rate_hz: float | None = None,
+) -> int:
     """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran)."""
     out = check_output_path(out, "--out", directory=True)
     out.mkdir(parents=True, exist_ok=True)
@@ -125,6 +128,8 @@ def run_demo(*, out: str | Path, bus: str, scenario: str, seed: int, duration: f
     spec = parse_bus_spec(bus)
     emu_cmd = [*CLI, "emulate", "--bus", bus, "--scenario", scenario, "--seed", str(seed),
                "--duration", str(duration), "--speed", str(speed), "--quiet"]  # fmt: skip
+    if rate_hz is not None:
+        emu_cmd += ["--rate", str(rate_hz)]
     threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
     start = time.monotonic()
     procs: list[subprocess.Popen[str]] = []
@@ -142,7 +147,7 @@ def run_demo(*, out: str | Path, bus: str, scenario: str, seed: int, duration: f
             filter_bus = bus
         filt = subprocess.Popen(
             [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
-             "--quiet"],
+             "--preset", preset, "--quiet"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         procs.append(filt)
@@ -180,7 +185,7 @@ def run_demo(*, out: str | Path, bus: str, scenario: str, seed: int, duration: f
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
-    title = f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {bus}"
+    title = f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {bus}, filter {preset}"
     if interrupted:
         title += f" (interrupted at t = {rows[-1]['t_s']:g} s)"
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"

@@ -45,6 +45,11 @@ def summarize(rows: Iterable[dict[str, Any]], bound_arcsec: float = BOUND_ARCSEC
         out["frames"] = rows[-1].get("frames", {})
         converged = [r["t_s"] for r in rows if r["state"] == "CONVERGED"]
         out["first_converged_s"] = converged[0] if converged else None
+        az = [r["t_s"] for r in rows if (r.get("azimuth") or {}).get("converged")]
+        out["azimuth_converged_s"] = az[0] if az else None
+        out["azimuth_floor_arcsec"] = (rows[-1].get("azimuth") or {}).get("floor_arcsec")
+        if rows[-1].get("sway"):
+            out["sway"] = rows[-1]["sway"]
     if not scored:
         return out
     t = np.array([r["t_s"] for r in scored])
@@ -92,6 +97,14 @@ def summary_markdown(s: dict[str, Any]) -> str:
     lines.append("")
     lines.append(f"epochs {s.get('epochs', 0)}, final state {s.get('final_state', '-')}, "
                  f"first CONVERGED at {fmt(s.get('first_converged_s'))}")  # fmt: skip
+    if s.get("azimuth_floor_arcsec") is not None:
+        lines.append(f"azimuth: heading to a sigma of {s['azimuth_floor_arcsec']:.1f} arcsec (gyrocompassing), "
+                     f"within reach from {fmt(s.get('azimuth_converged_s'))}")  # fmt: skip
+    if s.get("sway"):
+        w = s["sway"]
+        lines.append(f"sway identified: fn {w['fn_hz']:.4f} +- {w['fn_sigma_hz']:.4f} Hz, tau {w['tau_s']:.1f} s "
+                     f"(x/ {w['tau_factor']:.2f}), sigma_v {w['sigma_v_mps']:.3f} m/s (x/ {w['sigma_v_factor']:.2f})"
+                     f"{', at the edge of its ranges' if w['at_edge'] else ''}")  # fmt: skip
     frames = s.get("frames", {})
     if frames:
         lines.append("frames: " + format_counts(frames))
