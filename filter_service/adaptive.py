@@ -219,11 +219,14 @@ def _runs_epoch_py(  # pragma: no cover
         e00 = 0.0
         e01 = 0.0
         e11 = 0.0
+        old = np.empty(12)  # one scratch per run (not per model: an allocation is dearer than the epoch)
+        wk = np.empty(n_models)
         for k in range(n_models):
             if not alive[r, k]:
                 continue
             xk = x[r, k]
-            old = xk.copy()
+            for i in range(12):
+                old[i] = xk[i]
             for i in range(8):
                 acc = 0.0
                 for j in range(8):
@@ -234,6 +237,7 @@ def _runs_epoch_py(  # pragma: no cover
             for i in range(8, 12):
                 xk[i] = a[k] * old[i]
             w = math.exp(ll[r, k] - lmax)
+            wk[k] = w
             wsum += w
             yh0 += w * xk[M1]
             yh1 += w * xk[M2]
@@ -254,7 +258,7 @@ def _runs_epoch_py(  # pragma: no cover
             if not alive[r, k]:
                 continue
             xk = x[r, k]
-            w = math.exp(ll[r, k] - lmax) / wsum
+            w = wk[k] / wsum
             det_i = Si[k, 0, 0] * Si[k, 1, 1] - Si[k, 0, 1] * Si[k, 1, 0]
             Spred[r, 0, 0] += w * Si[k, 1, 1] / det_i  # S_k = inverse of Si_k
             Spred[r, 0, 1] -= w * Si[k, 0, 1] / det_i
@@ -327,16 +331,18 @@ def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
 
 
 # Each kernel compiled twice: across cores for a batch (called from one thread at a time), and on the
-# calling thread for one run (a service's thread, beside others: numba's pools are not re-entrant).
+# calling thread for one run (a service's thread, beside others: numba's pools are not re-entrant). The
+# one-run kernels keep the GIL: they take microseconds, and a thread that lets the GIL go waits for it
+# to come back (up to the interpreter's switch interval, 5 ms) while the bus's threads hold it.
 _riccati_par = njit(cache=True, nogil=True, parallel=True)(_riccati_py)
-_riccati_one = njit(cache=True, nogil=True)(_riccati_py)
+_riccati_one = njit(cache=True)(_riccati_py)
 _runs_epoch_par = njit(cache=True, nogil=True, parallel=True)(_runs_epoch_py)
-_runs_epoch_one = njit(cache=True, nogil=True)(_runs_epoch_py)
+_runs_epoch_one = njit(cache=True)(_runs_epoch_py)
 _mixture_par = njit(cache=True, nogil=True, parallel=True)(_mixture_py)
-_mixture_one = njit(cache=True, nogil=True)(_mixture_py)
+_mixture_one = njit(cache=True)(_mixture_py)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _identify(ll, alive, r, fn, log_tau, log_sig, edges, out):  # pragma: no cover
     """Posterior mean and variance of fn, log tau, log sigma_v over run ``r``'s alive models, and the
     largest posterior share on one edge of a range (``edges[k, j]``: model k on edge j)."""

@@ -43,6 +43,9 @@ FloatArray = NDArray[np.floating[Any]]
 IntArray = NDArray[np.intp]
 
 
+# The kernels keep the GIL (no ``nogil``): an epoch takes microseconds, and a service thread that let
+# the GIL go would wait for it to come back (up to the switch interval, 5 ms) behind the bus's threads.
+#
 # The kernel's one float buffer: Phi (work: its four C(t) entries are rewritten each epoch), the
 # constant part of G Q G', two work areas, the model's scalars and the epoch's q_extra.
 _NN = N_STATES * N_STATES
@@ -53,7 +56,7 @@ _QX = _PAR + 7
 _BUF_SIZE = _QX + N_STATES
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _sparse_rows_times(phi: FloatArray, nz: IntArray, B: FloatArray, out: FloatArray) -> None:  # pragma: no cover
     """``out = phi @ B`` over the non-zeros of phi: row i of out is a combination of rows of B
     (a contiguous inner loop)."""
@@ -68,7 +71,7 @@ def _sparse_rows_times(phi: FloatArray, nz: IntArray, B: FloatArray, out: FloatA
                 out[i, j] += f * B[k, j]
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True)
 def _kernel(
     x: FloatArray,
     P: FloatArray,

@@ -343,9 +343,13 @@ def _adaptive(args: BenchOptions) -> dict[str, Any]:
     print(f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
           f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
           f"(compile or cache load first: {mc['warmup_s']:.1f} s)")  # fmt: skip
-    lp = bench_latency_two_processes(args.service_seconds, preset("adaptive"))
+    lp: dict[str, Any] = dict(bench_latency_two_processes(args.service_seconds, preset("adaptive")))
+    plain = bench_latency_two_processes(args.service_seconds)  # the same run's plain service, side by side
+    lp["plain"] = plain
     print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link): p50 {lp['p50_ms']:.2f} ms, "
-          f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs")  # fmt: skip
+          f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "
+          f"just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
+          f"max {plain['max_ms']:.2f} ms")  # fmt: skip
     return {"adaptive_monte_carlo": mc, "adaptive_latency_100hz_two_processes": lp}
 
 

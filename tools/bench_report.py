@@ -95,9 +95,12 @@ def render_markdown(r: dict[str, Any]) -> str:
                      f"{a['total_s']:.1f} s (filter {a['filter_s']:.1f} s; the plain filter's: "
                      f"{r['monte_carlo']['filter_s']:.2f} s); numba compile or cache load first: "
                      f"{a['warmup_s']:.1f} s"))  # fmt: skip
-        rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}",
-                     f"p50 {al['p50_ms']:.2f} / p99 {al['p99_ms']:.2f} / max {al['max_ms']:.2f} ms "
-                     f"over {al['epochs']} epochs"))  # fmt: skip
+        text = f"p50 {al['p50_ms']:.2f} / p99 {al['p99_ms']:.2f} / max {al['max_ms']:.2f} ms over {al['epochs']} epochs"
+        if "plain" in al:
+            pl = al["plain"]
+            text += (f"; the plain service in the same run: p50 {pl['p50_ms']:.2f} / p99 {pl['p99_ms']:.2f} / "
+                     f"max {pl['max_ms']:.2f} ms")  # fmt: skip
+        rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}", text))
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""
