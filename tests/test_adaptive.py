@@ -237,3 +237,34 @@ def test_the_azimuth_reports_its_own_state_on_a_long_run() -> None:
     v = next(values for c, values in decoded.items() if c.name == "ERECT_AzimuthState")
     assert v["AzimuthConverged"] == 1 and v["HeadingKnown"] == 1
     assert v["FLOOR_ALPHA"] == pytest.approx(floor[-1], abs=0.005)  # 0.01 arcsec per count
+
+
+def test_rerun_timelines_of_the_sway_found_and_the_azimuth(tmp_path) -> None:
+    """``sdins filter --preset adaptive --rerun FILE.rrd``: the identified sway and the azimuth's state
+    are timelines (read back with the rerun CLI; no viewer)."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from sdins.emulator.emulate import Emulator
+    from sdins.protocol.transport import open_bus
+
+    rec = tmp_path / "in.log"
+    bus = open_bus("virtual:adaptive_rerun")
+    try:
+        Emulator(load_scenario("tau-20"), bus, seed=1, speed=None, record=rec).run(12.0)
+    finally:
+        bus.shutdown()
+    rrd = tmp_path / "run.rrd"
+    proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--preset",
+                           "adaptive", "--rerun", str(rrd), "--quiet"], capture_output=True, text=True, timeout=120,
+                          check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    rerun_exe = Path(sys.executable).parent / "rerun"
+    printed = subprocess.run([str(rerun_exe), "rrd", "print", str(rrd)], capture_output=True, text=True,
+                             timeout=60, check=True, env={**os.environ, "RERUN_ANALYTICS": "0"}).stdout  # fmt: skip
+    paths = ("/sway/fn_hz/estimate", "/sway/tau_s/plus_1_sigma", "/sway/sigma_v_mps/minus_1_sigma",
+             "/sway/models_alive", "/azimuth/sigma_arcsec", "/azimuth/floor_arcsec", "/azimuth/converged")
+    for path in paths:
+        assert path in printed, path
