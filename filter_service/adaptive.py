@@ -384,6 +384,9 @@ class SwayBank:
     config : ErectionConfig
         Its ``adaptive_*`` ranges make the grid; the rest (latitude, drift, quantum, dt) is common.
     n_runs : int
+    parallel : bool, optional
+        Run the kernels on numba's pool across cores (default: when ``n_runs > 1``); one run's kernels
+        stay on the calling thread.
     """
 
     def __init__(self, config: ErectionConfig, n_runs: int, *, parallel: bool | None = None) -> None:
