@@ -114,6 +114,12 @@ def test_bad_reading_leaves_the_state_unchanged() -> None:
     assert f.epoch == epoch and int(f.bank.alive.sum()) == alive
     np.testing.assert_array_equal(f.x, x)
     np.testing.assert_array_equal(f.P, P)
+    # finite but absurd (no wire carries it): the update overflows; refused, every model as it was
+    with pytest.raises(ValueError, match="non-finite state; filter state unchanged"):
+        f.step((1e200, 0.0))
+    assert f.epoch == epoch and int(f.bank.alive.sum()) == alive
+    np.testing.assert_array_equal(f.x, x)
+    assert f.step((0.02, -0.02)).epoch == epoch + 1  # and it goes on from there
     batch = AdaptiveErectionFilterBatch(ADAPTIVE, 3)
     with pytest.raises(ValueError, match=r"non-finite in run\(s\) \[1\]"):
         batch.step([[0.0, 0.0], [float("nan"), 0.0], [0.0, 0.0]])
