@@ -524,14 +524,23 @@ class ErectionService:
             durations = None if self.feed is None else np.array([s.duration_s for s in batch])
             self.strapdown.process(np.array([s.dtheta for s in batch]), np.array([s.dv for s in batch]), durations)
 
+    def _sway_now(self) -> tuple[float, float, float]:
+        """The sway the filter works with (fn Hz, tau s, sigma_v m/s): the config's, or the adaptive
+        filter's identified one, its sigma_v taken at +1 sigma (a lost stretch is not under-charged)."""
+        if isinstance(self.filter, AdaptiveErectionFilter):
+            w = self.filter.identified()
+            return w.fn_hz, w.tau_s, w.sigma_v_mps * w.sigma_v_factor
+        cfg = self.config
+        return cfg.sway_freq_hz, cfg.sway_tau_s, cfg.sigma_sway_mps
+
     def _gap_noise(self, gap: int) -> FloatArray:
         """Variances the filter needs when ``gap`` samples were lost and not (yet) recovered."""
         extra = np.zeros(N_STATES)
         T = self.pairer.period_s or self.config.dt_s
         d = gap * T
-        cfg = self.config
-        corr = math.exp(-d / cfg.sway_tau_s) * math.cos(TWO_PI * cfg.sway_freq_hz * d)
-        sway_var = 2.0 * cfg.sigma_sway_mps**2 * (1.0 - corr)  # Var(v(t + d) - v(t)) per axis
+        fn, tau, sigma_v = self._sway_now()
+        corr = math.exp(-d / tau) * math.cos(TWO_PI * fn * d)
+        sway_var = 2.0 * sigma_v**2 * (1.0 - corr)  # Var(v(t + d) - v(t)) per axis
         extra[M1] = extra[M2] = sway_var
         extra[ALPHA : GAMMA + 1] = (self.settings.gap_attitude_sigma_deg * DEG_TO_RAD) ** 2
         return extra

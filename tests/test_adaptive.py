@@ -274,3 +274,22 @@ def test_rerun_timelines_of_the_sway_found_and_the_azimuth(tmp_path) -> None:
              "/sway/models_alive", "/azimuth/sigma_arcsec", "/azimuth/floor_arcsec", "/azimuth/converged")
     for path in paths:
         assert path in printed, path
+
+
+def test_a_lost_stretch_is_charged_with_the_sway_found_not_the_papers() -> None:
+    """Samples lost for a while: the readings' extra variance comes from the sway the adaptive filter
+    identified (a tau-20 pad's: far more than the paper's 200 s sway would say over 3 s)."""
+    from sdins.filter_service.service import ErectionService
+
+    sc = load_scenario("tau-20")
+    run = run_scenario(sc, seed=2, duration_s=60.0, config=ADAPTIVE)
+    svc: ErectionService = run.service
+    w = run.epochs[-1].sway
+    assert w is not None
+    fn, tau, sigma_v = svc._sway_now()
+    assert (fn, tau) == (pytest.approx(w["fn_hz"]), pytest.approx(w["tau_s"]))
+    assert sigma_v == pytest.approx(w["sigma_v_mps"] * w["sigma_v_factor"])
+    gap = 300  # 3 s at 100 Hz
+    extra = svc._gap_noise(gap)
+    paper = ErectionService()._gap_noise(gap)
+    assert extra[6] > 1.5 * paper[6], (extra[6], paper[6])
