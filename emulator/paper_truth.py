@@ -11,6 +11,11 @@ with a matrix exponential (Van Loan), this simulator
 - forms the integrator outputs ``m(t_i) = int_0^t_i Gm theta dt + v(t_i) - v(0)`` and quantizes them
   by rounding to the nearest quantum, half away from zero (eq. 45-46).
 
+Beyond the paper, for trade studies of IMU grades (all 0 by default, and then no draw changes): the
+gyros' angle random walk (white rate noise, its integral over each internal step added to theta), the
+accelerometers' velocity random walk (added to m) and a random-constant accelerometer bias per run
+(``b t`` added to m: the tilt ``b / g`` no reading separates).
+
 >>> truth = simulate_paper_truth(PaperTruthParams(theta0_deg=(0.5, 0.5, 0.5)), 2, 3, seed=1)
 >>> truth.theta.shape, truth.readings.shape
 ((2, 4, 3), (2, 4, 2))
@@ -29,7 +34,15 @@ from numpy.typing import NDArray
 
 from sdins.protocol.attitude import earth_rate_0
 from sdins.protocol.fields import check_fields, num
-from sdins.protocol.units import DEG_TO_RAD, GRAVITY_MPS2, MERU_TO_RAD_S, TWO_PI, WIENER_DRIFT_FRACTION
+from sdins.protocol.units import (
+    DEG_TO_RAD,
+    GRAVITY_MPS2,
+    MERU_TO_RAD_S,
+    MICRO_G_TO_MPS2,
+    SQRT_SECONDS_PER_HOUR,
+    TWO_PI,
+    WIENER_DRIFT_FRACTION,
+)
 
 FloatArray = NDArray[np.floating[Any]]
 
@@ -56,6 +69,12 @@ class PaperTruthParams:
         Fixed initial (alpha, beta, gamma); drawn from N(0, sigma) per run when None.
     substeps : int
         Internal integration steps per readout period.
+    gyro_arw_deg_rt_h : float, deg/sqrt(h)
+        Angle random walk of each gyro.
+    accel_vrw_mps_rt_h : float, m/s/sqrt(h)
+        Velocity random walk of each horizontal accelerometer.
+    accel_bias_ug : float, micro-g
+        1-sigma of each horizontal accelerometer's bias, drawn per run.
     """
 
     latitude_deg: float = num(36.5, "deg", ge=-90.0, le=90.0)
@@ -69,6 +88,9 @@ class PaperTruthParams:
     drift_model: str = "constant"
     theta0_deg: tuple[float, float, float] | None = None
     substeps: int = num(10, "", ge=1, integer=True)
+    gyro_arw_deg_rt_h: float = num(0.0, "deg/sqrt(h)", ge=0.0)
+    accel_vrw_mps_rt_h: float = num(0.0, "m/s/sqrt(h)", ge=0.0)
+    accel_bias_ug: float = num(0.0, "micro-g", ge=0.0)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -141,8 +163,9 @@ def simulate_paper_truth(
     params : PaperTruthParams
     n_runs, n_epochs : int
     seed : int or SeedSequence
-        Each noise source (initial angles, initial drift, drift walk, sway) draws from its own
-        child stream, so changing one model does not change the others' draws.
+        Each noise source (initial angles, initial drift, drift walk, sway, and the grade's angle and
+        velocity random walks and accelerometer bias) draws from its own child stream, so changing
+        one model does not change the others' draws.
 
     Returns
     -------
@@ -151,7 +174,10 @@ def simulate_paper_truth(
     if n_runs < 1 or n_epochs < 0:
         raise ValueError(f"need n_runs >= 1 and n_epochs >= 0, got {n_runs}, {n_epochs}")
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    rng_theta, rng_drift0, rng_walk, rng_sway = (np.random.default_rng(s) for s in ss.spawn(4))
+    # (children are keyed by index: the first four are the same whatever comes after them)
+    rng_theta, rng_drift0, rng_walk, rng_sway, rng_arw, rng_vrw, rng_bias = (
+        np.random.default_rng(s) for s in ss.spawn(7)
+    )
 
     lat = params.latitude_deg * DEG_TO_RAD
     w_ie_0 = earth_rate_0(lat)
@@ -174,10 +200,18 @@ def simulate_paper_truth(
     ou_b = sigma_v * math.sqrt(-math.expm1(-2.0 * h / tau))
     walk_sd = math.sqrt(WIENER_DRIFT_FRACTION * sigma_d**2 * h)
     wiener = params.drift_model == "wiener"
+    arw_sd = params.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR * math.sqrt(h)  # rad per step
+    vrw_sd = params.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR * math.sqrt(h)  # m/s per step
+    bias = rng_bias.normal(0.0, params.accel_bias_ug * MICRO_G_TO_MPS2, (n_runs, 2)) if params.accel_bias_ug else None
+    walk_v = np.zeros((n_runs, 2))  # the velocity random walk so far, on (z1, y1)
+
+    # -w x theta as a row product, theta @ [w x] (the skew matrix is antisymmetric): one small matmul
+    w_cross = np.array([[0.0, -w_ie_0[2], w_ie_0[1]], [w_ie_0[2], 0.0, -w_ie_0[0]], [-w_ie_0[1], w_ie_0[0], 0.0]])
+    g_level = np.array([g, -g])
 
     def rates(th: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
-        dth = -np.cross(w_ie_0, th) - d  # eq. 15
-        dgrav = np.stack([g * th[:, 1], -g * th[:, 2]], axis=-1)  # eq. 25
+        dth = th @ w_cross - d  # eq. 15: -w_ie x theta - d
+        dgrav = th[:, 1:3] * g_level  # eq. 25: (g beta, -g gamma)
         return dth, dgrav
 
     T = n_epochs + 1
@@ -198,12 +232,18 @@ def simulate_paper_truth(
             theta = theta + h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
             grav = grav + h / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g)
             drift = d1
+            if arw_sd:  # white rate noise: its integral over the step, dtheta = -w dt
+                theta = theta - arw_sd * rng_arw.standard_normal((n_runs, 3))
+            if vrw_sd:
+                walk_v = walk_v + vrw_sd * rng_vrw.standard_normal((n_runs, 2))
             n = ou_a * n + ou_b * rng_sway.standard_normal((n_runs, 4))
-        out_theta[:, i], out_drift[:, i], out_grav[:, i], out_n[:, i] = theta, drift, grav, n
+        out_theta[:, i], out_drift[:, i], out_grav[:, i], out_n[:, i] = theta, drift, grav + walk_v, n
 
     t = np.arange(T) * params.dt_s
     v = np.stack([_sway_velocity(out_n[:, i], wn * t[i]) for i in range(T)], axis=1)
     m = out_grav + v - v[:, :1]  # eq. 26-27 summed from t_0, m(t_0) = 0
+    if bias is not None:
+        m = m + bias[:, None, :] * t[None, :, None]  # a bias b on the integrators: b t
     return PaperTruth(
         t=t,
         theta=out_theta,

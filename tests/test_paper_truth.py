@@ -14,6 +14,7 @@ import pytest
 from sdins.emulator.paper_truth import PaperTruthParams, quantize, simulate_paper_truth
 from sdins.filter_service.config import ErectionConfig
 from sdins.filter_service.model import ErectionModel
+from sdins.protocol.units import MICRO_G_TO_MPS2
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -132,3 +133,34 @@ def test_truth_imports_nothing_of_the_filter() -> None:
     code = ("import sys, sdins.emulator.emulate, sdins.emulator.paper_truth; "
             "sys.exit(any(m.startswith('sdins.filter_service') for m in sys.modules))")  # fmt: skip
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=False).returncode == 0
+
+
+def test_the_grade_random_walks_give_the_filter_models_one_epoch_covariance() -> None:
+    """The gyros' angle random walk and the accelerometers' velocity random walk, integrated by the
+    truth on its own, against the filter model's Q with the same grade: diagonal within 5 % (sampling
+    error 0.45 % at 1e5 draws), correlations within 0.05."""
+    n = 100_000
+    grade = {"gyro_arw_deg_rt_h": 0.05, "accel_vrw_mps_rt_h": 0.05}
+    truth = simulate_paper_truth(PaperTruthParams(substeps=20, **grade), n, 1, seed=12)
+    phi, q = ErectionModel(ErectionConfig(**grade)).transition(1)
+    e = _state(truth, 1) - _state(truth, 0) @ phi.T
+    cov = np.cov(e, rowvar=False)
+    noisy = np.diag(q) > 0
+    assert noisy.sum() == 9, "theta (3), m1, m2 and n1..n4 are driven"
+    np.testing.assert_allclose(np.diag(cov)[noisy], np.diag(q)[noisy], rtol=0.05)
+    d = np.sqrt(np.diag(q)[noisy])
+    assert np.max(np.abs((cov[np.ix_(noisy, noisy)] - q[np.ix_(noisy, noisy)]) / np.outer(d, d))) < 0.05
+
+
+def test_an_accelerometer_bias_adds_b_t_and_changes_no_other_draw() -> None:
+    """Per run a bias b ~ N(0, sigma_b) on each horizontal axis: m gains exactly b t; the angles and the
+    sway are the same draws as without it (a stream of its own). The bias's spread over 20,000 runs
+    within 3 % of sigma_b (sampling error 0.5 %)."""
+    base = simulate_paper_truth(PaperTruthParams(), 20_000, 10, seed=4)
+    biased = simulate_paper_truth(PaperTruthParams(accel_bias_ug=100.0), 20_000, 10, seed=4)
+    np.testing.assert_array_equal(base.theta, biased.theta)
+    np.testing.assert_array_equal(base.sway_state, biased.sway_state)
+    slope = (biased.m - base.m)[:, 1:] / base.t[None, 1:, None]  # (N, T, 2), m/s^2
+    np.testing.assert_allclose(slope, slope[:, :1].repeat(10, axis=1), rtol=0, atol=1e-15)
+    sigma_b = 100.0 * MICRO_G_TO_MPS2
+    np.testing.assert_allclose(np.std(slope[:, 0], axis=0), sigma_b, rtol=0.03)
