@@ -266,6 +266,7 @@ def run_bench(args: BenchOptions) -> int:
               f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
         results.update(_slcan(args.slcan_seconds))
         results.update(_adaptive(args))
+        results["campaign"] = bench_campaign()
     results.update(_cli())
     _write(args, results)
     return 0
@@ -306,7 +307,60 @@ def _slcan(seconds: float) -> dict[str, Any]:
     return out
 
 
-PARTS = ("slcan", "cli", "step", "adaptive")
+PARTS = ("slcan", "cli", "step", "adaptive", "campaign")
+
+#: The throughput campaign: the baseline filter on two pads (2 cells, 2 truths), 40 chunks a cell.
+THROUGHPUT_SPEC = {"campaign": {"runs": 40_000, "duration_s": 120, "seed": 1},
+                   "truth": {"sway_freq_hz": [0.25, 0.2]}}  # fmt: skip
+#: The 10^6-run campaign: five assumed sway frequencies on two pads, 10^5 runs a cell.
+MILLION_SPEC = {"campaign": {"runs": 100_000, "duration_s": 120, "seed": 2026},
+                "filter": {"sway_freq_hz": [0.2, 0.225, 0.25, 0.275, 0.3]},
+                "truth": {"sway_freq_hz": [0.2, 0.25]}}  # fmt: skip
+
+
+def bench_campaign(million: bool = True) -> dict[str, Any]:
+    """``sdins campaign``'s throughput: run-epochs per second of the embedded Dask cluster on 1 and 2
+    workers, and this process alone (no Dask), on :data:`THROUGHPUT_SPEC`; the same numbers from each
+    (checked); then the 10^6-run :data:`MILLION_SPEC` on every core, wall time from the spec to the
+    written results. ``RuntimeError`` when two engines' results differ."""
+    import os
+    import tempfile
+
+    from .campaign import Spec, run_campaign
+
+    spec = Spec.from_mapping(THROUGHPUT_SPEC)
+    out: dict[str, Any] = {"cells": len(spec.cells()), "runs_per_cell": spec.runs,
+                           "epochs": round(spec.duration_s), "engines": {}}  # fmt: skip
+    csv: dict[str, bytes] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, workers in (("this process", 0), ("1 worker", 1), ("2 workers", 2)):
+            t0 = time.perf_counter()
+            _, info = run_campaign(spec, Path(tmp) / name, workers=workers, progress=False)
+            wall = time.perf_counter() - t0
+            out["engines"][name] = {"workers": workers, "run_epochs": info.run_epochs, "compute_s": info.seconds,
+                                    "wall_s": wall, "run_epochs_per_s": info.run_epochs_per_s}  # fmt: skip
+            csv[name] = (Path(tmp) / name / "results.csv").read_bytes()
+            print(f"  campaign throughput, {name}: {info.run_epochs_per_s:,.0f} run-epochs/s "
+                  f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s with the cluster's start)")  # fmt: skip
+        if len(set(csv.values())) != 1:
+            raise RuntimeError("the engines' results.csv differ: the campaign is not engine-independent")
+        e = out["engines"]
+        out["scaling_2_over_1"] = e["2 workers"]["run_epochs_per_s"] / e["1 worker"]["run_epochs_per_s"]
+        out["dask_over_inline_1_worker"] = e["1 worker"]["run_epochs_per_s"] / e["this process"]["run_epochs_per_s"]
+        print(f"  scaling 1 -> 2 workers: x{out['scaling_2_over_1']:.2f}; 1 worker vs this process alone: "
+              f"x{out['dask_over_inline_1_worker']:.2f}; results identical on all three")  # fmt: skip
+        if million:
+            big = Spec.from_mapping(MILLION_SPEC)
+            t0 = time.perf_counter()
+            stats, info = run_campaign(big, Path(tmp) / "million", progress=False)
+            wall = time.perf_counter() - t0
+            runs = big.runs * len(stats)
+            out["million"] = {"cells": len(stats), "runs": runs, "epochs": round(big.duration_s),
+                              "workers": os.cpu_count() or 1, "wall_s": wall, "compute_s": info.seconds,
+                              "run_epochs_per_s": info.run_epochs_per_s}  # fmt: skip
+            print(f"  a {runs:,}-run campaign ({len(stats)} cells x {big.runs:,} runs x {round(big.duration_s)} s) "
+                  f"on {info.workers} workers: {wall:.0f} s ({info.run_epochs_per_s:,.0f} run-epochs/s)")  # fmt: skip
+    return out
 
 
 def bench_adaptive_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, Any]:
@@ -396,6 +450,8 @@ def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
         _print_step(new["step"])
     if "adaptive" in parts:
         new.update(_adaptive(args))
+    if "campaign" in parts:
+        new["campaign"] = bench_campaign()
     today = time.strftime("%Y-%m-%d")
     for value in new.values():
         value["measured"] = today

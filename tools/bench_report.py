@@ -101,6 +101,22 @@ def render_markdown(r: dict[str, Any]) -> str:
             text += (f"; the plain service in the same run: p50 {pl['p50_ms']:.2f} / p99 {pl['p99_ms']:.2f} / "
                      f"max {pl['max_ms']:.2f} ms")  # fmt: skip
         rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}", text))
+    if "campaign" in r:
+        c = r["campaign"]
+        when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
+        e = c["engines"]
+        rows.append((f"`sdins campaign`, {c['cells']} cells x {c['runs_per_cell']:,} runs x {c['epochs']} epochs "
+                     f"(truth + filter), run-epochs/s{when}",
+                     f"embedded Dask cluster, 1 worker: {e['1 worker']['run_epochs_per_s']:,.0f}; 2 workers: "
+                     f"{e['2 workers']['run_epochs_per_s']:,.0f} (**x{c['scaling_2_over_1']:.2f}**); this process "
+                     f"alone, no Dask: {e['this process']['run_epochs_per_s']:,.0f}; results.csv identical on "
+                     "all three"))  # fmt: skip
+        if "million" in c:
+            mm = c["million"]
+            rows.append((f"a {mm['runs']:,}-run campaign ({mm['cells']} cells x {mm['runs'] // mm['cells']:,} runs x "
+                         f"{mm['epochs']} epochs), embedded cluster on {mm['workers']} workers{when}",
+                         f"{mm['wall_s']:.0f} s from the spec to results.csv "
+                         f"({mm['run_epochs_per_s']:,.0f} run-epochs/s)"))  # fmt: skip
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""

@@ -23,7 +23,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--slcan-seconds", type=positive_float, default=600.0,
                    help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)")
     p.add_argument("--only", default=None,
-                   help="run only these parts (slcan, cli, step, adaptive) and merge into --json")
+                   help="run only these parts (slcan, cli, step, adaptive, campaign) and merge into --json")
     p.set_defaults(func=run)
 
 
