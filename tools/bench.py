@@ -341,7 +341,7 @@ def bench_campaign(million: bool = True) -> dict[str, Any]:
                                     "wall_s": wall, "run_epochs_per_s": info.run_epochs_per_s}  # fmt: skip
             csv[name] = (Path(tmp) / name / "results.csv").read_bytes()
             print(f"  campaign throughput, {name}: {info.run_epochs_per_s:,.0f} run-epochs/s "
-                  f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s with the cluster's start)")  # fmt: skip
+                  f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s wall, start-up included)")  # fmt: skip
         if len(set(csv.values())) != 1:
             raise RuntimeError("the engines' results.csv differ: the campaign is not engine-independent")
         e = out["engines"]
