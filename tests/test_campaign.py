@@ -335,3 +335,30 @@ def test_outputs_parquet_equals_csv_and_the_summary_and_plots_are_written(tmp_pa
     for png in (tmp_path / "c" / "rms.png", heat):
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
     assert "stay_filter_sigma_drift_meru_vs_truth_sway_freq_hz.png" in summary
+
+
+def test_a_chunk_that_fails_is_named_and_the_chunks_done_are_kept(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A chunk raising on its worker (here: a non-finite reading, as a broken truth would give) stops
+    the campaign with the chunk's key and the error, keeps what was done, and resumes once mended."""
+    from sdins.tools.campaign import engine, work
+    from sdins.tools.campaign.engine import ChunkFailedError
+
+    spec = spec_of(campaign={"runs": 300, "duration_s": 10, "seed": 1, "chunk_runs": 100})
+    real = work.run_task
+    calls = []
+
+    def flaky(task: work.Task) -> dict[int, work.CellSums]:
+        calls.append(task.chunk)
+        if task.chunk == 1:
+            raise ValueError("readings must be finite; non-finite in run(s) [3]; no run changed")
+        return real(task)
+
+    monkeypatch.setattr(engine, "run_task", flaky)
+    with pytest.raises(ChunkFailedError, match=r"chunk [0-9a-f]{16}-00001 failed: ValueError: readings must be"):
+        run_campaign(spec, tmp_path / "c", workers=0, progress=False)
+    assert len(list((tmp_path / "c" / "chunks").glob("*.npz"))) == 1
+    monkeypatch.setattr(engine, "run_task", real)
+    _, info = run_campaign(spec, tmp_path / "c", workers=0, progress=False)
+    assert (info.resumed, info.tasks) == (1, 3)

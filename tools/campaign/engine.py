@@ -28,6 +28,11 @@ from .spec import Cell, Spec
 from .work import CellSums, Task, bound_rad, run_task
 
 CAMPAIGN_FILE = "campaign.json"
+
+
+class ChunkFailedError(RuntimeError):
+    """A chunk raised on its worker: its key and the worker's error (the chunks done are kept)."""
+
 CHUNKS = "chunks"
 
 
@@ -226,14 +231,23 @@ class Engine:
         t0 = time.perf_counter()
         if self._client is None:
             for task in todo:
-                on_done(task, run_task(task))
+                try:
+                    sums = run_task(task)
+                except Exception as exc:
+                    raise ChunkFailedError(f"chunk {task.key} failed: {type(exc).__name__}: {exc}") from exc
+                on_done(task, sums)
             return time.perf_counter() - t0
         from distributed import as_completed
 
         futures = {self._client.submit(run_task, task, key=f"{prefix}-{task.key}"): task for task in todo}
         try:
             for fut in as_completed(futures):
-                on_done(futures[fut], fut.result())
+                try:
+                    sums = fut.result()
+                except Exception as exc:
+                    raise ChunkFailedError(f"chunk {futures[fut].key} failed on {self.name}: "
+                                           f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
+                on_done(futures[fut], sums)
         except BaseException:
             with suppress(Exception):
                 self._client.cancel(list(futures))
@@ -294,12 +308,13 @@ def run_campaign(
 
         if todo:
             seconds = engine.run(todo, f"sdins-campaign-{spec.digest()}", on_done)
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ChunkFailedError) as exc:
         if bar is not None:
             bar.close()
             bar = None
         kept = sum(store.done(t) for t in tasks)
-        print(f"[campaign] stopped: {kept} of {len(tasks)} chunks kept in {store.dir}; the same command resumes",
+        why = "stopped" if isinstance(exc, KeyboardInterrupt) else "stopped on a failed chunk"
+        print(f"[campaign] {why}: {kept} of {len(tasks)} chunks kept in {store.dir}; the same command resumes",
               file=sys.stderr, flush=True)  # fmt: skip
         raise
     finally:

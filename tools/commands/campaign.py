@@ -8,12 +8,19 @@ from ..cliutil import check_output_path, nonneg_int, positive_float
 
 
 def run(args: argparse.Namespace) -> int:
+    import sys
+
     from ..campaign import Spec, run_campaign
+    from ..campaign.engine import ChunkFailedError
 
     spec = Spec.from_toml(args.spec)  # a bad spec is one line (exit 2) before anything starts
     out = check_output_path(args.out, "--out", directory=True)
-    stats, info = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
-                               connect_timeout_s=args.connect_timeout, progress=not args.quiet)  # fmt: skip
+    try:
+        stats, info = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
+                                   connect_timeout_s=args.connect_timeout, progress=not args.quiet)  # fmt: skip
+    except ChunkFailedError as exc:
+        print(f"sdins campaign: {exc}", file=sys.stderr)
+        return 1
     rate = f", {info.run_epochs_per_s:,.0f} run-epochs/s" if info.run_epochs else ""
     print(f"{len(stats)} cell(s) on {info.engine}: {info.tasks - info.resumed} chunk(s) computed, "
           f"{info.resumed} resumed{rate}")  # fmt: skip
