@@ -29,6 +29,7 @@ into ``[0, 1/(2 dt)]`` and reports fn there.
 from __future__ import annotations
 
 import math
+import types
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -330,16 +331,31 @@ def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
         Pm[r, :nb, :nb] = pm
 
 
+def _twin(py_func: Any, variant: str) -> Any:
+    """A copy of ``py_func`` under its own name, so that each compiled variant has its own disk cache.
+
+    numba keys a function's cache files by its module, qualified name and line, not by the jit options
+    (numba issue #6845): the serial and the parallel compilation of one function would share one index,
+    and whichever was saved last would be loaded for both (a service's one-run step then wakes the
+    parallel pool at every epoch: 10 ms instead of 1 after an idle 10 ms).
+    """
+    twin = types.FunctionType(py_func.__code__, py_func.__globals__, f"{py_func.__name__}_{variant}",
+                              py_func.__defaults__, py_func.__closure__)  # fmt: skip
+    twin.__qualname__ = f"{py_func.__qualname__}_{variant}"
+    twin.__doc__ = py_func.__doc__
+    return twin
+
+
 # Each kernel compiled twice: across cores for a batch (called from one thread at a time), and on the
 # calling thread for one run (a service's thread, beside others: numba's pools are not re-entrant). The
 # one-run kernels keep the GIL: they take microseconds, and a thread that lets the GIL go waits for it
 # to come back (up to the interpreter's switch interval, 5 ms) while the bus's threads hold it.
-_riccati_par = njit(cache=True, nogil=True, parallel=True)(_riccati_py)
-_riccati_one = njit(cache=True)(_riccati_py)
-_runs_epoch_par = njit(cache=True, nogil=True, parallel=True)(_runs_epoch_py)
-_runs_epoch_one = njit(cache=True)(_runs_epoch_py)
-_mixture_par = njit(cache=True, nogil=True, parallel=True)(_mixture_py)
-_mixture_one = njit(cache=True)(_mixture_py)
+_riccati_par = njit(cache=True, nogil=True, parallel=True)(_twin(_riccati_py, "par"))
+_riccati_one = njit(cache=True)(_twin(_riccati_py, "one"))
+_runs_epoch_par = njit(cache=True, nogil=True, parallel=True)(_twin(_runs_epoch_py, "par"))
+_runs_epoch_one = njit(cache=True)(_twin(_runs_epoch_py, "one"))
+_mixture_par = njit(cache=True, nogil=True, parallel=True)(_twin(_mixture_py, "par"))
+_mixture_one = njit(cache=True)(_twin(_mixture_py, "one"))
 
 
 @njit(cache=True)

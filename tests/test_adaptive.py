@@ -293,3 +293,17 @@ def test_a_lost_stretch_is_charged_with_the_sway_found_not_the_papers() -> None:
     extra = svc._gap_noise(gap)
     paper = ErectionService()._gap_noise(gap)
     assert extra[6] > 1.5 * paper[6], (extra[6], paper[6])
+
+
+def test_the_serial_and_parallel_kernels_have_caches_of_their_own() -> None:
+    """numba keys its disk cache by a function's module, qualified name and line, not by the jit options
+    (numba issue #6845): compiled from one function, the one-run kernel would load the parallel one
+    from the cache (or the reverse), whichever was saved last. Each variant is compiled from a copy
+    under its own name."""
+    from sdins.filter_service import adaptive
+
+    for name in ("_riccati", "_runs_epoch", "_mixture"):
+        one, par = getattr(adaptive, f"{name}_one"), getattr(adaptive, f"{name}_par")
+        assert one.py_func.__qualname__ != par.py_func.__qualname__, name
+        assert one.py_func.__code__ is par.py_func.__code__, f"{name}: the two variants run the same code"
+        assert par.targetoptions.get("parallel") and not one.targetoptions.get("parallel"), name
