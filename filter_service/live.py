@@ -116,6 +116,9 @@ class Outputs:
         self.total_s = total_s
         self.send_failed = 0
         self.estimate_sent_at = 0.0
+        self._sent_ahead: set[int] = set()  # epochs whose ERECT_Estimate went out ahead of their results
+        if bus is not None:
+            service.on_estimate = self._send_estimate
         self.epochs = 0
         self.last: EpochResult | None = None
         self.link: Callable[[], dict[str, Any] | None] = lambda: None
@@ -133,16 +136,30 @@ class Outputs:
             if rerun.startswith("serve"):
                 print(f"[filter] rerun: connect a viewer to {self.rerun.url}", file=sys.stderr, flush=True)
 
+    def _send(self, msg: can.Message) -> None:
+        assert self.bus is not None
+        try:
+            self.bus.send(msg, timeout=0.1)
+        except can.CanError:
+            self.send_failed += 1
+
+    def _send_estimate(self, epoch: int, msg: can.Message) -> None:
+        """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the service's ``on_estimate``)."""
+        self._send(msg)
+        self.estimate_sent_at = time.time()
+        self._sent_ahead.add(epoch)
+
     def emit(self, results: Iterable[EpochResult]) -> None:
         for r in results:
             if self.bus is not None:
-                for i, msg in enumerate(self.service.output_frames(r)):
-                    try:
-                        self.bus.send(msg, timeout=0.1)
-                    except can.CanError:
-                        self.send_failed += 1
-                    if i == 0:
-                        self.estimate_sent_at = time.time()  # ERECT_Estimate is the first frame out
+                # the estimate of an epoch this service closed went out already (on_estimate); another
+                # result (one closed before these outputs were attached) is sent whole
+                sent = r.epoch in self._sent_ahead
+                self._sent_ahead.discard(r.epoch)
+                for msg in self.service.output_frames(r, estimate=not sent):
+                    self._send(msg)
+                if not sent:
+                    self.estimate_sent_at = time.time()
             if self._file is not None:
                 record = r.to_json()
                 link = self.link()

@@ -96,6 +96,12 @@ class EpochResult:
         return out
 
 
+def estimate_signals(epoch: int, est_body_rad: FloatArray) -> dict[str, float | int]:
+    """ERECT_Estimate's signal values: the epoch's tag and the body's beta and gamma, arcsec."""
+    est = est_body_rad * RAD_TO_ARCSEC
+    return {"EpochTag": epoch % EPOCH_TAG_MODULO, "EST_BETA": est[1], "EST_GAMMA": est[2]}
+
+
 def erect_signals(
     r: EpochResult, *, rejected: int, wrong_crc: int, wrong_sequence: int, lost: int
 ) -> list[tuple[str, dict[str, float | int]]]:
@@ -104,7 +110,7 @@ def erect_signals(
     est = r.est_body_rad * RAD_TO_ARCSEC
     sig = r.sigma_body_rad * RAD_TO_ARCSEC
     return [
-        ("ERECT_Estimate", {"EpochTag": tag, "EST_BETA": est[1], "EST_GAMMA": est[2]}),
+        ("ERECT_Estimate", estimate_signals(r.epoch, r.est_body_rad)),
         ("ERECT_Sigma", {"EpochTag": tag, "SIG_BETA": sig[1], "SIG_GAMMA": sig[2]}),
         ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
         ("ERECT_Status", {"State": int(r.state), "Epoch": r.epoch % EPOCH_MODULO,

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,7 +53,7 @@ from .faults import Fault, state_of
 from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
 from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
 from .pairing import SHORT_MEAN, Sample, SamplePairer
-from .results import EpochResult, erect_signals
+from .results import EpochResult, erect_signals, estimate_signals
 from .strapdown import Strapdown
 from .truth import TruthStore
 
@@ -112,6 +113,10 @@ class ErectionService:
         self.rx = ReceiveClassifier(self.codec)
         self.sender = E2ESender()
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
+        #: Called with each epoch's number and ERECT_Estimate frame as soon as the filter has it, before the
+        #: sigma, the faults and the rest of the epoch are worked out (the outputs send it at once);
+        #: :meth:`output_frames` then leaves it out (``estimate=False``).
+        self.on_estimate: Callable[[int, can.Message], None] | None = None
         self._control = self.codec["ERECT_Control"]
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
@@ -561,7 +566,10 @@ class ErectionService:
         else:
             est = self.filter.step(m, q_extra, r_extra)
             updated = True
-        body, sigma_body = self._body_angles(est)
+        body = self._body(est)
+        if self.on_estimate is not None:  # the estimate goes out now; its sigma, state and the rest follow
+            self.on_estimate(est.epoch, self.estimate_frame(est.epoch, body))
+        sigma_body = self._body_sigma(est, body)
         feed_info = None
         if self.feed is not None:
             feed_info = self.feed_summary()
@@ -649,18 +657,25 @@ class ErectionService:
         """The estimate is a tilt the erection model can mean: beta, gamma within 0.5 rad (28.6 deg)."""
         return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
 
-    def _body_angles(self, est: Estimate) -> tuple[FloatArray, FloatArray]:
-        """The body's exact angles: ``mat_0b = mat_01 @ mat_12``, and their sigma through the Jacobian."""
+    def _body(self, est: Estimate) -> FloatArray:
+        """The body's exact angles: ``mat_0b = mat_01 @ mat_12`` (frame (1)'s estimate, diverged: as is)."""
+        assert self.strapdown is not None
+        theta = np.array(est.x[ALPHA : GAMMA + 1])
+        if not self._in_domain(theta):  # diverged (garbage accepted, or a wrong model): no exact angles
+            return theta
+        return angles_from_mat_0b(mat_0b_from_angles(*theta) @ self.strapdown.mat_12)
+
+    def _body_sigma(self, est: Estimate, b: FloatArray) -> FloatArray:
+        """The sigma of the body's angles ``b`` (:meth:`_body`) through the Jacobian."""
         assert self.strapdown is not None
         mat_12 = self.strapdown.mat_12
         theta = np.array(est.x[ALPHA : GAMMA + 1])
-        if not self._in_domain(theta):  # diverged (garbage accepted, or a wrong model): no exact angles
-            return theta, np.sqrt(np.maximum(np.diag(np.asarray(est.P))[ALPHA : GAMMA + 1], 0.0))
+        if not self._in_domain(theta):
+            return np.sqrt(np.maximum(np.diag(np.asarray(est.P))[ALPHA : GAMMA + 1], 0.0))
 
         def body(th: FloatArray) -> FloatArray:
             return angles_from_mat_0b(mat_0b_from_angles(*th) @ mat_12)
 
-        b = body(theta)
         h = 1e-7
         J = np.empty((3, 3))
         for j in range(3):
@@ -669,8 +684,7 @@ class ErectionService:
             J[:, j] = (body(theta + d) - body(theta - d)) / (2 * h)
         J[0] = np.where(np.abs(J[0]) > 1e3, 0.0, J[0])  # alpha wraps at +-pi: no Jacobian across it
         P = np.asarray(est.P)[ALPHA : GAMMA + 1, ALPHA : GAMMA + 1]
-        sigma = np.sqrt(np.maximum(np.diag(J @ P @ J.T), 0.0))
-        return b, sigma
+        return np.sqrt(np.maximum(np.diag(J @ P @ J.T), 0.0))
 
     # -- time ---------------------------------------------------------------------------------------
     def tick(self, now: float) -> bool:
@@ -722,9 +736,16 @@ class ErectionService:
         self.link_down = None
 
     # -- outputs ------------------------------------------------------------------------------------
-    def output_frames(self, r: EpochResult) -> list[can.Message]:
+    def estimate_frame(self, epoch: int, est_body_rad: FloatArray) -> can.Message:
+        """An epoch's ERECT_Estimate with its alive counter (:attr:`on_estimate`)."""
+        name = "ERECT_Estimate"
+        values = estimate_signals(epoch, est_body_rad)
+        return self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
+
+    def output_frames(self, r: EpochResult, *, estimate: bool = True) -> list[can.Message]:
         """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status, ERECT_Counters and ERECT_AzimuthState of an
-        epoch, each with its alive counter."""
+        epoch, each with its alive counter; without ERECT_Estimate when ``estimate`` is False (it went out
+        already, through :attr:`on_estimate`)."""
         signals = erect_signals(
             r,
             rejected=self.rx.rejected + self.control_rejected,
@@ -735,4 +756,5 @@ class ErectionService:
         return [
             self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
             for name, values in signals
+            if estimate or name != "ERECT_Estimate"
         ]

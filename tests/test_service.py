@@ -348,3 +348,48 @@ def test_a_refused_imu_status_says_why_by_kind() -> None:
     assert svc.status_problems == {"period_not_dividing": 1}
     assert "SamplePeriod 0.003 s" in svc.last_status_problem["period_not_dividing"]
     assert svc.content_rejected == 1
+
+
+def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_epoch_follows() -> None:
+    """ERECT_Estimate is on the bus when the frame that closes the epoch has been handled, before the
+    epoch's result is emitted (its sigma, state and counters follow then); every ERECT frame's alive
+    counter steps by one, and the estimate's values are the result's."""
+    from sdins.emulator.emulate import Emulator
+    from sdins.protocol.receive import ReceiveClassifier
+    from sdins.protocol.transport import open_bus
+
+    tx, src = open_bus("virtual:est_first_in"), open_bus("virtual:est_first_in")
+    out, listen = open_bus("virtual:est_first_out"), open_bus("virtual:est_first_out")
+    try:
+        Emulator(load_scenario("baseline"), tx, seed=4, speed=None).run(5.0)
+        frames = []
+        while (m := src.recv(0)) is not None:
+            frames.append(m)
+        service = ErectionService()
+        outputs = Outputs(service, bus=out)
+        rx = ReceiveClassifier(CODEC)
+        epochs = 0
+        for m in frames:
+            results = service.handle(m)
+            if not results:
+                continue
+            ahead = [listen.recv(0) for _ in range(2)]
+            assert ahead[1] is None and ahead[0] is not None, "exactly one frame before the result is emitted"
+            codec, values = CODEC.decode_frame(ahead[0])
+            assert codec.name == "ERECT_Estimate", codec.name
+            r = results[0]  # (the wire's resolution: 0.01 arcsec)
+            assert values["EST_BETA"] == pytest.approx(r.est_body_rad[1] * RAD_TO_ARCSEC, abs=0.01)
+            outputs.emit(results)
+            rest = []
+            while (f := listen.recv(0)) is not None:
+                rest.append(f)
+            assert [CODEC.by_id[f.arbitration_id].name for f in rest] == [
+                "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters", "ERECT_AzimuthState"]
+            for f in [ahead[0], *rest]:
+                got = rx.classify(f)
+                assert got.frame_class is FrameClass.OK, (epochs, CODEC.by_id[f.arbitration_id].name, got)
+            epochs += 1
+        assert epochs == 5
+    finally:
+        for b in (tx, src, out, listen):
+            b.shutdown()
