@@ -278,6 +278,7 @@ def test_the_embedded_cluster_and_a_real_scheduler_and_workers_give_identical_re
     assert len(rows) == 4 * 30 and {r["filter_preset"] for r in rows} == {"baseline", "adaptive"}
 
 
+@pytest.mark.slow  # three campaigns of 80 chunks, two cluster starts: ~20 s (CI runs -m slow)
 def test_ctrl_c_stops_cleanly_and_the_same_command_resumes_to_the_same_numbers(tmp_path: Path) -> None:
     spec = write_spec(tmp_path / "spec.toml", "[campaign]\nruns = 16000\nduration_s = 60\nseed = 9\n"
                                               "chunk_runs = 400\n[truth]\nsway_freq_hz = [0.25, 0.2]\n")  # fmt: skip
