@@ -63,6 +63,11 @@ def _is_axis(value: Any) -> bool:
     return isinstance(value, list)
 
 
+def _is_grid(key: str, value: Any) -> bool:
+    """A grid axis: a list, but for one ``theta0_deg`` triple (a list of lists of them is an axis)."""
+    return _is_axis(value) and not (key == "theta0_deg" and value and not _is_axis(value[0]))
+
+
 def _check_axis(table: str, key: str, value: list[Any]) -> None:
     if not value:
         raise ValueError(f"[{table}] {key}: an empty list is a grid axis with no values")
@@ -213,7 +218,7 @@ class Spec:
                              f"{', '.join(sorted(known_truth))}")  # fmt: skip
         for table, t in (("filter", filt), ("truth", truth)):
             for key, value in t.items():
-                if _is_axis(value) and not (key == "theta0_deg" and value and not _is_axis(value[0])):
+                if _is_grid(key, value):
                     _check_axis(table, key, value)
         model_values = truth.get("model", "paper")
         for m in model_values if _is_axis(model_values) else [model_values]:
@@ -234,8 +239,7 @@ class Spec:
         out = []
         for table, t in (("filter", self.filter_table), ("truth", self.truth_table)):
             for key, value in t.items():
-                scalar_triple = key == "theta0_deg" and value and not _is_axis(value[0])
-                if _is_axis(value) and not scalar_triple:
+                if _is_grid(key, value):
                     out.append(Axis(table, key, tuple(tuple(v) if _is_axis(v) else v for v in value)))
         return out
 
@@ -245,9 +249,8 @@ class Spec:
         out = []
         for i, combo in enumerate(itertools.product(*(a.values for a in axes))):
             values = {a.column: v for a, v in zip(axes, combo, strict=True)}
-            filt = {k: v for k, v in self.filter_table.items() if not _is_axis(v)}
-            truth = {k: v for k, v in self.truth_table.items()
-                     if not _is_axis(v) or (k == "theta0_deg" and v and not _is_axis(v[0]))}  # fmt: skip
+            filt = {k: v for k, v in self.filter_table.items() if not _is_grid(k, v)}
+            truth = {k: v for k, v in self.truth_table.items() if not _is_grid(k, v)}
             for a, v in zip(axes, combo, strict=True):
                 (filt if a.table == "filter" else truth)[a.key] = v
             where = f"cell {i} ({', '.join(f'{k}={v}' for k, v in values.items()) or 'the one cell'})"
