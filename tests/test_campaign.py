@@ -363,3 +363,12 @@ def test_a_chunk_that_fails_is_named_and_the_chunks_done_are_kept(
     monkeypatch.setattr(engine, "run_task", real)
     _, info = run_campaign(spec, tmp_path / "c", workers=0, progress=False)
     assert (info.resumed, info.tasks) == (1, 3)
+
+
+def test_a_theta0_triple_is_one_value_and_a_list_of_triples_is_an_axis() -> None:
+    one = spec_of(campaign={"runs": 1, "duration_s": 5, "seed": 1}, truth={"theta0_deg": [0.5, 0.5, 0.5]})
+    two = spec_of(campaign={"runs": 1, "duration_s": 5, "seed": 1},
+                  truth={"theta0_deg": [[0.5, 0.5, 0.5], [1.0, -2.0, 4.0]]})  # fmt: skip
+    assert one.axes() == [] and one.cells()[0].truth.theta0_deg == (0.5, 0.5, 0.5)
+    assert [c.truth.theta0_deg for c in two.cells()] == [(0.5, 0.5, 0.5), (1.0, -2.0, 4.0)]
+    assert [a.column for a in two.axes()] == ["truth_theta0_deg"]
