@@ -14,6 +14,12 @@ The time base:
   and creeps forward by ``CLOCK_CREEP`` of a period per sample so that a device clock slower than
   nominal is followed). A lost sample is found once the stream is more than the jitter late; until
   then the samples after it sit one slot early (the time base is off by at most the jitter).
+  A feed with a rolling counter (``group = "counter"``, modulo ``M``) counts its losses by the
+  counter instead, and the arrival only counts the counter's wraps: a host or adapter stalling for
+  up to ``M - 1`` periods delays samples without losing any, up to ``M - 1`` lost in a row are found
+  at once, more from the arrival of the sample after them. A counter that repeats is the same sample again
+  (``repeated``); one that steps back (more than ``M / 2`` ahead where the arrival allows fewer) is
+  an older sample arriving late (``out_of_order``): both are dropped and counted.
 
 A sample with only one instrument's data (a lost frame) holds the other instrument's last rate over
 its duration and says so (``imputed_dv``/``imputed_dtheta``).
@@ -81,6 +87,7 @@ class FeedSampler:
     def reset(self) -> None:
         self.next_index = 0
         self._a0: float | None = None  # arrival: the earliest-arrival line a0 + j T
+        self._counter: int | None = None  # arrival: the last placed sample's rolling counter
         self._last_device: float | None = None
         self.start_s: float | None = None  # device time of sample 0's start
         # the last received, per second, sensor axes
@@ -187,7 +194,23 @@ class FeedSampler:
         a = r.arrival_s
         if self._a0 is None:
             self._a0 = a
-        j = max(self.next_index, math.ceil((a - self._a0 - self.profile.arrival_jitter_s) / T - 1e-9))
+        j_min = math.ceil((a - self._a0 - self.profile.arrival_jitter_s) / T - 1e-9)  # later than the jitter allows
+        j = max(self.next_index, j_min)
+        M = self.profile.counter_modulo
+        if r.counter is not None and self._counter is not None and M > 1:
+            d = (r.counter - self._counter) % M  # the counter counts the losses ...
+            j_prev = self.next_index - 1
+            j_arrival = math.floor((a - self._a0) / T + 0.5)  # the slot due last (a sample is never early)
+            if d == 0:  # the same sample again
+                self.stats["repeated"] += 1
+                return out
+            if d > M // 2 and j_prev + d > j_arrival:  # behind, and too early for that many losses:
+                self.stats["out_of_order"] += 1  # an older sample, late
+                return out
+            j = j_prev + d  # ... and the arrival its wraps: up to M - 1 periods late is late, not lost
+            j += M * max(0, math.ceil((j_arrival - j - (M - 1)) / M))
+        if r.counter is not None:
+            self._counter = r.counter
         if j > self.next_index:  # slots with nothing: lost samples
             lost = j - self.next_index
             out.append(self._sample(self.next_index, lost * T, None, None, gap=lost))

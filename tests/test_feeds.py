@@ -85,12 +85,26 @@ def test_bosch_crc_and_counter_are_checked() -> None:
     bad[0] ^= 0x01
     assert dec.feed(_msg(fid, bytes(bad), ext)) == [] and dec.counts["bad_crc"] == 1
     assert crc8(data[:7], 0x1D, 0xFF, 0xFF) == data[7]
-    # frames of two samples (counters 3 and 4) do not make one: the first sample ends incomplete
+    # frames of two samples (counters 3 and 4) do not make one: the first sample ends incomplete when
+    # the second is whole
     f4 = enc.frames(4, 0.05, np.zeros(3), np.array([0.0, 0.0, 9.80665]))
     out = dec.feed(_msg(*frames[1][:2], ext)) + dec.feed(_msg(*f4[0][:2], ext))
-    assert out == [] and dec.counts["incomplete"] == 1  # one frame of three: no instrument whole
+    assert out == [] and dec.counts["incomplete"] == 0
     out = [r for fr in f4[1:] for r in dec.feed(_msg(*fr[:2], ext))]
-    assert len(out) == 1 and out[0].complete  # counter 4's three frames: a sample
+    assert len(out) == 1 and out[0].complete and out[0].counter == 4  # counter 4's three frames: a sample
+    assert dec.counts["incomplete"] == 1  # counter 3's one frame of three: no instrument whole
+
+
+def test_bosch_frames_swapped_across_two_samples_or_sent_twice_lose_nothing() -> None:
+    p = load_profile("bosch-mm7")
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    g = np.array([0.0, 0.0, 9.80665])
+    f5, f6, f7 = (enc.frames(k, 0.01 * (k + 1), np.full(3, 0.001 * k), g) for k in (5, 6, 7))
+    wire = [f5[0], f5[1], f6[0], f5[2], f6[1], f6[1], f6[2], f7[0], f7[1], f7[2]]  # a swap; a repeat
+    out = [r for fr in wire for r in dec.feed(_msg(*fr[:2], ext=False))]
+    assert [r.counter for r in out] == [5, 6, 7] and all(r.complete for r in out), out
+    assert [round(float(r.gyro[0]) / 0.001) for r in out] == [5, 6, 7]  # each with its own data (rad/s)
+    assert dec.counts["repeated_frame"] == 1 and dec.counts["frames"] == 9 and dec.counts["incomplete"] == 0
 
 
 def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
@@ -170,6 +184,50 @@ def test_arrival_sampler_places_jittered_frames_and_sees_a_lost_one() -> None:
         t = (k + 1) * 0.01 + float(rng.uniform(0.0, 0.003))
         idx += [x.index for x in s.add(Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8])))]
     assert idx == [0, 1, 2, 3, 4, 5, 6, 7] and s.stats["lost"] == 1
+
+
+def _counted(profile: str, arrivals: list[tuple[float, int]]) -> tuple[list[int], FeedSampler]:
+    """Slots given to readings with (arrival s, counter): the samples that are readings, in order
+    (a sample imputed over a loss is left out)."""
+    s = FeedSampler(load_profile(profile))
+    M = s.profile.counter_modulo
+    idx = []
+    for t, k in arrivals:
+        r = Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8]), None if M == 0 else k % M)
+        idx += [x.index for x in s.add(r) if not x.gap]
+    return idx, s
+
+
+def test_a_counted_arrival_feed_rides_out_a_host_stall_that_an_uncounted_one_takes_for_losses() -> None:
+    # bosch-mm7 (10 ms, counter modulo 16, 50 ms of jitter): samples 0..39 due at (k + 1) 10 ms; the host
+    # stalls for 140 ms after sample 9, and 10..23 then arrive together (a burst), 24.. on time again
+    T, stall = 0.01, 0.14
+    arrivals = [((k + 1) * T if k < 10 else max((k + 1) * T, 10 * T + stall) + 1e-4 * k, k) for k in range(40)]
+    idx, s = _counted("bosch-mm7", arrivals)
+    assert idx == list(range(40)) and s.stats["lost"] == 0, (idx, s.stats)
+    # the same arrivals without a counter (j1939: arrival time only) can only take the stall for losses
+    idx, s = _counted("j1939", arrivals)
+    assert s.stats["lost"] > 0 and idx[-1] > 39, (idx, s.stats)
+
+
+def test_a_counted_arrival_feed_finds_losses_at_once_and_beyond_the_counter_wrap() -> None:
+    T = 0.01
+    # 3 lost (10, 11, 12): found on the next sample although it came within the jitter; 20 lost in a row
+    # (more than the counter's 16): the arrival counts the wrap
+    ks = [k for k in range(60) if k not in (10, 11, 12) and not 30 <= k < 50]
+    idx, s = _counted("bosch-mm7", [((k + 1) * T + 0.003, k) for k in ks])
+    assert s.stats["lost"] == 23 and idx == ks, (idx, s.stats)
+    # the same outage with the sample after it 45 ms late (within the jitter): still 20
+    arr = [((k + 1) * T + (0.045 if k == 50 else 0.003), k) for k in ks]
+    assert _counted("bosch-mm7", arr)[1].stats["lost"] == 23
+
+
+def test_a_counted_arrival_feed_drops_a_repeated_and_an_older_sample() -> None:
+    T = 0.01
+    order = [0, 1, 2, 2, 4, 3, 5, 6]  # 2 sent twice; 3 and 4 swapped
+    idx, s = _counted("bosch-mm7", [((n + 1) * T, k) for n, k in enumerate(order)])
+    assert s.stats["repeated"] == 1 and s.stats["out_of_order"] == 1, s.stats
+    assert idx == [0, 1, 2, 4, 5, 6] and s.stats["lost"] == 1, (idx, s.stats)  # 3 came after 4: imputed
 
 
 # -- end to end ---------------------------------------------------------------------------------------

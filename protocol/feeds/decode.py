@@ -3,7 +3,8 @@
 Every frame is counted in one class (:attr:`FeedDecoder.counts`): a sample's frame (``frames``), an ID
 the profile does not know (``unknown_id``), a J1939 frame of the profile's PGN from another source
 than the one locked (``other_source``), a wrong DLC, a CRC or counter that does not check, a value
-that cannot be (``bad_value``). Nothing here raises on a frame.
+that cannot be (``bad_value``), a frame its sample already has (``repeated_frame``). Nothing here
+raises on a frame.
 
 >>> import can
 >>> from .profile import load_profile
@@ -30,6 +31,7 @@ from numpy.typing import NDArray
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
+PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
 
@@ -90,12 +92,15 @@ class Reading:
         frames did not come.
     accel : ndarray, shape (3,), or None
         Specific force (m/s^2) or velocity increment (m/s); None when its frames did not come.
+    counter : int or None
+        The sample's rolling counter (``group = "counter"``: ``0 .. modulo - 1``), else None.
     """
 
     arrival_s: float
     device_s: float | None
     gyro: FloatArray | None
     accel: FloatArray | None
+    counter: int | None = None
 
     @property
     def complete(self) -> bool:
@@ -124,7 +129,7 @@ class FeedDecoder:
             self._by_key[key] = m
         self._needed = set(profile.messages)
         self._group: dict[str, dict[str, float]] = {}
-        self._group_key: int | None = None
+        self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
@@ -180,15 +185,11 @@ class FeedDecoder:
 
     # -- grouping ------------------------------------------------------------------------------------
     def _assemble(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
-        out: list[Reading] = []
         p = self.profile
         if p.group == "counter":
-            assert p.counter_signal is not None
-            key = int(values[p.counter_signal])
-            if self._group and key != self._group_key:
-                out += self._emit()
-            self._group_key = key
-        elif p.group == "timestamp":
+            return self._assemble_counted(name, values, t)
+        out: list[Reading] = []
+        if p.group == "timestamp":
             assert p.time_signal is not None
             if name == p.time_signal.message:
                 if self._group:
@@ -206,13 +207,54 @@ class FeedDecoder:
             out += self._emit()
         return out
 
+    def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
+        """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at
+        once, so that a frame swapped with the next sample's still joins its own. A sample is given out
+        when it is whole (the open ones before it first, as far as they came) or when too many are open;
+        a frame that its sample has already is a repeat (``repeated_frame``), and a counter value last
+        seen more than half a counter cycle ago starts a new sample (the counter wrapped)."""
+        p = self.profile
+        assert p.counter_signal is not None
+        key = int(values[p.counter_signal])
+        out: list[Reading] = []
+        g = self._open.get(key)
+        if g is not None and t - g[1] > 0.5 * p.counter_modulo * p.period_s:
+            out += self._emit_open(key)  # an old sample of the same counter value: a cycle ago
+            g = None
+        if g is None:
+            while len(self._open) >= PENDING_SAMPLES:
+                out += self._emit_open(next(iter(self._open)))
+            g = self._open[key] = ({}, t)
+        group = g[0]
+        if name in group:
+            self.counts["frames"] -= 1  # counted again: it is a repeat, not a frame of the sample
+            self.counts["repeated_frame"] += 1
+            return out
+        group[name] = values
+        self._open[key] = (group, t)
+        if self._needed <= group.keys():
+            for older in list(self._open):
+                out += self._emit_open(older)
+                if older == key:
+                    break
+        return out
+
+    def _emit_open(self, key: int) -> list[Reading]:
+        group, t = self._open.pop(key)
+        return self._reading(group, t, key)
+
     def flush(self) -> list[Reading]:
-        """The end of the stream: the sample being assembled, as far as it came."""
-        return self._emit() if self._group else []
+        """The end of the stream: the samples being assembled, as far as they came."""
+        out = []
+        while self._open:
+            out += self._emit_open(next(iter(self._open)))
+        return out + (self._emit() if self._group else [])
 
     def _emit(self) -> list[Reading]:
         group, self._group = self._group, {}
-        self._group_key = None
+        return self._reading(group, self._last_arrival, None)
+
+    def _reading(self, group: dict[str, dict[str, Any]], arrival_s: float, counter: int | None) -> list[Reading]:
         p = self.profile
         device_s = None
         if p.time_signal is not None:
@@ -229,7 +271,7 @@ class FeedDecoder:
         if gyro is None or accel is None:
             self.counts["incomplete"] += 1
         self.counts["samples"] += 1
-        return [Reading(self._last_arrival, device_s, gyro, accel)]
+        return [Reading(arrival_s, device_s, gyro, accel, counter)]
 
     def _unwrap(self, ticks: int) -> float:
         p = self.profile
