@@ -26,6 +26,7 @@ pytestmark = pytest.mark.slow
 RUNS = 40
 BAR = (0.7, 1.35)
 SCENARIO = "pad-default"  # the swaying, rocking pad
+STALL_S = 0.1  # the service's host stopped across processes: 2x the arrival jitter, within bosch-mm7's 15 periods
 
 
 def _mc(path: str | Path) -> dict[int, np.ndarray]:
@@ -66,10 +67,16 @@ def test_user_profile_monte_carlo_is_consistent(tmp_path: Path) -> None:
 def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str, tmp_path: Path) -> None:
     """The pty run of ``test_feeds.py`` (j1939) for the other profiles and the user's: ``sdins emulate --bus
     pty --feed P`` -> SLCAN -> ``sdins filter --bus slcan:PTY --feed P``, every epoch and every sample.
-    Feeds timed on arrival run in real time; those with a device time 4x faster."""
+    Feeds timed on arrival run in real time; those with a device time 4x faster.
+
+    After the first epoch, the service's host stalls for ``STALL_S`` (the process stopped, as a busy machine or a
+    USB adapter's latency can do): twice the profiles' 50 ms of arrival jitter, so a feed timed on arrival
+    alone would take samples for lost; these have a device time or a counter and lose none."""
     import json
+    import signal
     import subprocess
     import sys
+    import time
 
     if name == "acme":
         (tmp_path / "acme.dbc").write_text(USER_DBC)
@@ -88,16 +95,28 @@ def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str,
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
         out = tmp_path / "f.jsonl"
-        filt = subprocess.run([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
-                               str(out), "--quiet"], cwd=root, capture_output=True, text=True, timeout=90)  # fmt: skip
+        filt = subprocess.Popen([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
+                                 str(out), "--quiet"], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)  # fmt: skip
+        try:
+            deadline = time.monotonic() + 30.0
+            while not (out.exists() and '"epoch"' in out.read_text()) and time.monotonic() < deadline:
+                time.sleep(0.01)  # the first epoch is out: the stream is running
+            filt.send_signal(signal.SIGSTOP)
+            time.sleep(STALL_S)
+            filt.send_signal(signal.SIGCONT)
+            filt_out, filt_err = filt.communicate(timeout=90)
+        finally:
+            if filt.poll() is None:
+                filt.kill()
         emu.communicate(timeout=30)
     finally:
         if emu.poll() is None:
             emu.kill()
-    assert filt.returncode == 0 and emu.returncode == 0, filt.stderr
+    assert filt.returncode == 0 and emu.returncode == 0, filt_err
     epochs = [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
     assert [e["epoch"] for e in epochs] == list(range(1, 13))
     feed_info = epochs[-1]["feed"]
     assert feed_info["frames"]["samples"] == n and feed_info["frames"]["frames"] == n * len(p.messages), feed_info
     assert feed_info["samples"].get("lost", 0) == 0, feed_info
-    assert f"{n} samples sent, {n} processed" in filt.stdout, filt.stdout
+    assert f"{n} samples sent, {n} processed" in filt_out, filt_out
