@@ -21,6 +21,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from sdins.protocol.attitude import earth_rate_0, orthonormalize, rotvec_to_mat
@@ -28,6 +29,90 @@ from sdins.protocol.units import DEG_TO_RAD
 
 FloatArray = NDArray[np.floating[Any]]
 RENORMALIZE_EVERY = 100  # samples between orthonormalisation steps
+SMALL_ANGLE2 = 1e-8  # rad^2: below, Rodrigues' coefficients from their series (as attitude.rotvec_to_mat)
+
+
+@njit(cache=True)
+def _rodrigues(x: float, y: float, z: float, out: FloatArray) -> None:  # pragma: no cover
+    """``out = expm([v])`` for ``v = (x, y, z)`` rad: ``I + a [v] + b [v]^2`` with ``[v]^2 = v v' - |v|^2 I``."""
+    t2 = x * x + y * y + z * z
+    if t2 < SMALL_ANGLE2:
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    else:
+        t = math.sqrt(t2)
+        a = math.sin(t) / t
+        b = (1.0 - math.cos(t)) / t2
+    out[0, 0] = 1.0 + b * (x * x - t2)
+    out[0, 1] = -a * z + b * x * y
+    out[0, 2] = a * y + b * x * z
+    out[1, 0] = a * z + b * x * y
+    out[1, 1] = 1.0 + b * (y * y - t2)
+    out[1, 2] = -a * x + b * y * z
+    out[2, 0] = -a * y + b * x * z
+    out[2, 1] = a * x + b * y * z
+    out[2, 2] = 1.0 + b * (z * z - t2)
+
+
+@njit(cache=True)
+def _carry(mat: FloatArray, m: FloatArray, dtheta: FloatArray, dv: FloatArray, durations: FloatArray,
+           omega: FloatArray, earth: FloatArray, earth_half: FloatArray, samples: int, out: FloatArray,
+           ) -> int:  # pragma: no cover  # fmt: skip
+    """:meth:`Strapdown.process`'s loop over the samples (``mat`` and ``m`` updated in place; ``durations``
+    empty: every sample one period, ``earth`` and ``earth_half`` its earth-rate turns). Returns the count
+    of samples carried so far."""
+    full, half, tmp = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    e, eh = earth.copy(), earth_half.copy()
+    per_sample = durations.shape[0] > 0
+    m1, m2 = m[0], m[1]
+    for j in range(dv.shape[0]):
+        if per_sample:
+            d = durations[j]
+            _rodrigues(-omega[0] * d, -omega[1] * d, -omega[2] * d, e)
+            _rodrigues(-0.5 * omega[0] * d, -0.5 * omega[1] * d, -0.5 * omega[2] * d, eh)
+        _rodrigues(dtheta[j, 0], dtheta[j, 1], dtheta[j, 2], full)  # expm([dtheta])
+        _rodrigues(0.5 * dtheta[j, 0], 0.5 * dtheta[j, 1], 0.5 * dtheta[j, 2], half)
+        h0 = half[0, 0] * dv[j, 0] + half[0, 1] * dv[j, 1] + half[0, 2] * dv[j, 2]
+        h1 = half[1, 0] * dv[j, 0] + half[1, 1] * dv[j, 1] + half[1, 2] * dv[j, 2]
+        h2 = half[2, 0] * dv[j, 0] + half[2, 1] * dv[j, 1] + half[2, 2] * dv[j, 2]
+        g0 = mat[0, 0] * h0 + mat[0, 1] * h1 + mat[0, 2] * h2
+        g1 = mat[1, 0] * h0 + mat[1, 1] * h1 + mat[1, 2] * h2
+        g2 = mat[2, 0] * h0 + mat[2, 1] * h1 + mat[2, 2] * h2
+        m1 += eh[2, 0] * g0 + eh[2, 1] * g1 + eh[2, 2] * g2  # dv_1 = earth_half mat half dv: the frame at mid-sample
+        m2 += eh[1, 0] * g0 + eh[1, 1] * g1 + eh[1, 2] * g2
+        for r in range(3):  # mat = earth mat full
+            for c in range(3):
+                tmp[r, c] = mat[r, 0] * full[0, c] + mat[r, 1] * full[1, c] + mat[r, 2] * full[2, c]
+        for r in range(3):
+            for c in range(3):
+                mat[r, c] = e[r, 0] * tmp[0, c] + e[r, 1] * tmp[1, c] + e[r, 2] * tmp[2, c]
+        out[j, 0], out[j, 1] = m1, m2
+        samples += 1
+        if samples % RENORMALIZE_EVERY == 0:  # mat = 1.5 mat - 0.5 mat mat' mat (orthonormalize)
+            for r in range(3):
+                for c in range(3):
+                    tmp[r, c] = mat[r, 0] * mat[c, 0] + mat[r, 1] * mat[c, 1] + mat[r, 2] * mat[c, 2]
+            for r in range(3):
+                for c in range(3):
+                    full[r, c] = tmp[r, 0] * mat[0, c] + tmp[r, 1] * mat[1, c] + tmp[r, 2] * mat[2, c]
+            for r in range(3):
+                for c in range(3):
+                    mat[r, c] = 1.5 * mat[r, c] - 0.5 * full[r, c]
+    m[0], m[1] = m1, m2
+    return samples
+
+
+_warm = False
+
+
+def _warm_kernel() -> None:
+    """Load the compiled loop (from numba's cache, or compiled) once per process, before a first sample
+    waits on it."""
+    global _warm
+    if not _warm:
+        _carry(np.eye(3), np.zeros(2), np.zeros((1, 3)), np.zeros((1, 3)), np.empty(0), np.zeros(3), np.eye(3),
+               np.eye(3), 0, np.empty((1, 2)))  # fmt: skip
+        _warm = True
 
 
 class Strapdown:
@@ -50,6 +135,7 @@ class Strapdown:
         self.period_s = period_s
         self._earth_step = rotvec_to_mat(-self.omega_ie_0 * period_s)  # expm(-[w0] T)
         self._earth_half = rotvec_to_mat(-self.omega_ie_0 * period_s / 2)
+        _warm_kernel()
         self.reset()
 
     def reset(self) -> None:
@@ -89,30 +175,15 @@ class Strapdown:
             raise ValueError(f"expected increments of shape (M, 3), got {dtheta_b.shape} and {dv_b.shape}")
         if not (np.all(np.isfinite(dtheta_b)) and np.all(np.isfinite(dv_b))):
             raise ValueError("increments must be finite; strapdown state unchanged")
-        full = rotvec_to_mat(dtheta_b)  # expm([dtheta]) per sample
-        half = rotvec_to_mat(0.5 * dtheta_b)
-        mat: FloatArray = self.mat_12
-        m1, m2 = float(self.m[0]), float(self.m[1])
-        out = np.empty((dv_b.shape[0], 2))
-        earth, earth_half = self._earth_step, self._earth_half
-        per_sample = None
+        d = np.empty(0)
         if durations_s is not None:
             d = np.asarray(durations_s, dtype=float)
             if d.shape != (dv_b.shape[0],) or not np.all(np.isfinite(d)) or np.any(d < 0):
                 raise ValueError(f"durations_s must be {dv_b.shape[0]} finite spans >= 0 s; strapdown state unchanged")
-            w_d = -self.omega_ie_0 * d[:, None]
-            per_sample = (rotvec_to_mat(w_d), rotvec_to_mat(0.5 * w_d))
-        for j in range(dv_b.shape[0]):
-            if per_sample is not None:
-                earth, earth_half = per_sample[0][j], per_sample[1][j]
-            dv_1 = earth_half @ mat @ half[j] @ dv_b[j]  # the frame at mid-sample
-            m1 += float(dv_1[2])
-            m2 += float(dv_1[1])
-            mat = earth @ mat @ full[j]
-            out[j, 0], out[j, 1] = m1, m2
-            self.samples += 1
-            if self.samples % RENORMALIZE_EVERY == 0:
-                mat = orthonormalize(mat)
-        self.mat_12 = mat
-        self.m = np.array([m1, m2])
+        out = np.empty((dv_b.shape[0], 2))
+        mat, m = self.mat_12.copy(), self.m.copy()
+        self.samples = _carry(mat, m, np.ascontiguousarray(dtheta_b), np.ascontiguousarray(dv_b),
+                              np.ascontiguousarray(d), self.omega_ie_0, self._earth_step, self._earth_half,
+                              self.samples, out)  # fmt: skip
+        self.mat_12, self.m = mat, m
         return out

@@ -37,6 +37,27 @@ def test_the_frame_follows_the_defining_recursion_whatever_the_batching(rng: np.
     assert sd.samples == 1000
 
 
+def test_samples_of_their_own_durations_turn_the_earth_rate_over_each(rng: np.random.Generator) -> None:
+    # a feed's samples (a lost one held over three periods, a late clock): the earth rate is taken out
+    # over each sample's own span, mat_12 <- expm(-[w0] d_j) mat_12 expm([dtheta_j]), to 1e-12
+    sd = Strapdown(latitude_deg=-20.0, period_s=T)
+    n = 250
+    dtheta = rng.normal(0.0, 1e-3, size=(n, 3))
+    dv = rng.normal(0.0, 0.1, size=(n, 3))
+    d = rng.uniform(0.5 * T, 1.5 * T, size=n)
+    d[[7, 120]] = 3 * T, 0.0  # a gap held over; a zero span
+    sd.process(dtheta[:100], dv[:100], d[:100])
+    sd.process(dtheta[100:], dv[100:], d[100:])
+    mat, m = np.eye(3), np.zeros(2)
+    w0 = skew(sd.omega_ie_0)
+    for j in range(n):
+        dv_1 = expm(-w0 * d[j] / 2) @ mat @ expm(skew(dtheta[j] / 2)) @ dv[j]
+        m += (dv_1[2], dv_1[1])
+        mat = expm(-w0 * d[j]) @ mat @ expm(skew(dtheta[j]))
+    np.testing.assert_allclose(sd.mat_12, mat, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sd.m, m, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize(("beta_arcsec", "gamma_arcsec"), [(0.0, 0.0), (1800.0, -900.0), (-36.0, 7200.0)])
 def test_a_body_at_rest_integrates_gravity_through_its_tilt(beta_arcsec: float, gamma_arcsec: float) -> None:
     # A body fixed on the earth, azimuth 0 (the model's small-alpha case: the earth rate is taken out
