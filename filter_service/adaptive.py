@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import types
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -359,6 +360,28 @@ _mixture_one = njit(cache=True)(_twin(_mixture_py, "one"))
 
 
 @njit(cache=True)
+def _mean(x, ll, alive, r, out):  # pragma: no cover
+    """Run ``r``'s mixture mean ``x = sum w_k x_k`` alone (what an estimate needs before its covariance;
+    the same sums in the same order as :func:`_mixture_py`'s mean)."""
+    n_models = ll.shape[1]
+    lmax = -np.inf
+    for k in range(n_models):
+        if alive[r, k] and ll[r, k] > lmax:
+            lmax = ll[r, k]
+    wsum = 0.0
+    for k in range(n_models):
+        if alive[r, k]:
+            wsum += math.exp(ll[r, k] - lmax)
+    for i in range(12):
+        out[i] = 0.0
+    for k in range(n_models):
+        if alive[r, k]:
+            w = math.exp(ll[r, k] - lmax) / wsum
+            for i in range(12):
+                out[i] += w * x[r, k, i]
+
+
+@njit(cache=True)
 def _identify(ll, alive, r, fn, log_tau, log_sig, edges, out):  # pragma: no cover
     """Posterior mean and variance of fn, log tau, log sigma_v over run ``r``'s alive models, and the
     largest posterior share on one edge of a range (``edges[k, j]``: model k on edge j)."""
@@ -537,6 +560,13 @@ class SwayBank:
             self._mix, self._mix_full = (xm, Pm), full
         return self._mix
 
+    def mean(self, run: int = 0) -> FloatArray:
+        """Run ``run``'s mixture mean x, shape (12,), alone: the same numbers as :meth:`mixture`'s x,
+        without the covariance's sums over every model's P (an estimate goes out before them)."""
+        out = np.empty(N_STATES)
+        _mean(self.x_models, self.log_like, self.alive, run, out)
+        return out
+
     def shift(self, states: slice, by: FloatArray) -> None:
         """Subtract ``by`` (N, len(states)) from ``states`` of every model of every run (the mixture's
         estimate fed back: an error-state reset; the covariances are unchanged)."""
@@ -573,6 +603,7 @@ def _warm_one_run_kernels() -> None:
     tiny = SwayBank(ErectionConfig(sway_model="adaptive", adaptive_fn_max_hz=0.05, adaptive_tau_max_s=10.0,
                                    adaptive_sigma_max_mps=0.05), 1, parallel=False)  # fmt: skip
     tiny.advance(np.zeros((1, 2)))
+    tiny.mean(0)
     tiny.mixture()
     tiny.identified(0)
     _warm = True
@@ -639,8 +670,11 @@ class AdaptiveErectionFilter:
         """Compute the next epoch's covariances now (between epochs, off the latency path)."""
         self.bank.prepare()
 
-    def _advance(self, z: FloatArray | None, q_extra: FloatArray | None, r_extra: tuple[float, float]) -> Estimate:
+    def _advance(self, z: FloatArray | None, q_extra: FloatArray | None, r_extra: tuple[float, float],
+                 on_mean: Callable[[FloatArray], None] | None = None) -> Estimate:  # fmt: skip
         _, S, innov, nis = self.bank.advance(None if z is None else z[None, :], q_extra, r_extra)
+        if on_mean is not None:
+            on_mean(self.bank.mean(0))
         self._x, self._P = x, P = self._mixture()
         if z is None:
             return self.estimate()
@@ -651,16 +685,25 @@ class AdaptiveErectionFilter:
         return self._advance(None, _check_extra(q_extra, N_STATES, "q_extra"), (0.0, 0.0))
 
     def step(
-        self, y: ArrayLike, q_extra: ArrayLike | None = None, r_extra: ArrayLike | None = None
+        self,
+        y: ArrayLike,
+        q_extra: ArrayLike | None = None,
+        r_extra: ArrayLike | None = None,
+        *,
+        on_mean: Callable[[FloatArray], None] | None = None,
     ) -> Estimate:
-        """Advance one epoch and use the readings ``y = (m1, m2)``, m/s (see :meth:`ErectionFilter.step`)."""
+        """Advance one epoch and use the readings ``y = (m1, m2)``, m/s (see :meth:`ErectionFilter.step`).
+
+        ``on_mean``, if given, is called with the new mixture mean x, shape (12,), as soon as it is known,
+        before the covariance is summed over the models (a service sends its estimate then); it is the
+        returned estimate's x, bit for bit."""
         z = _reading(y, (2,))
         if not np.all(np.isfinite(z)):
             raise ValueError(f"reading y must be finite, got {z.tolist()} m/s; filter state unchanged")
         qx = _check_extra(q_extra, N_STATES, "q_extra")
         rx = _check_extra(r_extra, 2, "r_extra")
         r = (0.0, 0.0) if rx is None else (float(rx[0]), float(rx[1]))
-        return self._advance(z, qx, r)
+        return self._advance(z, qx, r, on_mean)
 
     def zero_states(self, states: slice) -> FloatArray:
         """Feed the mixture's ``x[states]`` back: every model's states move by it, the mixture's go to zero;

@@ -117,6 +117,7 @@ class ErectionService:
         #: sigma, the faults and the rest of the epoch are worked out (the outputs send it at once);
         #: :meth:`output_frames` then leaves it out (``estimate=False``).
         self.on_estimate: Callable[[int, can.Message], None] | None = None
+        self._mean_sent = -1  # the epoch whose estimate went out from the adaptive filter's mean
         self._control = self.codec["ERECT_Control"]
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
@@ -560,14 +561,20 @@ class ErectionService:
             r_extra = self._uncharged[M1 : M2 + 1].copy()
         q_extra = acc.q_extra if acc.q_extra.any() else None
         est: Estimate
+        self._mean_sent = -1
         if acc.received == 0:
             est = self.filter.predict(q_extra)  # a missing epoch: no sample of it arrived
             updated = False
+        elif isinstance(self.filter, AdaptiveErectionFilter) and self.on_estimate is not None:
+            # the bank's mean goes out before its covariance is summed over the models
+            est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean)
+            updated = True
         else:
             est = self.filter.step(m, q_extra, r_extra)
             updated = True
         body = self._body(est)
-        if self.on_estimate is not None:  # the estimate goes out now; its sigma, state and the rest follow
+        if self.on_estimate is not None and self._mean_sent != est.epoch:
+            # the estimate goes out now; its sigma, state and the rest follow
             self.on_estimate(est.epoch, self.estimate_frame(est.epoch, body))
         sigma_body = self._body_sigma(est, body)
         feed_info = None
@@ -657,10 +664,20 @@ class ErectionService:
         """The estimate is a tilt the erection model can mean: beta, gamma within 0.5 rad (28.6 deg)."""
         return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
 
+    def _send_mean(self, x: FloatArray) -> None:
+        """The adaptive filter's ``on_mean``: this epoch's ERECT_Estimate from the mixture's mean."""
+        assert self.on_estimate is not None
+        epoch = self.filter.epoch
+        self.on_estimate(epoch, self.estimate_frame(epoch, self._body_of(x)))
+        self._mean_sent = epoch
+
     def _body(self, est: Estimate) -> FloatArray:
         """The body's exact angles: ``mat_0b = mat_01 @ mat_12`` (frame (1)'s estimate, diverged: as is)."""
+        return self._body_of(est.x)
+
+    def _body_of(self, x: FloatArray) -> FloatArray:
         assert self.strapdown is not None
-        theta = np.array(est.x[ALPHA : GAMMA + 1])
+        theta = np.array(x[ALPHA : GAMMA + 1])
         if not self._in_domain(theta):  # diverged (garbage accepted, or a wrong model): no exact angles
             return theta
         return angles_from_mat_0b(mat_0b_from_angles(*theta) @ self.strapdown.mat_12)

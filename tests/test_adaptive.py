@@ -126,6 +126,21 @@ def test_bad_reading_leaves_the_state_unchanged() -> None:
     assert batch.epoch == 0
 
 
+def test_on_mean_gives_the_estimate_before_its_covariance_bit_for_bit() -> None:
+    # a service sends the estimate from on_mean: it must be the x the step then returns, exactly, at every
+    # epoch (pruned models and all), and nothing is called when the reading is refused
+    f = AdaptiveErectionFilter(ADAPTIVE)
+    rng = np.random.default_rng(11)
+    got: list[np.ndarray] = []
+    for _ in range(12):
+        est = f.step(rng.normal(0.0, 0.01, 2), on_mean=got.append)
+        assert len(got) == f.epoch and np.array_equal(got[-1], est.x), (f.epoch, got[-1] - est.x)
+    assert int(f.bank.alive.sum()) < f.n_models  # the bank was pruned on the way
+    with pytest.raises(ValueError, match="reading y must"):
+        f.step((float("nan"), 0.0), on_mean=got.append)
+    assert len(got) == 12
+
+
 def test_feedback_moves_every_model() -> None:
     """An error-state reset: the mixture's tilt taken out of every model, the covariance unchanged."""
     truth = simulate_paper_truth(PaperTruthParams(theta0_deg=(0.3, 0.4, -0.2)), 1, 20, seed=6)

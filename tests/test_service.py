@@ -18,8 +18,9 @@ import pytest
 
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
-from sdins.filter_service.config import ErectionConfig, ServiceConfig
+from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
 from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.results import estimate_signals
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Command, State
@@ -350,10 +351,12 @@ def test_a_refused_imu_status_says_why_by_kind() -> None:
     assert svc.content_rejected == 1
 
 
-def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_epoch_follows() -> None:
+@pytest.mark.parametrize("name", ["baseline", "adaptive"])
+def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_epoch_follows(name: str) -> None:
     """ERECT_Estimate is on the bus when the frame that closes the epoch has been handled, before the
     epoch's result is emitted (its sigma, state and counters follow then); every ERECT frame's alive
-    counter steps by one, and the estimate's values are the result's."""
+    counter steps by one, and the estimate's values are the result's (the adaptive filter's is sent
+    from the bank's mean before its covariance is summed: the same numbers)."""
     from sdins.emulator.emulate import Emulator
     from sdins.protocol.receive import ReceiveClassifier
     from sdins.protocol.transport import open_bus
@@ -365,7 +368,7 @@ def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_
         frames = []
         while (m := src.recv(0)) is not None:
             frames.append(m)
-        service = ErectionService()
+        service = ErectionService(preset(name))
         outputs = Outputs(service, bus=out)
         rx = ReceiveClassifier(CODEC)
         epochs = 0
@@ -378,7 +381,8 @@ def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_
             codec, values = CODEC.decode_frame(ahead[0])
             assert codec.name == "ERECT_Estimate", codec.name
             r = results[0]  # (the wire's resolution: 0.01 arcsec)
-            assert values["EST_BETA"] == pytest.approx(r.est_body_rad[1] * RAD_TO_ARCSEC, abs=0.01)
+            want = estimate_signals(r.epoch, r.est_body_rad)
+            assert {k: values[k] for k in want} == pytest.approx(want, abs=0.01)  # (the wire's 0.01 arcsec)
             outputs.emit(results)
             rest = []
             while (f := listen.recv(0)) is not None:
