@@ -49,11 +49,21 @@ class End(enum.Enum):
 
 
 class ServiceListener(can.Listener):
-    """Queues frames for the service thread; never raises, counts the reader's errors and notices a
-    lost link."""
+    """Hands each frame to ``handle`` on the Notifier's thread, under :attr:`lock` (the caller's thread
+    takes it for the service's ticks); never raises, counts the reader's errors and notices a lost link.
 
-    def __init__(self) -> None:
+    A frame is handled on the thread that read it: waking another thread for it costs 0.3 ms, at worst
+    1.5 ms, on a 2-core VM, more than an epoch's work. Without ``handle`` (or once it raised, kept in
+    :attr:`failure` for the caller to raise) frames are queued instead (:attr:`queue`).
+    """
+
+    def __init__(self, handle: Callable[[can.Message], None] | None = None) -> None:
         self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self.lock = threading.Lock()
+        self.handle = handle
+        self.failure: BaseException | None = None
+        self.frames = 0
+        self.last_frame = 0.0  # time.monotonic() of the last frame
         self.errors = 0
         self.last_error: str | None = None
         self.link_lost: str | None = None
@@ -61,7 +71,16 @@ class ServiceListener(can.Listener):
 
     def on_message_received(self, msg: can.Message) -> None:
         self._failing_since = None
-        self.queue.put(msg)
+        self.frames += 1
+        self.last_frame = time.monotonic()
+        if self.handle is None or self.failure is not None:
+            self.queue.put(msg)
+            return
+        try:
+            with self.lock:
+                self.handle(msg)
+        except Exception as exc:  # the service's, not the reader's: the caller's thread raises it
+            self.failure = exc
 
     def on_error(self, exc: Exception) -> None:
         # python-can's Notifier ends its thread on an exception unless a listener handles it
@@ -350,47 +369,53 @@ def _pump(
     max_epochs: int | None,
     idle_exit_s: float | None,
 ) -> End:
-    """One bus's run: frames to the service until an end (the queue drained, the tail released)."""
+    """One bus's run: frames to the service on the Notifier's thread, the ticks and the ends watched
+    here, until an end (then what was queued, and the tail released)."""
+    done = threading.Event()  # max_epochs reached: later frames are left alone
+
+    def handle(msg: can.Message) -> None:
+        if done.is_set():
+            return
+        outputs.emit(service.handle(msg))
+        while service.events:  # what the service found between epochs (a feed it cannot level)
+            outputs.event(*service.events.pop(0))
+        if max_epochs is not None and outputs.epochs >= max_epochs:
+            done.set()
+
+    listener.handle = handle
     listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
     notifier = can.Notifier(bus, listeners, timeout=0.05)
-    last_frame = last_tick = time.monotonic()
-    seen = False
+    frames_before = listener.frames
     end = End.STOPPED
-    get = listener.queue.get
     try:
-        while not stop.is_set():
-            try:
-                msg = get(timeout=0.05)
-            except queue.Empty:
-                if service.end_of_stream is not None:  # (before a loss: the emulator closes after it)
-                    end = End.END_OF_STREAM
-                    break
-                if listener.link_lost is not None:
-                    end = End.LINK_LOST
-                    break
-                _tick(service, outputs, seen)
-                last_tick = time.monotonic()
-                if idle_exit_s is not None and seen and time.monotonic() - last_frame > idle_exit_s:
-                    end = End.IDLE
-                    break
-                continue
-            seen = True
-            last_frame = time.monotonic()
-            outputs.emit(service.handle(msg))
-            while service.events:  # what the service found between epochs (a feed it cannot level)
-                outputs.event(*service.events.pop(0))
-            if last_frame - last_tick > TICK_S:  # a bus busy with frames that are not the stream's
-                _tick(service, outputs, seen)
-                last_tick = last_frame
-            if max_epochs is not None and outputs.epochs >= max_epochs:
+        while not stop.wait(TICK_S / 2):
+            if listener.failure is not None:
+                raise listener.failure
+            if done.is_set():
                 return End.MAX_EPOCHS
+            seen = listener.frames > frames_before
+            if service.end_of_stream is not None:  # (before a loss: the emulator closes after it)
+                end = End.END_OF_STREAM
+                break
+            if listener.link_lost is not None:
+                end = End.LINK_LOST
+                break
+            with listener.lock:
+                _tick(service, outputs, seen)
+            if idle_exit_s is not None and seen and time.monotonic() - listener.last_frame > idle_exit_s:
+                end = End.IDLE
+                break
     finally:
         notifier.stop(timeout=1.0)
-    while True:  # what was received before the end, then (unless the link is to be reopened) the tail
-        try:
-            outputs.emit(service.handle(listener.queue.get_nowait()))
-        except queue.Empty:
-            break
-    if end is not End.LINK_LOST:
-        outputs.emit(service.finish())
+        listener.handle = None
+    with listener.lock:  # (a Notifier thread that outlived its stop's timeout may still be handling)
+        if listener.failure is not None:
+            raise listener.failure
+        while True:  # what was queued before the end, then (unless the link is to be reopened) the tail
+            try:
+                outputs.emit(service.handle(listener.queue.get_nowait()))
+            except queue.Empty:
+                break
+        if end is not End.LINK_LOST:
+            outputs.emit(service.finish())
     return end

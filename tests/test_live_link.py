@@ -326,6 +326,48 @@ def test_sdins_control_start_releases_wait_start() -> None:
     assert service.control_rejected == 0
 
 
+def test_frames_are_handled_on_the_notifiers_thread_and_a_service_error_is_raised_not_counted() -> None:
+    # the service works on the thread that read the frame (no hop to wake another thread), under the
+    # listener's lock; an exception of the service's own ends the run with it (not a reader error)
+    rx, tx = open_bus("virtual:inline"), open_bus("virtual:inline")
+    service = ErectionService()
+    outputs = Outputs(service)
+    threads: set[str] = set()
+    original = service.handle
+
+    def handle(msg: can.Message) -> list:  # type: ignore[type-arg]
+        threads.add(threading.current_thread().name)
+        if service.rx.total == 250:
+            raise RuntimeError("the service's own bug")
+        return original(msg)
+
+    service.handle = handle  # type: ignore[method-assign]
+    stop = threading.Event()
+    raised: list[BaseException] = []
+
+    def run() -> None:
+        try:
+            run_live(service, rx, outputs, stop=stop)
+        except RuntimeError as exc:
+            raised.append(exc)
+
+    worker = threading.Thread(target=run, name="caller")
+    source = FrameSource(load_scenario("baseline"), CODEC, seed=2)
+    try:
+        worker.start()
+        for msg in _messages(source, 100):
+            tx.send(msg)
+        worker.join(10)
+    finally:
+        stop.set()
+        worker.join(5)
+        rx.shutdown()
+        tx.shutdown()
+    assert [str(e) for e in raised] == ["the service's own bug"]
+    assert threads and "caller" not in threads, threads  # python-can's Notifier thread, not the caller
+    assert service.rx.total == 250  # nothing handled after it
+
+
 def test_control_dry_run_prints_the_frame_for_cansend() -> None:
     proc = subprocess.run([*CLI, "control", "reset", "--dry-run", "--counter", "1"], cwd=ROOT, capture_output=True,
                           text=True, timeout=30, check=True)  # fmt: skip
