@@ -24,7 +24,7 @@ from sdins.filter_service.erection import ErectionFilterBatch
 from sdins.filter_service.model import BETA, GAMMA
 from sdins.protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
 from sdins.tools.campaign import Spec, run_campaign
-from sdins.tools.campaign.engine import plan
+from sdins.tools.campaign.engine import CHUNKS, ChunkStore, plan
 from sdins.tools.metrics import run_filter, settle_times
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -286,14 +286,19 @@ def test_ctrl_c_stops_cleanly_and_the_same_command_resumes_to_the_same_numbers(t
     proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)  # fmt: skip
     chunks = tmp_path / "c" / "chunks"
+
+    def kept_chunks() -> int:  # (".KEY.tmp.npz" is a chunk being written)
+        return len([p for p in chunks.glob("*.npz") if not p.name.startswith(".")]) if chunks.exists() else 0
+
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not chunks.exists() or len(list(chunks.glob("*.npz"))) < 4):
+    while time.monotonic() < deadline and kept_chunks() < 4:
         time.sleep(0.05)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    kept = len(list(chunks.glob("*.npz")))
+    kept = kept_chunks()
     assert 4 <= kept < 80, kept
+    assert not list(chunks.glob(".*")), list(chunks.glob(".*"))  # no half-written chunk left behind
     assert f"stopped: {kept} of 80 chunks kept" in err and "the same command resumes" in err, err
     assert "Traceback" not in err, err
     assert not (tmp_path / "c" / "results.csv").exists()
@@ -303,6 +308,22 @@ def test_ctrl_c_stops_cleanly_and_the_same_command_resumes_to_the_same_numbers(t
     fresh = cli("campaign", str(spec), "--out", "fresh", "--workers", "0", "--quiet", cwd=tmp_path)
     assert fresh.returncode == 0, fresh.stderr
     assert (tmp_path / "c" / "results.csv").read_bytes() == (tmp_path / "fresh" / "results.csv").read_bytes()
+
+
+def test_a_half_written_chunk_of_a_killed_run_is_cleared_and_recomputed(tmp_path: Path) -> None:
+    spec = spec_of(campaign={"runs": 20, "duration_s": 5, "seed": 1, "chunk_runs": 10})
+    first = run_campaign(spec, tmp_path / "c", workers=0, progress=False)[0]
+    chunks = tmp_path / "c" / CHUNKS
+    task = plan(spec)[1]
+    good = chunks / f"{task.key}.npz"
+    stale = chunks / f".{task.key}.tmp.npz"
+    os.replace(good, stale)  # as a run killed (SIGKILL) while it wrote that chunk leaves it
+    stale.write_bytes(stale.read_bytes()[:100])
+    ChunkStore(tmp_path / "c", spec).create()
+    assert not stale.exists() and not good.exists()
+    again, info = run_campaign(spec, tmp_path / "c", workers=0, progress=False)
+    assert info.resumed == 1 and good.exists()
+    assert np.array_equal(again[0].rms_rad, first[0].rms_rad)
 
 
 def test_a_folder_of_another_campaign_or_other_files_is_refused(tmp_path: Path) -> None:

@@ -34,6 +34,7 @@ class ChunkFailedError(RuntimeError):
     """A chunk raised on its worker: its key and the worker's error (the chunks done are kept)."""
 
 CHUNKS = "chunks"
+TMP_SUFFIX = ".tmp.npz"  # a chunk being written (".KEY.tmp.npz"), renamed to "KEY.npz" once whole
 
 
 def plan(spec: Spec, cells: list[Cell] | None = None) -> list[Task]:
@@ -80,6 +81,9 @@ class ChunkStore:
     def create(self) -> None:
         """Make the folder and record the spec (once)."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        for stale in self.dir.glob(f".*{TMP_SUFFIX}"):  # a half-written chunk of a run that was killed
+            with suppress(OSError):
+                stale.unlink()
         meta = self.out / CAMPAIGN_FILE
         if not meta.exists():
             tmp = meta.with_suffix(".tmp")
@@ -97,9 +101,14 @@ class ChunkStore:
         arrays: dict[str, Any] = {}
         for index, s in sums.items():
             arrays.update(s.as_arrays(f"c{index}_"))
-        tmp = self.dir / f".{task.key}.tmp.npz"
-        np.savez(tmp, cells=np.array(sorted(sums)), **arrays)
-        os.replace(tmp, self.path(task))
+        tmp = self.dir / f".{task.key}{TMP_SUFFIX}"
+        try:
+            np.savez(tmp, cells=np.array(sorted(sums)), **arrays)
+            os.replace(tmp, self.path(task))
+        except BaseException:  # Ctrl-C in the middle: no half file left behind
+            with suppress(OSError):
+                tmp.unlink()
+            raise
 
     def load(self, task: Task) -> dict[int, CellSums]:
         with np.load(self.path(task)) as data:
