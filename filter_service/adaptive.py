@@ -202,87 +202,117 @@ def _riccati_py(  # pragma: no cover
         out_P[k] = 0.5 * (out + out.T)
 
 
+@njit(cache=True)
+def _predict_run(x, xp, ll, alive, r, phi8, a, c, s, cp, sp, wk, pred, Spred):  # pragma: no cover
+    """Run ``r``'s alive models: ``xp = Phi x`` (eq. 48; ``xp`` may be ``x``), their weights before the
+    reading (``wk``, normalised) and the mixture's predicted reading ``pred[r]`` with the models'
+    spread part of its covariance ``Spred[r]`` (:func:`_update_run` adds the models' own S_k)."""
+    n_models = ll.shape[1]
+    # the predictive mixture of the reading, with the weights before this reading
+    lmax = -np.inf
+    for k in range(n_models):
+        if alive[r, k] and ll[r, k] > lmax:
+            lmax = ll[r, k]
+    wsum = 0.0
+    yh0 = 0.0
+    yh1 = 0.0
+    e00 = 0.0
+    e01 = 0.0
+    e11 = 0.0
+    old = np.empty(12)  # one scratch per run (not per model: an allocation is dearer than the epoch)
+    for k in range(n_models):
+        if not alive[r, k]:
+            continue
+        xk = x[r, k]
+        for i in range(12):
+            old[i] = xk[i]
+        xo = xp[r, k]
+        for i in range(8):
+            acc = 0.0
+            for j in range(8):
+                acc += phi8[i, j] * old[j]
+            xo[i] = acc
+        xo[M1] += (a[k] * c[k] - cp[k]) * old[8] + (a[k] * s[k] - sp[k]) * old[9]
+        xo[M2] += (a[k] * c[k] - cp[k]) * old[10] + (a[k] * s[k] - sp[k]) * old[11]
+        for i in range(8, 12):
+            xo[i] = a[k] * old[i]
+        w = math.exp(ll[r, k] - lmax)
+        wk[k] = w
+        wsum += w
+        yh0 += w * xo[M1]
+        yh1 += w * xo[M2]
+        e00 += w * xo[M1] * xo[M1]
+        e01 += w * xo[M1] * xo[M2]
+        e11 += w * xo[M2] * xo[M2]
+    for k in range(n_models):
+        if alive[r, k]:
+            wk[k] /= wsum
+    yh0 /= wsum
+    yh1 /= wsum
+    pred[r, 0] = yh0
+    pred[r, 1] = yh1
+    # sum w (S_k + yk yk') - yh yh' : the S_k added by _update_run
+    Spred[r, 0, 0] = e00 / wsum - yh0 * yh0
+    Spred[r, 0, 1] = Spred[r, 1, 0] = e01 / wsum - yh0 * yh1
+    Spred[r, 1, 1] = e11 / wsum - yh1 * yh1
+
+
+@njit(cache=True)
+def _add_model_s(alive, r, Si, wk, Spred):  # pragma: no cover
+    """The models' own part of run ``r``'s predicted-reading covariance: ``Spred[r] += sum w_k S_k``."""
+    for k in range(alive.shape[1]):
+        if not alive[r, k]:
+            continue
+        w = wk[k]
+        det_i = Si[k, 0, 0] * Si[k, 1, 1] - Si[k, 0, 1] * Si[k, 1, 0]
+        Spred[r, 0, 0] += w * Si[k, 1, 1] / det_i  # S_k = inverse of Si_k
+        Spred[r, 0, 1] -= w * Si[k, 0, 1] / det_i
+        Spred[r, 1, 0] -= w * Si[k, 1, 0] / det_i
+        Spred[r, 1, 1] += w * Si[k, 0, 0] / det_i
+
+
+@njit(cache=True)
+def _update_run(x, ll, alive, r, z, Kg, Si, logdet, prune, pred, Spred, innov, nis):  # pragma: no cover
+    """Run ``r``'s reading ``z[r]`` on its predicted alive models (:func:`_predict_run`'s ``xp``, ``pred``
+    and ``Spred`` with :func:`_add_model_s`'s part): the innovation, ``x = x + K y`` (eq. 49), the
+    log-likelihood, the mixture's innovation and NIS, and the pruning."""
+    n_models = ll.shape[1]
+    best = -np.inf
+    for k in range(n_models):
+        if not alive[r, k]:
+            continue
+        xk = x[r, k]
+        y0 = z[r, 0] - xk[M1]  # y = z - H x
+        y1 = z[r, 1] - xk[M2]
+        for i in range(12):
+            xk[i] += Kg[k, i, 0] * y0 + Kg[k, i, 1] * y1  # x = x + K y  (eq. 49)
+        q = y0 * (Si[k, 0, 0] * y0 + Si[k, 0, 1] * y1) + y1 * (Si[k, 1, 0] * y0 + Si[k, 1, 1] * y1)
+        ll[r, k] += -0.5 * (q + logdet[k])  # log N(y; 0, S_k)
+        if ll[r, k] > best:
+            best = ll[r, k]
+    v0 = z[r, 0] - pred[r, 0]
+    v1 = z[r, 1] - pred[r, 1]
+    innov[r, 0] = v0
+    innov[r, 1] = v1
+    d = Spred[r, 0, 0] * Spred[r, 1, 1] - Spred[r, 0, 1] * Spred[r, 1, 0]
+    nis[r] = (v0 * v0 * Spred[r, 1, 1] - 2.0 * v0 * v1 * Spred[r, 0, 1] + v1 * v1 * Spred[r, 0, 0]) / d
+    for k in range(n_models):
+        if alive[r, k] and ll[r, k] < best - prune:
+            alive[r, k] = False
+
+
 def _runs_epoch_py(  # pragma: no cover
     x, ll, alive, z, phi8, a, c, s, cp, sp, Kg, Si, logdet, update, prune, pred, Spred, innov, nis
 ):
-    """One epoch of every run's alive models: ``x = Phi x`` (eq. 48), the innovation, ``x = x + K y``
-    (eq. 49), the log-likelihood, the mixture's predicted reading, and the pruning."""
+    """One epoch of every run's alive models, in place: :func:`_predict_run` then, with ``update``,
+    :func:`_update_run`."""
     n_runs, n_models = ll.shape
     for r in prange(n_runs):
-        best = -np.inf
-        # the predictive mixture of the reading, with the weights before this reading
-        lmax = -np.inf
-        for k in range(n_models):
-            if alive[r, k] and ll[r, k] > lmax:
-                lmax = ll[r, k]
-        wsum = 0.0
-        yh0 = 0.0
-        yh1 = 0.0
-        e00 = 0.0
-        e01 = 0.0
-        e11 = 0.0
-        old = np.empty(12)  # one scratch per run (not per model: an allocation is dearer than the epoch)
         wk = np.empty(n_models)
-        for k in range(n_models):
-            if not alive[r, k]:
-                continue
-            xk = x[r, k]
-            for i in range(12):
-                old[i] = xk[i]
-            for i in range(8):
-                acc = 0.0
-                for j in range(8):
-                    acc += phi8[i, j] * old[j]
-                xk[i] = acc
-            xk[M1] += (a[k] * c[k] - cp[k]) * old[8] + (a[k] * s[k] - sp[k]) * old[9]
-            xk[M2] += (a[k] * c[k] - cp[k]) * old[10] + (a[k] * s[k] - sp[k]) * old[11]
-            for i in range(8, 12):
-                xk[i] = a[k] * old[i]
-            w = math.exp(ll[r, k] - lmax)
-            wk[k] = w
-            wsum += w
-            yh0 += w * xk[M1]
-            yh1 += w * xk[M2]
-            e00 += w * xk[M1] * xk[M1]
-            e01 += w * xk[M1] * xk[M2]
-            e11 += w * xk[M2] * xk[M2]
-        yh0 /= wsum
-        yh1 /= wsum
-        pred[r, 0] = yh0
-        pred[r, 1] = yh1
-        # sum w (S_k + yk yk') - yh yh' : S_k from Si's inverse, added below
-        Spred[r, 0, 0] = e00 / wsum - yh0 * yh0
-        Spred[r, 0, 1] = Spred[r, 1, 0] = e01 / wsum - yh0 * yh1
-        Spred[r, 1, 1] = e11 / wsum - yh1 * yh1
-        if not update:
-            continue
-        for k in range(n_models):
-            if not alive[r, k]:
-                continue
-            xk = x[r, k]
-            w = wk[k] / wsum
-            det_i = Si[k, 0, 0] * Si[k, 1, 1] - Si[k, 0, 1] * Si[k, 1, 0]
-            Spred[r, 0, 0] += w * Si[k, 1, 1] / det_i  # S_k = inverse of Si_k
-            Spred[r, 0, 1] -= w * Si[k, 0, 1] / det_i
-            Spred[r, 1, 0] -= w * Si[k, 1, 0] / det_i
-            Spred[r, 1, 1] += w * Si[k, 0, 0] / det_i
-            y0 = z[r, 0] - xk[M1]  # y = z - H x
-            y1 = z[r, 1] - xk[M2]
-            for i in range(12):
-                xk[i] += Kg[k, i, 0] * y0 + Kg[k, i, 1] * y1  # x = x + K y  (eq. 49)
-            q = y0 * (Si[k, 0, 0] * y0 + Si[k, 0, 1] * y1) + y1 * (Si[k, 1, 0] * y0 + Si[k, 1, 1] * y1)
-            ll[r, k] += -0.5 * (q + logdet[k])  # log N(y; 0, S_k)
-            if ll[r, k] > best:
-                best = ll[r, k]
-        v0 = z[r, 0] - yh0
-        v1 = z[r, 1] - yh1
-        innov[r, 0] = v0
-        innov[r, 1] = v1
-        d = Spred[r, 0, 0] * Spred[r, 1, 1] - Spred[r, 0, 1] * Spred[r, 1, 0]
-        nis[r] = (v0 * v0 * Spred[r, 1, 1] - 2.0 * v0 * v1 * Spred[r, 0, 1] + v1 * v1 * Spred[r, 0, 0]) / d
-        for k in range(n_models):
-            if alive[r, k] and ll[r, k] < best - prune:
-                alive[r, k] = False
+        _predict_run(x, x, ll, alive, r, phi8, a, c, s, cp, sp, wk, pred, Spred)
+        if update:
+            _add_model_s(alive, r, Si, wk, Spred)
+            _update_run(x, ll, alive, r, z, Kg, Si, logdet, prune, pred, Spred, innov, nis)
 
 
 def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
@@ -471,13 +501,18 @@ class SwayBank:
         k = self.n_models
         self.P_models: FloatArray = self._P0.copy()
         self._P_spare: FloatArray = self._P0.copy()  # the next epoch's covariances are written here, then swapped
-        self.x_models = np.zeros((self.n_runs, k, N_STATES))
+        self.x_models: FloatArray = np.zeros((self.n_runs, k, N_STATES))
         self.log_like = np.tile(self.grid.log_prior, (self.n_runs, 1))
         self.alive = np.ones((self.n_runs, k), dtype=np.bool_)
         self.epoch = 0
         self._mix: tuple[FloatArray, FloatArray] | None = None
         self._mix_full = False
         self._prepared: tuple[int, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        # one run: the next epoch's predicted states (:meth:`prepare`), written in a second buffer
+        self._x_spare: FloatArray | None = np.zeros_like(self.x_models) if self.n_runs == 1 else None
+        # (epoch, x, weights, predicted reading, its covariance's spread part, the whole covariance with
+        # the prepared S_k, the prepared Si it was made with)
+        self._ahead: tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self._cs: tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = (-1, ())  # type: ignore[assignment]
 
     def _cs_of(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -504,11 +539,28 @@ class SwayBank:
         return out, Kg, Si, logdet
 
     def prepare(self) -> None:
-        """Compute the next epoch's covariances and gains now (they do not depend on the readings), so
-        that :meth:`advance` with a reading and no extras only moves the states: a service calls this
-        between epochs, off the latency path."""
+        """Compute the next epoch's covariances and gains now (they do not depend on the readings) and,
+        for one run, its predicted states ``x = Phi x`` and predicted reading: :meth:`advance` with a
+        reading and no extras then only corrects the states. A service calls this between epochs, off
+        the latency path."""
         if self._prepared is None or self._prepared[0] != self.epoch + 1:
             self._prepared = (self.epoch + 1, *self._covariances(self.epoch + 1, True, None, (0.0, 0.0)))
+        if self.n_runs == 1 and (self._ahead is None or self._ahead[0] != self.epoch + 1):
+            x, wk, pred, spread = self._predict_one(self.epoch + 1)
+            Si = self._prepared[2]
+            Spred = spread.copy()
+            _add_model_s(self.alive, 0, Si, wk, Spred)  # with the covariances prepared
+            self._ahead = (self.epoch + 1, x, wk, pred, spread, Spred, Si)
+
+    def _predict_one(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One run's epoch ``i`` predicted into the spare buffer: (x, weights, reading, its covariance's
+        spread part); the states in :attr:`x_models` unchanged."""
+        assert self._x_spare is not None
+        c, s, cp, sp = self._cs_of(i)
+        wk, pred, Spred = np.empty(self.n_models), np.empty((1, 2)), np.empty((1, 2, 2))
+        _predict_run(self.x_models, self._x_spare, self.log_like, self.alive, 0, self._phi8, self._a, c, s, cp, sp,
+                     wk, pred, Spred)  # fmt: skip
+        return self._x_spare, wk, pred, Spred
 
     def advance(
         self, z: FloatArray | None, q_extra: FloatArray | None = None, r_extra: tuple[float, float] = (0.0, 0.0)
@@ -526,25 +578,39 @@ class SwayBank:
             P_new, Kg, Si, logdet = prep[1:]
         else:
             P_new, Kg, Si, logdet = self._covariances(i, update, q_extra, r_extra)
-        c, s, cp, sp = self._cs_of(i)
         n = self.n_runs
-        pred, Spred = np.empty((n, 2)), np.empty((n, 2, 2))
         innov, nis = np.full((n, 2), np.nan), np.full(n, np.nan)
         zz = np.zeros((n, 2)) if z is None else z
-        # one run: on copies, kept only when finite; a batch (readings checked finite) in place, as its
-        # states are large
-        x, ll, alive = self.x_models, self.log_like, self.alive
-        kept = None
-        if self.n_runs == 1:  # the alive models' rows are all that changes
-            rows = np.flatnonzero(alive[0])
-            kept = (rows, x[0, rows].copy(), ll.copy(), alive.copy())
-        self._runs_epoch(x, ll, alive, zz, self._phi8, self._a, c, s, cp, sp, Kg, Si, logdet, update,
-                         PRUNE_NATS, pred, Spred, innov, nis)  # fmt: skip
-        if kept is not None and not (np.isfinite(ll[0, kept[0]]).all() and np.isfinite(pred).all()):
-            rows, x_rows, ll_old, alive_old = kept
-            x[0, rows] = x_rows
-            ll[:], alive[:] = ll_old, alive_old
-            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+        pred: FloatArray
+        Spred: FloatArray
+        if n == 1:
+            # one run: predicted into the spare buffer (ahead, by prepare, or now), corrected there with
+            # the weights on copies, all kept only when finite (the states need no copy)
+            ahead, self._ahead = self._ahead, None
+            if ahead is not None and ahead[0] == i:
+                x_new, wk, pred, Spred, S_full, S_of = ahead[1:]
+                if update and Si is S_of:  # the covariances prepared with it were used
+                    Spred = S_full
+                elif update:
+                    Spred = Spred.copy()
+                    _add_model_s(self.alive, 0, Si, wk, Spred)
+            else:
+                x_new, wk, pred, Spred = self._predict_one(i)
+                if update:
+                    _add_model_s(self.alive, 0, Si, wk, Spred)
+            rows = np.flatnonzero(self.alive[0])
+            ll, alive = self.log_like.copy(), self.alive.copy()
+            if update:
+                _update_run(x_new, ll, alive, 0, zz, Kg, Si, logdet, PRUNE_NATS, pred, Spred, innov, nis)
+            if not (np.isfinite(ll[0, rows]).all() and np.isfinite(pred).all()):
+                raise ValueError("filter update produced a non-finite state; filter state unchanged")
+            self._x_spare, self.x_models = self.x_models, x_new
+            self.log_like, self.alive = ll, alive
+        else:  # a batch (readings checked finite) in place, as its states are large
+            c, s, cp, sp = self._cs_of(i)
+            pred, Spred = np.empty((n, 2)), np.empty((n, 2, 2))
+            self._runs_epoch(self.x_models, self.log_like, self.alive, zz, self._phi8, self._a, c, s, cp, sp, Kg,
+                             Si, logdet, update, PRUNE_NATS, pred, Spred, innov, nis)  # fmt: skip
         self._P_spare, self.P_models = self.P_models, P_new
         self.epoch = i
         self._mix = None
@@ -572,6 +638,7 @@ class SwayBank:
         estimate fed back: an error-state reset; the covariances are unchanged)."""
         self.x_models[:, :, states] -= by[:, None, :]
         self._mix = None
+        self._ahead = None  # predicted from the states before the shift
 
     def identified(self, run: int = 0) -> SwayIdentified:
         """The sway the readings of ``run`` point to."""

@@ -141,6 +141,34 @@ def test_on_mean_gives_the_estimate_before_its_covariance_bit_for_bit() -> None:
     assert len(got) == 12
 
 
+def test_prepared_ahead_is_the_same_epoch_bit_for_bit() -> None:
+    # a service prepares the next epoch between epochs (covariances, and the states predicted ahead);
+    # the estimate must be the one computed without it, exactly, also when the states are fed back
+    # after it was prepared (the prediction is then stale and must not be used), at a predict-only epoch
+    # and at one with extras; preparing changes nothing one can read
+    rng = np.random.default_rng(12)
+    readings = rng.normal(0.0, 0.01, (16, 2))
+    plain, ahead = AdaptiveErectionFilter(ADAPTIVE), AdaptiveErectionFilter(ADAPTIVE)
+    for i, y in enumerate(readings):
+        x_before, mean_before = ahead.x, ahead.bank.mean(0)
+        ahead.prepare()
+        np.testing.assert_array_equal(ahead.x, x_before)
+        np.testing.assert_array_equal(ahead.bank.mean(0), mean_before)
+        if i % 4 == 1:  # fed back after the prepare: the prediction ahead is stale
+            plain.zero_states(slice(0, 3))
+            ahead.zero_states(slice(0, 3))
+        if i == 6:
+            a, b = plain.predict(), ahead.predict()
+        elif i == 9:
+            a, b = plain.step(y, r_extra=[1e-6, 2e-6]), ahead.step(y, r_extra=[1e-6, 2e-6])
+        else:
+            a, b = plain.step(y), ahead.step(y)
+        assert np.array_equal(a.x, b.x) and np.array_equal(a.P, b.P), (i, a.x - b.x)
+        assert (a.nis is None and b.nis is None) or a.nis == b.nis, i
+        assert np.array_equal(plain.bank.alive, ahead.bank.alive), i
+    assert int(ahead.bank.alive.sum()) < ahead.n_models  # pruned on the way
+
+
 def test_feedback_moves_every_model() -> None:
     """An error-state reset: the mixture's tilt taken out of every model, the covariance unchanged."""
     truth = simulate_paper_truth(PaperTruthParams(theta0_deg=(0.3, 0.4, -0.2)), 1, 20, seed=6)
