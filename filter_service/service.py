@@ -144,6 +144,8 @@ class ErectionService:
         self.running = self.settings.autostart
         self.state = State.WAITING
         self.truth = TruthStore()
+        self._truth_ids = frozenset(self._ids[n] for n in ("EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift"))
+        self._deferred: list[can.Message] = []  # truth frames held back while an epoch's estimate is due
         self._prepare_next = False
         _ = self.settings.nis_bound  # scipy.stats is imported now, not at the first epoch's close
         self._level_floor = self.config.accel_bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2  # rad (b/g)
@@ -151,6 +153,7 @@ class ErectionService:
 
     # -- lifecycle ----------------------------------------------------------------------------------
     def _reset_stream(self) -> None:
+        self._take_deferred()  # (the old stream's)
         self.filter.reset()
         self.pairer = SamplePairer(q_dv=self._q_dv, q_dth=self._q_dth)
         # noise of imputed data not yet recovered by a sync: a running sum (a list would grow without
@@ -191,6 +194,26 @@ class ErectionService:
             return self._handle_control(msg)
         if self.decoder is not None and (msg.is_extended_id or msg.arbitration_id not in self._native_ids):
             return self._handle_feed(msg)
+        if msg.arbitration_id in self._truth_ids and not msg.is_extended_id and self._closing_sample_next():
+            # the emulator's truth for the sample that closes an epoch: scored once the estimate is out
+            self._deferred.append(msg)
+            return []
+        return self._handle_native(msg)
+
+    def _closing_sample_next(self) -> bool:
+        """True when the next sample of the contract's stream closes an epoch."""
+        n = self.samples_per_epoch
+        return self.feed is None and n is not None and self.n_samples % n == n - 1
+
+    def _take_deferred(self) -> None:
+        """The truth frames held back (:meth:`handle`), classified and stored now, in their order."""
+        while self._deferred:
+            frames, self._deferred = self._deferred, []
+            for msg in frames:
+                self._handle_native(msg)
+
+    def _handle_native(self, msg: can.Message) -> list[EpochResult]:
+        """A frame of the contract's IDs (not a control frame): classified, then used."""
         r = self.rx.classify(msg)
         self._acc.frames_total += 1
         if not r.frame_class.accepted or r.values is None:
@@ -242,6 +265,7 @@ class ErectionService:
 
     def finish(self) -> list[EpochResult]:
         """The end of the stream: release the samples still waiting for frames (imputed)."""
+        self._take_deferred()
         if not self.running:
             return []
         if self.feed is not None:
@@ -576,6 +600,7 @@ class ErectionService:
         if self.on_estimate is not None and self._mean_sent != est.epoch:
             # the estimate goes out now; its sigma, state and the rest follow
             self.on_estimate(est.epoch, self.estimate_frame(est.epoch, body))
+        self._take_deferred()  # the truth of this epoch's last sample, held back until the estimate was out
         sigma_body = self._body_sigma(est, body)
         feed_info = None
         if self.feed is not None:

@@ -351,6 +351,44 @@ def test_a_refused_imu_status_says_why_by_kind() -> None:
     assert svc.content_rejected == 1
 
 
+def test_the_closing_samples_truth_is_taken_after_its_estimate_went_out() -> None:
+    """The emulator's truth frames of the sample that closes an epoch arrive just before its IMU frames
+    (in one read, on a serial link). They are held back until the epoch's estimate is out, so that they
+    are not on its latency path. The epoch still scores that sample's truth, and counts every frame."""
+    from sdins.emulator.emulate import Emulator
+    from sdins.protocol.transport import open_bus
+
+    tx, src = open_bus("virtual:truth_after"), open_bus("virtual:truth_after")
+    try:
+        Emulator(load_scenario("baseline"), tx, seed=5, speed=None).run(4.0)
+        frames = []
+        while (m := src.recv(0)) is not None:
+            frames.append(m)
+    finally:
+        tx.shutdown()
+        src.shutdown()
+    truth_ids = {CODEC[n].frame_id for n in ("EMU_Truth", "EMU_TruthAzimuth")}
+    service = ErectionService()
+    classified_at_estimate: list[int] = []
+    service.on_estimate = lambda epoch, msg: classified_at_estimate.append(service.rx.total)
+    handled, epochs, last_truth = 0, 0, {}
+    for m in frames:
+        if m.arbitration_id in truth_ids:
+            last_truth.update(CODEC.decode_frame(m)[1])
+        results = service.handle(m)
+        handled += 1
+        for r in results:
+            epochs += 1
+            # the closing sample's EMU_Truth, EMU_TruthAzimuth and EMU_TruthDrift waited for the estimate
+            assert classified_at_estimate[-1] == handled - 3, (r.epoch, classified_at_estimate[-1], handled)
+            assert sum(r.frames.values()) == handled, (r.epoch, r.frames)
+            assert r.truth_lag_samples == 0, r.epoch
+            assert r.truth_rad is not None, r.epoch
+            want = [last_truth["TRUE_ALPHA"], last_truth["TRUE_BETA"], last_truth["TRUE_GAMMA"]]
+            np.testing.assert_allclose(r.truth_rad * RAD_TO_ARCSEC, want, rtol=0, atol=1e-6)  # (float rounding)
+    assert epochs == 4
+
+
 @pytest.mark.parametrize("name", ["baseline", "adaptive"])
 def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_epoch_follows(name: str) -> None:
     """ERECT_Estimate is on the bus when the frame that closes the epoch has been handled, before the
