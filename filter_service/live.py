@@ -9,6 +9,9 @@ without frames, or a lost link. A lost link (the port closed or vanished: :class
 LinkLostError`, or a reader failing for :data:`READER_FAILING_S` with nothing received) is FAULT
 ``link_lost``: one line on stderr and an event in the JSON lines; then the run ends, or with a
 ``reopen`` callable the link is reopened with back-off (the filter's state kept) until it is back.
+
+While a live run lasts, Python's cyclic garbage collector runs only after an epoch's outputs went out
+(:class:`protocol.realtime.PacedCollector`), not on the next frame's latency path.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from typing import IO, Any
 
 import can
 
+from sdins.protocol.realtime import PacedCollector
 from sdins.protocol.record import replay
 from sdins.protocol.slcan import LinkLostError
 
@@ -36,6 +40,8 @@ from .service import ErectionService
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
 BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)
 TICK_S = 0.1  # the stale-input check runs at least this often, however busy the bus
+COLLECT_EVERY_S = 0.5  # garbage collections after epochs: at most this often
+COLLECT_IDLE_S = 5.0  # and from the ticks when no epoch closed for this long (no input, a slow epoch)
 
 
 class End(enum.Enum):
@@ -252,6 +258,8 @@ class LiveResult:
     last_reader_error: str | None = None
     link_lost: list[str] = field(default_factory=list)  # why, each time
     reconnects: int = 0
+    collections: int = 0  # garbage collections run between epochs
+    longest_collection_s: float = 0.0
 
 
 def _link_stats(bus: can.BusABC) -> dict[str, Any] | None:
@@ -293,40 +301,43 @@ def run_live(
     logger = can.Logger(record_input) if record_input is not None else None
     result = LiveResult(End.STOPPED)
     outputs.link = functools.partial(_link_stats, bus)
+    collector = PacedCollector(COLLECT_EVERY_S)
     try:
-        while True:
-            end = _pump(service, bus, outputs, listener, logger, stop, max_epochs, idle_exit_s)
-            if end is not End.LINK_LOST:
-                result.end = end
-                break
-            why = listener.link_lost or "the link is gone"
-            result.link_lost.append(why)
-            service.lose_link(why)
-            outputs.event("link_lost", why)
-            if reopen is None:
-                outputs.emit(service.finish())
-                result.end = End.LINK_LOST
-                break
-            try:  # the dead link's port goes before it is opened again
-                bus.shutdown()
-            except (can.CanError, OSError):
-                pass
-            new_bus = _reopen(reopen, stop, outputs)
-            if new_bus is None:  # stopped while waiting for the link
-                outputs.emit(service.finish())
-                result.end = End.STOPPED
-                break
-            bus = new_bus
-            outputs.link = functools.partial(_link_stats, bus)
-            if on_bus is not None:
-                on_bus(bus)
-            listener.link_lost = None
-            result.reconnects += 1
-            service.restore_link()
-            outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
+        with collector:
+            while True:
+                end = _pump(service, bus, outputs, listener, logger, stop, max_epochs, idle_exit_s, collector)
+                if end is not End.LINK_LOST:
+                    result.end = end
+                    break
+                why = listener.link_lost or "the link is gone"
+                result.link_lost.append(why)
+                service.lose_link(why)
+                outputs.event("link_lost", why)
+                if reopen is None:
+                    outputs.emit(service.finish())
+                    result.end = End.LINK_LOST
+                    break
+                try:  # the dead link's port goes before it is opened again
+                    bus.shutdown()
+                except (can.CanError, OSError):
+                    pass
+                new_bus = _reopen(reopen, stop, outputs)
+                if new_bus is None:  # stopped while waiting for the link
+                    outputs.emit(service.finish())
+                    result.end = End.STOPPED
+                    break
+                bus = new_bus
+                outputs.link = functools.partial(_link_stats, bus)
+                if on_bus is not None:
+                    on_bus(bus)
+                listener.link_lost = None
+                result.reconnects += 1
+                service.restore_link()
+                outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
     finally:
         result.reader_errors = listener.errors
         result.last_reader_error = listener.last_error
+        result.collections, result.longest_collection_s = collector.collections, collector.longest_s
         if logger is not None:
             logger.stop()
     return result
@@ -368,6 +379,7 @@ def _pump(
     stop: threading.Event,
     max_epochs: int | None,
     idle_exit_s: float | None,
+    collector: PacedCollector,
 ) -> End:
     """One bus's run: frames to the service on the Notifier's thread, the ticks and the ends watched
     here, until an end (then what was queued, and the tail released)."""
@@ -376,11 +388,14 @@ def _pump(
     def handle(msg: can.Message) -> None:
         if done.is_set():
             return
-        outputs.emit(service.handle(msg))
+        results = service.handle(msg)
+        outputs.emit(results)
         while service.events:  # what the service found between epochs (a feed it cannot level)
             outputs.event(*service.events.pop(0))
         if max_epochs is not None and outputs.epochs >= max_epochs:
             done.set()
+        if results:  # the epoch's outputs are out: the next epoch's frames are far off
+            collector.collect()
 
     listener.handle = handle
     listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
@@ -402,6 +417,7 @@ def _pump(
                 break
             with listener.lock:
                 _tick(service, outputs, seen)
+                collector.collect(after_s=COLLECT_IDLE_S)
             if idle_exit_s is not None and seen and time.monotonic() - listener.last_frame > idle_exit_s:
                 end = End.IDLE
                 break
