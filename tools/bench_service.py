@@ -131,6 +131,8 @@ def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | 
     import subprocess
     import sys
 
+    service = ErectionService(config)  # made before the link opens, as `sdins filter` does: the emulator
+    # streams from then on
     emu = subprocess.Popen(
         [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
          "--duration", str(seconds), "--quiet"],
@@ -142,7 +144,6 @@ def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | 
         if not line.startswith("pty: "):
             raise RuntimeError(f"the emulator did not open a pty: {line!r}")
         bus = open_bus(f"slcan:{line.split()[1]}")
-        service = ErectionService(config)
 
         class Timed(Outputs):
             closing: can.Message | None = None
