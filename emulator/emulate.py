@@ -6,13 +6,11 @@ producer thread generates the samples ahead of the deadlines. The run ends with 
 (the samples sent, and whether the run was complete), after which a service knows it has everything;
 on a pty the emulator then waits (a few seconds at most) until the peer has read it all. Ctrl-C and
 SIGTERM stop after the current sample's frames (nothing half-sent) within a second, and the bus is
-shut down. Paced, Python's cyclic garbage collector runs only where a sample has time to spare before
-its deadline (:class:`protocol.realtime.PacedCollector`), not when a sample is due.
+shut down.
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import queue
 import sys
@@ -30,16 +28,12 @@ from numpy.typing import NDArray
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Reason
 from sdins.protocol.feeds import FeedProfile
-from sdins.protocol.realtime import PacedCollector
 
 from .frames import FaultLog, Frame, FrameSource
 from .scenario import Scenario
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C
-COLLECT_EVERY_S = 1.0  # paced: a garbage collection at most this often, when the next deadline is
-COLLECT_SLACK_NS = 2_000_000  # at least this far off (a collection takes ~0.4 ms)
-COLLECT_ANYWAY_S = 5.0  # or (periods shorter than the slack) once this long went without one
 
 
 class LatenessHistogram:
@@ -252,11 +246,8 @@ class Emulator:
             target=self._chunks, args=(n_samples, chunk, q), name="emulator-producer", daemon=True
         )
         old_switch = sys.getswitchinterval()
-        paced = contextlib.ExitStack()
-        collector: PacedCollector | None = None
         if self.speed is not None:
             sys.setswitchinterval(2e-4)  # the producer must not hold the GIL across a deadline
-            collector = paced.enter_context(PacedCollector(COLLECT_EVERY_S))
         period_ns = None if self.speed is None else round(sc.period_s * 1e9 / self.speed)
         producer.start()
         start_ns = time.perf_counter_ns()
@@ -278,9 +269,6 @@ class Emulator:
                         st.samples = fr.k + 1
                         if period_ns is not None:
                             due = start_ns + (fr.k + 1) * period_ns
-                            if collector is not None and (due - time.perf_counter_ns() > COLLECT_SLACK_NS
-                                                          or collector.due(COLLECT_ANYWAY_S)):  # fmt: skip
-                                collector.collect()
                             self._wait_until(due)
                             st.lateness.add((time.perf_counter_ns() - due) / 1e3)
                         if self.on_sample is not None:
@@ -301,7 +289,6 @@ class Emulator:
             self._end_of_stream()
             producer.join(timeout=1)
             sys.setswitchinterval(old_switch)
-            paced.close()
             st.elapsed_s = (time.perf_counter_ns() - start_ns) / 1e9
             if self._writer is not None:
                 self._writer.stop()

@@ -11,7 +11,7 @@ LinkLostError`, or a reader failing for :data:`READER_FAILING_S` with nothing re
 ``reopen`` callable the link is reopened with back-off (the filter's state kept) until it is back.
 
 While a live run lasts, Python's cyclic garbage collector runs only after an epoch's outputs went out
-(:class:`protocol.realtime.PacedCollector`), not on the next frame's latency path.
+(:class:`filter_service.realtime.PacedCollector`), not on the next frame's latency path.
 """
 
 from __future__ import annotations
@@ -30,10 +30,10 @@ from typing import IO, Any
 
 import can
 
-from sdins.protocol.realtime import PacedCollector
 from sdins.protocol.record import replay
 from sdins.protocol.slcan import LinkLostError
 
+from .realtime import PacedCollector
 from .results import EpochResult
 from .service import ErectionService
 

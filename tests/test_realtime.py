@@ -1,4 +1,4 @@
-"""protocol.realtime: the garbage collector off a real-time loop's clock, and both loops using it."""
+"""filter_service.realtime: the garbage collector off the live service's clock."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import pytest
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.live import Outputs, run_live
+from sdins.filter_service.realtime import PacedCollector
 from sdins.filter_service.service import ErectionService
-from sdins.protocol.realtime import PacedCollector
 from sdins.protocol.transport import open_bus
 
 
@@ -90,13 +90,3 @@ def test_a_live_run_collects_after_each_epoch_and_gives_the_collector_back(colle
         rx.shutdown()
     assert outputs.epochs == 4
     assert result.collections == 4 and result.longest_collection_s > 0.0
-
-
-def test_a_paced_emulator_gives_the_collector_back(collector_as_found) -> None:
-    tx, rx = open_bus("virtual:realtime_emu"), open_bus("virtual:realtime_emu")
-    try:
-        st = Emulator(load_scenario("baseline"), tx, seed=1, speed=20.0).run(2.0)  # 0.1 s of wall time
-    finally:
-        tx.shutdown()
-        rx.shutdown()
-    assert st.samples == 200

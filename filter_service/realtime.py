@@ -1,24 +1,28 @@
-"""Python's cyclic garbage collector kept off a real-time loop's clock (both ends of the link use it).
+"""Python's cyclic garbage collector kept off the live service's clock.
 
 CPython's collector runs when allocations pass a threshold, in whichever thread allocated last, and
 holds the GIL while it runs. With numpy, scipy, numba and python-can loaded a process tracks some
 10^5-10^6 objects. Measured on a 2-core VM: a young collection took 0.1-0.4 ms and a full one
-50-100 ms. Each lands on the latency path of whatever frame was being handled: an epoch's closing
-frame, or a sample that is due to be sent.
+50-100 ms. Each lands on the latency path of whatever frame was being handled, an epoch's closing
+frame among them.
 
 :class:`PacedCollector` moves the collections to where the loop has time to spare:
 
 - on entry it collects once, then freezes the objects alive out of the collector
   (:func:`gc.freeze`: the imports, the compiled kernels, the model), and turns automatic collection
   off;
-- the loop calls :meth:`PacedCollector.collect` where it can wait: after an epoch's outputs, or
-  between a sample's send and its next deadline. That is a full collection of what was made since
-  the freeze (about 0.4 ms), at most once per ``interval_s``;
-- on exit the collector is as it was. Nested or concurrent users, such as an emulator thread and a
-  service thread in one test process, share one freeze: the last to leave restores it.
+- the loop calls :meth:`PacedCollector.collect` where it can wait: after an epoch's outputs. That is
+  a full collection of what was made since the freeze (about 0.4 ms), at most once per
+  ``interval_s``;
+- on exit the collector is as it was. Nested or concurrent users, such as two services in one
+  test process, share one freeze: the last to leave restores it.
 
 Reference counting still frees at once everything that is not in a cycle. Only cyclic garbage waits
 for the next paced collection.
+
+The emulator keeps automatic collection. It was measured side by side at a paced 1 kHz: with the
+collector off and paced, the send p99 got worse (0.84-0.91 ms against 0.52-0.60 ms). The worst case
+was 22-62 ms either way, so it does not come from the collector.
 """
 
 from __future__ import annotations
