@@ -175,6 +175,7 @@ class BenchOptions:
     seed: int = 7
     skip_service: bool = False  # only the filter and codec figures
     service_seconds: float = 60.0  # seconds of each service run
+    latency_seconds: float = 300.0  # seconds (= epochs) of each two-process latency run: a p99 of 300
     jitter_seconds: float = 30.0  # seconds of each paced run
     slcan_seconds: float = 600.0  # seconds of 100 Hz data over the pty SLCAN link (210,000 frames)
     json: str | None = "bench.json"
@@ -255,7 +256,7 @@ def run_bench(args: BenchOptions) -> int:
         )
         from .bench_service import bench_latency_two_processes
 
-        lp = bench_latency_two_processes(args.service_seconds)
+        lp = bench_latency_two_processes(args.latency_seconds)
         results["service_latency_100hz_two_processes"] = lp
         print(f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
               f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
@@ -397,8 +398,8 @@ def _adaptive(args: BenchOptions) -> dict[str, Any]:
     print(f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
           f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
           f"(compile or cache load first: {mc['warmup_s']:.1f} s)")  # fmt: skip
-    lp: dict[str, Any] = dict(bench_latency_two_processes(args.service_seconds, preset("adaptive")))
-    plain = bench_latency_two_processes(args.service_seconds)  # the same run's plain service, side by side
+    lp: dict[str, Any] = dict(bench_latency_two_processes(args.latency_seconds, preset("adaptive")))
+    plain = bench_latency_two_processes(args.latency_seconds)  # the same run's plain service, side by side
     lp["plain"] = plain
     print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link): p50 {lp['p50_ms']:.2f} ms, "
           f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "

@@ -96,10 +96,14 @@ def render_markdown(r: dict[str, Any]) -> str:
                      f"{r['monte_carlo']['filter_s']:.2f} s); numba compile or cache load first: "
                      f"{a['warmup_s']:.1f} s"))  # fmt: skip
         text = f"p50 {al['p50_ms']:.2f} / p99 {al['p99_ms']:.2f} / max {al['max_ms']:.2f} ms over {al['epochs']} epochs"
+        if "over_2ms" in al:
+            text += f" ({al['over_2ms']} over 2 ms)"
         if "plain" in al:
             pl = al["plain"]
             text += (f"; the plain service in the same run: p50 {pl['p50_ms']:.2f} / p99 {pl['p99_ms']:.2f} / "
                      f"max {pl['max_ms']:.2f} ms")  # fmt: skip
+            if "over_2ms" in pl:
+                text += f" ({pl['over_2ms']} over 2 ms)"
         rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}", text))
     if "campaign" in r:
         c = r["campaign"]

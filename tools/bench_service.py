@@ -175,7 +175,7 @@ def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | 
             emu.kill()
     a = np.asarray(lat)
     return {"epochs": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max())}  # fmt: skip
+            "max_ms": float(a.max()), "over_2ms": int((a > 2.0).sum())}  # fmt: skip
 
 
 def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str, Any]:
