@@ -398,10 +398,18 @@ def _adaptive(args: BenchOptions) -> dict[str, Any]:
     print(f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
           f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
           f"(compile or cache load first: {mc['warmup_s']:.1f} s)")  # fmt: skip
-    lp: dict[str, Any] = dict(bench_latency_two_processes(args.latency_seconds, preset("adaptive")))
-    plain = bench_latency_two_processes(args.latency_seconds)  # the same run's plain service, side by side
+    import os
+
+    # each process on its own CPU when there are two: the emulator stands in for an IMU, which does not
+    # share the service's CPU (on shared CPUs its sample generation competes with the service's epoch)
+    mine = sorted(os.sched_getaffinity(0))
+    cpus = (mine[0], mine[1]) if len(mine) >= 2 else None
+    lp: dict[str, Any] = dict(bench_latency_two_processes(args.latency_seconds, preset("adaptive"), cpus))
+    plain = bench_latency_two_processes(args.latency_seconds, None, cpus)  # the same run's plain service
     lp["plain"] = plain
-    print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link): p50 {lp['p50_ms']:.2f} ms, "
+    where = f" (emulator on CPU {cpus[0]}, service on CPU {cpus[1]})" if cpus else ""
+    print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link){where}: "
+          f"p50 {lp['p50_ms']:.2f} ms, "
           f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "
           f"just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
           f"max {plain['max_ms']:.2f} ms")  # fmt: skip

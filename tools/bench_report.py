@@ -104,7 +104,10 @@ def render_markdown(r: dict[str, Any]) -> str:
                      f"max {pl['max_ms']:.2f} ms")  # fmt: skip
             if "over_2ms" in pl:
                 text += f" ({pl['over_2ms']} over 2 ms)"
-        rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){when}", text))
+        pinned = ""
+        if "cpus" in al:
+            pinned = f", each process on its own CPU ({al['cpus'][0]}: emulator, {al['cpus'][1]}: service)"
+        rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){pinned}{when}", text))
     if "campaign" in r:
         c = r["campaign"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -124,10 +125,30 @@ def bench_latency(seconds: float = 60.0) -> dict[str, float]:
             "max_ms": float(a.max())}  # fmt: skip
 
 
-def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | None = None) -> dict[str, float]:
+def bench_latency_two_processes(
+    seconds: float = 60.0, config: ErectionConfig | None = None, cpus: tuple[int, int] | None = None
+) -> dict[str, Any]:
     """As deployed: the emulator paced at 100 Hz in its own process on the pty link, the service here (its
     filter ``config``: the baseline by default); from the receive time of each epoch's last frame to the
-    moment its ERECT_Estimate has been sent, ms."""
+    moment its ERECT_Estimate has been sent, ms. With ``cpus`` (the emulator's, the service's) each
+    process runs on its own CPU, as an IMU does not share the service's."""
+    import os
+
+    if cpus is None:
+        return _latency_two_processes(seconds, config, None)
+    emu_cpu, svc_cpu = cpus
+    saved = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {svc_cpu})  # this thread, and the Notifier's thread it starts
+    try:
+        out = _latency_two_processes(seconds, config, lambda: os.sched_setaffinity(0, {emu_cpu}))
+    finally:
+        os.sched_setaffinity(0, saved)
+    return {**out, "cpus": list(cpus)}
+
+
+def _latency_two_processes(
+    seconds: float, config: ErectionConfig | None, preexec: Callable[[], None] | None
+) -> dict[str, Any]:
     import subprocess
     import sys
 
@@ -136,7 +157,7 @@ def bench_latency_two_processes(seconds: float = 60.0, config: ErectionConfig | 
     emu = subprocess.Popen(
         [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
          "--duration", str(seconds), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=preexec,
     )  # fmt: skip
     lat: list[float] = []
     try:
