@@ -734,7 +734,8 @@ class AdaptiveErectionFilter:
         return self.bank.identified(0)
 
     def prepare(self) -> None:
-        """Compute the next epoch's covariances now (between epochs, off the latency path)."""
+        """Compute the next epoch's covariances and predicted states now (between epochs, off the latency
+        path; see :meth:`SwayBank.prepare`)."""
         self.bank.prepare()
 
     def _advance(self, z: FloatArray | None, q_extra: FloatArray | None, r_extra: tuple[float, float],

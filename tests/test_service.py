@@ -389,6 +389,39 @@ def test_the_closing_samples_truth_is_taken_after_its_estimate_went_out() -> Non
     assert epochs == 4
 
 
+def test_a_malformed_truth_frame_held_back_is_counted_and_harms_nothing() -> None:
+    """A held-back truth frame of a wrong length (the EMU_* side channel has no E2E) is counted at its
+    epoch's close (WRONG_DLC), its values are not taken, and the estimates are those without it."""
+    from sdins.emulator.emulate import Emulator
+    from sdins.protocol.transport import open_bus
+
+    tx, src = open_bus("virtual:truth_bad"), open_bus("virtual:truth_bad")
+    try:
+        Emulator(load_scenario("baseline"), tx, seed=6, speed=None).run(2.0)
+        frames = []
+        while (m := src.recv(0)) is not None:
+            frames.append(m)
+    finally:
+        tx.shutdown()
+        src.shutdown()
+    truth_id = CODEC["EMU_Truth"].frame_id
+    # the EMU_Truth of epoch 1's closing sample: the last one before the 100th IMU_DeltaAngle
+    dth_id = CODEC["IMU_DeltaAngle"].frame_id
+    closing = [i for i, m in enumerate(frames) if m.arbitration_id == dth_id][99]
+    bad_at = max(i for i in range(closing) if frames[i].arbitration_id == truth_id)
+    corrupt = list(frames)
+    corrupt[bad_at] = can.Message(arbitration_id=truth_id, data=bytes(frames[bad_at].data)[:5], is_extended_id=False)
+    clean, dirty = ErectionService(), ErectionService()
+    a = [r for m in frames for r in clean.handle(m)]
+    b = [r for m in corrupt for r in dirty.handle(m)]
+    assert len(a) == len(b) == 2
+    assert b[0].frames["WRONG_DLC"] == 1 and a[0].frames["WRONG_DLC"] == 0
+    np.testing.assert_array_equal(a[0].est_body_rad, b[0].est_body_rad)
+    np.testing.assert_array_equal(a[1].est_body_rad, b[1].est_body_rad)
+    assert b[0].truth_lag_samples > 0  # the corrupt truth was not taken: the one before it was scored
+    assert b[1].truth_lag_samples == 0 and b[1].frames["WRONG_DLC"] == 1  # (counts are cumulative)
+
+
 @pytest.mark.parametrize("name", ["baseline", "adaptive"])
 def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_epoch_follows(name: str) -> None:
     """ERECT_Estimate is on the bus when the frame that closes the epoch has been handled, before the
