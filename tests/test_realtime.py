@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import gc
 import threading
-import time
 import weakref
 
 import pytest
@@ -39,19 +38,18 @@ def collector_as_found():
 
 
 def test_automatic_collection_is_off_inside_and_collect_frees_cycles_when_due(collector_as_found) -> None:
-    with PacedCollector(interval_s=0.05) as c:
+    # (no sleeps: an interval of an hour is never due inside the test, after_s=0 always is)
+    with PacedCollector(interval_s=3600.0) as c:
         assert not gc.isenabled()
         assert gc.get_freeze_count() > 0  # what was alive at entry is out of the collector's way
         ref = _cycle()
-        assert not c.collect(), "a collection ran before interval_s had passed"
+        assert not c.due() and not c.collect(), "a collection ran before interval_s had passed"
         assert ref() is not None
-        gc.collect(0)  # (what a threshold would have run: nothing is lost by turning it off)
-        time.sleep(0.06)
-        assert c.due() and c.collect()
+        assert c.due(after_s=0.0) and c.collect(after_s=0.0)
         assert ref() is None, "the cycle made inside was not collected"
         assert c.collections == 1 and 0.0 < c.longest_s <= c.total_s
-        assert not c.collect() and c.collect(after_s=0.0)  # after_s overrides the interval
-    assert not c.collect()  # outside: never
+        assert not c.collect(), "the interval did not start again after a collection"
+    assert not c.collect(after_s=0.0)  # outside: never
 
 
 def test_nested_users_share_one_freeze_and_the_last_restores(collector_as_found) -> None:
