@@ -7,19 +7,23 @@ axes are ``mount @ sensor``.
 The time base:
 
 - ``time = "device"``: the device's sample time; a sample's duration is the difference of two
-  device times; a jump of more than 1.5 periods is a gap, filled by one imputed sample over it.
-- ``time = "arrival"``: no device time; sample ``j`` is due at ``a0 + j T`` and arrives within the
-  profile's ``arrival_jitter_s`` after it (an adapter's and the host's latency), so a frame is placed
-  in the first slot after the last one that its arrival allows (``a0`` follows the earliest arrivals,
-  and creeps forward by ``CLOCK_CREEP`` of a period per sample so that a device clock slower than
-  nominal is followed). A lost sample is found once the stream is more than the jitter late; until
-  then the samples after it sit one slot early (the time base is off by at most the jitter).
+  device times; a step of more than 1.5 periods is a gap, filled by one imputed sample over it. A
+  device time that jumps (back, or further ahead than the arrivals allow) is not believed until the
+  next sample continues from it (``time_jump``; then ``time_rebased``, the gap bounded by the
+  arrivals): a corrupted time frame cannot make epochs that wall time never had.
+- ``time = "arrival"``: no device time. The IMU's clock is the lower envelope of the arrival times
+  (:mod:`filter_service.arrival_clock`): a reading is the next sample, however late it is (a host
+  stall, the burst after it, a loaded host only delay samples); samples are lost only when the least
+  delay over a window of arrivals has stayed a period (or more) up, and never while a queue drains;
+  a reading earlier than the clock allows for the next sample is a duplicate (``early``), dropped.
+  Until a loss is found the samples after it sit one slot early (for at most the window).
   A feed with a rolling counter (``group = "counter"``, modulo ``M``) counts its losses by the
-  counter instead, and the arrival only counts the counter's wraps: a host or adapter stalling for
-  up to ``M - 1`` periods delays samples without losing any, up to ``M - 1`` lost in a row are found
-  at once, more from the arrival of the sample after them. A counter that repeats is the same sample again
+  counter instead, at once, and the clock only counts the counter's wraps (an outage of ``M`` or
+  more, found like a loss above, in whole cycles). A counter that repeats is the same sample again
   (``repeated``); one that steps back (more than ``M / 2`` ahead where the arrival allows fewer) is
   an older sample arriving late (``out_of_order``): both are dropped and counted.
+
+The clock's state (period, offset, the largest delay) is in :meth:`FeedSampler.clock_state`.
 
 A sample with only one instrument's data (a lost frame) holds the other instrument's last rate over
 its duration and says so (``imputed_dv``/``imputed_dtheta``).
@@ -29,10 +33,8 @@ its duration and says so (``imputed_dv``/``imputed_dtheta``).
 >>> out = s.add(Reading(0.01, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))
 >>> out[0].index, out[0].duration_s, out[0].dv.round(6).tolist()
 (0, 0.01, [0.0981, 0.0, 0.0])
->>> [x.index for x in s.add(Reading(0.0801, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))]  # 6 lost
-[1, 3]
-
-(the loss is found as far as the arrival is later than the profile's 50 ms of jitter allow)
+>>> [x.index for x in s.add(Reading(0.3, None, np.zeros(3), np.array([0.0, 0.0, 9.81])))]  # late: not lost
+[1]
 """
 
 from __future__ import annotations
@@ -56,12 +58,15 @@ from sdins.protocol.units import (
     SQRT_SECONDS_PER_HOUR,
 )
 
+from .arrival_clock import PERIOD_RANGE, ArrivalClock
 from .config import ErectionConfig
 from .pairing import Sample
 
 FloatArray = NDArray[np.floating[Any]]
-CLOCK_CREEP = 2e-4  # of a period per sample: a device clock up to 200 ppm slower than nominal is followed
 GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
+LOSS_WINDOW_MIN_S = 0.5  # the arrival clock's window: a delay that lasts this long (at least) is a loss
+LOSS_WINDOW_JITTERS = 10.0  # ... and this many times the profile's arrival jitter
+GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow by this many samples
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
 WHITE_COUNTS = 2.0 / 3.0  # readings moving by this many counts per sample on average: independent errors
@@ -86,7 +91,13 @@ class FeedSampler:
 
     def reset(self) -> None:
         self.next_index = 0
-        self._a0: float | None = None  # arrival: the earliest-arrival line a0 + j T
+        p = self.profile
+        window = max(LOSS_WINDOW_MIN_S, LOSS_WINDOW_JITTERS * p.arrival_jitter_s)
+        late = max(p.arrival_jitter_s, 2.0 * p.period_s)  # a point this late is a stall's: out of the line
+        self.clock = ArrivalClock(p.period_s, window, late)  # the IMU's clock on the host's, from arrivals
+        self._last_arrival: float | None = None  # device: the last placed sample's arrival
+        self._base = -1  # arrival: the last reading's index as if nothing were lost (counted: the counter's steps)
+        self._jumped: Reading | None = None  # device: a reading whose time jumped, until the next confirms it
         self._counter: int | None = None  # arrival: the last placed sample's rolling counter
         self._last_device: float | None = None
         self.start_s: float | None = None  # device time of sample 0's start
@@ -163,61 +174,114 @@ class FeedSampler:
         tau = inst.resolution_si / np.maximum(slope[moving], 1e-300)
         return float(np.clip(np.max(tau), T, span))
 
+    def clock_state(self) -> dict[str, Any]:
+        """The arrival clock (:meth:`ArrivalClock.state`): offset, period, the largest delay, s."""
+        return self.clock.state()
+
     def add(self, r: Reading) -> list[Sample]:
         """One reading; returns the samples it makes (an imputed one first when a gap was seen)."""
-        T = self.period_s
-        out: list[Sample] = []
         if r.gyro is None and r.accel is None:
-            return out
+            return []
+        if not math.isfinite(r.arrival_s):
+            self.stats["no_time"] += 1
+            return []
         if self.profile.time == "device":
-            t = r.device_s
-            if t is None or not math.isfinite(t):
-                self.stats["no_time"] += 1
-                return out
-            if self._last_device is None:
-                self._last_device = t - T
-                self.start_s = t - T
-            d = t - self._last_device
-            if not d > 0:
-                self.stats["time_not_increasing"] += 1
-                return out
-            if d > GAP_PERIODS * T:  # a gap: what was lost is held over it, then this sample
-                lost = max(1, round(d / T) - 1)
-                out.append(self._sample(self.next_index, d - T, None, None, gap=lost))
-                self.next_index += lost
-                self.stats["lost"] += lost
-                d = T
-            out.append(self._sample(self.next_index, d, r.gyro, r.accel))
-            self.next_index += 1
-            self._last_device = t
-            return out
-        a = r.arrival_s
-        if self._a0 is None:
-            self._a0 = a
-        j_min = math.ceil((a - self._a0 - self.profile.arrival_jitter_s) / T - 1e-9)  # later than the jitter allows
-        j = max(self.next_index, j_min)
+            return self._add_device(r)
+        return self._add_arrival(r)
+
+    def flush(self) -> list[Sample]:
+        """The end of the stream: an arrival-timed feed's last losses, found now (an imputed sample)."""
+        if self.profile.time == "device" or self._base < 0:
+            return []
         M = self.profile.counter_modulo
-        if r.counter is not None and self._counter is not None and M > 1:
-            d = (r.counter - self._counter) % M  # the counter counts the losses ...
-            j_prev = self.next_index - 1
-            j_arrival = math.floor((a - self._a0) / T + 0.5)  # the slot due last (a sample is never early)
+        unit = M if M > 1 else 1
+        j = self._base + unit * self.clock.flush()
+        if j >= self.next_index:
+            return [self._lost(j + 1 - self.next_index, (j + 1 - self.next_index) * self.period_s)]
+        return []
+
+    def _lost(self, lost: int, duration: float) -> Sample:
+        """The imputed sample over ``lost`` samples of which nothing came."""
+        self.stats["lost"] += lost
+        s = self._sample(self.next_index, duration, None, None, gap=lost)
+        self.next_index += lost
+        return s
+
+    def _add_device(self, r: Reading) -> list[Sample]:
+        T = self.period_s
+        t, a = r.device_s, r.arrival_s
+        out: list[Sample] = []
+        if t is None or not math.isfinite(t):
+            self.stats["no_time"] += 1
+            return out
+        if self._last_device is None:
+            self._last_device = t - T
+            self.start_s = t - T
+        d = t - self._last_device
+        if not 0.0 < d <= self._believable_s(a):
+            jumped, self._jumped = self._jumped, None
+            if jumped is None or not 0.0 < t - float(jumped.device_s or 0.0) <= GAP_PERIODS * T:
+                self._jumped = r  # not believed until the next sample continues from it
+                self.stats["time_jump"] += 1
+                return out
+            # the stream goes on from the jumped time: a new time base, the gap as long as the arrivals say
+            self.stats["time_rebased"] += 1
+            self.stats["time_jump"] -= 1
+            ahead = max(0, round((jumped.arrival_s - (self._last_arrival or jumped.arrival_s)) / self.clock.period_s) - 1)
+            self._last_device = float(jumped.device_s or 0.0) - T * (ahead + 1)
+            out += self._add_device(jumped)
+            d = t - self._last_device
+        self._jumped = None  # a lone jump: the stream went on from where it was
+        if d > GAP_PERIODS * T:  # a gap: what was lost is held over it, then this sample
+            out.append(self._lost(max(1, round(d / T) - 1), d - T))
+            d = T
+        j = self.next_index
+        out.append(self._sample(j, d, r.gyro, r.accel))
+        self.next_index += 1
+        self._last_device = t
+        self._last_arrival = a
+        self.clock.add(j, a)
+        return out
+
+    def _believable_s(self, a: float) -> float:
+        """The longest device-time step the arrivals allow since the last sample, s (a live link: no
+        more samples than the host's clock saw go by; a replay: its recorded arrivals)."""
+        if self._last_arrival is None:
+            return math.inf
+        T = self.period_s
+        per = self.clock.period_s if self.clock.ready else T * PERIOD_RANGE[0]  # at most 64x real time
+        went_by = (a - self._last_arrival + self.profile.arrival_jitter_s) / per
+        return T * (max(0.0, went_by) + GAP_SLACK_SAMPLES)
+
+    def _add_arrival(self, r: Reading) -> list[Sample]:
+        a = r.arrival_s
+        out: list[Sample] = []
+        clock = self.clock
+        M = self.profile.counter_modulo
+        counted = r.counter is not None and self._counter is not None and M > 1
+        if counted:
+            assert r.counter is not None and self._counter is not None
+            d = (r.counter - self._counter) % M  # the counter counts the losses
             if d == 0:  # the same sample again
                 self.stats["repeated"] += 1
                 return out
-            if d > M // 2 and j_prev + d > j_arrival:  # behind, and too early for that many losses:
-                self.stats["out_of_order"] += 1  # an older sample, late
+            if d > M // 2 and self.next_index - 1 + d > clock.slot(a) + 0.5:  # behind, and too
+                self.stats["out_of_order"] += 1  # early for that many losses: an older sample, late
                 return out
-            j = j_prev + d  # ... and the arrival its wraps: up to M - 1 periods late is late, not lost
-            j += M * max(0, math.ceil((j_arrival - j - (M - 1)) / M))
+            base = self._base + d
+        else:
+            base = self._base + 1
+            if clock.is_early(self.next_index, a):  # before the clock lets the next sample come: never sent
+                self.stats["early"] += 1
+                return out
         if r.counter is not None:
             self._counter = r.counter
+        self._base = base
+        j = clock.place(base, a, M if M > 1 else 1)  # with what the clock found lost
         if j > self.next_index:  # slots with nothing: lost samples
-            lost = j - self.next_index
-            out.append(self._sample(self.next_index, lost * T, None, None, gap=lost))
-            self.stats["lost"] += lost
-        out.append(self._sample(j, T, r.gyro, r.accel))
+            out.append(self._lost(j - self.next_index, (j - self.next_index) * self.period_s))
+        out.append(self._sample(j, self.period_s, r.gyro, r.accel))
         self.next_index = j + 1
-        self._a0 = min(self._a0 + CLOCK_CREEP * T, a - j * T)
         return out
 
 

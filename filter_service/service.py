@@ -271,6 +271,7 @@ class ErectionService:
         if self.feed is not None:
             assert self.decoder is not None
             out = self._feed_samples([s for r in self.decoder.flush() for s in self.sampler.add(r)])
+            out += self._feed_samples(self.sampler.flush())  # the last losses, found now
             if self._coarse_buf:  # a stream shorter than the coarse window: level on what came
                 out += self._level_coarsely()
             return out
@@ -421,7 +422,8 @@ class ErectionService:
         c = self.coarse
         out: dict[str, Any] = {"profile": self.feed.profile.name, "frames": dict(self.decoder.counts),
                                "other_frames": self.feed_frames_other,
-                               "samples": dict(self.sampler.stats)}  # fmt: skip
+                               "samples": dict(self.sampler.stats),
+                               "clock": self.sampler.clock_state()}  # fmt: skip
         if self.decoder.source is not None and self.feed.profile.ids == "j1939":
             out["j1939_source"] = self.decoder.source
         if c is not None:

@@ -176,14 +176,7 @@ def test_parse_mount_refuses_what_is_no_rotation() -> None:
             parse_mount(bad)
 
 
-def test_arrival_sampler_places_jittered_frames_and_sees_a_lost_one() -> None:
-    s = FeedSampler(dataclasses.replace(load_profile("j1939"), arrival_jitter_s=0.004))  # a 4 ms adapter
-    rng = np.random.default_rng(3)
-    idx = []
-    for k in [0, 1, 2, 3, 5, 6, 7]:  # sample 4 lost
-        t = (k + 1) * 0.01 + float(rng.uniform(0.0, 0.003))
-        idx += [x.index for x in s.add(Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8])))]
-    assert idx == [0, 1, 2, 3, 4, 5, 6, 7] and s.stats["lost"] == 1
+# the arrival time base (stalls, bursts, drops, duplicates, a batching adapter): tests/test_arrival_clock.py
 
 
 def _counted(profile: str, arrivals: list[tuple[float, int]]) -> tuple[list[int], FeedSampler]:
@@ -196,30 +189,6 @@ def _counted(profile: str, arrivals: list[tuple[float, int]]) -> tuple[list[int]
         r = Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8]), None if M == 0 else k % M)
         idx += [x.index for x in s.add(r) if not x.gap]
     return idx, s
-
-
-def test_a_counted_arrival_feed_rides_out_a_host_stall_that_an_uncounted_one_takes_for_losses() -> None:
-    # bosch-mm7 (10 ms, counter modulo 16, 50 ms of jitter): samples 0..39 due at (k + 1) 10 ms; the host
-    # stalls for 140 ms after sample 9, and 10..23 then arrive together (a burst), 24.. on time again
-    T, stall = 0.01, 0.14
-    arrivals = [((k + 1) * T if k < 10 else max((k + 1) * T, 10 * T + stall) + 1e-4 * k, k) for k in range(40)]
-    idx, s = _counted("bosch-mm7", arrivals)
-    assert idx == list(range(40)) and s.stats["lost"] == 0, (idx, s.stats)
-    # the same arrivals without a counter (j1939: arrival time only) can only take the stall for losses
-    idx, s = _counted("j1939", arrivals)
-    assert s.stats["lost"] > 0 and idx[-1] > 39, (idx, s.stats)
-
-
-def test_a_counted_arrival_feed_finds_losses_at_once_and_beyond_the_counter_wrap() -> None:
-    T = 0.01
-    # 3 lost (10, 11, 12): found on the next sample although it came within the jitter; 20 lost in a row
-    # (more than the counter's 16): the arrival counts the wrap
-    ks = [k for k in range(60) if k not in (10, 11, 12) and not 30 <= k < 50]
-    idx, s = _counted("bosch-mm7", [((k + 1) * T + 0.003, k) for k in ks])
-    assert s.stats["lost"] == 23 and idx == ks, (idx, s.stats)
-    # the same outage with the sample after it 45 ms late (within the jitter): still 20
-    arr = [((k + 1) * T + (0.045 if k == 50 else 0.003), k) for k in ks]
-    assert _counted("bosch-mm7", arr)[1].stats["lost"] == 23
 
 
 def test_a_counted_arrival_feed_drops_a_repeated_and_an_older_sample() -> None:
