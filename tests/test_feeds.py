@@ -107,6 +107,25 @@ def test_bosch_frames_swapped_across_two_samples_or_sent_twice_lose_nothing() ->
     assert dec.counts["repeated_frame"] == 1 and dec.counts["frames"] == 9 and dec.counts["incomplete"] == 0
 
 
+def test_j1939_a_lost_first_frame_does_not_pair_the_next_samples_across() -> None:
+    """ACCS then ARI each 10 ms; sample 1's ACCS lost: its ARI ends alone (incomplete), and samples 2
+    and 3 pair their own frames (a frame half a period after its sample's first starts the next)."""
+    p = load_profile("j1939")
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    g = np.array([0.0, 0.0, 9.80665])
+    out = []
+    for k in range(4):
+        frames = enc.frames(k, 0.01 * k, np.array([0.01 * k, 0.0, 0.0]), g)
+        for n, (fid, data, ext) in enumerate(frames):
+            if not (k == 1 and n == 0):  # the first frame of sample 1 lost
+                out += dec.feed(_msg(fid, data, ext, t=0.01 * k + 1e-5 * n))
+    out += dec.flush()
+    assert len(out) == 4 and [r.complete for r in out] == [True, False, True, True], out
+    assert [round(r.arrival_s, 4) for r in out] == [0.0, 0.01, 0.02, 0.03]
+    gyro = [r.gyro for r in out if r.gyro is not None]
+    assert [round(float(np.linalg.norm(w)) / 0.01) for w in gyro] == [0, 1, 2, 3]  # each sample its own rate
+
+
 def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
     p = load_profile("xsens-mti")
     dec = FeedDecoder(p)

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
+GROUP_SPAN = 0.4  # group = "arrival": a frame this many periods after its sample's first starts the next sample
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -131,6 +132,7 @@ class FeedDecoder:
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
+        self._first_arrival = 0.0  # group = "arrival": the sample's first frame
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
         crc = profile.crc
@@ -197,10 +199,14 @@ class FeedDecoder:
             elif p.time_signal.message not in self._group:
                 self.counts["no_time"] += 1  # data before any time frame: not a sample we can place
                 return out
+        if p.group == "arrival" and self._group and t - self._first_arrival > GROUP_SPAN * p.period_s:
+            out += self._emit()  # a sample's frames come together: this one is the next sample's
         if name in self._group:  # the same frame again before the sample completed: it ended
             out += self._emit()
             if p.group == "timestamp":
                 return out
+        if not self._group:
+            self._first_arrival = t
         self._group[name] = values
         self._last_arrival = t
         if self._needed <= self._group.keys():
