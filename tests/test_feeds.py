@@ -11,6 +11,7 @@ import can
 import numpy as np
 import pytest
 from acme_imu import USER_DBC, USER_PROFILE
+from stall_run import check_no_sample_invented, run_pair
 
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
@@ -107,23 +108,24 @@ def test_bosch_frames_swapped_across_two_samples_or_sent_twice_lose_nothing() ->
     assert dec.counts["repeated_frame"] == 1 and dec.counts["frames"] == 9 and dec.counts["incomplete"] == 0
 
 
-def test_j1939_a_lost_first_frame_does_not_pair_the_next_samples_across() -> None:
-    """ACCS then ARI each 10 ms; sample 1's ACCS lost: its ARI ends alone (incomplete), and samples 2
-    and 3 pair their own frames (a frame half a period after its sample's first starts the next)."""
+@pytest.mark.parametrize("late_s", [1e-5, 0.008])
+def test_j1939_a_lost_first_frame_does_not_pair_the_next_samples_across(late_s: float) -> None:
+    """ACCS then ARI every 10 ms (the ARI 10 us or, on a loaded host, 8 ms later); sample 30's ACCS lost:
+    its ARI ends alone (incomplete) when sample 31's ACCS comes (the frame whole samples start with), and
+    31 and 32 pair their own frames."""
     p = load_profile("j1939")
     enc, dec = FeedEncoder(p), FeedDecoder(p)
     g = np.array([0.0, 0.0, 9.80665])
     out = []
-    for k in range(4):
+    for k in range(33):
         frames = enc.frames(k, 0.01 * k, np.array([0.01 * k, 0.0, 0.0]), g)
         for n, (fid, data, ext) in enumerate(frames):
-            if not (k == 1 and n == 0):  # the first frame of sample 1 lost
-                out += dec.feed(_msg(fid, data, ext, t=0.01 * k + 1e-5 * n))
+            if not (k == 30 and n == 0):  # the first frame of sample 30 lost
+                out += dec.feed(_msg(fid, data, ext, t=0.01 * k + late_s * n))
     out += dec.flush()
-    assert len(out) == 4 and [r.complete for r in out] == [True, False, True, True], out
-    assert [round(r.arrival_s, 4) for r in out] == [0.0, 0.01, 0.02, 0.03]
+    assert len(out) == 33 and [r.complete for r in out[29:]] == [True, False, True, True], out[29:]
     gyro = [r.gyro for r in out if r.gyro is not None]
-    assert [round(float(np.linalg.norm(w)) / 0.01) for w in gyro] == [0, 1, 2, 3]  # each sample its own rate
+    assert [round(float(np.linalg.norm(w)) / 0.01) for w in gyro] == list(range(33))  # each sample its own rate
 
 
 def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
@@ -322,35 +324,19 @@ def test_cli_replay_of_a_j1939_recording_levels_a_navigation_grade_pad(tmp_path:
     print("j1939 replay at 60/120 s, arcsec:", shown)
 
 
-def test_a_feed_across_processes_over_the_pty_slcan_link(tmp_path: Path) -> None:
-    """``sdins emulate --bus pty --feed j1939`` -> SLCAN over a pseudo-terminal (29-bit 'T' lines) ->
-    ``sdins filter --bus slcan:PTY --feed j1939``: every epoch, every sample. In real time: a feed timed
-    on arrival is paced by its IMU (the coarse window is 10 s, so 12 s of it)."""
-    import json
-    import subprocess
-    import sys
-
-    root = Path(__file__).resolve().parents[1]
-    cli = [sys.executable, "-m", "sdins.tools.cli"]
-    args = ["emulate", "--bus", "pty", "--feed", "j1939", "--duration", "12", "--speed", "1", "--quiet"]
-    emu = subprocess.Popen([*cli, *args], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        line = emu.stdout.readline() if emu.stdout else ""
-        assert line.startswith("pty: "), line
-        out = tmp_path / "f.jsonl"
-        filt = subprocess.run([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", "j1939", "--out",
-                               str(out), "--quiet"], cwd=root, capture_output=True, text=True, timeout=90)  # fmt: skip
-        emu.communicate(timeout=30)
-    finally:
-        if emu.poll() is None:
-            emu.kill()
-    assert filt.returncode == 0 and emu.returncode == 0, filt.stderr
-    epochs = [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
-    assert [e["epoch"] for e in epochs] == list(range(1, 13))
-    feed = epochs[-1]["feed"]
-    assert feed["frames"]["samples"] == 1200 and feed["frames"]["frames"] == 2400, feed
-    assert feed["samples"].get("lost", 0) == 0, feed  # the arrival time base placed every sample
-    assert "1200 samples sent, 1200 processed" in filt.stdout, filt.stdout
+def test_a_feed_across_processes_over_the_pty_slcan_link_rides_out_a_host_stall(tmp_path: Path) -> None:
+    """``sdins emulate --bus pty --feed j1939 --speed 2`` -> SLCAN over a pseudo-terminal (29-bit 'T' lines)
+    -> ``sdins filter --bus slcan:PTY --feed j1939``, the service stopped for 0.3 s once its first epoch is
+    out (6x the profile's 50 ms of arrival jitter): every epoch, every sample, none invented, every epoch
+    after the coarse window scored. The grid of stalls, speeds and a loaded host: tests/test_stall.py."""
+    run = run_pair(tmp_path, "j1939", speed=2.0, duration_s=24.0, stalls=[(1, 0.3)])
+    assert [e["epoch"] for e in run.epochs] == list(range(1, 25))
+    feed = run.epochs[-1]["feed"]
+    assert feed["frames"]["samples"] == 2400 and feed["frames"]["frames"] == 4800, feed
+    assert feed["samples"].get("lost", 0) == 0, feed  # late, not lost
+    assert feed["clock"]["max_delay_s"] >= 0.3 and feed["clock"]["pace"] == 2.0, feed["clock"]
+    assert "2400 samples sent, 2400 processed" in run.filter_out, run.filter_out
+    check_no_sample_invented(run, coarse_epochs=10)
 
 
 def test_a_bus_busy_with_other_frames_says_no_feed_frames_live(tmp_path: Path) -> None:

@@ -31,7 +31,8 @@ from numpy.typing import NDArray
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
-GROUP_SPAN = 0.4  # group = "arrival": a frame this many periods after its sample's first starts the next sample
+LEADER_SAMPLES = 20  # group = "arrival": whole samples seen before the frame they start with is trusted ...
+LEADER_SHARE = 0.9  # ... when this share of them agree
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -132,7 +133,9 @@ class FeedDecoder:
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
-        self._first_arrival = 0.0  # group = "arrival": the sample's first frame
+        self._first_name = ""  # group = "arrival": the frame the sample being assembled started with
+        self._firsts: Counter[str] = Counter()  # ... and the whole samples' first frames, until one leads
+        self._leader: str | None = None
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
         crc = profile.crc
@@ -199,19 +202,32 @@ class FeedDecoder:
             elif p.time_signal.message not in self._group:
                 self.counts["no_time"] += 1  # data before any time frame: not a sample we can place
                 return out
-        if p.group == "arrival" and self._group and t - self._first_arrival > GROUP_SPAN * p.period_s:
-            out += self._emit()  # a sample's frames come together: this one is the next sample's
+        if p.group == "arrival" and self._group and name == self._leader and name not in self._group:
+            out += self._emit()  # the frame a sample starts with: the one before it ended without its own
         if name in self._group:  # the same frame again before the sample completed: it ended
             out += self._emit()
             if p.group == "timestamp":
                 return out
         if not self._group:
-            self._first_arrival = t
+            self._first_name = name
         self._group[name] = values
         self._last_arrival = t
         if self._needed <= self._group.keys():
+            self._learn_leader()
             out += self._emit()
         return out
+
+    def _learn_leader(self) -> None:
+        """group = "arrival": which frame a whole sample starts with, once :data:`LEADER_SAMPLES` whole
+        samples agree on it by :data:`LEADER_SHARE` (an IMU sends a sample's frames in one order)."""
+        if self._leader is not None or self.profile.group != "arrival" or len(self._needed) < 2:
+            return
+        self._firsts[self._first_name] += 1
+        total = sum(self._firsts.values())
+        if total >= LEADER_SAMPLES:
+            name, n = self._firsts.most_common(1)[0]
+            if n >= LEADER_SHARE * total:
+                self._leader = name
 
     def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at
