@@ -30,8 +30,8 @@ arrival up, so the line under the points ``(j, a_j)`` is the clock, whatever the
 
 from __future__ import annotations
 
-import math
 import logging
+import math
 from collections import deque
 from typing import Any
 
@@ -154,7 +154,8 @@ class ArrivalClock:
             if not self._kept_out(y):
                 return  # a stall's burst (or too short to tell)
             self.restarts += 1  # a steady stream all above the line: the line is wrong (made in a stall)
-            log.warning("arrival clock: %.1f s of steady readings all above the line: the line starts again", y - (self._out_since or y))
+            run_s = y - (self._out_since or y)
+            log.warning("arrival clock: %.1f s of steady readings above the line: it starts again", run_s)
             self._paced = None
             self._paced_tried = False
             h.clear()

@@ -227,7 +227,8 @@ class FeedSampler:
             # the stream goes on from the jumped time: a new time base, the gap as long as the arrivals say
             self.stats["time_rebased"] += 1
             self.stats["time_jump"] -= 1
-            ahead = max(0, round((jumped.arrival_s - (self._last_arrival or jumped.arrival_s)) / self.clock.period_s) - 1)
+            went = jumped.arrival_s - (self._last_arrival or jumped.arrival_s)
+            ahead = max(0, round(went / self.clock.period_s) - 1)
             self._last_device = float(jumped.device_s or 0.0) - T * (ahead + 1)
             out += self._add_device(jumped)
             d = t - self._last_device

@@ -18,6 +18,7 @@ import can
 from .slcan import LinkLostError
 
 SUFFIXES = (".log", ".asc", ".blf")
+FLUSH_S = 0.5  # a text recording's lines are flushed this often
 
 
 def _check_suffix(path: Path) -> None:
@@ -50,6 +51,13 @@ class _Counter(can.Listener):
         time.sleep(0.01)
 
 
+def _flush(writer: can.Listener) -> None:
+    """A text writer's lines onto the disk (a killed recorder keeps what it had; a reader sees them)."""
+    f = getattr(writer, "file", None)
+    if f is not None and not isinstance(writer, can.BLFWriter):  # (a BLF container is written whole)
+        f.flush()
+
+
 def record(
     bus: can.BusABC,
     out: str | Path,
@@ -75,8 +83,12 @@ def record(
     writer = can.Logger(str(out))
     notifier = can.Notifier(bus, [writer, counter], timeout=0.05)
     start = time.monotonic()
+    flushed = start
     try:
         while not counter.done.wait(0.05):
+            if time.monotonic() - flushed >= FLUSH_S:  # a text recording is on disk within FLUSH_S
+                flushed = time.monotonic()
+                _flush(writer)
             if duration_s is not None and time.monotonic() - start >= duration_s:
                 break
             if stop is not None and stop.is_set():

@@ -109,6 +109,7 @@ def test_a_reading_before_the_clock_allows_is_a_duplicate_and_dropped(rng: np.ra
     extra = sorted(arr + [arr[k] + 1e-5 for k in (150, 250, 251)])  # three sent by no IMU, 10 us after real ones
     slots, s = _run("j1939", extra)
     assert s.stats["early"] == 3 and s.stats["lost"] == 0 and s.next_index == 400, s.stats
+    assert slots == list(range(400))  # the IMU's own readings, each in its slot
 
 
 def test_a_slow_adapter_batches_without_losses(rng: np.random.Generator) -> None:

@@ -7,7 +7,6 @@ import itertools
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections import Counter
 from dataclasses import replace
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from timing import wait_until, wall_s
 
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.scenario import Faults, Stuck, Window, load_scenario
@@ -38,19 +38,14 @@ def _run_recorded(tmp_path: Path, faults: Faults, channel: str) -> tuple[list, E
     sc = load_scenario("baseline").replace(faults=faults)
     tx, rx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
     path = tmp_path / "wire.log"
-    stop = threading.Event()
-    t = threading.Thread(target=record, args=(rx, path), kwargs={"stop": stop})
     try:
-        t.start()
-        time.sleep(0.1)
         emu = Emulator(sc, tx, seed=9, speed=None)
-        emu.run(N_SAMPLES * sc.period_s)
-        time.sleep(0.3)
+        emu.run(N_SAMPLES * sc.period_s)  # the virtual bus queues every frame for rx, unread until now
+        n = record(rx, path, count=emu.stats.frames_sent, duration_s=wall_s(10.0))  # then all of them
     finally:
-        stop.set()
-        t.join(10)
         tx.shutdown()
         rx.shutdown()
+    assert n == emu.stats.frames_sent, (n, emu.stats.frames_sent)
     return list(replay(path)), emu
 
 
@@ -171,13 +166,15 @@ def test_nothing_is_lost_in_a_paced_run_and_speed_is_kept(tmp_path: Path) -> Non
         emu.run(2.0)  # 2 s of scenario time at 4x: 0.5 s
         wall = time.perf_counter() - t0
         got = []
-        while (m := rx.recv(0.2)) is not None:
+        while (m := rx.recv(0)) is not None:  # the virtual bus delivered every frame before send returned
             got.append(m)
     finally:
         tx.shutdown()
         rx.shutdown()
     assert len(got) == 3 * 200 + 2 * 20 + 3 * 20 + 1  # IMU, sums, truth, the end of stream
-    assert 0.45 <= wall <= 1.5  # functional: it paces (the jitter figures are in sdins bench)
+    # functional: it paces, never faster than 4x (a lower bound no load can break), and not much slower
+    # (the jitter figures are in sdins bench)
+    assert 0.5 - 0.02 <= wall <= wall_s(1.5), wall
 
 
 def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
@@ -203,10 +200,8 @@ def test_sigterm_stops_cleanly_after_a_whole_sample(tmp_path: Path) -> None:
         stderr=subprocess.PIPE,
         text=True,
     )
-    started = time.monotonic()
-    while not (out.exists() and out.stat().st_size > 0) and time.monotonic() - started < 30:
-        time.sleep(0.05)  # the first frames are out (start-up time varies with the machine's load)
-    time.sleep(1.0)
+    # a second of frames is out (the recording has 2 s of IMU frames and truth: ~400 lines)
+    wait_until(lambda: out.exists() and out.read_text().count("\n") > 400, "the emulator's first second", 30.0)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=20)
     assert proc.returncode == 130, stderr

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import can
 import pytest
+from timing import wait_until, wall_s
 
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
@@ -117,7 +118,7 @@ def test_a_link_closed_mid_run_is_fault_link_lost_and_the_process_ends_with_stat
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 3, err
-    assert took < 3.0, f"took {took:.1f} s to notice and end"
+    assert took < wall_s(3.0), f"took {took:.1f} s to notice and end"
     lines = [ln for ln in err.splitlines() if "link_lost" in ln]
     assert len(lines) == 1 and lines[0].startswith("[filter] FAULT link_lost: slcan"), err
     events = load_jsonl(tmp_path / "f.jsonl", events=True)
@@ -138,8 +139,9 @@ def test_reconnect_keeps_the_state_and_carries_on_when_the_adapter_is_back(tmp_p
             dev.send(msg)
         dev.drain(5.0, settle_s=0.3)
         dev.shutdown(drain_timeout=0)  # unplugged ...
-        source.next(100)  # ... for 1 s, while the IMU runs on
-        time.sleep(1.0)
+        source.next(100)  # ... for 1 s of the IMU's, while the filter notices and waits for it
+        f = tmp_path / "f.jsonl"
+        wait_until(lambda: f.exists() and "link_lost" in f.read_text(), "the filter to see the link lost", 30.0)
         dev = PtySlcanBus(announce=False, link=str(link))  # plugged in again: a new pty behind the same name
         assert dev.wait_open(30), "the filter did not reopen the port"
         for msg in _messages(source, 900):
@@ -207,12 +209,9 @@ def test_no_input_is_reported_before_the_first_epoch(tmp_path: Path) -> None:
     proc = _filter(f"slcan:{dev.channel_info}", tmp_path)
     try:
         assert dev.wait_open(30)
-        deadline = time.monotonic() + 10
-        events: list[dict] = []  # type: ignore[type-arg]
-        while time.monotonic() < deadline and not events:
-            time.sleep(0.1)
-            if (tmp_path / "f.jsonl").exists():
-                events = load_jsonl(tmp_path / "f.jsonl", events=True)
+        f = tmp_path / "f.jsonl"
+        wait_until(lambda: f.exists() and bool(load_jsonl(f, events=True)), "the first event line", 10.0)
+        events = load_jsonl(f, events=True)
         proc.send_signal(signal.SIGINT)
         _, err = _communicate(proc, timeout=10)
     finally:
@@ -234,7 +233,12 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
     proc = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # a hang shows its threads  # fmt: skip
     try:
-        time.sleep(4.0)  # started, and (emulate) 3 s ahead of nothing: its queue is full
+        if command == "emulate":  # 2 s of frames out (350 a second): its producer's queue (0.8 s) is full
+            rec = tmp_path / "r.log"
+            wait_until(lambda: rec.exists() and rec.read_text().count("\n") > 700, "2 s of frames", 30.0)
+        else:  # running: its first event (no input for 0.5 s) is out
+            f = tmp_path / "f.jsonl"
+            wait_until(lambda: f.exists() and "stale_input" in f.read_text(), "the stale_input event", 30.0)
         assert proc.poll() is None
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
@@ -244,7 +248,7 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 130
-    assert took < 1.0, f"sdins {command} took {took:.2f} s after Ctrl-C"
+    assert took < wall_s(1.0), f"sdins {command} took {took:.2f} s after Ctrl-C"
     if command == "emulate":
         frames = (tmp_path / "r.log").read_text().splitlines()
         assert len(frames) > 300 and all(ln.count("#") == 1 for ln in frames)  # whole lines only
@@ -258,9 +262,7 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
     proc = subprocess.Popen([*CLI, "demo", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(_lines(out / "demo.jsonl")) < 12:
-            time.sleep(0.2)
+        wait_until(lambda: len(_lines(out / "demo.jsonl")) >= 12, "12 epochs of the demo", 60.0)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         _, stderr = _communicate(proc, timeout=30)
@@ -270,7 +272,7 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
             proc.kill()
     assert proc.returncode == 130, stderr
     # both processes stop within a second; the summary and the PNG of what ran take a moment more
-    assert took < 2.5, f"{took:.2f} s"
+    assert took < wall_s(2.5), f"{took:.2f} s"
     rows = load_jsonl(out / "demo.jsonl")
     assert 12 <= len(rows) < 120
     verify = _rrd_verify(out / "demo.rrd")
@@ -306,12 +308,13 @@ def test_sdins_control_start_releases_wait_start() -> None:
     source = FrameSource(load_scenario("baseline"), CODEC, seed=2)
     try:
         worker.start()
-        for msg in _messages(source, 300):
+        held = _messages(source, 300)
+        for msg in held:
             tx.send(msg)
-        time.sleep(0.3)
-        assert outputs.epochs == 0 and service.state is State.WAITING  # held
+        wait_until(lambda: service.rx.total >= len(held), "the service to have read the 3 s held")
+        assert outputs.epochs == 0 and service.state is State.WAITING  # read, and held
         assert main(["control", "start", "--bus", "virtual:ctl"]) == 0
-        time.sleep(0.2)
+        wait_until(lambda: service.state is not State.WAITING, "START to be obeyed")
         for msg in _messages(source, 300):
             tx.send(msg)
         tx.send(_end_of_stream(600))

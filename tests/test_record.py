@@ -5,12 +5,12 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import can
 import pytest
+from timing import wait_until, wall_s
 
 from sdins.protocol.codec import Codec
 from sdins.protocol.dbc import dbc_path
@@ -36,15 +36,9 @@ def _one_of_each() -> list[can.Message]:
 def _record_frames(path: Path, frames: list[can.Message], channel: str) -> int:
     rx, tx = open_bus(f"virtual:{channel}"), open_bus(f"virtual:{channel}")
     try:
-        result: list[int] = []
-        t = threading.Thread(target=lambda: result.append(record(rx, path, count=len(frames), duration_s=20)))
-        t.start()
-        time.sleep(0.2)
-        for f in frames:
+        for f in frames:  # the virtual bus queues them for rx until it is read
             tx.send(f)
-            time.sleep(0.002)
-        t.join(30)
-        return result[0]
+        return record(rx, path, count=len(frames), duration_s=wall_s(20.0))
     finally:
         rx.shutdown()
         tx.shutdown()
@@ -71,7 +65,8 @@ def test_realtime_replay_keeps_the_original_timing(tmp_path: Path) -> None:
     t0 = time.perf_counter()
     n = sum(1 for _ in replay(path, realtime=True))
     assert n == 5
-    assert 0.35 <= time.perf_counter() - t0 <= 1.5  # 0.4 s of recorded time, replayed in time
+    took = time.perf_counter() - t0
+    assert 0.4 - 0.01 <= took <= wall_s(1.5), took  # 0.4 s of recorded time: never faster, and in time
 
 
 def test_replay_refuses_bad_paths(tmp_path: Path) -> None:
@@ -104,8 +99,6 @@ def test_cantools_decode_of_a_recorded_log_prints_every_signal_with_its_unit(tmp
                 assert re.search(rf"\b{s.name}: \S+", block.group(1)), f"{codec.name}.{s.name}"
 
 
-
-
 def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Path) -> None:
     from sdins.protocol.pty_slcan import PtySlcanBus
 
@@ -118,8 +111,8 @@ def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Pa
         assert dev.wait_open(30)
         for i in range(100):
             dev.send(can.Message(arbitration_id=0x100, data=i.to_bytes(2, "little"), is_extended_id=False))
-        dev.drain(5.0, settle_s=0.5)
-        time.sleep(0.5)  # (the recorder has read them: a pty drops what is in flight when it closes)
+        # the recorder has them on disk (a pty drops what is in flight when it closes): its 100 lines
+        wait_until(lambda: out.exists() and out.read_text().count("\n") >= 100, "the recorder's 100 frames", 30.0)
         t0 = time.monotonic()
         dev.shutdown(drain_timeout=0)
         _, err = proc.communicate(timeout=30)
@@ -128,7 +121,7 @@ def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Pa
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 3, err
-    assert took < 2.0
+    assert took < wall_s(2.0), took
     assert "Traceback" not in err and err.count("\n") == 1 and "sdins record: link lost" in err, err
     assert [int.from_bytes(m.data, "little") for m in replay(out)] == list(range(100))
 

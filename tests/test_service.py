@@ -8,13 +8,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
 import can
 import numpy as np
 import pytest
+from timing import wait_until
 
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
@@ -249,10 +249,7 @@ def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) ->
             )  # fmt: skip
 
         first = service(tmp_path / "a.jsonl")
-        time.sleep(1.0)
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and len(_rows(tmp_path / "a.jsonl")) < 40:
-            time.sleep(0.2)
+        wait_until(lambda: len(_rows(tmp_path / "a.jsonl")) >= 40, "40 epochs of the first service", 60.0)
         os.kill(first.pid, signal.SIGKILL)
         first.wait(10)
         second = service(tmp_path / "b.jsonl")
@@ -315,11 +312,8 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
                             f"serve:{port}", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True)  # fmt: skip
     try:
-        addrs: set[str] = set()
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not addrs and svc.poll() is None:
-            addrs = _listeners(port)
-            time.sleep(0.05)
+        wait_until(lambda: bool(_listeners(port)) or svc.poll() is not None, f"a listener on port {port}", 30.0)
+        addrs = _listeners(port)
         svc.communicate(timeout=60)
     finally:
         if svc.poll() is None:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from timing import wall_s
 
 from sdins.protocol.pty_slcan import PtySlcanBus
 from sdins.protocol.slcan import MAX_LINE, LineSplitter, LinkLostError, SlcanBus, frame_to_line, parse_line
@@ -176,7 +177,7 @@ def test_a_port_with_no_slcan_device_is_refused_and_given_back() -> None:
         t0 = time.monotonic()
         with pytest.raises(can.CanInitializationError, match=r"no SLCAN device answers .* version query 'V'"):
             SlcanBus(path, probe_timeout=0.3)
-        assert time.monotonic() - t0 < 1.5
+        assert time.monotonic() - t0 < wall_s(1.5)
         assert termios.tcgetattr(slave) == before
         os.set_blocking(master, False)
         written = os.read(master, 1024)
@@ -201,9 +202,9 @@ def test_a_vanished_device_is_link_lost_after_the_frames_already_sent() -> None:
         dev.close()  # the adapter is unplugged (a pty flushes what was still in flight, as a real unplug does)
         t0 = time.monotonic()
         with pytest.raises(LinkLostError, match="link lost"):
-            while host.recv(0.5) is None and time.monotonic() - t0 < 5:
+            while host.recv(0.5) is None and time.monotonic() - t0 < wall_s(5.0):
                 pass
-        assert time.monotonic() - t0 < 1.0
+        assert time.monotonic() - t0 < wall_s(1.0)
         assert got == [0x100 + i for i in range(50)]
         assert host.link_lost is not None and host.stats.lost
         with pytest.raises(LinkLostError):  # and stays lost (no spinning on a dead descriptor)

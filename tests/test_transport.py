@@ -118,7 +118,9 @@ PEER = textwrap.dedent(
             h.update(m.arbitration_id.to_bytes(2, "little") + bytes(m.data))
             got += 1
         bus.send(can.Message(arbitration_id=0x7F0, data=got.to_bytes(4, "little"), is_extended_id=False))
-        time.sleep(0.2)
+        t1 = time.monotonic()  # until the device says it has our frame (closing first would lose it)
+        while time.monotonic() - t1 < 60 and not ((m := bus.recv(1.0)) is not None and m.arbitration_id == 0x7F1):
+            pass
     finally:
         bus.shutdown()
     print(got, h.hexdigest())
@@ -144,6 +146,7 @@ def test_two_processes_exchange_10000_frames_over_the_pty_slcan_link(tmp_path: P
             bus.send(can.Message(arbitration_id=arb, data=data, is_extended_id=False))
             digest.update(arb.to_bytes(2, "little") + data)
         reply = bus.recv(timeout=60)
+        bus.send(can.Message(arbitration_id=0x7F1, data=b"", is_extended_id=False))  # got it: the peer may close
         out, _ = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
