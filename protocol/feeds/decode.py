@@ -3,8 +3,13 @@
 Every frame is counted in one class (:attr:`FeedDecoder.counts`): a sample's frame (``frames``), an ID
 the profile does not know (``unknown_id``), a J1939 frame of the profile's PGN from another source
 than the one locked (``other_source``), a wrong DLC, a CRC or counter that does not check, a value
-that cannot be (``bad_value``), a frame its sample already has (``repeated_frame``). Nothing here
-raises on a frame.
+that cannot be (``bad_value``), a frame its sample already has (``repeated_frame``; of two, the one
+nearer the last sample's values is kept), a second time frame for one sample (``time_conflict``; the
+one that follows the last sample's time is kept), data before any time frame (``no_time``). A frame is
+judged before it is believed: a J1939 parameter in SAE J1939-71's ranges that mean no value
+(``not_available`` 0xFF.., ``error_indicator`` 0xFE.., ``reserved_value`` 0xFB..0xFD..), one of the
+profile's ``[invalid]`` raw values (``invalid_value``), a reading beyond the profile's ``[limits]``
+of what an IMU on a pad can read (``beyond_limits``). Nothing here raises on a frame.
 
 >>> import can
 >>> from .profile import load_profile
@@ -31,6 +36,9 @@ from numpy.typing import NDArray
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
+#: SAE J1939-71's largest valid raw value of an 8-, 16- and 32-bit parameter; above it the ranges mean
+#: "parameter specific" and reserved (0xFB..0xFD), "error indicator" (0xFE..) and "not available" (0xFF..)
+J1939_VALID_MAX = {8: 0xFA, 16: 0xFAFF, 32: 0xFAFFFFFF}
 LEADER_SAMPLES = 20  # group = "arrival": whole samples seen before the frame they start with is trusted ...
 LEADER_SHARE = 0.9  # ... when this share of them agree
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
@@ -130,6 +138,8 @@ class FeedDecoder:
             key = j1939_pgn(m.frame_id) if profile.ids == "j1939" else m.frame_id
             self._by_key[key] = m
         self._needed = set(profile.messages)
+        self._checks: dict[str, list[tuple[str, int, str, float, float, str | None]]] = {}
+        self._last_values: dict[str, dict[str, Any]] = {}  # each message's values in the last sample given out
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
@@ -144,6 +154,53 @@ class FeedDecoder:
             m0 = profile.db.get_message_by_name(profile.messages[0])
             sig = m0.get_signal_by_name(crc.signal)
             self._crc_byte = sig.start // 8
+
+    def _checks_for(self, m: Any) -> list[tuple[str, int, str, float, float, str | None]]:
+        """The measurement signals of message ``m`` to judge: (signal, bit length, instrument quantity,
+        to SI per unit, the limit in SI per second, the exponent signal in the same frame or None)."""
+        checks = self._checks.get(m.name)
+        if checks is None:
+            p = self.profile
+            checks = []
+            for inst, limit in ((p.gyro, p.max_rate_rad_s), (p.accel, p.max_accel_mps2)):
+                exp = inst.exponent.signal if inst.exponent is not None and inst.exponent.message == m.name else None
+                for ref in inst.signals:
+                    if ref.message == m.name:
+                        length = m.get_signal_by_name(ref.signal).length
+                        checks.append((ref.signal, length, inst.quantity, inst.to_si, limit, exp))
+            self._checks[m.name] = checks
+        return checks
+
+    def _judge(self, m: Any, data: bytes, values: dict[str, Any]) -> str | None:
+        """Why a decoded frame of the profile's is no reading, or None: a J1939 parameter in its
+        reserved ranges (SAE J1939-71: ``error_indicator``, ``not_available``, ``reserved_value``), one
+        of the profile's ``[invalid]`` raw values (``invalid_value``), or a value beyond what an IMU on
+        a pad can read (``[limits]``: ``beyond_limits``)."""
+        p = self.profile
+        checks = self._checks_for(m)
+        raw: dict[str, Any] | None = None
+        if p.ids == "j1939" or p.invalid:
+            raw = m.decode(data, decode_choices=False, scaling=False)
+        if p.ids == "j1939" and raw is not None:
+            for sig, length, *_ in checks:
+                if length in J1939_VALID_MAX and int(raw[sig]) > J1939_VALID_MAX[length]:
+                    top = int(raw[sig]) >> (length - 8)  # the parameter's most significant byte
+                    return "not_available" if top == 0xFF else "error_indicator" if top == 0xFE else "reserved_value"
+        if p.invalid and raw is not None:
+            for ref, bad in p.invalid.items():
+                if ref.message == m.name and int(raw[ref.signal]) in bad:
+                    return "invalid_value"
+        for sig, _, quantity, to_si, limit, exp in checks:
+            v = float(values[sig]) * to_si
+            if exp is not None:
+                v *= 2.0 ** -float(values[exp])
+            if quantity == "increment":
+                v /= p.period_s
+            elif quantity == "delta_quaternion":
+                v = 2.0 * v / p.period_s if sig != p.gyro.signals[0].signal else 0.0  # the vector part: a rate
+            if not abs(v) <= limit:
+                return "beyond_limits"
+        return None
 
     @property
     def extended(self) -> bool:
@@ -184,6 +241,9 @@ class FeedDecoder:
         except Exception:  # cantools' own errors: a payload its layout cannot take
             self.counts["bad_value"] += 1
             return []
+        if (why := self._judge(m, data, values)) is not None:
+            self.counts[why] += 1  # the profile's frame, but no reading: never believed
+            return []
         self.counts["frames"] += 1
         t = float(msg.timestamp)
         return self._assemble(m.name, values, t)
@@ -197,10 +257,23 @@ class FeedDecoder:
         if p.group == "timestamp":
             assert p.time_signal is not None
             if name == p.time_signal.message:
+                if self._group.keys() == {name}:  # two times for one sample: the one that follows the last
+                    self.counts["frames"] -= 1
+                    self.counts["time_conflict"] += 1
+                    if self._closer_time(values, self._group[name]):
+                        self._group[name] = values
+                    return out
                 if self._group:
                     out += self._emit()
             elif p.time_signal.message not in self._group:
+                self.counts["frames"] -= 1
                 self.counts["no_time"] += 1  # data before any time frame: not a sample we can place
+                return out
+            elif name in self._group:  # the same data twice in one sample: the one nearer the last sample's
+                self.counts["frames"] -= 1
+                self.counts["repeated_frame"] += 1
+                if self._nearer_last(name, values, self._group[name]):
+                    self._group[name] = values
                 return out
         if p.group == "arrival" and self._group and name == self._leader and name not in self._group:
             out += self._emit()  # the frame a sample starts with: the one before it ended without its own
@@ -216,6 +289,33 @@ class FeedDecoder:
             self._learn_leader()
             out += self._emit()
         return out
+
+    def _nearer_last(self, name: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
+        """True when the frame ``new`` of message ``name`` reads nearer the last sample's than ``old``
+        (an IMU's readings change little from one sample to the next; without a last, the first stays)."""
+        last = self._last_values.get(name)
+        if last is None:
+            return False
+
+        def off(v: dict[str, Any]) -> float:
+            return sum(abs(float(v[k]) - float(last[k])) for k in last)
+
+        return off(new) < off(old)
+
+    def _closer_time(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
+        """True when the time frame ``new`` is nearer the next sample's time than ``old`` (the last
+        sample's time plus a period; without one, the first is kept)."""
+        p = self.profile
+        assert p.time_signal is not None
+        if self._ticks is None:
+            return False
+        due = self._ticks + p.period_s / p.tick_s
+
+        def off(v: dict[str, Any]) -> float:
+            d = (int(v[p.time_signal.signal]) - due) % p.time_modulo  # type: ignore[union-attr]
+            return min(d, p.time_modulo - d)
+
+        return off(new) < off(old)
 
     def _learn_leader(self) -> None:
         """group = "arrival": which frame a whole sample starts with, once :data:`LEADER_SAMPLES` whole
@@ -274,6 +374,7 @@ class FeedDecoder:
 
     def _emit(self) -> list[Reading]:
         group, self._group = self._group, {}
+        self._last_values.update(group)
         return self._reading(group, self._last_arrival, None)
 
     def _reading(self, group: dict[str, dict[str, Any]], arrival_s: float, counter: int | None) -> list[Reading]:
@@ -296,11 +397,15 @@ class FeedDecoder:
         return [Reading(arrival_s, device_s, gyro, accel, counter)]
 
     def _unwrap(self, ticks: int) -> float:
+        """The device time unwrapped, s: each step taken as the signed one within half the counter's
+        cycle, so that one corrupted time (a step of anything) is undone by the next true one (the
+        same step back) instead of carrying the stream's time away with it."""
         p = self.profile
         if self._ticks is None:
             self._device_s = ticks * p.tick_s
         else:
-            self._device_s += ((ticks - self._ticks) % p.time_modulo) * p.tick_s
+            half = p.time_modulo // 2
+            self._device_s += ((ticks - self._ticks + half) % p.time_modulo - half) * p.tick_s
         self._ticks = ticks
         return self._device_s
 

@@ -41,10 +41,14 @@ UNITS: dict[str, dict[str, float]] = {
 }
 QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
 TOP_KEYS = {"description", "dbc", "ids", "period_s", "time", "arrival_jitter_s", "group", "axes", "mount",
-            "time_signal", "gyro", "accel", "counter", "crc", "j1939", "grade"}  # fmt: skip
+            "time_signal", "gyro", "accel", "counter", "crc", "j1939", "grade", "limits", "invalid"}  # fmt: skip
 ARRIVAL_JITTER_S = 0.05  # default: how late a frame may come before its sample counts as lost
 MAX_ARRIVAL_JITTER_S = 1.0
 GRADE_KEYS = {"sigma_drift_meru", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h"}
+LIMIT_KEYS = {"rate_deg_s", "accel_mps2"}
+#: What an IMU on a launch pad can read, per axis, unless its profile says otherwise: a reading beyond
+#: is no reading (a corrupted or foreign frame) and is refused, counted ``beyond_limits``.
+DEFAULT_LIMITS = {"rate_deg_s": 100.0, "accel_mps2": 4.0 * STANDARD_GRAVITY_MPS2}
 
 
 @dataclass(frozen=True)
@@ -121,6 +125,9 @@ class FeedProfile:
     j1939_source: int = 0x80
     j1939_priority: dict[str, int] = field(default_factory=dict)
     grade: dict[str, float] = field(default_factory=dict)
+    max_rate_rad_s: float = DEFAULT_LIMITS["rate_deg_s"] * DEG_TO_RAD  # [limits] rate_deg_s, per axis
+    max_accel_mps2: float = DEFAULT_LIMITS["accel_mps2"]  # [limits] accel_mps2, per axis
+    invalid: dict[SignalRef, frozenset[int]] = field(default_factory=dict)  # [invalid]: raw values that mean none
 
     @property
     def messages(self) -> tuple[str, ...]:
@@ -298,6 +305,24 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         raise ValueError(f"{_where(name, '[grade]')}: unknown key(s) {', '.join(bad)}; expected some of "
                          f"{', '.join(sorted(GRADE_KEYS))}")  # fmt: skip
     kw["grade"] = {k: _number(name, f"[grade] {k}", v, ge=0.0) for k, v in grade.items()}
+    limits = data.get("limits", {})
+    if not isinstance(limits, dict):
+        raise ValueError(f"{_where(name, '[limits]')} must be a table ({', '.join(sorted(LIMIT_KEYS))})")
+    if bad := sorted(set(limits) - LIMIT_KEYS):
+        raise ValueError(f"{_where(name, '[limits]')}: unknown key(s) {', '.join(bad)}; expected some of "
+                         f"{', '.join(sorted(LIMIT_KEYS))}")  # fmt: skip
+    lim = {k: _number(name, f"[limits] {k}", limits.get(k, v), gt=0.0) for k, v in DEFAULT_LIMITS.items()}
+    kw["max_rate_rad_s"] = lim["rate_deg_s"] * DEG_TO_RAD
+    kw["max_accel_mps2"] = lim["accel_mps2"]
+    invalid = data.get("invalid", {})
+    if not isinstance(invalid, dict):
+        raise ValueError(f"{_where(name, '[invalid]')} must be a table of 'MESSAGE.SIGNAL' = [raw values]")
+    kw["invalid"] = {}
+    for key, values in invalid.items():
+        ref = _ref(name, "[invalid]", key, db)
+        if not isinstance(values, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+            raise ValueError(f"{_where(name, f'[invalid] {key}')} must be a list of raw integers, got {values!r}")
+        kw["invalid"][ref] = frozenset(values)
     return FeedProfile(name=name, path=path, description=str(data.get("description", "")), db=db, ids=ids,
                        period_s=period, time=time, arrival_jitter_s=jitter, group=group,
                        axes=str(data.get("axes", "")), mount=mount, gyro=gyro, accel=accel, **kw)  # fmt: skip
