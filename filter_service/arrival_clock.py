@@ -35,6 +35,8 @@ import math
 from collections import deque
 from typing import Any
 
+import numpy as np
+
 log = logging.getLogger(__name__)
 
 LINE_SLACK = 0.1  # of a period: how far the line may sit above the floor when losses are counted
@@ -43,7 +45,8 @@ MIN_SPAN_SAMPLES = 50  # the line judges (early readings, losses) once its point
 MIN_SPAN_S = 0.5  # ... and this long
 PERIOD_RANGE = (1.0 / 64.0, 4.0)  # the period on the host's clock, as a multiple of the nominal one
 PACE_STEP = 0.25  # the stream's pace (nominal / host period: an emulator's --speed) is a multiple of this ...
-PACE_SNAP = 0.03  # ... when the line first says within this of one (else the line's own, not held)
+PACE_SNAP = 0.03  # ... when the first readings say within this of one (else the line's own, not held)
+PACE_READINGS = 2048  # the first readings whose median spacing says the pace
 FIT_SPAN_S = 30.0  # the line is the LP's over about this much of the newest arrivals
 MAX_DRIFT = 5e-4  # then the period stays within this of the paced one (a crystal is within 1e-4)
 MAX_HULL = 4096  # hull vertices kept (the oldest half dropped beyond: the line then follows a drifting clock)
@@ -94,7 +97,8 @@ class ArrivalClock:
         self._offset = 0.0  # the line: a - a_ref = offset + slope j
         self._paced: float | None = None  # the period the pace says, once the line was first ready
         self._paced_tried = False
-
+        self._spacing: list[float] = []  # the first readings' spacing per sample, s (the pace)
+        self._last: tuple[int, float] | None = None
         self.max_delay_s = 0.0
         self.last_delay_s = 0.0
         self.losses = 0  # found by place(), in units
@@ -158,6 +162,7 @@ class ArrivalClock:
             log.warning("arrival clock: %.1f s of steady readings above the line: it starts again", run_s)
             self._paced = None
             self._paced_tried = False
+            self._spacing.clear()
             h.clear()
             self._n = 0
             self._sum_j = 0.0
@@ -201,14 +206,25 @@ class ArrivalClock:
         return all(lo * expected <= c <= hi * expected for c in counts)
 
     def _pace(self) -> float | None:
-        """The paced period: the line's first (losses not found yet in it make it up to a few per cent
-        long), snapped to a pace of a whole :data:`PACE_STEP`; None when no such pace is near."""
-        pace = self.nominal_s / self._slope
+        """The paced period, snapped to a pace of a whole :data:`PACE_STEP` (None when no such pace is
+        near): from the first readings' median spacing per sample, which a loss, a stall's burst or a
+        duplicate 10 us after a reading hardly moves; else from the line (losses and duplicates not
+        found yet in it make it a few per cent off)."""
+        for spacing in (float(np.median(self._spacing)) if self._spacing else 0.0, self._slope):
+            snapped = self._snap(spacing)
+            if snapped is not None:
+                return snapped
+        log.warning("arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: its period "
+                    "is not held", self.nominal_s / self._slope, PACE_STEP)  # fmt: skip
+        return None
+
+    def _snap(self, spacing: float) -> float | None:
+        if not spacing > 0:
+            return None
+        pace = self.nominal_s / spacing
         snapped = round(pace / PACE_STEP) * PACE_STEP
         if snapped > 0 and abs(pace / snapped - 1.0) < PACE_SNAP:
             return self.nominal_s / snapped
-        log.warning("arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: its period is "
-                    "not held", pace, PACE_STEP)  # fmt: skip
         return None
 
     def _fit(self) -> None:
@@ -260,6 +276,10 @@ class ArrivalClock:
             self._j_first = base
         self._unit = unit
         y = a - self._a_ref
+        last = self._last
+        if self._paced is None and last is not None and base > last[0] and len(self._spacing) < PACE_READINGS:
+            self._spacing.append((y - last[1]) / (base - last[0]))
+        self._last = (base, y)
         self._push(base, y)
         r = self._recent
         r.append(y)

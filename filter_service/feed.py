@@ -66,6 +66,7 @@ FloatArray = NDArray[np.floating[Any]]
 GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
 LOSS_WINDOW_MIN_S = 0.5  # the arrival clock's window: a delay that lasts this long (at least) is a loss
 LOSS_WINDOW_JITTERS = 10.0  # ... and this many times the profile's arrival jitter
+DUPLICATE_PERIODS = 0.1  # an incomplete reading this soon after one with its instrument: a duplicate
 GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow by this many samples
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
@@ -96,6 +97,7 @@ class FeedSampler:
         late = max(p.arrival_jitter_s, 2.0 * p.period_s)  # a point this late is a stall's: out of the line
         self.clock = ArrivalClock(p.period_s, window, late)  # the IMU's clock on the host's, from arrivals
         self._last_arrival: float | None = None  # device: the last placed sample's arrival
+        self._last_reading: Reading | None = None  # arrival: the last reading taken
         self._base = -1  # arrival: the last reading's index as if nothing were lost (counted: the counter's steps)
         self._jumped: Reading | None = None  # device: a reading whose time jumped, until the next confirms it
         self._counter: int | None = None  # arrival: the last placed sample's rolling counter
@@ -187,7 +189,25 @@ class FeedSampler:
             return []
         if self.profile.time == "device":
             return self._add_device(r)
+        if self._duplicate(r):
+            self.stats["early"] += 1
+            return []
         return self._add_arrival(r)
+
+    def _duplicate(self, r: Reading) -> bool:
+        """An uncounted feed's reading that is part of one that came just before: incomplete, within
+        :data:`DUPLICATE_PERIODS` of the last reading, with an instrument that one already had (a frame
+        sent again or by a node on the feed's address, after its sample was whole). Known without the
+        clock, so also in the first second, before the clock knows the stream."""
+        last, self._last_reading = self._last_reading, r
+        if last is None or self.profile.counter_modulo > 1 or r.complete:
+            return False
+        if r.arrival_s - last.arrival_s >= DUPLICATE_PERIODS * self.profile.period_s:
+            return False
+        if (r.gyro is not None and last.gyro is not None) or (r.accel is not None and last.accel is not None):
+            self._last_reading = last
+            return True
+        return False
 
     def flush(self) -> list[Sample]:
         """The end of the stream: an arrival-timed feed's last losses, found now (an imputed sample)."""

@@ -60,7 +60,7 @@ def test_every_profile_encodes_and_decodes_its_own_frames(name: str) -> None:
     rng = np.random.default_rng(7)
     T = p.period_s
     for k in range(50):
-        w = rng.normal(0.0, 0.2, 3)  # rad/s
+        w = rng.normal(0.0, 0.02, 3)  # rad/s (a pad's: within the profiles' [limits])
         f = np.array([0.3, -0.2, 9.8]) + rng.normal(0.0, 0.1, 3)  # m/s^2
         gyro = w if p.gyro.quantity == "rate" else w * T
         accel = f if p.accel.quantity == "rate" else f * T
@@ -108,24 +108,25 @@ def test_bosch_frames_swapped_across_two_samples_or_sent_twice_lose_nothing() ->
     assert dec.counts["repeated_frame"] == 1 and dec.counts["frames"] == 9 and dec.counts["incomplete"] == 0
 
 
-@pytest.mark.parametrize("late_s", [1e-5, 0.008])
+@pytest.mark.parametrize("late_s", [1e-5, 0.003])
 def test_j1939_a_lost_first_frame_does_not_pair_the_next_samples_across(late_s: float) -> None:
-    """ACCS then ARI every 10 ms (the ARI 10 us or, on a loaded host, 8 ms later); sample 30's ACCS lost:
-    its ARI ends alone (incomplete) when sample 31's ACCS comes (the frame whole samples start with), and
-    31 and 32 pair their own frames."""
+    """ACCS then ARI every 10 ms (the ARI 10 us or, read apart by a loaded host, 3 ms later: a sample's
+    frames come within half a period); sample 30's ACCS lost: its ARI ends alone (incomplete) when
+    sample 31's ACCS comes (the frame samples start with, learnt from the gaps), and 31 and 32 pair
+    their own frames."""
     p = load_profile("j1939")
     enc, dec = FeedEncoder(p), FeedDecoder(p)
     g = np.array([0.0, 0.0, 9.80665])
     out = []
     for k in range(33):
-        frames = enc.frames(k, 0.01 * k, np.array([0.01 * k, 0.0, 0.0]), g)
+        frames = enc.frames(k, 0.01 * k, np.array([0.001 * k, 0.0, 0.0]), g)
         for n, (fid, data, ext) in enumerate(frames):
             if not (k == 30 and n == 0):  # the first frame of sample 30 lost
                 out += dec.feed(_msg(fid, data, ext, t=0.01 * k + late_s * n))
     out += dec.flush()
     assert len(out) == 33 and [r.complete for r in out[29:]] == [True, False, True, True], out[29:]
     gyro = [r.gyro for r in out if r.gyro is not None]
-    assert [round(float(np.linalg.norm(w)) / 0.01) for w in gyro] == list(range(33))  # each sample its own rate
+    assert [round(float(np.linalg.norm(w)) / 0.001) for w in gyro] == list(range(33))  # each sample its own rate
 
 
 def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:

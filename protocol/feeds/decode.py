@@ -39,6 +39,7 @@ FloatArray = NDArray[np.floating[Any]]
 #: SAE J1939-71's largest valid raw value of an 8-, 16- and 32-bit parameter; above it the ranges mean
 #: "parameter specific" and reserved (0xFB..0xFD), "error indicator" (0xFE..) and "not available" (0xFF..)
 J1939_VALID_MAX = {8: 0xFA, 16: 0xFAFF, 32: 0xFAFFFFFF}
+DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
 LEADER_SAMPLES = 20  # group = "arrival": whole samples seen before the frame they start with is trusted ...
 LEADER_SHARE = 0.9  # ... when this share of them agree
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
@@ -143,9 +144,11 @@ class FeedDecoder:
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
-        self._first_name = ""  # group = "arrival": the frame the sample being assembled started with
-        self._firsts: Counter[str] = Counter()  # ... and the whole samples' first frames, until one leads
-        self._leader: str | None = None
+        self._leader: str | None = None  # group = "arrival": the frame a sample starts with, once learnt
+        self._learnt = False
+        self._leads: Counter[str] = Counter()  # ... the frames that came a period after the one before
+        self._last_frame_s: float | None = None
+        self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
         crc = profile.crc
@@ -275,18 +278,24 @@ class FeedDecoder:
                 if self._nearer_last(name, values, self._group[name]):
                     self._group[name] = values
                 return out
+        if p.group == "arrival" and len(self._needed) > 1:
+            self._learn_leader(name, t)
+        if p.group == "arrival" and name in self._group and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s:
+            self.counts["frames"] -= 1  # the same frame again at once: a duplicate, not the next sample's
+            self.counts["repeated_frame"] += 1
+            if self._nearer_last(name, values, self._group[name]):
+                self._group[name] = values
+            return out
         if p.group == "arrival" and self._group and name == self._leader and name not in self._group:
             out += self._emit()  # the frame a sample starts with: the one before it ended without its own
         if name in self._group:  # the same frame again before the sample completed: it ended
             out += self._emit()
             if p.group == "timestamp":
                 return out
-        if not self._group:
-            self._first_name = name
         self._group[name] = values
+        self._arrivals[name] = t
         self._last_arrival = t
         if self._needed <= self._group.keys():
-            self._learn_leader()
             out += self._emit()
         return out
 
@@ -317,17 +326,20 @@ class FeedDecoder:
 
         return off(new) < off(old)
 
-    def _learn_leader(self) -> None:
-        """group = "arrival": which frame a whole sample starts with, once :data:`LEADER_SAMPLES` whole
-        samples agree on it by :data:`LEADER_SHARE` (an IMU sends a sample's frames in one order)."""
-        if self._leader is not None or self.profile.group != "arrival" or len(self._needed) < 2:
+    def _learn_leader(self, name: str, t: float) -> None:
+        """group = "arrival": which frame a sample starts with (an IMU sends a sample's frames in one
+        order, together): the one that comes half a period or more after the frame before it, once
+        :data:`LEADER_SAMPLES` such frames agree by :data:`LEADER_SHARE` (a burst, whose frames all come
+        together, teaches nothing)."""
+        last, self._last_frame_s = self._last_frame_s, t
+        if self._learnt or last is None or t - last < 0.5 * self.profile.period_s:
             return
-        self._firsts[self._first_name] += 1
-        total = sum(self._firsts.values())
+        self._leads[name] += 1
+        total = sum(self._leads.values())
         if total >= LEADER_SAMPLES:
-            name, n = self._firsts.most_common(1)[0]
+            lead, n = self._leads.most_common(1)[0]
             if n >= LEADER_SHARE * total:
-                self._leader = name
+                self._leader, self._learnt = lead, True
 
     def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at

@@ -48,7 +48,7 @@ GRADE_KEYS = {"sigma_drift_meru", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h"}
 LIMIT_KEYS = {"rate_deg_s", "accel_mps2"}
 #: What an IMU on a launch pad can read, per axis, unless its profile says otherwise: a reading beyond
 #: is no reading (a corrupted or foreign frame) and is refused, counted ``beyond_limits``.
-DEFAULT_LIMITS = {"rate_deg_s": 100.0, "accel_mps2": 4.0 * STANDARD_GRAVITY_MPS2}
+DEFAULT_LIMITS = {"rate_deg_s": 20.0, "accel_mps2": 2.0 * STANDARD_GRAVITY_MPS2}
 
 
 @dataclass(frozen=True)
