@@ -239,13 +239,31 @@ class Outputs:
             self.rerun.close()
 
 
-def run_replay(service: ErectionService, source: str | Path | Iterable[can.Message], outputs: Outputs) -> int:
-    """Feed a recording (a path, or its frames) through the service, as fast as possible; deterministic."""
+def run_replay(
+    service: ErectionService,
+    source: str | Path | Iterable[can.Message],
+    outputs: Outputs,
+    max_epochs: int | None = None,
+) -> int:
+    """Feed a recording (a path, or its frames) through the service, as fast as possible; deterministic.
+    The stale-input check runs on the recording's time, and says why as a live run does (its events);
+    ``max_epochs`` ends the replay after that many epochs."""
     frames = replay(source) if isinstance(source, (str, Path)) else source
+    seen = False
     for msg in frames:
-        outputs.emit(service.handle(msg))
-        service.tick(msg.timestamp)
+        results = service.handle(msg)
+        if max_epochs is not None:
+            results = results[: max(0, max_epochs - outputs.epochs)]  # (a feed's coarse window closes several)
+        outputs.emit(results)
+        while service.events:
+            outputs.event(*service.events.pop(0))
+        if max_epochs is not None and outputs.epochs >= max_epochs:
+            return outputs.epochs
+        _tick(service, outputs, seen, msg.timestamp)
+        seen = True
     outputs.emit(service.finish())
+    while service.events:
+        outputs.event(*service.events.pop(0))
     return outputs.epochs
 
 
@@ -358,9 +376,10 @@ def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Ou
     return None
 
 
-def _tick(service: ErectionService, outputs: Outputs, seen: bool) -> None:
-    """The stale-input check, and the event that says why when it changed the state."""
-    if service.tick(time.time()):
+def _tick(service: ErectionService, outputs: Outputs, seen: bool, now: float | None = None) -> None:
+    """The stale-input check (at ``now``, the frames' time: the wall clock by default), and the event
+    that says why when it changed the state."""
+    if service.tick(time.time() if now is None else now):
         if outputs.last is None and service.feed_problem is not None:
             outputs.event("no_feed_frames", service.feed_problem)
         elif outputs.last is None and service.no_input_reported and not seen:
@@ -401,6 +420,7 @@ def _pump(
     listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
     notifier = can.Notifier(bus, listeners, timeout=0.05)
     frames_before = listener.frames
+    started = time.monotonic()
     end = End.STOPPED
     try:
         while not stop.wait(TICK_S / 2):
@@ -418,9 +438,11 @@ def _pump(
             with listener.lock:
                 _tick(service, outputs, seen)
                 collector.collect(after_s=COLLECT_IDLE_S)
-            if idle_exit_s is not None and seen and time.monotonic() - listener.last_frame > idle_exit_s:
-                end = End.IDLE
-                break
+            if idle_exit_s is not None:  # without a frame since the last one, or since the start when none came
+                last = listener.last_frame if listener.frames > frames_before else started
+                if time.monotonic() - last > idle_exit_s:
+                    end = End.IDLE
+                    break
     finally:
         notifier.stop(timeout=1.0)
         listener.handle = None

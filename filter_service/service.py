@@ -750,11 +750,12 @@ class ErectionService:
                     self._faults.add(Fault.NO_FEED_FRAMES)
                     assert self.decoder is not None
                     n = self.feed_frames_other + self._acc.frames_total
+                    own = {k: v for k, v in self.decoder.counts.items() if k not in ("frames", "unknown_id")}
+                    why = ", ".join(f"{k} {v}" for k, v in own.items())
                     self.feed_problem = (
                         f"no frame of feed profile {self.feed.profile.name!r} "
-                        f"({', '.join(self.feed.profile.messages)}) in {n}"
-                        f" frames received; other frames: {self.feed_frames_other}, refused: "
-                        f"{dict((k, v) for k, v in self.decoder.counts.items() if k != 'frames')}"
+                        f"({', '.join(self.feed.profile.messages)}) in the first {n} frames received "
+                        f"({self.feed_frames_other} of other nodes; of its own refused: {why or 'none'})"
                     )
                 return True
             return False

@@ -84,6 +84,8 @@ class PtySlcanBus(BusABC):
         self._splitter = LineSplitter()
         self._pending: deque[Message] = deque()
         self._open = threading.Event()
+        self._ever_open = False
+        self._gone_since: float | None = None  # monotonic time the peer that had opened went away
         self._write_lock = threading.Lock()
         self.dropped = 0
         self.noise = 0
@@ -120,6 +122,12 @@ class PtySlcanBus(BusABC):
     def peer_open(self) -> bool:
         return self._open.is_set()
 
+    @property
+    def peer_gone_s(self) -> float | None:
+        """How long ago the peer that had opened the channel closed it or the pty, s (None: it is there,
+        or none ever came). A new peer opening the same path clears it."""
+        return None if self._gone_since is None else time.monotonic() - self._gone_since
+
     def wait_open(self, timeout: float | None = None) -> bool:
         """Wait (reading the peer's commands) until the peer opens the channel; True when it did."""
         deadline = None if timeout is None else time.monotonic() + timeout
@@ -155,8 +163,12 @@ class PtySlcanBus(BusABC):
         if cmd in (b"O", b"L"):
             termios.tcflush(self._slave, termios.TCIFLUSH)  # nothing stale reaches a new peer
             self._open.set()
+            self._ever_open = True
+            self._gone_since = None
         elif cmd == b"C":
             self._open.clear()
+            if self._gone_since is None:
+                self._gone_since = time.monotonic()
         elif cmd == b"S":
             rate = _BITRATE_BY_CODE.get(line[1:2].decode("ascii"))
             if rate is None or (self.required_bitrate is not None and rate != self.required_bitrate):
@@ -192,6 +204,9 @@ class PtySlcanBus(BusABC):
                 continue
             except OSError as exc:
                 if exc.errno == errno.EIO:  # no peer has the slave open
+                    if self._ever_open and self._gone_since is None:  # the one that had it closed it
+                        self._open.clear()
+                        self._gone_since = time.monotonic()
                     return None, False
                 raise CanOperationError(f"pty read failed: {exc}") from exc
             for line in self._splitter.feed(chunk):  # (a run without \r is dropped: memory stays bounded)

@@ -30,9 +30,11 @@ class _Counter(can.Listener):
     """Counts frames, ends the recording at ``limit``, and on a lost link (python-can's Notifier
     ends its thread on an error no listener handles, with a traceback, and the recording would hang)."""
 
-    def __init__(self, limit: int | None) -> None:
+    def __init__(self, limit: int | None, end_id: int | None = None) -> None:
         self.count = 0
         self.limit = limit
+        self.end_id = end_id
+        self.end_of_stream = False
         self.done = threading.Event()
         self.link_lost: str | None = None
         self.errors = 0
@@ -41,6 +43,9 @@ class _Counter(can.Listener):
         self.count += 1
         self.errors = 0
         if self.limit is not None and self.count >= self.limit:
+            self.done.set()
+        if self.end_id is not None and msg.arbitration_id == self.end_id and not msg.is_extended_id:
+            self.end_of_stream = True  # the emulator's last frame: the run is whole (its link closes next)
             self.done.set()
 
     def on_error(self, exc: Exception) -> None:
@@ -67,9 +72,12 @@ def record(
     progress: bool = False,
     stop: threading.Event | None = None,
     link: list[str] | None = None,
+    until_end_of_stream: bool = False,
+    ended: list[str] | None = None,
 ) -> int:
-    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count``, ``stop``, Ctrl-C or a
-    lost link (its reason appended to ``link`` when given).
+    """Record frames from ``bus`` into ``out`` until ``duration_s``, ``count``, ``stop``, Ctrl-C, a
+    lost link (its reason appended to ``link`` when given) or, with ``until_end_of_stream``, the
+    emulator's ``EMU_EndOfStream`` (recorded; ``"end_of_stream"`` appended to ``ended``).
 
     Returns
     -------
@@ -79,7 +87,12 @@ def record(
     out = Path(out)
     _check_suffix(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    counter = _Counter(count)
+    end_id = None
+    if until_end_of_stream:
+        from .codec import Codec
+
+        end_id = Codec.load()["EMU_EndOfStream"].frame_id
+    counter = _Counter(count, end_id)
     writer = can.Logger(str(out))
     notifier = can.Notifier(bus, [writer, counter], timeout=0.05)
     start = time.monotonic()
@@ -100,7 +113,9 @@ def record(
         notifier.stop(timeout=1.0)  # stops its listeners too: the writer is flushed and closed
         if progress:
             print(f"\rrecorded {counter.count} frames into {out}" + " " * 10, file=sys.stderr)
-    if counter.link_lost is not None and link is not None:
+    if counter.end_of_stream and ended is not None:
+        ended.append("end_of_stream")
+    elif counter.link_lost is not None and link is not None:
         link.append(counter.link_lost)
     return counter.count
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sdins.filter_service.config import ServiceConfig
-from sdins.protocol.transport import parse_bus_spec
+from sdins.protocol.transport import open_bus, parse_bus_spec
 
 from .cliutil import check_output_path
 from .summary import load_jsonl, summarize, summary_markdown
@@ -121,11 +121,13 @@ def run_demo(
 ) -> int:
     """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran)."""
     out = check_output_path(out, "--out", directory=True)
+    spec = parse_bus_spec(bus)
+    if not spec.is_pty:  # a bus this machine cannot open is refused before any file or folder is made
+        open_bus(spec).shutdown()
     out.mkdir(parents=True, exist_ok=True)
     jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     for path in (jsonl, rrd, png, summary_md):
         path.unlink(missing_ok=True)
-    spec = parse_bus_spec(bus)
     emu_cmd = [*CLI, "emulate", "--bus", bus, "--scenario", scenario, "--seed", str(seed),
                "--duration", str(duration), "--speed", str(speed), "--quiet"]  # fmt: skip
     if rate_hz is not None:
@@ -151,8 +153,12 @@ def run_demo(
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         procs.append(filt)
-        if not spec.is_pty:
-            time.sleep(0.3)  # the service listens before the IMU starts talking
+        if not spec.is_pty:  # the service listens before the IMU starts talking: its first event says so
+            listening = time.monotonic() + 30.0
+            while not (jsonl.exists() and "stale_input" in jsonl.read_text()) and filt.poll() is None:
+                if time.monotonic() > listening:
+                    raise ValueError(f"the service on {bus} did not start listening within 30 s")
+                time.sleep(0.02)
             emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
         print(f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "

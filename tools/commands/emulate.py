@@ -2,12 +2,14 @@
 
 ``sdins emulate --bus SPEC --scenario NAME|FILE --seed N --duration S --rate HZ [--speed K | --fast]
 [--record FILE] [fault options]``. Ctrl-C and SIGTERM stop after the current sample's frames within a
-second; exit status 0, 2 for bad input, 130 when stopped.
+second; exit status 0, 2 for bad input, 3 when the pty's peer closed the link and did not come back
+within ``--peer-timeout`` (one line says so), 130 when stopped.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import signal
 import sys
@@ -17,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from sdins.emulator.scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
 from sdins.tools.commands.filter import add_feed_arguments
 
-from ..cliutil import add_bus_arguments, check_output_path, nonneg_int
+from ..cliutil import add_bus_arguments, check_output_path, nonneg_int, positive_float
 
 if TYPE_CHECKING:
     from sdins.emulator.emulate import Emulator
@@ -105,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
     bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
     emu: Emulator | None = None
     previous: dict[signal.Signals, Any] = {}
+    gone: list[str] = []  # why the run ended early, when its pty peer left
     try:
         emu = Emulator(sc, bus, seed=args.seed, speed=None if args.fast else args.speed,
                        record=args.record, status=not args.quiet, feed=profile, mount=mount)  # fmt: skip
@@ -117,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
             while not bus.wait_open(timeout=0.1):  # type: ignore[attr-defined]
                 if emu.stopping:
                     return 130
+            emu.on_sample = functools.partial(_watch_peer, emu, bus, args.peer_timeout, gone)
         stats = emu.run(duration)
         if spec.is_pty and getattr(bus, "bitrate", None):
             print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)  # type: ignore[attr-defined]
@@ -129,7 +133,20 @@ def run(args: argparse.Namespace) -> int:
         else:
             bus.shutdown()
     print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {format_summary(stats.summary())}")
+    if gone:
+        print(f"[emulate] {gone[0]}", file=sys.stderr)
+        return EXIT_PEER_GONE
     return 130 if stats.stopped_early else 0
+
+
+def _watch_peer(emu: Emulator, bus: Any, timeout_s: float, gone: list[str], k: int) -> None:
+    """Between samples: a pty peer that closed the link and has not come back for ``timeout_s`` ends
+    the run (a new one on the same path within it carries on, as a restarted service does)."""
+    away = bus.peer_gone_s
+    if away is not None and away > timeout_s and not gone:
+        gone.append(f"the peer closed {bus.channel_info} {away:.1f} s ago and did not come back: ended at "
+                    f"sample {k} of the run")  # fmt: skip
+        emu.stop()
 
 
 def format_summary(summary: dict[str, Any]) -> str:
@@ -153,6 +170,9 @@ def format_summary(summary: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+EXIT_PEER_GONE = 3  # the pty's peer closed the link and did not come back within --peer-timeout
+
+
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("emulate", help="the IMU emulator: scenario truth and IMU frames on a bus")
     add_bus_arguments(p)
@@ -169,6 +189,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
     p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--peer-timeout", type=positive_float, default=10.0,
+                   help="pty: end when the peer that opened the link has been gone this long, s (a service "
+                        "restarted on the same path within it carries on; default: %(default)s)")  # fmt: skip
     add_feed_arguments(p, receiver=False)
     g = p.add_argument_group("faults (added to the scenario's)")
     g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")

@@ -6,13 +6,16 @@ deterministic). The run loops are :mod:`sdins.filter_service.live`; this module 
 only (heavy imports inside :func:`run`, so that ``--help`` answers at once).
 
 Exit status: 0 after a clean end (the emulator's end of stream, ``--epochs``, ``--idle-exit``, the end
-of a replay), 2 for bad input, 3 when the link was lost (without ``--reconnect``), 130 on Ctrl-C.
+of a replay), 2 for bad input, 3 when the link was lost (without ``--reconnect``), 4 when a replay, an
+idle exit or the end of stream came without a level (the feed never matched: FAULT ``no_feed_frames``;
+the mounting never levelled: FAULT ``coarse_level``; one line says which), 130 on Ctrl-C.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import shutil
 import signal
 import sys
 import threading
@@ -28,6 +31,7 @@ if TYPE_CHECKING:
     from sdins.filter_service.service import ErectionService
 
 EXIT_LINK_LOST = 3
+EXIT_NO_LEVEL = 4  # the run ended without one epoch: its feed never matched, or it never levelled
 
 
 def _service_from_args(args: argparse.Namespace) -> ErectionService:
@@ -103,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
     r = args.rerun
     if r is not None and r != "spawn" and not r.endswith(".rrd") and not (r == "serve" or r.startswith("serve:")):
         raise ValueError(f"--rerun {r}: expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'")
+    if r == "spawn" and shutil.which("rerun") is None:
+        raise ValueError("--rerun spawn: no rerun viewer on PATH (the project's is .venv/bin/rerun: activate the "
+                         "venv, or write --rerun FILE.rrd and open it with rerun later)")  # fmt: skip
     service = _service_from_args(args)  # config errors before anything starts
     if args.out is not None:
         check_output_path(args.out, "--out")
@@ -115,11 +122,12 @@ def run(args: argparse.Namespace) -> int:
         first = next(frames, None)  # a recording that is not one is refused before any output is made
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
-            n = run_replay(service, itertools.chain([] if first is None else [first], frames), replay_out)
+            n = run_replay(service, itertools.chain([] if first is None else [first], frames), replay_out,
+                           max_epochs=args.epochs)  # fmt: skip
         finally:
             replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
-        return 0
+        return _no_level(service, n) or 0
     spec: BusSpec = args.bus
     if spec.interface == "sdins_slcan" and spec.channel and spec.channel.startswith("/dev/pts/") and spec.kwargs:
         print(f"[filter] {spec.text}: a pseudo-terminal carries no CAN bit rate; the device is told "
@@ -161,7 +169,20 @@ def run(args: argparse.Namespace) -> int:
           f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}")  # fmt: skip
     if result is None or result.end is End.STOPPED:
         return 130
-    return EXIT_LINK_LOST if result.end is End.LINK_LOST else 0
+    if result.end is End.LINK_LOST:
+        return EXIT_LINK_LOST
+    return _no_level(service, outputs.epochs if outputs else 0) or 0
+
+
+def _no_level(service: ErectionService, epochs: int) -> int | None:
+    """EXIT_NO_LEVEL, with one line saying why, when the run made no epoch for a feed's fault."""
+    faults = set(service.faults)
+    if epochs or not faults & {"no_feed_frames", "coarse_level"}:
+        return None
+    why = service.feed_problem or ", ".join(sorted(faults))
+    print(f"sdins filter: no level: FAULT {', '.join(sorted(faults & {'no_feed_frames', 'coarse_level'}))}: {why}",
+          file=sys.stderr)  # fmt: skip
+    return EXIT_NO_LEVEL
 
 
 def _frames_text(service: ErectionService) -> str:
