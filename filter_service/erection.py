@@ -117,6 +117,14 @@ def _warm_kernel(f: ErectionFilter) -> None:
     f._x, f._P, f._epoch = x, P, 0
 
 
+def _given_sway_only(config: ErectionConfig, name: str, adaptive: str) -> None:
+    """A config that asks for the adaptive filter gets it or this error, never the plain filter."""
+    if config.sway_model != "given":
+        raise ValueError(f"{name} runs the sway model it is given; this config asks for sway_model = "
+                         f"{config.sway_model!r}: use erection_filter(config) / erection_filter_batch(config, n) "
+                         f"or {adaptive}")  # fmt: skip
+
+
 class ErectionFilter:
     """The paper's 12-state erection filter for one run.
 
@@ -128,6 +136,7 @@ class ErectionFilter:
 
     def __init__(self, config: ErectionConfig | None = None) -> None:
         self.config = config if config is not None else ErectionConfig()
+        _given_sway_only(self.config, "ErectionFilter", "AdaptiveErectionFilter")
         self.model = ErectionModel(self.config)
         self._kernel = StepKernel(self.model)
         self._buf, self._nz = self._kernel.buffers
@@ -281,6 +290,7 @@ class ErectionFilterBatch:
         if isinstance(n_runs, bool) or not isinstance(n_runs, (int, np.integer)) or n_runs < 1:
             raise ValueError(f"n_runs must be a positive integer, got {n_runs!r}")
         self.config = config if config is not None else ErectionConfig()
+        _given_sway_only(self.config, "ErectionFilterBatch", "AdaptiveErectionFilterBatch")
         self.model = ErectionModel(self.config)
         self.n_runs = int(n_runs)
         if P0 is None:

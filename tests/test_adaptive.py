@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -350,3 +351,26 @@ def test_the_serial_and_parallel_kernels_have_caches_of_their_own() -> None:
         assert one.py_func.__qualname__ != par.py_func.__qualname__, name
         assert one.py_func.__code__ is par.py_func.__code__, f"{name}: the two variants run the same code"
         assert par.targetoptions.get("parallel") and not one.targetoptions.get("parallel"), name
+
+
+def test_a_config_that_asks_for_adaptive_gets_it_or_a_clear_error_from_every_constructor() -> None:
+    cfg = preset("adaptive")
+    with pytest.raises(ValueError, match="sway_model = 'adaptive': use erection_filter"):
+        ErectionFilter(cfg)
+    with pytest.raises(ValueError, match="AdaptiveErectionFilterBatch"):
+        ErectionFilterBatch(cfg, 3)
+    assert isinstance(erection_filter(cfg), AdaptiveErectionFilter)  # the factories give the bank
+    assert isinstance(erection_filter_batch(cfg, 3), AdaptiveErectionFilterBatch)
+
+
+def test_preset_adaptive_with_a_feed_runs_the_bank_on_the_feeds_grade(tmp_path: Path) -> None:
+    from sdins.tools.cli import main
+
+    blf, out = tmp_path / "j.blf", tmp_path / "a.jsonl"
+    assert main(["emulate", "--bus", "virtual:ad_feed", "--feed", "j1939", "--scenario", "pad-default",
+                 "--duration", "12", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
+    assert main(["filter", "--replay", str(blf), "--feed", "j1939", "--preset", "adaptive", "--out", str(out),
+                 "--quiet"]) == 0  # fmt: skip
+    last = [json.loads(x) for x in out.read_text().splitlines() if '"epoch"' in x][-1]
+    assert last["sway"] is not None and last["sway"]["models_alive"] > 1, last.get("sway")
+    assert last["feed"]["profile"] == "j1939"

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from acme_imu import USER_DBC, USER_PROFILE
 
 from sdins.tools.cli import main
 
@@ -74,6 +75,12 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --out {d}/f/x.jsonl --rerun /proc/nope/x.rrd", "--rerun /proc/nope/x.rrd: cannot"),
     ("filter --bus virtual:e --record-input {d}/x.txt", "--record-input {d}/x.txt: expected a .log, .asc or .blf"),
     ("filter --replay {d}/none.log", "none.log: no such recording"),
+    ("filter --bus virtual:e --feed j1939 --heading-deg 400", "--heading-deg must be a finite angle in [-360, 360]"),
+    ("filter --bus virtual:e --feed j1939 --mount 1,0,0,0,2,0,0,0,1", "--mount must be a rotation: it is not ortho"),
+    ("filter --bus virtual:e --feed j1939 --mount 1,0,0,0,1,0,0,0,-1", "determinant -1 (a reflection"),
+    ("filter --bus virtual:e --feed {d}/acme.toml", "[gyro]: unknown key(s) quantitty; expected some of exponent, "
+     "quantity, resolution, signals, unit"),
+    ("filter --bus virtual:e --replay {d}/garbage.log --rerun spawn --feed j1939", "give either --bus SPEC"),
     ("filter --replay {d}/garbage.log --out {d}/o/x.jsonl", "garbage.log: not a valid .log recording"),
     # emulate
     ("emulate --bus virtual:e --scenario nope", "scenario 'nope': no such file, and not a shipped scenario"),
@@ -116,6 +123,8 @@ FILES = {
     "tau.toml": "sway_tau_s = -1.0\n",
     "garbage.log": "garbage\n(1.0) vcan0 100#\n",
     "bad-scenario.toml": "[imu]\nrate_hz = -4\n",
+    "acme.dbc": USER_DBC,
+    "acme.toml": USER_PROFILE.replace('quantity = "rate"', 'quantitty = "rate"', 1),  # a typo in [gyro]
 }
 
 

@@ -169,7 +169,7 @@ def parse_mount(values: Any, where: str = "mount") -> FloatArray:
     >>> parse_mount([1, 0, 0, 0, 1, 0, 0, 0, -1])
     Traceback (most recent call last):
     ...
-    ValueError: mount must be a rotation (orthonormal, determinant +1): determinant -1
+    ValueError: mount must be a rotation: determinant -1 (a reflection: flip one axis's sign)
     """
     if isinstance(values, str):
         try:
@@ -182,8 +182,12 @@ def parse_mount(values: Any, where: str = "mount") -> FloatArray:
         raise ValueError(f"{where} must be 9 finite numbers, got {values!r}")
     mat = np.array(values, dtype=float).reshape(3, 3)
     det = float(np.linalg.det(mat))
-    if not np.allclose(mat @ mat.T, np.eye(3), atol=1e-6) or abs(det - 1.0) > 1e-6:
-        raise ValueError(f"{where} must be a rotation (orthonormal, determinant +1): determinant {det:.6g}")
+    off = float(np.abs(mat @ mat.T - np.eye(3)).max())
+    if off > 1e-6:
+        raise ValueError(f"{where} must be a rotation: it is not orthonormal (R R^T differs from I by {off:.3g}; "
+                         f"its rows must be unit vectors at right angles)")  # fmt: skip
+    if abs(det - 1.0) > 1e-6:
+        raise ValueError(f"{where} must be a rotation: determinant {det:.6g} (a reflection: flip one axis's sign)")
     return mat
 
 
@@ -202,12 +206,20 @@ def _ref(name: str, key: str, text: Any, db: Any) -> SignalRef:
     return SignalRef(msg, sig)
 
 
+def _known_keys(name: str, table: str, data: Any, keys: set[str]) -> None:
+    """A table's keys are known ones: a typo is named, with the keys it could have been."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{_where(name, table)} must be a table of {', '.join(sorted(keys))}")
+    unknown = sorted(set(data) - keys)
+    if unknown:
+        raise ValueError(f"{_where(name, table)}: unknown key(s) {', '.join(unknown)}; expected some of "
+                         f"{', '.join(sorted(keys))}")  # fmt: skip
+
+
 def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
     if not isinstance(data, dict):
         raise ValueError(f"{_where(name, f'[{kind}]')} is missing (a table with quantity, signals, unit)")
-    unknown = sorted(set(data) - {"quantity", "signals", "unit", "exponent", "resolution"})
-    if unknown:
-        raise ValueError(f"{_where(name, f'[{kind}]')}: unknown key(s) {', '.join(unknown)}")
+    _known_keys(name, f"[{kind}]", data, {"quantity", "signals", "unit", "exponent", "resolution"})
     quantity = _choice(name, f"[{kind}] quantity", data.get("quantity"), QUANTITIES[kind])
     n = 4 if quantity == "delta_quaternion" else 3
     signals = data.get("signals")
@@ -270,6 +282,11 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
     gyro = _instrument(name, "gyro", data.get("gyro"), db)
     accel = _instrument(name, "accel", data.get("accel"), db)
     kw: dict[str, Any] = {}
+    tables = {"time_signal": {"signal", "tick_s", "modulo"}, "counter": {"signal", "modulo"},
+              "crc": {"signal", "poly", "init", "xorout"}, "j1939": {"source_address", "priority"}}  # fmt: skip
+    for table, keys in tables.items():
+        if table in data:
+            _known_keys(name, f"[{table}]", data[table], keys)
     ts = data.get("time_signal")
     if time == "device" or group == "timestamp":
         if not isinstance(ts, dict) or "signal" not in ts:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import shutil
 import signal
 import sys
@@ -41,10 +42,8 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
     base = None if feed is None else feed_filter_config_of(feed)
     if args.config is not None:
         config = ErectionConfig.from_toml(args.config, base=base)
-    elif base is not None:
-        if args.preset != "baseline":
-            raise ValueError("--preset is the native feed's paper cases; with --feed give --config FILE.toml")
-        config = base
+    elif base is not None:  # a preset's own keys (adaptive: the sway found from the readings) over the feed's
+        config = base.replace(**_preset_keys(args.preset))
     else:
         config = preset(args.preset)
     if args.dt is not None:
@@ -55,6 +54,14 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
         autostart=not args.wait_start,
     )
     return ErectionService(config, settings, feed=feed)
+
+
+def _preset_keys(name: str) -> dict[str, Any]:
+    """What preset ``name`` changes from the paper baseline (the keys a feed's config takes from it)."""
+    import dataclasses
+
+    base, chosen = dataclasses.asdict(ErectionConfig()), dataclasses.asdict(preset(name))
+    return {k: v for k, v in chosen.items() if v != base[k]}
 
 
 def feed_filter_config_of(feed: Any) -> ErectionConfig:
@@ -72,6 +79,9 @@ def feed_setup(args: argparse.Namespace) -> Any:
                 raise ValueError(f"{flag} needs --feed (the native feed's axes are the body's)")
         return None
     from sdins.filter_service.feed import FeedSetup
+    h = args.heading_deg
+    if h is not None and not (math.isfinite(h) and -360.0 <= h <= 360.0):
+        raise ValueError(f"--heading-deg must be a finite angle in [-360, 360] deg, got {h!r}")
     profile = load_profile(args.feed)
     mount = None if args.mount is None else parse_mount(args.mount, where="--mount")
     if args.j1939_source is not None and profile.ids != "j1939":
