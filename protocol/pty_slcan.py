@@ -123,6 +123,11 @@ class PtySlcanBus(BusABC):
         return self._open.is_set()
 
     @property
+    def has_pending(self) -> bool:
+        """True when frames already read wait in this bus (a ``recv(0)`` returns one at once)."""
+        return bool(self._pending)
+
+    @property
     def peer_gone_s(self) -> float | None:
         """How long ago the peer that had opened the channel closed it or the pty, s (None: it is there,
         or none ever came). A new peer opening the same path clears it."""

@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
+import json
 import re
+import shlex
+import subprocess
+import sys
 from pathlib import Path
+
+from timing import wall_s
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDERS = ("protocol", "filter_service", "emulator", "tools")
@@ -27,3 +33,49 @@ def test_every_module_is_in_the_layout_and_every_named_one_exists() -> None:
     flow = layout[layout.index("How a frame becomes an estimate") :]
     for path in re.findall(r"([a-z0-9_]+/[a-z0-9_]+\.py)", flow):
         assert (ROOT / path).exists(), path
+
+
+def _worked_example() -> list[list[str]]:
+    """The README's worked example: the commands of the fenced block after its marker, in order."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    block = readme[readme.index("<!-- worked-example:") :]
+    block = block[block.index("```sh") + len("```sh") : block.index("```", block.index("```sh") + 5)]
+    return [shlex.split(line.split("#")[0]) for line in block.strip().splitlines() if line.strip()]
+
+
+def test_the_readmes_worked_example_runs_as_written(tmp_path: Path) -> None:
+    """Its three commands as they stand (the emulator's run shortened to 14 s, the names under the test's
+    folder): the service waits for START, sdins control sends it on the tap, the run ends with the
+    emulator's end of stream, every epoch after START written, status 0 for all three."""
+    emu_cmd, filt_cmd, ctl_cmd = _worked_example()
+    assert emu_cmd[:2] == [".venv/bin/sdins", "emulate"] and filt_cmd[1] == "filter" and ctl_cmd[1] == "control"
+    link = str(tmp_path / "imu")
+
+    def local(cmd: list[str]) -> list[str]:  # this interpreter's sdins; the link and files under tmp_path
+        out = [sys.executable, "-m", "sdins.tools.cli", *cmd[1:]]
+        out = [a.replace("/tmp/sdins-imu", link).replace("erect.jsonl", str(tmp_path / "erect.jsonl")) for a in out]
+        if "--duration" in out:
+            out[out.index("--duration") + 1] = "14"
+        return out
+
+    emu = subprocess.Popen(local(emu_cmd), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    filt = None
+    try:
+        assert emu.stdout is not None and emu.stdout.readline().startswith("pty: ")
+        assert emu.stdout.readline().strip() == f"tap: {link}.tap1"
+        filt = subprocess.Popen(local(filt_cmd), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert filt.stderr is not None
+        waiting = filt.stderr.readline()
+        assert waiting.startswith("[filter] waiting for START"), waiting
+        ctl = subprocess.run(local(ctl_cmd), cwd=ROOT, capture_output=True, text=True, timeout=wall_s(30))
+        out, _ = filt.communicate(timeout=wall_s(60))
+        emu.communicate(timeout=wall_s(30))
+    finally:
+        for p in (filt, emu):
+            if p is not None and p.poll() is None:
+                p.kill()
+    assert ctl.returncode == 0 and "sent START" in ctl.stdout + ctl.stderr, ctl.stderr
+    assert filt.returncode == 0 and emu.returncode == 0, out
+    assert "ended: end_of_stream" in out, out
+    epochs = [json.loads(x) for x in (tmp_path / "erect.jsonl").read_text().splitlines() if '"epoch"' in x]
+    assert epochs and epochs[-1]["epoch"] == len(epochs)  # started by the control frame, then every epoch

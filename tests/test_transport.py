@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import can
@@ -202,3 +203,34 @@ def test_a_pty_link_that_cannot_be_made_leaves_nothing_behind(tmp_path: Path) ->
         PtySlcanBus(announce=False, link=str(target))
     assert set(os.listdir(tmp_path)) == before  # no temporary link left
     assert set(os.listdir("/proc/self/fd")) == fds  # the pty's descriptors closed
+
+
+def test_a_pty_hub_is_one_bus_for_its_links_peers() -> None:
+    """The emulator's bus with a tap (sdins emulate --bus pty --taps 1): the owner's frames reach both
+    peers; a frame one peer sends reaches the other peer and the owner, not its sender."""
+    from sdins.protocol.pty_hub import PtyHub
+    from sdins.protocol.slcan import SlcanBus
+
+    hub = PtyHub(taps=1, announce=False)
+    peers: list[SlcanBus] = []
+    try:
+        for path in (hub.channel_info, hub.tap_paths[0]):
+            opened: list[SlcanBus] = []
+            t = threading.Thread(target=lambda p=path, o=opened: o.append(SlcanBus(p)))
+            t.start()
+            while t.is_alive():  # the hub answers the peer's open (V, O) as it reads
+                hub.recv(0.01)
+            peers.append(opened[0])
+        service, tool = peers
+        hub.send(can.Message(arbitration_id=0x100, data=b"\x01", is_extended_id=False))
+        assert [p.recv(2.0).arbitration_id for p in peers] == [0x100, 0x100]  # type: ignore[union-attr]
+        tool.send(can.Message(arbitration_id=0x080, data=b"\x35\x10", is_extended_id=False))  # a START
+        got = hub.recv(2.0)
+        assert got is not None and got.arbitration_id == 0x080  # the owner hears it ...
+        m = service.recv(2.0)
+        assert m is not None and m.arbitration_id == 0x080 and bytes(m.data) == b"\x35\x10"  # ... and the service
+        assert tool.recv(0.2) is None  # not echoed to its sender
+    finally:
+        for p in peers:
+            p.shutdown()
+        hub.shutdown(drain_timeout=0)

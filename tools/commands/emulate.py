@@ -104,7 +104,15 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None:
         check_output_path(args.record, "--record", suffixes=SUFFIXES)
     spec: BusSpec = args.bus
-    bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
+    if args.taps and not spec.is_pty:
+        raise ValueError("--taps needs --bus pty (a real bus has room for every node already)")
+    bus: Any
+    if spec.is_pty and args.taps:
+        from sdins.protocol.pty_hub import PtyHub
+
+        bus = PtyHub(taps=args.taps, announce=False, **spec.kwargs)
+    else:
+        bus = open_bus(spec, announce=False) if spec.is_pty else open_bus(spec)
     emu: Emulator | None = None
     previous: dict[signal.Signals, Any] = {}
     gone: list[str] = []  # why the run ended early, when its pty peer left
@@ -115,21 +123,23 @@ def run(args: argparse.Namespace) -> int:
             previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
         if spec.is_pty:
             print(f"pty: {bus.channel_info}", flush=True)
+            for path in getattr(bus, "tap_paths", []):
+                print(f"tap: {path}", flush=True)  # for sdins control, sdins record: the same bus
             print(f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
                   file=sys.stderr, flush=True)  # fmt: skip
-            while not bus.wait_open(timeout=0.1):  # type: ignore[attr-defined]
+            while not bus.wait_open(timeout=0.1):
                 if emu.stopping:
                     return 130
             emu.on_sample = functools.partial(_watch_peer, emu, bus, args.peer_timeout, gone)
         stats = emu.run(duration)
         if spec.is_pty and getattr(bus, "bitrate", None):
-            print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)  # type: ignore[attr-defined]
+            print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if spec.is_pty:
             early = emu is None or emu.stats.stopped_early
-            bus.shutdown(drain_timeout=DRAIN_S[1] if early else DRAIN_S[0])  # type: ignore[call-arg]
+            bus.shutdown(drain_timeout=DRAIN_S[1] if early else DRAIN_S[0])
         else:
             bus.shutdown()
     print(f"emulated {stats.samples} samples, sent {stats.frames_sent} frames; {format_summary(stats.summary())}")
@@ -189,6 +199,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
     p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument("--taps", type=nonneg_int, default=0,
+                   help="pty: this many more links on the same bus (printed as 'tap: PATH'), for sdins control "
+                        "and sdins record beside the service (default: %(default)s)")  # fmt: skip
     p.add_argument("--peer-timeout", type=positive_float, default=10.0,
                    help="pty: end when the peer that opened the link has been gone this long, s (a service "
                         "restarted on the same path within it carries on; default: %(default)s)")  # fmt: skip

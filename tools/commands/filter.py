@@ -143,6 +143,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"[filter] {spec.text}: a pseudo-terminal carries no CAN bit rate; the device is told "
               f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it", file=sys.stderr)  # fmt: skip
     bus = open_bus(spec)
+    if args.wait_start:
+        print(f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
+              f"sdins control start --bus <the emulator's tap> with sdins emulate --bus pty --taps 1)",
+              file=sys.stderr, flush=True)  # fmt: skip
     holder = {"bus": bus}
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
