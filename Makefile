@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo reproduce test test-slow lint bench soak clean link
+.PHONY: demo reproduce test test-slow test-loaded lint bench soak clean link
 
 # The package is installed editable in strict mode (a tree of links to the files, which mypy reads too);
 # `link` links it again when a module was added or removed (a find and a cmp when nothing changed).
@@ -42,6 +42,10 @@ bench: link
 
 test-slow: link
 	$(PY) -m pytest -m slow tests
+
+# the suite with every core kept busy by another process (tools/loaded_test.sh)
+test-loaded: link
+	PY=$(PY) tools/loaded_test.sh
 
 soak: link
 	$(PY) -m pytest -m soak -s tests

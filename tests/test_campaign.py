@@ -393,3 +393,17 @@ def test_a_theta0_triple_is_one_value_and_a_list_of_triples_is_an_axis() -> None
     assert one.axes() == [] and one.cells()[0].truth.theta0_deg == (0.5, 0.5, 0.5)
     assert [c.truth.theta0_deg for c in two.cells()] == [(0.5, 0.5, 0.5), (1.0, -2.0, 4.0)]
     assert [a.column for a in two.axes()] == ["truth_theta0_deg"]
+
+
+def test_a_finished_campaign_run_again_keeps_its_summary_and_the_cli_names_every_file(tmp_path: Path) -> None:
+    spec = write_spec(tmp_path / "s.toml", "[campaign]\nruns = 20\nduration_s = 5\nseed = 3\n")
+    first = cli("campaign", str(spec), "--out", "c", "--workers", "0", "--quiet", cwd=tmp_path, timeout=120)
+    assert first.returncode == 0, first.stderr
+    summary = (tmp_path / "c" / "summary.md").read_text()
+    assert "Computed on " in summary and "nothing left" not in summary
+    again = cli("campaign", str(spec), "--out", "c", "--workers", "0", "--quiet", cwd=tmp_path, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert (tmp_path / "c" / "summary.md").read_text() == summary  # not "nothing left to compute (0 workers)"
+    closing = again.stdout.strip().splitlines()[-1]
+    written = sorted(p.name for p in (tmp_path / "c").iterdir() if p.is_file())
+    assert closing.startswith("wrote into ") and all(name in closing for name in written), (closing, written)

@@ -10,6 +10,7 @@ remote frames and wrong lengths.
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 
@@ -135,8 +136,9 @@ def test_1e6_fuzzed_frames_through_each_profiles_decoder(
     span = one[-1].timestamp - one[0].timestamp + p.period_s
     n, passes, samples = 0, 0, 0
     while n < 1_000_000:
-        for m in _mixed(one, profile, 0.3, rng):
-            m.timestamp += passes * span
+        for orig in _mixed(one, profile, 0.3, rng):
+            m = copy.copy(orig)  # (the recording's own frames stay as they are)
+            m.timestamp = orig.timestamp + passes * span
             for r in dec.feed(m):
                 samples += len(sampler.add(r))
             n += 1

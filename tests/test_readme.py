@@ -31,7 +31,7 @@ def test_every_module_is_in_the_layout_and_every_named_one_exists() -> None:
     unknown = sorted(named - modules - tests_named - {"__init__.py"})
     assert not unknown, f"README's layout names modules that do not exist: {unknown}"
     flow = layout[layout.index("How a frame becomes an estimate") :]
-    for path in re.findall(r"([a-z0-9_]+/[a-z0-9_]+\.py)", flow):
+    for path in re.findall(r"((?:[a-z0-9_]+/)+[a-z0-9_]+\.py)", flow):
         assert (ROOT / path).exists(), path
 
 

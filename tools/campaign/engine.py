@@ -18,7 +18,7 @@ import threading
 import time
 from collections.abc import Callable
 from contextlib import suppress
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ class ChunkFailedError(RuntimeError):
     """A chunk raised on its worker: its key and the worker's error (the chunks done are kept)."""
 
 CHUNKS = "chunks"
+RUN_INFO = "run_info.json"  # how the chunks were computed (the account a finished campaign keeps)
 TMP_SUFFIX = ".tmp.npz"  # a chunk being written (".KEY.tmp.npz"), renamed to "KEY.npz" once whole
 
 
@@ -176,10 +177,23 @@ class RunInfo:
     resumed: int
     run_epochs: int  # computed in this call
     seconds: float  # from the first task submitted to the last one back
+    written: list[str] = field(default_factory=list)  # the files the report wrote, in the output folder
 
     @property
     def run_epochs_per_s(self) -> float:
         return self.run_epochs / self.seconds if self.seconds > 0 else float("nan")
+
+    def save(self, path: Path) -> None:
+        """The computing's account, kept beside the chunks: a finished campaign run again reports it."""
+        data = {k: getattr(self, k) for k in ("engine", "workers", "tasks", "resumed", "run_epochs", "seconds")}
+        path.write_text(json.dumps(data), encoding="utf-8")
+
+    @classmethod
+    def load(cls, path: Path) -> RunInfo | None:
+        try:
+            return cls(**json.loads(path.read_text(encoding="utf-8")))
+        except (OSError, ValueError, TypeError):
+            return None
 
 
 class Engine:
@@ -330,8 +344,14 @@ def run_campaign(
         if bar is not None:
             bar.close()
         engine.__exit__(None, None, None)
+    account = store.dir / RUN_INFO
     info = RunInfo(engine.name if todo else "nothing left to compute", engine.workers if todo else 0, len(tasks),
                    len(tasks) - len(todo), sum(t.run_epochs for t in todo), seconds)  # fmt: skip
+    told = info  # what the summary says of the computing: this call's, or (nothing left) the run's that did it
+    if todo:
+        info.save(account)
+    elif (earlier := RunInfo.load(account)) is not None:
+        told = earlier
     stats = aggregate(spec, cells, tasks, store)
-    write_report(out, spec, stats, info)
+    info.written = [CAMPAIGN_FILE, *write_report(out, spec, stats, told)]
     return stats, info

@@ -24,7 +24,7 @@ def run(args: argparse.Namespace) -> int:
     rate = f", {info.run_epochs_per_s:,.0f} run-epochs/s" if info.run_epochs else ""
     print(f"{len(stats)} cell(s) on {info.engine}: {info.tasks - info.resumed} chunk(s) computed, "
           f"{info.resumed} resumed{rate}")  # fmt: skip
-    print(f"wrote {out / 'results.csv'} and {out / 'summary.md'}")
+    print(f"wrote into {out}: {', '.join(info.written)}")
     return 0
 
 
