@@ -28,7 +28,8 @@ def _assert_close(name: str, got: np.ndarray, want: np.ndarray, scale: np.ndarra
     assert err.max() < TOL, f"{name}[{label}] differs by {err.max():.2e} of its scale (bar {TOL:g})"
 
 
-@pytest.mark.parametrize("name", sorted(PRESETS))
+# the presets the plain filter runs (adaptive's bank is checked against its own references in test_adaptive.py)
+@pytest.mark.parametrize("name", sorted(n for n, c in PRESETS.items() if c.sway_model == "given"))
 def test_step_equals_filterpy_on_every_preset(name: str, rng: np.random.Generator) -> None:
     config = PRESETS[name]
     f = ErectionFilter(config)

@@ -2,10 +2,14 @@
 frames on the feed's own identifiers (bits flipped, random data), frames of other sources or IDs,
 remote frames and wrong lengths.
 
-- in ``make test``: 120 s of pad-default through the whole service with a fifth of the frames odd:
+- 120 s of pad-default through the whole service with a fifth of the frames odd:
   every frame counted in one class, and the level within 3.5 sigma of the clean run's;
-- behind ``-m slow``: 10^6 frames per profile through the decoder and the sampler: no exception,
-  every frame counted, never more samples than the clean stream had, bounded state.
+- 10^6 frames per profile through the decoder and the sampler: no exception, every frame counted,
+  never more samples than the clean stream had, bounded state.
+
+Both behind ``-m slow`` (about 3 min; CI runs them after ``make test``), as the native path's 10^6.
+(xsens-mti, no CRC, is the one a fifth of odd frames moves most: within 3.5 sigma at 120 s, not yet
+at 60 s, where the level is 5 sigma off its clean run's.)
 """
 
 from __future__ import annotations
@@ -103,6 +107,7 @@ def _service_run(frames: list[can.Message], profile: str, tmp: Path) -> tuple[li
     return [e for e in map(json.loads, path.read_text().splitlines()) if "epoch" in e], service
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", SHIPPED)
 def test_a_fifth_of_odd_frames_leaves_the_level_and_every_frame_is_counted(
     profile: str, clean: dict[str, list[can.Message]], tmp_path: Path, rng: np.random.Generator

@@ -44,7 +44,7 @@ def _worked_example() -> list[list[str]]:
 
 
 def test_the_readmes_worked_example_runs_as_written(tmp_path: Path) -> None:
-    """Its three commands as they stand (the emulator's run shortened to 14 s, the names under the test's
+    """Its three commands as they stand (the emulator's run shortened to 5 s, the names under the test's
     folder): the service waits for START, sdins control sends it on the tap, the run ends with the
     emulator's end of stream, every epoch after START written, status 0 for all three."""
     emu_cmd, filt_cmd, ctl_cmd = _worked_example()
@@ -55,7 +55,7 @@ def test_the_readmes_worked_example_runs_as_written(tmp_path: Path) -> None:
         out = [sys.executable, "-m", "sdins.tools.cli", *cmd[1:]]
         out = [a.replace("/tmp/sdins-imu", link).replace("erect.jsonl", str(tmp_path / "erect.jsonl")) for a in out]
         if "--duration" in out:
-            out[out.index("--duration") + 1] = "14"
+            out[out.index("--duration") + 1] = "5"
         return out
 
     emu = subprocess.Popen(local(emu_cmd), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
