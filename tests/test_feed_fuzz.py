@@ -15,24 +15,21 @@ at 60 s, where the level is 5 sigma off its clean run's.)
 from __future__ import annotations
 
 import copy
-import json
 from pathlib import Path
 
 import can
 import numpy as np
 import pytest
+from feed_runs import replay_feed
 
-from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
-from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.feed import FeedSampler
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.feeds import SHIPPED, FeedDecoder, load_profile
+from sdins.protocol.feeds.decode import FRAME_CLASSES
 from sdins.protocol.record import replay
 from sdins.tools.cli import main
 
-FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc", "bad_value", "not_available",
-                 "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
-                 "time_conflict", "no_time")  # fmt: skip
 ODD = 0.2  # of the frames in the service run: odd ones
 SECONDS = 120
 
@@ -96,15 +93,7 @@ def _mixed(frames: list[can.Message], profile: str, share: float, rng: np.random
 
 
 def _service_run(frames: list[can.Message], profile: str, tmp: Path) -> tuple[list[dict], ErectionService]:  # type: ignore[type-arg]
-    p = load_profile(profile)
-    service = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
-    path = tmp / f"{profile}.jsonl"
-    outputs = Outputs(service, out=path)
-    try:
-        run_replay(service, frames, outputs)
-    finally:
-        outputs.close()
-    return [e for e in map(json.loads, path.read_text().splitlines()) if "epoch" in e], service
+    return replay_feed(frames, profile, tmp / f"{profile}.jsonl")
 
 
 @pytest.mark.slow

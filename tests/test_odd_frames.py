@@ -6,28 +6,22 @@ clean replay."""
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
 import can
 import numpy as np
 import pytest
+from feed_runs import replay_feed
 
-from sdins.filter_service.feed import FeedSetup, feed_filter_config
-from sdins.filter_service.live import Outputs, run_replay
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.feeds import FeedDecoder, load_profile
+from sdins.protocol.feeds.decode import FRAME_CLASSES
 from sdins.protocol.record import replay
 from sdins.tools.cli import main
 
 SHARE = 0.05  # of the feed's frames, each followed by an odd one
 LATE_S = 1e-5  # the odd frame 10 us after its real one
-FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc", "bad_value", "not_available",
-                 "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
-                 "time_conflict", "no_time")  # fmt: skip
-
-
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[can.Message]]:
     out = {}
@@ -40,15 +34,7 @@ def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[can.M
 
 
 def _level(frames: list[can.Message], profile: str, tmp: Path) -> tuple[list[dict], ErectionService]:  # type: ignore[type-arg]
-    p = load_profile(profile)
-    service = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
-    path = tmp / "out.jsonl"
-    outputs = Outputs(service, out=path)
-    try:
-        run_replay(service, frames, outputs)
-    finally:
-        outputs.close()
-    return [e for e in map(json.loads, path.read_text().splitlines()) if "epoch" in e], service
+    return replay_feed(frames, profile, tmp / "out.jsonl")
 
 
 def _with(frames: list[can.Message], profile: str, make, rng: np.random.Generator) -> tuple[list[can.Message], int]:  # type: ignore[no-untyped-def]

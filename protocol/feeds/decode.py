@@ -39,6 +39,11 @@ FloatArray = NDArray[np.floating[Any]]
 #: SAE J1939-71's largest valid raw value of an 8-, 16- and 32-bit parameter; above it the ranges mean
 #: "parameter specific" and reserved (0xFB..0xFD), "error indicator" (0xFE..) and "not available" (0xFF..)
 J1939_VALID_MAX = {8: 0xFA, 16: 0xFAFF, 32: 0xFAFFFFFF}
+#: The classes every frame the decoder is given falls in, one each (:attr:`FeedDecoder.counts` has also
+#: ``samples`` and ``incomplete``: of the readings).
+FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc", "bad_value", "not_available",
+                 "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
+                 "time_conflict", "no_time")  # fmt: skip
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
 LEADER_SAMPLES = 20  # group = "arrival": whole samples seen before the frame they start with is trusted ...
 LEADER_SHARE = 0.9  # ... when this share of them agree
