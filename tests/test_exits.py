@@ -56,24 +56,36 @@ def test_record_ends_with_status_0_at_the_emulators_end_of_stream(tmp_path: Path
     assert emu.returncode == 0
 
 
-def test_a_feed_that_never_matches_is_a_fault_event_and_status_4(j1939_15s: Path, tmp_path: Path) -> None:
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``sdins ARGS`` in this process (the CLI's own main, as the installed command runs it)."""
+    rc = main(list(args))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_a_feed_that_never_matches_is_a_fault_event_and_status_4(
+    j1939_15s: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "w.jsonl"
-    proc = _run("filter", "--replay", str(j1939_15s), "--feed", "bosch-mm7", "--out", str(out), "--quiet")
-    assert proc.returncode == 4, proc.stderr
+    rc, _, err = _main(capsys, "filter", "--replay", str(j1939_15s), "--feed", "bosch-mm7", "--out", str(out),
+                       "--quiet")  # fmt: skip
+    assert rc == 4, err
     events = _events(out)
     assert [e["event"] for e in events] == ["no_feed_frames"] and "bosch-mm7" in events[0]["detail"], events
-    last = proc.stderr.strip().splitlines()[-1]
+    last = err.strip().splitlines()[-1]
     assert last.startswith("sdins filter: no level: FAULT no_feed_frames: no frame of feed profile 'bosch-mm7'")
     assert "the first" in last  # counts at the time of the fault, said as such (the end line has the totals)
 
 
-def test_a_mounting_that_never_levels_is_a_fault_event_and_status_4(j1939_15s: Path, tmp_path: Path) -> None:
+def test_a_mounting_that_never_levels_is_a_fault_event_and_status_4(
+    j1939_15s: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "m.jsonl"
-    proc = _run("filter", "--replay", str(j1939_15s), "--feed", "j1939", "--mount", "1,0,0,0,1,0,0,0,1", "--out",
-                str(out), "--quiet")  # fmt: skip
-    assert proc.returncode == 4, proc.stderr
+    rc, _, err = _main(capsys, "filter", "--replay", str(j1939_15s), "--feed", "j1939", "--mount", "1,0,0,0,1,0,0,0,1",
+                       "--out", str(out), "--quiet")  # fmt: skip
+    assert rc == 4, err
     assert {e["event"] for e in _events(out)} == {"coarse_level"}
-    assert "no level: FAULT coarse_level" in proc.stderr and "set --mount" in proc.stderr
+    assert "no level: FAULT coarse_level" in err and "set --mount" in err
 
 
 def test_epochs_ends_a_replay_too(j1939_15s: Path, tmp_path: Path) -> None:
@@ -83,28 +95,32 @@ def test_epochs_ends_a_replay_too(j1939_15s: Path, tmp_path: Path) -> None:
     assert [json.loads(x)["epoch"] for x in out.read_text().splitlines() if '"epoch"' in x] == [1, 2, 3]
 
 
-def test_idle_exit_also_when_no_frame_ever_comes() -> None:
+def test_idle_exit_also_when_no_frame_ever_comes(capsys: pytest.CaptureFixture[str]) -> None:
     t0 = time.monotonic()
-    proc = _run("filter", "--bus", "virtual:silent_idle", "--idle-exit", "1", "--quiet")
+    rc, out, err = _main(capsys, "filter", "--bus", "virtual:silent_idle", "--idle-exit", "1", "--quiet")
     took = time.monotonic() - t0
-    assert proc.returncode == 0 and "ended: idle" in proc.stdout, (proc.stdout, proc.stderr)
-    assert 1.0 <= took < wall_s(10.0), took  # one second of nothing (and the start-up), not forever
+    assert rc == 0 and "ended: idle" in out, (out, err)
+    assert 1.0 <= took < wall_s(5.0), took  # one second of nothing, not forever
 
 
-def test_rerun_spawn_without_a_viewer_on_path_is_one_line_and_status_2(j1939_15s: Path) -> None:
-    env = {**os.environ, "PATH": "/usr/bin:/bin"}  # no venv on PATH: no rerun viewer
-    proc = _run("filter", "--replay", str(j1939_15s), "--feed", "j1939", "--rerun", "spawn", env=env)
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "no rerun viewer on PATH" in proc.stderr and "Traceback" not in proc.stderr
+def test_rerun_spawn_without_a_viewer_on_path_is_one_line_and_status_2(
+    j1939_15s: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")  # no venv on PATH: no rerun viewer
+    rc, _, err = _main(capsys, "filter", "--replay", str(j1939_15s), "--feed", "j1939", "--rerun", "spawn")
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "no rerun viewer on PATH" in err and "Traceback" not in err
 
 
-def test_demo_on_a_bus_this_machine_cannot_open_is_refused_before_any_file(tmp_path: Path) -> None:
+def test_demo_on_a_bus_this_machine_cannot_open_is_refused_before_any_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     if os.path.exists("/sys/class/net/vcan0"):
         pytest.skip("this machine has vcan0: the demo would run on it (the refusal is for machines without)")
     out = tmp_path / "demo"
-    proc = _run("demo", "--bus", "socketcan:vcan0", "--out", str(out))
-    assert proc.returncode == 2 and proc.stderr.count("\n") == 1, proc.stderr
-    assert "cannot open bus 'socketcan:vcan0'" in proc.stderr
+    rc, _, err = _main(capsys, "demo", "--bus", "socketcan:vcan0", "--out", str(out))
+    assert rc == 2 and err.count("\n") == 1, err
+    assert "cannot open bus 'socketcan:vcan0'" in err
     assert not out.exists()
 
 
