@@ -140,3 +140,13 @@ def test_the_emulator_ends_when_its_pty_peer_is_gone_and_says_so() -> None:
     assert emu.returncode == 3, err
     assert "the peer closed" in err and "did not come back" in err, err
     assert took < wall_s(5.0), took  # its second of grace, not the 600 s it was asked for
+
+
+def test_the_demos_hint_opens_the_viewer_from_a_fresh_shell(monkeypatch: pytest.MonkeyPatch) -> None:
+    from sdins.tools.demo import _rerun_command
+
+    monkeypatch.setenv("PATH", "/usr/bin:/bin")  # a fresh shell: the venv not activated
+    cmd = _rerun_command()
+    assert cmd.endswith("bin/rerun") and Path(cmd).exists(), cmd  # the venv's viewer, by its path
+    monkeypatch.setenv("PATH", f"{Path(sys.executable).parent}:/usr/bin:/bin")
+    assert _rerun_command() == "rerun"

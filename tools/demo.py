@@ -9,6 +9,7 @@ are made of what ran.
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -115,6 +116,17 @@ def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
             proc.wait()
 
 
+def _rerun_command() -> str:
+    """How to start the rerun viewer from the user's shell: ``rerun`` when it is on PATH, else the
+    project's venv's (a fresh shell has not activated it)."""
+    import shutil
+
+    if shutil.which("rerun"):
+        return "rerun"
+    venv = Path(sys.executable).parent / "rerun"
+    return os.path.relpath(venv) if venv.exists() else "rerun"
+
+
 def run_demo(
     *, out: str | Path, bus: str, scenario: str, seed: int, duration: float, speed: float,
     preset: str = "baseline", rate_hz: float | None = None,
@@ -197,7 +209,7 @@ def run_demo(
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
     summary_md.write_text(text, encoding="utf-8")
     print(text)
-    print(f"[demo] wrote {jsonl}, {rrd} (open with: rerun {rrd}), {png}, {summary_md} "
+    print(f"[demo] wrote {jsonl}, {rrd} (open with: {_rerun_command()} {rrd}), {png}, {summary_md} "
           f"in {time.monotonic() - start:.0f} s")  # fmt: skip
     return 130 if interrupted else 0
 
