@@ -45,8 +45,7 @@ FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc",
                  "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
                  "time_conflict", "no_time")  # fmt: skip
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
-LEADER_SAMPLES = 20  # group = "arrival": whole samples seen before the frame they start with is trusted ...
-LEADER_SHARE = 0.9  # ... when this share of them agree
+LEADER_SAMPLES = 20  # group = "arrival": frames of each message seen before the one samples start with is known
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -151,7 +150,7 @@ class FeedDecoder:
         self._last_arrival = 0.0
         self._leader: str | None = None  # group = "arrival": the frame a sample starts with, once learnt
         self._learnt = False
-        self._leads: Counter[str] = Counter()  # ... the frames that came a period after the one before
+        self._gaps: dict[str, list[float]] = {}  # ... the gap before each message's frames, until learnt
         self._last_frame_s: float | None = None
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
@@ -333,18 +332,17 @@ class FeedDecoder:
 
     def _learn_leader(self, name: str, t: float) -> None:
         """group = "arrival": which frame a sample starts with (an IMU sends a sample's frames in one
-        order, together): the one that comes half a period or more after the frame before it, once
-        :data:`LEADER_SAMPLES` such frames agree by :data:`LEADER_SHARE` (a burst, whose frames all come
-        together, teaches nothing)."""
+        order, together): the message with the longest median gap before it, once each has
+        :data:`LEADER_SAMPLES` gaps (at any pace: the gap before a sample's first frame is the period,
+        the others' a frame's time on the bus)."""
         last, self._last_frame_s = self._last_frame_s, t
-        if self._learnt or last is None or t - last < 0.5 * self.profile.period_s:
+        if self._learnt or last is None:
             return
-        self._leads[name] += 1
-        total = sum(self._leads.values())
-        if total >= LEADER_SAMPLES:
-            lead, n = self._leads.most_common(1)[0]
-            if n >= LEADER_SHARE * total:
-                self._leader, self._learnt = lead, True
+        gaps = self._gaps.setdefault(name, [])
+        gaps.append(t - last)
+        if len(self._gaps) == len(self._needed) and all(len(g) >= LEADER_SAMPLES for g in self._gaps.values()):
+            medians = {n: float(np.median(g)) for n, g in self._gaps.items()}
+            self._leader, self._learnt = max(medians, key=lambda n: medians[n]), True
 
     def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at
