@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from timing import wait_until, wall_s
+
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "sdins.tools.cli"]
 
@@ -48,13 +50,9 @@ class PairRun:
         return int(m.group(1)), int(m.group(2))
 
 
-def _wait_for_epoch(out: Path, n: int, deadline: float) -> None:
+def _wait_for_epoch(out: Path, n: int, timeout_s: float) -> None:
     """Until the JSON file has ``n`` epochs (a sign the stream runs, not a guess at its timing)."""
-    while time.monotonic() < deadline:
-        if out.exists() and out.read_text().count('"epoch"') >= n:
-            return
-        time.sleep(0.005)
-    raise AssertionError(f"no epoch {n} in {out} in time")
+    wait_until(lambda: out.exists() and out.read_text().count('"epoch"') >= n, f"epoch {n} in {out}", timeout_s)
 
 
 def run_pair(tmp: Path, feed: str, *, speed: float, duration_s: float, stalls: list[tuple[int, float]],
@@ -72,9 +70,9 @@ def run_pair(tmp: Path, feed: str, *, speed: float, duration_s: float, stalls: l
         filt = subprocess.Popen([*CLI, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
                                  str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True)  # fmt: skip
-        deadline = time.monotonic() + 60.0 + 2.0 * duration_s / speed
+        deadline = time.monotonic() + wall_s(60.0 + 2.0 * duration_s / speed)
         for n, s in stalls:
-            _wait_for_epoch(out, n, deadline)
+            _wait_for_epoch(out, n, 60.0 + 2.0 * duration_s / speed)
             filt.send_signal(signal.SIGSTOP)
             time.sleep(s)  # the stall itself (the stimulus, not a synchronisation)
             filt.send_signal(signal.SIGCONT)
