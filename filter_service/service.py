@@ -426,6 +426,8 @@ class ErectionService:
                                "clock": self.sampler.clock_state()}  # fmt: skip
         if self.decoder.source is not None and self.feed.profile.ids == "j1939":
             out["j1939_source"] = self.decoder.source
+        if self.feed.profile.group == "arrival" and len(self.feed.profile.messages) > 1:
+            out["leader"] = self.decoder.leader  # the message a sample starts with (None: not learnt yet)
         if c is not None:
             out["heading"] = c.heading
             out["rounding"] = self._rounding

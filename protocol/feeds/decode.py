@@ -25,7 +25,7 @@ of what an IMU on a pad can read (``beyond_limits``). Nothing here raises on a f
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -45,7 +45,14 @@ FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc",
                  "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
                  "time_conflict", "no_time")  # fmt: skip
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
-LEADER_SAMPLES = 20  # group = "arrival": frames of each message seen before the one samples start with is known
+LEADER_SAMPLES = 20  # group = "arrival": long gaps before a message's frames before it is the one samples start with
+LEADER_MARGIN = 3.0  # ... and this many times as many as before any other message's
+LEADER_WINDOW = 400  # ... over the newest this many frames (a burst after a start or a stall has no long gap)
+NEXT_STEPS = 8.0  # group = "arrival", in a burst: a frame again within this many of its message's mean step
+# between samples from the one the sample has (and not the same bits) is the next sample's, not a duplicate
+STEP_SAMPLES = 20  # ... once the mean step is over this many samples
+FASTEST_PACE = 64.0  # a stream at most this many times the profile's rate (an emulator's --speed): a long gap
+# is also longer than the mean frame spacing at that pace (a burst's gaps, read at once, are shorter)
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -60,6 +67,11 @@ def j1939_pgn(can_id: int) -> int:
     if ((pgn >> 8) & 0xFF) < J1939_PDU2_MIN_PF:
         pgn &= 0x3FF00  # PDU1: the PS byte is a destination address
     return pgn
+
+
+def _off(v: dict[str, Any], ref: dict[str, Any]) -> float:
+    """How far a frame's values ``v`` are from ``ref``'s: their |differences| summed (physical units)."""
+    return sum(abs(float(v[k]) - float(ref[k])) for k in ref)
 
 
 def crc8(data: bytes, poly: int, init: int, xorout: int) -> int:
@@ -150,8 +162,12 @@ class FeedDecoder:
         self._last_arrival = 0.0
         self._leader: str | None = None  # group = "arrival": the frame a sample starts with, once learnt
         self._learnt = False
-        self._gaps: dict[str, list[float]] = {}  # ... the gap before each message's frames, until learnt
+        self._gaps: deque[tuple[str, float]] = deque(maxlen=LEADER_WINDOW)  # ... (message, gap before it)
         self._last_frame_s: float | None = None
+        self._prev_frame_s = -math.inf  # group = "arrival": when the frame before this one came
+        self._gap_in: dict[str, float] = {}  # ... the gap before each frame of the sample being assembled
+        self._step: dict[str, float] = {}  # ... each message's mean step between samples (values' |change| summed)
+        self._steps: Counter[str] = Counter()
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
@@ -282,9 +298,13 @@ class FeedDecoder:
                 if self._nearer_last(name, values, self._group[name]):
                     self._group[name] = values
                 return out
-        if p.group == "arrival" and len(self._needed) > 1:
-            self._learn_leader(name, t)
-        if p.group == "arrival" and name in self._group and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s:
+        gap = math.inf
+        if p.group == "arrival":
+            gap, self._prev_frame_s = t - self._prev_frame_s, t
+            if len(self._needed) > 1:
+                self._learn_leader(name, t)
+        if (p.group == "arrival" and name in self._group and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s
+                and not self._next_in_burst(name, values, gap)):  # fmt: skip
             self.counts["frames"] -= 1  # the same frame again at once: a duplicate, not the next sample's
             self.counts["repeated_frame"] += 1
             if self._nearer_last(name, values, self._group[name]):
@@ -298,10 +318,25 @@ class FeedDecoder:
                 return out
         self._group[name] = values
         self._arrivals[name] = t
+        self._gap_in[name] = gap
         self._last_arrival = t
         if self._needed <= self._group.keys():
             out += self._emit()
         return out
+
+    def _next_in_burst(self, name: str, new: dict[str, Any], gap: float) -> bool:
+        """group = "arrival": True when frame ``new`` of message ``name``, come again at once, is the next
+        sample's (the rest of this one lost) and not a duplicate. Only in a burst (frames queued by a
+        stall, read together: this frame and the sample's own came at once after others) does time not
+        tell; there the data does: not the same bits, and within :data:`NEXT_STEPS` of the message's
+        mean step between samples (an IMU's next reading is near; a stray frame's random data is not)."""
+        quick = DUPLICATE_PERIODS * self.profile.period_s
+        old = self._group[name]
+        if gap >= quick or self._gap_in.get(name, math.inf) >= quick or new == old:
+            return False
+        if self._steps[name] < STEP_SAMPLES:
+            return False
+        return _off(new, old) <= NEXT_STEPS * self._step[name]
 
     def _nearer_last(self, name: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
         """True when the frame ``new`` of message ``name`` reads nearer the last sample's than ``old``
@@ -310,10 +345,7 @@ class FeedDecoder:
         if last is None:
             return False
 
-        def off(v: dict[str, Any]) -> float:
-            return sum(abs(float(v[k]) - float(last[k])) for k in last)
-
-        return off(new) < off(old)
+        return _off(new, last) < _off(old, last)
 
     def _closer_time(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
         """True when the time frame ``new`` is nearer the next sample's time than ``old`` (the last
@@ -332,17 +364,34 @@ class FeedDecoder:
 
     def _learn_leader(self, name: str, t: float) -> None:
         """group = "arrival": which frame a sample starts with (an IMU sends a sample's frames in one
-        order, together): the message with the longest median gap before it, once each has
-        :data:`LEADER_SAMPLES` gaps (at any pace: the gap before a sample's first frame is the period,
-        the others' a frame's time on the bus)."""
+        order, together): the message whose frames follow a long gap (longer than the mean frame
+        spacing, the period over the frames per sample, and than that at :data:`FASTEST_PACE`: at any
+        pace the gap before a sample's first frame is about the period, the others' about a frame's time
+        on the bus) :data:`LEADER_SAMPLES` times and :data:`LEADER_MARGIN` times as often
+        as any other message's, over the newest :data:`LEADER_WINDOW` frames. A burst (frames queued
+        while the service started or stalled, read at once) has no long gap: it says nothing, where a
+        median of its gaps picks a message at random. Until then a sample ends when a frame comes again."""
         last, self._last_frame_s = self._last_frame_s, t
         if self._learnt or last is None:
             return
-        gaps = self._gaps.setdefault(name, [])
-        gaps.append(t - last)
-        if len(self._gaps) == len(self._needed) and all(len(g) >= LEADER_SAMPLES for g in self._gaps.values()):
-            medians = {n: float(np.median(g)) for n, g in self._gaps.items()}
-            self._leader, self._learnt = max(medians, key=lambda n: medians[n]), True
+        gaps = self._gaps
+        gaps.append((name, t - last))
+        if len(gaps) < LEADER_SAMPLES * len(self._needed):
+            return
+        n_frames = len(self._needed)
+        floor = self.profile.period_s / (FASTEST_PACE * n_frames)
+        mean = max(sum(g for _, g in gaps) / len(gaps), floor)
+        long = Counter(n for n, g in gaps if g > mean)
+        ranked = [*long.most_common(2), ("", 0), ("", 0)]
+        (top, n_top), (_, n_next) = ranked[0], ranked[1]
+        if n_top >= LEADER_SAMPLES and n_top >= LEADER_MARGIN * n_next:
+            self._leader, self._learnt = top, True
+            gaps.clear()
+
+    @property
+    def leader(self) -> str | None:
+        """group = "arrival": the message a sample starts with, once learnt (:meth:`_learn_leader`)."""
+        return self._leader
 
     def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at
@@ -389,6 +438,13 @@ class FeedDecoder:
 
     def _emit(self) -> list[Reading]:
         group, self._group = self._group, {}
+        if self.profile.group == "arrival":
+            for name, values in group.items():  # each message's mean step between samples
+                last = self._last_values.get(name)
+                if last is not None:
+                    n = self._steps[name] = min(self._steps[name] + 1, 10 * STEP_SAMPLES)
+                    prev = self._step.get(name, 0.0)
+                    self._step[name] = prev + (_off(values, last) - prev) / n
         self._last_values.update(group)
         return self._reading(group, self._last_arrival, None)
 
