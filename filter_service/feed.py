@@ -67,6 +67,8 @@ GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
 LOSS_WINDOW_MIN_S = 0.5  # the arrival clock's window: a delay that lasts this long (at least) is a loss
 LOSS_WINDOW_JITTERS = 10.0  # ... and this many times the profile's arrival jitter
 DUPLICATE_PERIODS = 0.1  # an incomplete reading this soon after one with its instrument: a duplicate
+NEXT_STEPS = 8.0  # ... unless it is late (a stall's burst) and within this many mean steps of the last
+STEP_READINGS = 20  # ... once the mean step between readings is over this many
 GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow by this many samples
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
@@ -98,6 +100,8 @@ class FeedSampler:
         self.clock = ArrivalClock(p.period_s, window, late)  # the IMU's clock on the host's, from arrivals
         self._last_arrival: float | None = None  # device: the last placed sample's arrival
         self._last_reading: Reading | None = None  # arrival: the last reading taken
+        self._step: dict[str, float] = {"gyro": 0.0, "accel": 0.0}  # mean |change| between readings, SI
+        self._steps: Counter[str] = Counter()
         self._base = -1  # arrival: the last reading's index as if nothing were lost (counted: the counter's steps)
         self._jumped: Reading | None = None  # device: a reading whose time jumped, until the next confirms it
         self._counter: int | None = None  # arrival: the last placed sample's rolling counter
@@ -198,15 +202,24 @@ class FeedSampler:
         """An uncounted feed's reading that is part of one that came just before: incomplete, within
         :data:`DUPLICATE_PERIODS` of the last reading, with an instrument that one already had (a frame
         sent again or by a node on the feed's address, after its sample was whole). Known without the
-        clock, so also in the first second, before the clock knows the stream."""
+        clock, so also in the first second, before the clock knows the stream. In a stall's burst
+        (the clock says the reading is late) time does not tell: a reading whose shared instrument is
+        within :data:`NEXT_STEPS` mean steps of the last one's (and not the same) is the next sample,
+        the rest of it lost."""
         last, self._last_reading = self._last_reading, r
-        if last is None or self.profile.counter_modulo > 1 or r.complete:
+        if last is None or self.profile.counter_modulo > 1:
             return False
-        if r.arrival_s - last.arrival_s >= DUPLICATE_PERIODS * self.profile.period_s:
-            return False
-        if (r.gyro is not None and last.gyro is not None) or (r.accel is not None and last.accel is not None):
-            self._last_reading = last
-            return True
+        steps = {k: float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))
+                 for k in ("gyro", "accel") if getattr(r, k) is not None and getattr(last, k) is not None}  # fmt: skip
+        if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
+            late = self.clock.ready and self.clock.delay(self.next_index, r.arrival_s) > 0.5 * self.clock.period_s
+            if not (late and all(self._steps[k] >= STEP_READINGS and 0.0 < d <= NEXT_STEPS * self._step[k]
+                                 for k, d in steps.items())):  # fmt: skip
+                self._last_reading = last
+                return True  # (in a burst a reading near the last is the next sample, the rest of it lost)
+        for k, d in steps.items():  # the mean step between readings, per instrument
+            n = self._steps[k] = min(self._steps[k] + 1, 10 * STEP_READINGS)
+            self._step[k] += (d - self._step[k]) / n
         return False
 
     def flush(self) -> list[Sample]:

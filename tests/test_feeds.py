@@ -11,6 +11,7 @@ import can
 import numpy as np
 import pytest
 from acme_imu import USER_DBC, USER_PROFILE
+from feed_runs import replay_feed
 from stall_run import check_no_sample_invented, run_pair
 
 from sdins.emulator.scenario import load_scenario
@@ -18,7 +19,9 @@ from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.feeds import SHIPPED, FeedDecoder, FeedEncoder, Reading, load_profile, parse_mount
 from sdins.protocol.feeds.decode import crc8, j1939_pgn
+from sdins.protocol.record import replay
 from sdins.protocol.units import DEG_TO_RAD, RAD_TO_ARCSEC
+from sdins.tools.cli import main
 from sdins.tools.harness import run_scenario
 
 ARI_ZERO = bytes.fromhex("007D007D007D0005")  # the issue's known frame: 0 deg/s on every axis
@@ -127,6 +130,32 @@ def test_j1939_a_lost_first_frame_does_not_pair_the_next_samples_across(late_s: 
     assert len(out) == 33 and [r.complete for r in out[29:]] == [True, False, True, True], out[29:]
     gyro = [r.gyro for r in out if r.gyro is not None]
     assert [round(float(np.linalg.norm(w)) / 0.001) for w in gyro] == list(range(33))  # each sample its own rate
+
+
+def test_j1939_the_frame_samples_start_with_is_learnt_past_the_burst_a_start_reads() -> None:
+    """Joined mid-sample (sample 0's ACCS missed) with 100 samples queued while the service started,
+    read at once 5 or 6 us apart (no gap says which frame leads: a median of them picks the ARI),
+    then every 10 ms: the ACCS is learnt as the frame samples start with once the steady stream says
+    so, and from there each reading pairs its own frames, also around a lost ACCS (sample 150's)."""
+    p = load_profile("j1939")
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    first = enc.frames(0, 0.0, np.zeros(3), np.array([0.0, 0.0, 9.80665]))[0][0]
+    out = []
+    for k in range(200):
+        g = np.array([0.001 * (k % 80), 0.0, 0.0])  # each sample's own rate (within the 5 deg/s limit) ...
+        f = np.array([0.02 * (k % 100), 0.0, 9.80665])  # ... and x acceleration (0.01 m/s^2 counts)
+        for n, (fid, data, ext) in enumerate(enc.frames(k, 0.01 * k, g, f)):
+            t = 11e-6 * k + 6e-6 * n if k < 100 else 0.01 * k + 1e-5 * n  # the burst: 5 and 6 us gaps
+            if (k, n) not in {(0, 0), (150, 0)}:
+                out += dec.feed(_msg(fid, data, ext, t=t))
+    out += dec.flush()
+    assert dec.leader == p.db.get_message_by_frame_id(first).name, dec.leader
+    steady = [r for r in out if r.arrival_s >= 1.3]
+    gyro_k = [round(float(r.gyro[0]) / 0.001) for r in steady if r.gyro is not None]
+    accel_k = [round(float(r.accel[0]) / 0.02) for r in steady if r.accel is not None]
+    assert gyro_k == [k % 80 for k in range(130, 200)], gyro_k  # one reading per sample, its own rate
+    assert accel_k == [k % 100 for k in range(130, 200) if k != 150], accel_k  # and its own acceleration
+    assert [r.complete for r in steady if r.accel is None] == [False], steady  # only 150 incomplete
 
 
 def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
@@ -299,6 +328,51 @@ def test_a_mounting_that_leaves_the_body_x_axis_level_is_refused_clearly() -> No
 def test_heading_argument_is_checked() -> None:
     with pytest.raises(ValueError, match="heading_deg"):
         FeedSetup(load_profile("j1939"), heading_deg=float("nan"))
+
+
+BURST_GAP_S = 5e-6  # frames queued behind a stall are read this far apart
+
+
+def _stalled(frames: list[can.Message], at_s: float, stall_s: float) -> list[can.Message]:
+    """``frames`` as a service stopped from ``at_s`` for ``stall_s`` (s after the first) reads them: the
+    frames sent meanwhile arrive together at its end, :data:`BURST_GAP_S` apart, the rest on time."""
+    out, t0, last = [], frames[0].timestamp, -math.inf
+    for m in frames:
+        t = m.timestamp
+        if at_s <= t - t0 < at_s + stall_s:
+            t = t0 + at_s + stall_s
+        t = max(t, last + BURST_GAP_S)
+        out.append(_at(m, t))
+        last = t
+    return out
+
+
+def _at(m: can.Message, t: float) -> can.Message:
+    return can.Message(timestamp=t, arbitration_id=m.arbitration_id, data=m.data, is_extended_id=m.is_extended_id,
+                       is_remote_frame=m.is_remote_frame, dlc=m.dlc, channel=m.channel)  # fmt: skip
+
+
+def test_j1939_with_frames_dropped_levels_the_same_through_host_stalls(tmp_path: Path) -> None:
+    """A 40 s J1939 recording with 1 % of its frames dropped, read as a stalled service reads it (0.3, 1
+    and 3 s): in the bursts a frame whose partner was dropped comes microseconds after the sample before;
+    it is the next sample, not a duplicate (time does not tell there, its data does). So every sample
+    is what the clean replay had, in its place (a sample a slot off moves the integrators by the sway's
+    acceleration times a period, many quanta): the same counts, the same level to 0.01 sigma."""
+    blf = tmp_path / "drop.blf"
+    assert main(["emulate", "--bus", "virtual:burst_drop", "--feed", "j1939", "--scenario", "pad-default",
+                 "--seed", "1", "--duration", "40", "--drop", "0.01", "--fast", "--record", str(blf),
+                 "--quiet"]) == 0  # fmt: skip
+    frames = list(replay(blf))
+    clean, _ = replay_feed(frames, "j1939", tmp_path / "clean.jsonl")
+    for at_s, stall_s in [(17.0, 0.3), (22.0, 1.0), (28.0, 3.0)]:
+        frames = _stalled(frames, at_s, stall_s)
+    got, _ = replay_feed(frames, "j1939", tmp_path / "stalled.jsonl")
+    assert got[-1]["feed"]["clock"]["max_delay_s"] >= 3.0 - 0.01  # the stalls happened (3 s, less the line's slack)
+    assert got[-1]["feed"]["samples"] == clean[-1]["feed"]["samples"], (got[-1]["feed"], clean[-1]["feed"])
+    assert got[-1]["feed"]["frames"]["samples"] == clean[-1]["feed"]["frames"]["samples"]
+    for axis in ("beta", "gamma"):
+        d = got[-1]["est_arcsec"][axis] - clean[-1]["est_arcsec"][axis]
+        assert abs(d) < 0.01 * clean[-1]["sigma_arcsec"][axis], (axis, d)
 
 
 def test_cli_replay_of_a_j1939_recording_levels_a_navigation_grade_pad(tmp_path: Path) -> None:

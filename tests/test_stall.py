@@ -41,19 +41,11 @@ def test_host_stalls_on_a_loaded_host_invent_no_sample(profile: str, speed: floa
     assert len(run.epochs) == DURATION_S
 
 
-J1939_DROPS = pytest.mark.xfail(
-    reason="known, issue #21 left open: j1939 (no counter, no CRC) with 1 % of its frames dropped and two stalls "
-    "ends 3.7-7.9 sigma off its level at 40 s in 4 of 4 runs since the decoder's duplicate and leader rules "
-    "(the counts hold: processed == sent, lost net of early == never sent)",
-    strict=False,
-)
-
-
-@pytest.mark.parametrize("profile", [pytest.param(p, marks=J1939_DROPS) if p == "j1939" else p for p in ARRIVAL_TIMED])
+@pytest.mark.parametrize("profile", ARRIVAL_TIMED)
 def test_with_frames_dropped_exactly_the_samples_never_sent_whole_are_lost(profile: str, tmp_path: Path) -> None:
     """1 % of the frames dropped by the emulator and two stalls: the samples of which no frame came are
     lost and imputed, no more (the others are incomplete readings, their missing instrument held). On a
-    quiet host (j1939: a known failure, below)."""
+    quiet host."""
     run = run_pair(tmp_path, profile, speed=2.0, duration_s=DURATION_S, stalls=STALLS[1:3],
                    emulate=["--drop", "0.01"])  # fmt: skip
     check_no_sample_invented(run, COARSE_EPOCHS)
