@@ -42,6 +42,7 @@ def told(fn: float, tau: float, sigma: float) -> ErectionConfig:
     )  # fmt: skip
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_told_the_truth_it_is_the_plain_filter() -> None:
     truth = simulate_paper_truth(PaperTruthParams(sway_freq_hz=0.3, sway_tau_s=50.0, sigma_sway_mps=0.3), 1, 60, seed=4)
     plain = ErectionFilter(ErectionConfig(sway_freq_hz=0.3, sway_tau_s=50.0, sigma_sway_mps=0.3))
@@ -56,6 +57,7 @@ def test_told_the_truth_it_is_the_plain_filter() -> None:
         assert a.nis == pytest.approx(b.nis, rel=1e-8), f"epoch {i}"
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_batch_told_the_truth_is_the_plain_batch() -> None:
     truth = simulate_paper_truth(PaperTruthParams(), 50, 40, seed=5)
     plain, adaptive = ErectionFilterBatch(ErectionConfig(), 50), AdaptiveErectionFilterBatch(told(0.25, 200.0, 0.5), 50)

@@ -260,6 +260,7 @@ def loopback_cluster(tmp_path: Path):  # type: ignore[no-untyped-def]
             p.wait(20)
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_the_embedded_cluster_and_a_real_scheduler_and_workers_give_identical_results(
     tmp_path: Path, loopback_cluster: str
 ) -> None:

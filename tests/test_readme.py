@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from timing import wall_s
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,6 +44,7 @@ def _worked_example() -> list[list[str]]:
     return [shlex.split(line.split("#")[0]) for line in block.strip().splitlines() if line.strip()]
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_the_readmes_worked_example_runs_as_written(tmp_path: Path) -> None:
     """Its three commands as they stand (the emulator's run shortened to 5 s, the names under the test's
     folder): the service waits for START, sdins control sends it on the tap, the run ends with the

@@ -5,12 +5,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from sdins.tools.cli import main
 from sdins.tools.metrics import time_to_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_reproduce_writes_figures_and_results(tmp_path: Path) -> None:
     out = tmp_path / "res"
     rc = main(["reproduce", "--out", str(out), "--runs", "50", "--duration", "60", "--quiet"])
