@@ -29,6 +29,7 @@ demo: link
 
 lint: link
 	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
 test: link lint

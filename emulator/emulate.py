@@ -163,8 +163,10 @@ class Emulator:
         if feed is None:
             check_wire_quanta(scenario, self.codec)
         elif not math.isclose(scenario.period_s, feed.period_s, rel_tol=1e-9):
-            raise ValueError(f"scenario rate_hz = {scenario.rate_hz:g} Hz, but feed {feed.name!r} runs at "
-                             f"{1.0 / feed.period_s:g} Hz (period_s = {feed.period_s:g} s)")  # fmt: skip
+            raise ValueError(
+                f"scenario rate_hz = {scenario.rate_hz:g} Hz, but feed {feed.name!r} runs at "
+                f"{1.0 / feed.period_s:g} Hz (period_s = {feed.period_s:g} s)"
+            )
         self.speed = speed
         self.status = status
         self.source = FrameSource(scenario, self.codec, seed, feed=feed, mount=mount)
@@ -335,8 +337,10 @@ class Emulator:
         t = st.samples * sc.period_s
         total = f"/{self.duration_s:g}" if self.duration_s else ""
         f = st.faults
-        faults = f"drop {f.dropped} burst {f.burst_lost} silent {f.silenced} crc {f.bad_crc} dup {f.duplicated} " \
-                 f"swap {f.reordered} restart {f.restarts}"  # fmt: skip
+        faults = (
+            f"drop {f.dropped} burst {f.burst_lost} silent {f.silenced} crc {f.bad_crc} dup {f.duplicated} "
+            f"swap {f.reordered} restart {f.restarts}"
+        )
         late = f" late p99 {st.lateness.percentile(99):.0f} us" if st.lateness.n else ""
         end = "\n" if final else ""
         head = f"\r[emulate {sc.name}] t={t:8.2f}{total} s  samples {st.samples}  frames {st.frames_sent}"

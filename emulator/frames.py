@@ -61,10 +61,15 @@ class FaultLog:
 
     def as_dict(self) -> dict[str, int]:
         return {
-            "dropped": self.dropped, "burst_lost": self.burst_lost, "silenced": self.silenced,
-            "bad_crc": self.bad_crc, "duplicated": self.duplicated, "reordered": self.reordered,
-            "stuck_samples": self.stuck_samples, "restarts": self.restarts,
-        }  # fmt: skip
+            "dropped": self.dropped,
+            "burst_lost": self.burst_lost,
+            "silenced": self.silenced,
+            "bad_crc": self.bad_crc,
+            "duplicated": self.duplicated,
+            "reordered": self.reordered,
+            "stuck_samples": self.stuck_samples,
+            "restarts": self.restarts,
+        }
 
 
 class FrameBuilder:
@@ -93,8 +98,9 @@ class FrameBuilder:
         self._cum_gyro = np.zeros(3, dtype=np.int64)
         T = scenario.period_s
         self.restart_k = sorted({round(t / T) for t in faults.restart_s})
-        self.stuck = [(STUCK_AXES.index(s.axis), round(s.at_s / T), round((s.at_s + s.duration_s) / T))
-                      for s in faults.stuck]  # fmt: skip
+        self.stuck = [
+            (STUCK_AXES.index(s.axis), round(s.at_s / T), round((s.at_s + s.duration_s) / T)) for s in faults.stuck
+        ]
         self._stuck_value: dict[int, NDArray[np.int64]] = {}
         self.period_us = round(T * 1e6)
         self.log = FaultLog()
@@ -168,11 +174,23 @@ class FrameBuilder:
             ca, cg = cum_a[acc_rows] % ACCUM_MODULO, cum_g[acc_rows] % ACCUM_MODULO
             acc_counters = (index[acc_rows] // self.sc.accum_every) % COUNTER_MODULO
             fv = self.acc_v.encode_many(
-                {"SampleTag": tag[acc_rows], "ACC_DV_X": ca[:, 0] * qa, "ACC_DV_Y": ca[:, 1] * qa,
-                 "ACC_DV_Z": ca[:, 2] * qa}, acc_counters)  # fmt: skip
+                {
+                    "SampleTag": tag[acc_rows],
+                    "ACC_DV_X": ca[:, 0] * qa,
+                    "ACC_DV_Y": ca[:, 1] * qa,
+                    "ACC_DV_Z": ca[:, 2] * qa,
+                },
+                acc_counters,
+            )
             fa = self.acc_a.encode_many(
-                {"SampleTag": tag[acc_rows], "ACC_DTH_X": cg[:, 0] * qg, "ACC_DTH_Y": cg[:, 1] * qg,
-                 "ACC_DTH_Z": cg[:, 2] * qg}, acc_counters)  # fmt: skip
+                {
+                    "SampleTag": tag[acc_rows],
+                    "ACC_DTH_X": cg[:, 0] * qg,
+                    "ACC_DTH_Y": cg[:, 1] * qg,
+                    "ACC_DTH_Z": cg[:, 2] * qg,
+                },
+                acc_counters,
+            )
             for j, row in enumerate(acc_rows):
                 accum[int(row)] = (fv[j].tobytes(), fa[j].tobytes())
         every = self.sc.truth_every
@@ -222,8 +240,14 @@ class FeedFrameBuilder:
         The profile's by default.
     """
 
-    def __init__(self, scenario: Scenario, codec: Codec, profile: FeedProfile,
-                 mount: NDArray[np.floating[Any]] | None = None, source: int | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scenario: Scenario,
+        codec: Codec,
+        profile: FeedProfile,
+        mount: NDArray[np.floating[Any]] | None = None,
+        source: int | None = None,
+    ) -> None:
         self.sc = scenario
         self.profile = profile
         self.encoder = FeedEncoder(profile, source)
@@ -251,14 +275,30 @@ class FeedFrameBuilder:
                 drift = s.truth_drift_rad_s[j] * RAD_S_TO_MERU
                 ts = k % TRUTH_SAMPLE_MODULO
                 frames += [
-                    Frame(k, self.truth.frame_id, self.truth.encode(
-                        {"TRUE_BETA": ang[1], "TRUE_GAMMA": ang[2], "TruthSample": ts}, saturate=True), False),
-                    Frame(k, self.truth_az.frame_id,
-                          self.truth_az.encode({"TRUE_ALPHA": ang[0], "TruthSample": ts}, saturate=True), False),
-                    Frame(k, self.truth_drift.frame_id, self.truth_drift.encode(
-                        {"TRUE_DX": drift[0], "TRUE_DY": drift[1], "TRUE_DZ": drift[2], "TruthSample": ts},
-                        saturate=True), False),
-                ]  # fmt: skip
+                    Frame(
+                        k,
+                        self.truth.frame_id,
+                        self.truth.encode(
+                            {"TRUE_BETA": ang[1], "TRUE_GAMMA": ang[2], "TruthSample": ts}, saturate=True
+                        ),
+                        False,
+                    ),
+                    Frame(
+                        k,
+                        self.truth_az.frame_id,
+                        self.truth_az.encode({"TRUE_ALPHA": ang[0], "TruthSample": ts}, saturate=True),
+                        False,
+                    ),
+                    Frame(
+                        k,
+                        self.truth_drift.frame_id,
+                        self.truth_drift.encode(
+                            {"TRUE_DX": drift[0], "TRUE_DY": drift[1], "TRUE_DZ": drift[2], "TruthSample": ts},
+                            saturate=True,
+                        ),
+                        False,
+                    ),
+                ]
             for fid, data, ext in self.encoder.frames(k, float(s.t_end_s[j]), gyro[j], accel[j]):
                 frames.append(Frame(k, fid, data, True, ext))
         return frames

@@ -221,8 +221,10 @@ class ImuEmulator:
             # a generator of its own per axis: axes sharing one would interleave their draws by chunk, and
             # the same seed would give another pad depending on how many samples are asked for at once
             axis_rngs = rngs[S_ROCK].spawn(len(rock))
-            self.rock = [ShapingStates(r.sigma_deg * DEG_TO_RAD, r.tau_s, self.T / 2, 2, g)
-                         for r, g in zip(rock, axis_rngs, strict=True)]  # fmt: skip
+            self.rock = [
+                ShapingStates(r.sigma_deg * DEG_TO_RAD, r.tau_s, self.T / 2, 2, g)
+                for r, g in zip(rock, axis_rngs, strict=True)
+            ]
             self._rho_prev = self._rho_values([s.state[None, :] for s in self.rock], np.array([0.0]))[0]
         vib = sc.vibration
         self.vib_on = self.pad and vib.rms_mps > 0

@@ -40,7 +40,6 @@ class _Section:
         check_fields(self, where=f"scenario: [{self._table}] " if self._table else "scenario: ")
 
 
-
 @dataclass(frozen=True)
 class Misalignment(_Section):
     """Initial body angles from local level, exactly as docs/model.md defines them."""
@@ -157,9 +156,15 @@ class Faults(_Section):
     @property
     def any(self) -> bool:
         return bool(
-            self.drop_rate or self.duplicate_rate or self.reorder_rate or self.bad_crc_rate
-            or self.burst or self.silence or self.stuck or self.restart_s
-        )  # fmt: skip
+            self.drop_rate
+            or self.duplicate_rate
+            or self.reorder_rate
+            or self.bad_crc_rate
+            or self.burst
+            or self.silence
+            or self.stuck
+            or self.restart_s
+        )
 
 
 @dataclass(frozen=True)

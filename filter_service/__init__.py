@@ -13,10 +13,15 @@ from typing import TYPE_CHECKING, Any
 # The public names load on first use (PEP 562): ``import sdins.filter_service.config`` (the command
 # line's help) does not pay for numba and scipy.
 _EXPORTS = {
-    "PRESETS": "config", "ErectionConfig": "config", "preset": "config",
-    "ErectionFilter": "erection", "ErectionFilterBatch": "erection", "Estimate": "erection",
-    "STATE_NAMES": "model", "ErectionModel": "model",
-}  # fmt: skip
+    "PRESETS": "config",
+    "ErectionConfig": "config",
+    "preset": "config",
+    "ErectionFilter": "erection",
+    "ErectionFilterBatch": "erection",
+    "Estimate": "erection",
+    "STATE_NAMES": "model",
+    "ErectionModel": "model",
+}
 
 if TYPE_CHECKING:
     from .config import PRESETS, ErectionConfig, preset

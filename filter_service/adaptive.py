@@ -370,8 +370,13 @@ def _twin(py_func: Any, variant: str) -> Any:
     and whichever was saved last would be loaded for both (a service's one-run step then wakes the
     parallel pool at every epoch: 10 ms instead of 1 after an idle 10 ms).
     """
-    twin = types.FunctionType(py_func.__code__, py_func.__globals__, f"{py_func.__name__}_{variant}",
-                              py_func.__defaults__, py_func.__closure__)  # fmt: skip
+    twin = types.FunctionType(
+        py_func.__code__,
+        py_func.__globals__,
+        f"{py_func.__name__}_{variant}",
+        py_func.__defaults__,
+        py_func.__closure__,
+    )
     twin.__qualname__ = f"{py_func.__qualname__}_{variant}"
     twin.__doc__ = py_func.__doc__
     return twin
@@ -534,8 +539,27 @@ class SwayBank:
         qx = np.zeros(N_STATES) if q_extra is None else q_extra
         r11, r12, r22 = self._r
         out, Kg, Si, logdet = self._P_spare, np.zeros((k, N_STATES, 2)), np.zeros((k, 2, 2)), np.zeros(k)
-        self._riccati(self.P_models, out, Kg, Si, logdet, self.models_in_use(), self._phi8, self._q8, self._a,
-                      self._qs, c, s, cp, sp, r11 + r_extra[0], r12, r22 + r_extra[1], update, qx)  # fmt: skip
+        self._riccati(
+            self.P_models,
+            out,
+            Kg,
+            Si,
+            logdet,
+            self.models_in_use(),
+            self._phi8,
+            self._q8,
+            self._a,
+            self._qs,
+            c,
+            s,
+            cp,
+            sp,
+            r11 + r_extra[0],
+            r12,
+            r22 + r_extra[1],
+            update,
+            qx,
+        )
         return out, Kg, Si, logdet
 
     def prepare(self) -> None:
@@ -558,8 +582,22 @@ class SwayBank:
         assert self._x_spare is not None
         c, s, cp, sp = self._cs_of(i)
         wk, pred, Spred = np.empty(self.n_models), np.empty((1, 2)), np.empty((1, 2, 2))
-        _predict_run(self.x_models, self._x_spare, self.log_like, self.alive, 0, self._phi8, self._a, c, s, cp, sp,
-                     wk, pred, Spred)  # fmt: skip
+        _predict_run(
+            self.x_models,
+            self._x_spare,
+            self.log_like,
+            self.alive,
+            0,
+            self._phi8,
+            self._a,
+            c,
+            s,
+            cp,
+            sp,
+            wk,
+            pred,
+            Spred,
+        )
         return self._x_spare, wk, pred, Spred
 
     def advance(
@@ -609,8 +647,27 @@ class SwayBank:
         else:  # a batch (readings checked finite) in place, as its states are large
             c, s, cp, sp = self._cs_of(i)
             pred, Spred = np.empty((n, 2)), np.empty((n, 2, 2))
-            self._runs_epoch(self.x_models, self.log_like, self.alive, zz, self._phi8, self._a, c, s, cp, sp, Kg,
-                             Si, logdet, update, PRUNE_NATS, pred, Spred, innov, nis)  # fmt: skip
+            self._runs_epoch(
+                self.x_models,
+                self.log_like,
+                self.alive,
+                zz,
+                self._phi8,
+                self._a,
+                c,
+                s,
+                cp,
+                sp,
+                Kg,
+                Si,
+                logdet,
+                update,
+                PRUNE_NATS,
+                pred,
+                Spred,
+                innov,
+                nis,
+            )
         self._P_spare, self.P_models = self.P_models, P_new
         self.epoch = i
         self._mix = None
@@ -645,8 +702,16 @@ class SwayBank:
         out = np.empty(7)
         _identify(self.log_like, self.alive, run, self.grid.fn_hz, self._log_tau, self._log_sig, self._edges, out)
         fn, lt, ls, v_fn, v_lt, v_ls, edge = out.tolist()
-        return SwayIdentified(fn, math.sqrt(v_fn), math.exp(lt), math.exp(math.sqrt(v_lt)), math.exp(ls),
-                              math.exp(math.sqrt(v_ls)), int(self.alive[run].sum()), edge > EDGE_MASS)  # fmt: skip
+        return SwayIdentified(
+            fn,
+            math.sqrt(v_fn),
+            math.exp(lt),
+            math.exp(math.sqrt(v_lt)),
+            math.exp(ls),
+            math.exp(math.sqrt(v_ls)),
+            int(self.alive[run].sum()),
+            edge > EDGE_MASS,
+        )
 
 
 def _check_extra(extra: ArrayLike | None, n: int, what: str) -> FloatArray | None:
@@ -667,8 +732,13 @@ def _warm_one_run_kernels() -> None:
     global _warm
     if _warm:
         return
-    tiny = SwayBank(ErectionConfig(sway_model="adaptive", adaptive_fn_max_hz=0.05, adaptive_tau_max_s=10.0,
-                                   adaptive_sigma_max_mps=0.05), 1, parallel=False)  # fmt: skip
+    tiny = SwayBank(
+        ErectionConfig(
+            sway_model="adaptive", adaptive_fn_max_hz=0.05, adaptive_tau_max_s=10.0, adaptive_sigma_max_mps=0.05
+        ),
+        1,
+        parallel=False,
+    )
     tiny.advance(np.zeros((1, 2)))
     tiny.mean(0)
     tiny.mixture()
@@ -738,8 +808,13 @@ class AdaptiveErectionFilter:
         path; see :meth:`SwayBank.prepare`)."""
         self.bank.prepare()
 
-    def _advance(self, z: FloatArray | None, q_extra: FloatArray | None, r_extra: tuple[float, float],
-                 on_mean: Callable[[FloatArray], None] | None = None) -> Estimate:  # fmt: skip
+    def _advance(
+        self,
+        z: FloatArray | None,
+        q_extra: FloatArray | None,
+        r_extra: tuple[float, float],
+        on_mean: Callable[[FloatArray], None] | None = None,
+    ) -> Estimate:
         _, S, innov, nis = self.bank.advance(None if z is None else z[None, :], q_extra, r_extra)
         if on_mean is not None:
             on_mean(self.bank.mean(0))

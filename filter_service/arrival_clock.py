@@ -214,8 +214,11 @@ class ArrivalClock:
             snapped = self._snap(spacing)
             if snapped is not None:
                 return snapped
-        log.warning("arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: its period "
-                    "is not held", self.nominal_s / self._slope, PACE_STEP)  # fmt: skip
+        log.warning(
+            "arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: its period is not held",
+            self.nominal_s / self._slope,
+            PACE_STEP,
+        )
         return None
 
     def _snap(self, spacing: float) -> float | None:

@@ -27,6 +27,7 @@ DRIFT_MODELS: tuple[str, ...] = ("constant", "wiener")
 SwayModel = Literal["given", "adaptive"]
 SWAY_MODELS: tuple[str, ...] = ("given", "adaptive")
 
+
 def unit_key(unit: str) -> str:
     """The suffix a field's name carries for ``unit`` (``"m/s"`` -> ``"mps"``)."""
     return {"Hz": "hz", "s": "s", "m/s": "mps"}[unit]

@@ -120,9 +120,11 @@ def _warm_kernel(f: ErectionFilter) -> None:
 def _given_sway_only(config: ErectionConfig, name: str, adaptive: str) -> None:
     """A config that asks for the adaptive filter gets it or this error, never the plain filter."""
     if config.sway_model != "given":
-        raise ValueError(f"{name} runs the sway model it is given; this config asks for sway_model = "
-                         f"{config.sway_model!r}: use erection_filter(config) / erection_filter_batch(config, n) "
-                         f"or {adaptive}")  # fmt: skip
+        raise ValueError(
+            f"{name} runs the sway model it is given; this config asks for sway_model = "
+            f"{config.sway_model!r}: use erection_filter(config) / erection_filter_batch(config, n) "
+            f"or {adaptive}"
+        )
 
 
 class ErectionFilter:

@@ -124,8 +124,9 @@ class FeedSampler:
         self._rate[kind] = value / duration if duration > 0 else self._rate[kind]
         return value, False
 
-    def _sample(self, index: int, duration: float, gyro: FloatArray | None, accel: FloatArray | None,
-                gap: int = 0) -> Sample:  # fmt: skip
+    def _sample(
+        self, index: int, duration: float, gyro: FloatArray | None, accel: FloatArray | None, gap: int = 0
+    ) -> Sample:
         dth, imp_th = self._increment("gyro", gyro, duration)
         dv, imp_v = self._increment("accel", accel, duration)
         if imp_th or imp_v:
@@ -209,12 +210,19 @@ class FeedSampler:
         last, self._last_reading = self._last_reading, r
         if last is None or self.profile.counter_modulo > 1:
             return False
-        steps = {k: float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))
-                 for k in ("gyro", "accel") if getattr(r, k) is not None and getattr(last, k) is not None}  # fmt: skip
+        steps = {
+            k: float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))
+            for k in ("gyro", "accel")
+            if getattr(r, k) is not None and getattr(last, k) is not None
+        }
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
             late = self.clock.ready and self.clock.delay(self.next_index, r.arrival_s) > 0.5 * self.clock.period_s
-            if not (late and all(self._steps[k] >= STEP_READINGS and 0.0 < d <= NEXT_STEPS * self._step[k]
-                                 for k, d in steps.items())):  # fmt: skip
+            if not (
+                late
+                and all(
+                    self._steps[k] >= STEP_READINGS and 0.0 < d <= NEXT_STEPS * self._step[k] for k, d in steps.items()
+                )
+            ):
                 self._last_reading = last
                 return True  # (in a burst a reading near the last is the next sample, the rest of it lost)
         for k, d in steps.items():  # the mean step between readings, per instrument
@@ -447,9 +455,7 @@ class Coarse:
     window_s: float
 
 
-def coarse_level(
-    samples: list[Sample], config: ErectionConfig, setup: FeedSetup, remove_bias: bool
-) -> Coarse:
+def coarse_level(samples: list[Sample], config: ErectionConfig, setup: FeedSetup, remove_bias: bool) -> Coarse:
     """Level coarsely from a window of samples: tilt from the accelerometers' mean, heading from the
     user or from the gyros' mean (where the drift prior and the pad's motion allow), and the gyros'
     bias (less the earth rate) where asked.
@@ -482,8 +488,12 @@ def coarse_level(
     sigma_rock = float(np.sqrt(np.mean(np.sum((angle - angle.mean(axis=0)) ** 2, axis=1)) / 3.0))
     sigma_v = config.sigma_sway_mps
     vrw = config.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR
-    sigma_tilt = math.sqrt((math.sqrt(2.0) * sigma_v / (g * T_c)) ** 2 + (vrw / (g * math.sqrt(T_c))) ** 2
-                           + sigma_rock**2 + (2.0 * ARCSEC_TO_RAD) ** 2)  # fmt: skip
+    sigma_tilt = math.sqrt(
+        (math.sqrt(2.0) * sigma_v / (g * T_c)) ** 2
+        + (vrw / (g * math.sqrt(T_c))) ** 2
+        + sigma_rock**2
+        + (2.0 * ARCSEC_TO_RAD) ** 2
+    )
     lat = config.latitude_deg * DEG_TO_RAD
     omega_h = EARTH_RATE_RAD_S * math.cos(lat)
     mat_level = mat_0b_from_angles(0.0, beta, gamma)
@@ -497,8 +507,9 @@ def coarse_level(
     else:
         w_c = mat_level @ w_b
         arw = config.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR
-        sigma_w = math.sqrt((config.sigma_drift_meru * MERU_TO_RAD_S) ** 2 + arw**2 / T_c
-                            + (math.sqrt(2.0) * sigma_rock / T_c) ** 2)  # fmt: skip
+        sigma_w = math.sqrt(
+            (config.sigma_drift_meru * MERU_TO_RAD_S) ** 2 + arw**2 / T_c + (math.sqrt(2.0) * sigma_rock / T_c) ** 2
+        )
         if omega_h > 0 and sigma_w / omega_h < GYROCOMPASS_MAX_SIGMA_RAD:
             alpha = math.atan2(float(w_c[1]), float(w_c[2]))
             heading = "gyrocompass"

@@ -207,8 +207,15 @@ class Outputs:
             self._status_shown = False
         print(f"[filter] {s.state.name} {kind}: {detail}", file=sys.stderr, flush=True)
         if self._file is not None:
-            record = {"event": kind, "time": time.time(), "state": s.state.name, "faults": s.faults,
-                      "detail": detail, "epochs": self.epochs, "frames": s.rx.summary()}  # fmt: skip
+            record = {
+                "event": kind,
+                "time": time.time(),
+                "state": s.state.name,
+                "faults": s.faults,
+                "detail": detail,
+                "epochs": self.epochs,
+                "frames": s.rx.summary(),
+            }
             link = self.link()
             if link is not None:
                 record["link"] = link

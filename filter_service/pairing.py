@@ -120,9 +120,7 @@ class SamplePairer:
         Span of the mean used for long gaps (about one sway period), sized once the period is known.
     """
 
-    def __init__(
-        self, *, q_dv: float | None, q_dth: float | None, window: int = 4, long_mean_s: float = 4.0
-    ) -> None:
+    def __init__(self, *, q_dv: float | None, q_dth: float | None, window: int = 4, long_mean_s: float = 4.0) -> None:
         if not 1 <= window <= TAG_MODULO // 2:
             raise ValueError(f"window must be 1..8 samples, got {window}")
         for name, q in (("q_dv", q_dv), ("q_dth", q_dth)):

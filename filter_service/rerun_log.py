@@ -120,8 +120,11 @@ class RerunLogger:
         values["/azimuth/floor_arcsec"] = float(floor * arc) if math.isfinite(floor) else nan
         values["/azimuth/converged"] = float(r.azimuth_converged)
         if r.sway is not None:  # the adaptive filter's identified sway, with its 1-sigma band
-            for key, sd, unit in (("fn_hz", "fn_sigma_hz", None), ("tau_s", "tau_factor", "log"),
-                                  ("sigma_v_mps", "sigma_v_factor", "log")):  # fmt: skip
+            for key, sd, unit in (
+                ("fn_hz", "fn_sigma_hz", None),
+                ("tau_s", "tau_factor", "log"),
+                ("sigma_v_mps", "sigma_v_factor", "log"),
+            ):
                 v, s = float(r.sway[key]), float(r.sway[sd])
                 values[f"/sway/{key}/estimate"] = v
                 values[f"/sway/{key}/minus_1_sigma"] = v / s if unit else v - s
@@ -143,8 +146,9 @@ class RerunLogger:
         times = rr.TimeColumn("t", duration=np.asarray(self._t))
         for path, col in self._cols.items():
             col.extend([float("nan")] * (n - len(col)))
-            rr.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(col)),
-                            recording=self.rec)  # fmt: skip
+            rr.send_columns(
+                path, indexes=[times], columns=rr.Scalars.columns(scalars=np.asarray(col)), recording=self.rec
+            )
         self._t.clear()
         self._cols.clear()
 
@@ -169,8 +173,12 @@ def _start_local_server(port: int, timeout_s: float = 10.0) -> subprocess.Popen[
         raise ValueError("--rerun serve: the rerun executable (from rerun-sdk) is not installed")
     # its own process group: the venv's ``rerun`` is a wrapper that starts the real server as a child,
     # and ending the wrapper alone would leave the server holding the port
-    proc = subprocess.Popen([exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [exe, "--serve-grpc", "--bind", "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if proc.poll() is not None:

@@ -88,8 +88,9 @@ class EpochResult:
             "converged": self.azimuth_converged,
             "heading_known": self.heading_known,
             "sigma_arcsec": float(self.sigma_body_rad[0] * RAD_TO_ARCSEC),
-            "floor_arcsec": (float(self.azimuth_floor_rad * RAD_TO_ARCSEC)
-                             if math.isfinite(self.azimuth_floor_rad) else None),  # a pole: no floor
+            "floor_arcsec": (
+                float(self.azimuth_floor_rad * RAD_TO_ARCSEC) if math.isfinite(self.azimuth_floor_rad) else None
+            ),  # a pole: no floor
         }
         if self.sway is not None:
             out["sway"] = self.sway
@@ -113,11 +114,30 @@ def erect_signals(
         ("ERECT_Estimate", estimate_signals(r.epoch, r.est_body_rad)),
         ("ERECT_Sigma", {"EpochTag": tag, "SIG_BETA": sig[1], "SIG_GAMMA": sig[2]}),
         ("ERECT_Azimuth", {"EpochTag": tag, "EST_ALPHA": est[0], "SIG_ALPHA": sig[0]}),
-        ("ERECT_Status", {"State": int(r.state), "Epoch": r.epoch % EPOCH_MODULO,
-                          "NIS": r.nis if r.nis is not None else 0.0, "Rejected": min(rejected, REJECTED_MAX)}),
-        ("ERECT_Counters", {"WrongCrc": wrong_crc % RX_COUNTER_MODULO,
-                            "WrongSequence": wrong_sequence % RX_COUNTER_MODULO, "Lost": lost % RX_COUNTER_MODULO}),
-        ("ERECT_AzimuthState", {"EpochTag": tag, "AzimuthConverged": int(r.azimuth_converged),
-                                "HeadingKnown": int(r.heading_known),
-                                "FLOOR_ALPHA": min(r.azimuth_floor_rad * RAD_TO_ARCSEC, FLOOR_ALPHA_MAX_ARCSEC)}),
-    ]  # fmt: skip
+        (
+            "ERECT_Status",
+            {
+                "State": int(r.state),
+                "Epoch": r.epoch % EPOCH_MODULO,
+                "NIS": r.nis if r.nis is not None else 0.0,
+                "Rejected": min(rejected, REJECTED_MAX),
+            },
+        ),
+        (
+            "ERECT_Counters",
+            {
+                "WrongCrc": wrong_crc % RX_COUNTER_MODULO,
+                "WrongSequence": wrong_sequence % RX_COUNTER_MODULO,
+                "Lost": lost % RX_COUNTER_MODULO,
+            },
+        ),
+        (
+            "ERECT_AzimuthState",
+            {
+                "EpochTag": tag,
+                "AzimuthConverged": int(r.azimuth_converged),
+                "HeadingKnown": int(r.heading_known),
+                "FLOOR_ALPHA": min(r.azimuth_floor_rad * RAD_TO_ARCSEC, FLOOR_ALPHA_MAX_ARCSEC),
+            },
+        ),
+    ]

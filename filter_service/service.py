@@ -228,8 +228,10 @@ class ErectionService:
             self.truth.add(name, v)
             return []
         if name == "EMU_EndOfStream":
-            self.end_of_stream = {"reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
-                                  "samples": int(v["Samples"])}  # fmt: skip
+            self.end_of_stream = {
+                "reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
+                "samples": int(v["Samples"]),
+            }
             return []
         if not self.running or self.feed is not None:  # a feed's stream: the contract's IMU frames are not it
             return []
@@ -336,8 +338,9 @@ class ErectionService:
             sigma_drift = math.hypot(sigma_drift, omega_h / MERU_TO_RAD_S)
         tilt_deg = max(coarse.sigma_tilt_rad * RAD_TO_DEG, 1e-6)
         az_deg = min(coarse.sigma_heading_rad * RAD_TO_DEG, 180.0) if coarse.heading != "unknown" else tilt_deg
-        self.config = cfg.replace(sigma_misalignment_deg=tilt_deg, sigma_azimuth_deg=az_deg,
-                                  sigma_drift_meru=sigma_drift)  # fmt: skip
+        self.config = cfg.replace(
+            sigma_misalignment_deg=tilt_deg, sigma_azimuth_deg=az_deg, sigma_drift_meru=sigma_drift
+        )
         self.filter = erection_filter(self.config)
         T = self.feed.profile.period_s
         self.samples_per_epoch = max(1, round(self.config.dt_s / T))
@@ -420,10 +423,13 @@ class ErectionService:
         """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
         assert self.feed is not None and self.decoder is not None
         c = self.coarse
-        out: dict[str, Any] = {"profile": self.feed.profile.name, "frames": dict(self.decoder.counts),
-                               "other_frames": self.feed_frames_other,
-                               "samples": dict(self.sampler.stats),
-                               "clock": self.sampler.clock_state()}  # fmt: skip
+        out: dict[str, Any] = {
+            "profile": self.feed.profile.name,
+            "frames": dict(self.decoder.counts),
+            "other_frames": self.feed_frames_other,
+            "samples": dict(self.sampler.stats),
+            "clock": self.sampler.clock_state(),
+        }
         if self.decoder.source is not None and self.feed.profile.ids == "j1939":
             out["j1939_source"] = self.decoder.source
         if self.feed.profile.group == "arrival" and len(self.feed.profile.messages) > 1:
@@ -431,9 +437,12 @@ class ErectionService:
         if c is not None:
             out["heading"] = c.heading
             out["rounding"] = self._rounding
-            out["coarse"] = {"window_s": round(c.window_s, 6), "sigma_tilt_arcsec": c.sigma_tilt_rad / ARCSEC_TO_RAD,
-                             "sigma_heading_deg": c.sigma_heading_rad * RAD_TO_DEG,
-                             "gyro_bias_deg_s": (c.gyro_bias_b * RAD_TO_DEG).tolist()}  # fmt: skip
+            out["coarse"] = {
+                "window_s": round(c.window_s, 6),
+                "sigma_tilt_arcsec": c.sigma_tilt_rad / ARCSEC_TO_RAD,
+                "sigma_heading_deg": c.sigma_heading_rad * RAD_TO_DEG,
+                "gyro_bias_deg_s": (c.gyro_bias_b * RAD_TO_DEG).tolist(),
+            }
         return out
 
     def _handle_control(self, msg: can.Message) -> list[EpochResult]:

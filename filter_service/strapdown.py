@@ -55,9 +55,18 @@ def _rodrigues(x: float, y: float, z: float, out: FloatArray) -> None:  # pragma
 
 
 @njit(cache=True)
-def _carry(mat: FloatArray, m: FloatArray, dtheta: FloatArray, dv: FloatArray, durations: FloatArray,
-           omega: FloatArray, earth: FloatArray, earth_half: FloatArray, samples: int, out: FloatArray,
-           ) -> int:  # pragma: no cover  # fmt: skip
+def _carry(
+    mat: FloatArray,
+    m: FloatArray,
+    dtheta: FloatArray,
+    dv: FloatArray,
+    durations: FloatArray,
+    omega: FloatArray,
+    earth: FloatArray,
+    earth_half: FloatArray,
+    samples: int,
+    out: FloatArray,
+) -> int:  # pragma: no cover
     """:meth:`Strapdown.process`'s loop over the samples (``mat`` and ``m`` updated in place; ``durations``
     empty: every sample one period, ``earth`` and ``earth_half`` its earth-rate turns). Returns the count
     of samples carried so far."""
@@ -110,8 +119,18 @@ def _warm_kernel() -> None:
     waits on it."""
     global _warm
     if not _warm:
-        _carry(np.eye(3), np.zeros(2), np.zeros((1, 3)), np.zeros((1, 3)), np.empty(0), np.zeros(3), np.eye(3),
-               np.eye(3), 0, np.empty((1, 2)))  # fmt: skip
+        _carry(
+            np.eye(3),
+            np.zeros(2),
+            np.zeros((1, 3)),
+            np.zeros((1, 3)),
+            np.empty(0),
+            np.zeros(3),
+            np.eye(3),
+            np.eye(3),
+            0,
+            np.empty((1, 2)),
+        )
         _warm = True
 
 
@@ -182,8 +201,17 @@ class Strapdown:
                 raise ValueError(f"durations_s must be {dv_b.shape[0]} finite spans >= 0 s; strapdown state unchanged")
         out = np.empty((dv_b.shape[0], 2))
         mat, m = self.mat_12.copy(), self.m.copy()
-        self.samples = _carry(mat, m, np.ascontiguousarray(dtheta_b), np.ascontiguousarray(dv_b),
-                              np.ascontiguousarray(d), self.omega_ie_0, self._earth_step, self._earth_half,
-                              self.samples, out)  # fmt: skip
+        self.samples = _carry(
+            mat,
+            m,
+            np.ascontiguousarray(dtheta_b),
+            np.ascontiguousarray(dv_b),
+            np.ascontiguousarray(d),
+            self.omega_ie_0,
+            self._earth_step,
+            self._earth_half,
+            self.samples,
+            out,
+        )
         self.mat_12, self.m = mat, m
         return out

@@ -110,8 +110,11 @@ class PtySlcanBus(BusABC):
         self._is_shutdown = False
         super().__init__(channel=self._path, **kwargs)
         if announce:
-            print(f"sdins_pty: SLCAN device on {self._path}" + (f" (link {link})" if link else ""),
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"sdins_pty: SLCAN device on {self._path}" + (f" (link {link})" if link else ""),
+                file=sys.stderr,
+                flush=True,
+            )
 
     @property
     def path(self) -> str:

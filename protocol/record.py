@@ -107,8 +107,12 @@ def record(
             if stop is not None and stop.is_set():
                 break
             if progress:
-                print(f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",
-                      end="", file=sys.stderr, flush=True)  # fmt: skip
+                print(
+                    f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",
+                    end="",
+                    file=sys.stderr,
+                    flush=True,
+                )
     finally:
         notifier.stop(timeout=1.0)  # stops its listeners too: the writer is flushed and closed
         if progress:

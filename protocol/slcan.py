@@ -48,15 +48,30 @@ except ImportError:  # pragma: no cover - Windows
 
 #: SLCAN bit-rate commands (``S0`` .. ``S8``), bit/s -> digit
 BITRATE_CODES = {
-    10_000: "0", 20_000: "1", 50_000: "2", 100_000: "3", 125_000: "4",
-    250_000: "5", 500_000: "6", 800_000: "7", 1_000_000: "8",
-}  # fmt: skip
+    10_000: "0",
+    20_000: "1",
+    50_000: "2",
+    100_000: "3",
+    125_000: "4",
+    250_000: "5",
+    500_000: "6",
+    800_000: "7",
+    1_000_000: "8",
+}
 MAX_LINE = 1 + 8 + 1 + 2 * 64 + 4  # the longest line: an extended FD frame of 64 bytes with a timestamp
 _HEX = frozenset(b"0123456789abcdefABCDEF")
-_STD = {ord("t"): (False, False, False), ord("r"): (False, True, False), ord("d"): (False, False, True),
-        ord("b"): (False, False, True)}  # fmt: skip  # kind -> (extended, remote, fd)
-_EXT = {ord("T"): (True, False, False), ord("R"): (True, True, False), ord("D"): (True, False, True),
-        ord("B"): (True, False, True)}  # fmt: skip
+_STD = {
+    ord("t"): (False, False, False),
+    ord("r"): (False, True, False),
+    ord("d"): (False, False, True),
+    ord("b"): (False, False, True),
+}  # kind -> (extended, remote, fd)
+_EXT = {
+    ord("T"): (True, False, False),
+    ord("R"): (True, True, False),
+    ord("D"): (True, False, True),
+    ord("B"): (True, False, True),
+}
 _REPLIES = frozenset(b"VvNFI")  # version, serial number, status flags, info: replies to commands
 
 
@@ -132,11 +147,19 @@ def parse_line(line: bytes, timestamp: float = 0.0) -> Message | str:
     if body not in (2 * size, 2 * size + 4):  # optional 16-bit timestamp (Z1 mode) after the data
         return "bad_length"
     if remote:
-        return Message(timestamp=timestamp, arbitration_id=can_id, is_extended_id=ext, is_remote_frame=True,
-                       dlc=code, check=False)  # fmt: skip
-    return Message(timestamp=timestamp, arbitration_id=can_id, is_extended_id=ext, is_fd=fd,
-                   bitrate_switch=kind in (ord("b"), ord("B")), dlc=size,
-                   data=bytes.fromhex(line[head : head + 2 * size].decode("ascii")), check=False)  # fmt: skip
+        return Message(
+            timestamp=timestamp, arbitration_id=can_id, is_extended_id=ext, is_remote_frame=True, dlc=code, check=False
+        )
+    return Message(
+        timestamp=timestamp,
+        arbitration_id=can_id,
+        is_extended_id=ext,
+        is_fd=fd,
+        bitrate_switch=kind in (ord("b"), ord("B")),
+        dlc=size,
+        data=bytes.fromhex(line[head : head + 2 * size].decode("ascii")),
+        check=False,
+    )
 
 
 @dataclass
@@ -195,8 +218,15 @@ class LinkStats:
         return sum(self.noise.values())
 
     def as_dict(self) -> dict[str, Any]:
-        return {"frames": self.frames, "acks": self.acks, "naks": self.naks, "noise_lines": self.noise_lines,
-                "noise_bytes": self.noise_bytes, "noise": dict(self.noise), "lost": self.lost}  # fmt: skip
+        return {
+            "frames": self.frames,
+            "acks": self.acks,
+            "naks": self.naks,
+            "noise_lines": self.noise_lines,
+            "noise_bytes": self.noise_bytes,
+            "noise": dict(self.noise),
+            "lost": self.lost,
+        }
 
 
 class SlcanBus(BusABC):
@@ -260,9 +290,12 @@ class SlcanBus(BusABC):
         self._save_tty(channel)
         try:
             self._serial = serial.serial_for_url(
-                channel, baudrate=tty_baudrate, timeout=0, write_timeout=write_timeout,
+                channel,
+                baudrate=tty_baudrate,
+                timeout=0,
+                write_timeout=write_timeout,
                 exclusive=True if os.name == "posix" and "://" not in channel else None,
-            )  # fmt: skip
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise CanInitializationError(f"slcan {channel}: cannot open the port: {exc}") from None
         self._fd: int | None = self._serial.fileno() if hasattr(self._serial, "fileno") else None

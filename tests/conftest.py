@@ -28,4 +28,3 @@ def no_leaked_virtual_buses():  # type: ignore[no-untyped-def]
     after = {k: len(v) for k, v in virtual.channels.items()}
     leaked = {k: n - before.get(k, 0) for k, n in after.items() if n > before.get(k, 0)}
     assert not leaked, f"virtual bus(es) left open: {leaked}"
-

@@ -55,21 +55,49 @@ def _wait_for_epoch(out: Path, n: int, timeout_s: float) -> None:
     wait_until(lambda: out.exists() and out.read_text().count('"epoch"') >= n, f"epoch {n} in {out}", timeout_s)
 
 
-def run_pair(tmp: Path, feed: str, *, speed: float, duration_s: float, stalls: list[tuple[int, float]],
-             scenario: str = "pad-default", emulate: list[str] | None = None, seed: int = 1) -> PairRun:  # fmt: skip
+def run_pair(
+    tmp: Path,
+    feed: str,
+    *,
+    speed: float,
+    duration_s: float,
+    stalls: list[tuple[int, float]],
+    scenario: str = "pad-default",
+    emulate: list[str] | None = None,
+    seed: int = 1,
+) -> PairRun:
     """``sdins emulate --bus pty --feed FEED`` into ``sdins filter --bus slcan:PTY --feed FEED``; the
     service is stopped for ``s`` seconds once its JSON has epoch ``n``, for each ``(n, s)`` of ``stalls``."""
-    args = ["emulate", "--bus", "pty", "--feed", feed, "--scenario", scenario, "--duration", str(duration_s),
-            "--speed", str(speed), "--seed", str(seed), "--quiet", *(emulate or [])]  # fmt: skip
+    args = [
+        "emulate",
+        "--bus",
+        "pty",
+        "--feed",
+        feed,
+        "--scenario",
+        scenario,
+        "--duration",
+        str(duration_s),
+        "--speed",
+        str(speed),
+        "--seed",
+        str(seed),
+        "--quiet",
+        *(emulate or []),
+    ]
     emu = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     filt: subprocess.Popen[str] | None = None
     out = tmp / f"{Path(feed).stem}-{speed:g}.jsonl"
     try:
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
-        filt = subprocess.Popen([*CLI, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
-                                 str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)  # fmt: skip
+        filt = subprocess.Popen(
+            [*CLI, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out", str(out), "--quiet"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.monotonic() + wall_s(60.0 + 2.0 * duration_s / speed)
         for n, s in stalls:
             _wait_for_epoch(out, n, 60.0 + 2.0 * duration_s / speed)

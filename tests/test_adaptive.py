@@ -37,9 +37,13 @@ ADAPTIVE = preset("adaptive")
 def told(fn: float, tau: float, sigma: float) -> ErectionConfig:
     """The adaptive filter with ranges that hold one value each: the matched plain filter."""
     return ADAPTIVE.replace(
-        adaptive_fn_min_hz=fn, adaptive_fn_max_hz=fn, adaptive_tau_min_s=tau, adaptive_tau_max_s=tau,
-        adaptive_sigma_min_mps=sigma, adaptive_sigma_max_mps=sigma,
-    )  # fmt: skip
+        adaptive_fn_min_hz=fn,
+        adaptive_fn_max_hz=fn,
+        adaptive_tau_min_s=tau,
+        adaptive_tau_max_s=tau,
+        adaptive_sigma_min_mps=sigma,
+        adaptive_sigma_max_mps=sigma,
+    )
 
 
 @pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
@@ -188,8 +192,10 @@ def test_feedback_moves_every_model() -> None:
 
 def _consistency(config: ErectionConfig, pad: PaperTruthParams, n_runs: int, seed: int) -> dict[int, tuple]:
     truth = simulate_paper_truth(pad, n_runs, 120, seed=seed)
-    matched = run_filter(ErectionConfig(sway_freq_hz=pad.sway_freq_hz, sway_tau_s=pad.sway_tau_s,
-                                        sigma_sway_mps=pad.sigma_sway_mps), truth)  # fmt: skip
+    matched = run_filter(
+        ErectionConfig(sway_freq_hz=pad.sway_freq_hz, sway_tau_s=pad.sway_tau_s, sigma_sway_mps=pad.sigma_sway_mps),
+        truth,
+    )
     batch = AdaptiveErectionFilterBatch(config, n_runs)
     out = {}
     for i in range(1, 121):
@@ -198,8 +204,11 @@ def _consistency(config: ErectionConfig, pad: PaperTruthParams, n_runs: int, see
             err = batch.x[:, :3] - truth.theta[:, i]
             sigma = np.sqrt(np.diagonal(batch.P_theta(), axis1=1, axis2=2))
             rms = np.sqrt(np.mean(err**2, axis=0))
-            out[i] = (rms / matched.rms[i], rms / np.sqrt(np.mean(sigma**2, axis=0)),
-                      np.mean(np.abs(err[:, 1:]) > 3 * sigma[:, 1:]))  # fmt: skip
+            out[i] = (
+                rms / matched.rms[i],
+                rms / np.sqrt(np.mean(sigma**2, axis=0)),
+                np.mean(np.abs(err[:, 1:]) > 3 * sigma[:, 1:]),
+            )
     return out
 
 
@@ -309,15 +318,44 @@ def test_rerun_timelines_of_the_sway_found_and_the_azimuth(tmp_path) -> None:
     finally:
         bus.shutdown()
     rrd = tmp_path / "run.rrd"
-    proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--preset",
-                           "adaptive", "--rerun", str(rrd), "--quiet"], capture_output=True, text=True, timeout=120,
-                          check=False)  # fmt: skip
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "filter",
+            "--replay",
+            str(rec),
+            "--preset",
+            "adaptive",
+            "--rerun",
+            str(rrd),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     rerun_exe = Path(sys.executable).parent / "rerun"
-    printed = subprocess.run([str(rerun_exe), "rrd", "print", str(rrd)], capture_output=True, text=True,
-                             timeout=60, check=True, env={**os.environ, "RERUN_ANALYTICS": "0"}).stdout  # fmt: skip
-    paths = ("/sway/fn_hz/estimate", "/sway/tau_s/plus_1_sigma", "/sway/sigma_v_mps/minus_1_sigma",
-             "/sway/models_alive", "/azimuth/sigma_arcsec", "/azimuth/floor_arcsec", "/azimuth/converged")
+    printed = subprocess.run(
+        [str(rerun_exe), "rrd", "print", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    ).stdout
+    paths = (
+        "/sway/fn_hz/estimate",
+        "/sway/tau_s/plus_1_sigma",
+        "/sway/sigma_v_mps/minus_1_sigma",
+        "/sway/models_alive",
+        "/azimuth/sigma_arcsec",
+        "/azimuth/floor_arcsec",
+        "/azimuth/converged",
+    )
     for path in paths:
         assert path in printed, path
 
@@ -369,10 +407,30 @@ def test_preset_adaptive_with_a_feed_runs_the_bank_on_the_feeds_grade(tmp_path: 
     from sdins.tools.cli import main
 
     blf, out = tmp_path / "j.blf", tmp_path / "a.jsonl"
-    assert main(["emulate", "--bus", "virtual:ad_feed", "--feed", "j1939", "--scenario", "pad-default",
-                 "--duration", "12", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
-    assert main(["filter", "--replay", str(blf), "--feed", "j1939", "--preset", "adaptive", "--out", str(out),
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "emulate",
+                "--bus",
+                "virtual:ad_feed",
+                "--feed",
+                "j1939",
+                "--scenario",
+                "pad-default",
+                "--duration",
+                "12",
+                "--fast",
+                "--record",
+                str(blf),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(["filter", "--replay", str(blf), "--feed", "j1939", "--preset", "adaptive", "--out", str(out), "--quiet"])
+        == 0
+    )
     last = [json.loads(x) for x in out.read_text().splitlines() if '"epoch"' in x][-1]
     assert last["sway"] is not None and last["sway"]["models_alive"] > 1, last.get("sway")
     assert last["feed"]["profile"] == "j1939"

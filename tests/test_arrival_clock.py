@@ -17,8 +17,15 @@ T = 0.01  # the shipped CAN profiles' period, s
 ACCEL = np.array([0.0, 0.0, 9.8])
 
 
-def _arrivals(n: int, rng: np.random.Generator, *, period: float = T, jitter: float = 0.003,
-              stalls: dict[int, float] | None = None, drain_s: float = 5e-5) -> list[float]:  # fmt: skip
+def _arrivals(
+    n: int,
+    rng: np.random.Generator,
+    *,
+    period: float = T,
+    jitter: float = 0.003,
+    stalls: dict[int, float] | None = None,
+    drain_s: float = 5e-5,
+) -> list[float]:
     """Arrival times of samples 0..n-1 of an IMU of ``period``: read up to ``jitter`` late, and held by a
     host stall of ``stalls[k]`` seconds from sample k's due time on; what queued behind the stall is read
     one ``drain_s`` after another."""
@@ -37,8 +44,9 @@ def _arrivals(n: int, rng: np.random.Generator, *, period: float = T, jitter: fl
     return out
 
 
-def _run(profile: str, arrivals: list[float], keep: list[int] | None = None,
-         jitter_s: float | None = None) -> tuple[list[int], FeedSampler]:  # fmt: skip
+def _run(
+    profile: str, arrivals: list[float], keep: list[int] | None = None, jitter_s: float | None = None
+) -> tuple[list[int], FeedSampler]:
     """Feed a sampler the readings ``keep`` (indices, default all) at their arrivals; returns the slots of
     the readings (imputed samples left out) and the sampler."""
     p = load_profile(profile)

@@ -73,8 +73,24 @@ def test_a_900_s_demo_at_90x_with_the_adaptive_filter(tmp_path) -> None:
     import sys
 
     out = tmp_path / "demo"
-    cmd = [sys.executable, "-m", "sdins.tools.cli", "demo", "--duration", "900", "--speed", "90", "--rate", "20",
-           "--preset", "adaptive", "--scenario", "baseline", "--out", str(out)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        "sdins.tools.cli",
+        "demo",
+        "--duration",
+        "900",
+        "--speed",
+        "90",
+        "--rate",
+        "20",
+        "--preset",
+        "adaptive",
+        "--scenario",
+        "baseline",
+        "--out",
+        str(out),
+    ]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 0, done.stderr[-2000:]
     from sdins.tools.summary import load_jsonl

@@ -22,8 +22,9 @@ def test_a_small_real_bench_writes_json_and_regenerates_the_table(tmp_path: Path
     readme = tmp_path / "README.md"
     readme.write_text(f"# x\n\nbefore\n\n{BEGIN}\nold table\n{END}\n\nafter\n", encoding="utf-8")
     out = tmp_path / "bench.json"
-    options = bench.BenchOptions(runs=200, epochs=5, steps=40, codec_frames=200, seed=3, skip_service=True,
-                                 json=str(out), readme=str(readme))  # fmt: skip
+    options = bench.BenchOptions(
+        runs=200, epochs=5, steps=40, codec_frames=200, seed=3, skip_service=True, json=str(out), readme=str(readme)
+    )
     assert bench.run_bench(options) == 0
     results = json.loads(out.read_text(encoding="utf-8"))
     assert [s["runs"] for s in results["monte_carlo_scaling"]] == [100, 200]

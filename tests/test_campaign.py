@@ -45,15 +45,23 @@ def read_rows(path: Path) -> list[dict[str, str]]:
 
 
 def cli(*argv: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "sdins.tools.cli", *argv], cwd=cwd, capture_output=True, text=True,
-                          check=False, timeout=timeout)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "sdins.tools.cli", *argv],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=timeout,
+    )
 
 
 # -- the spec ---------------------------------------------------------------------------------------
 def test_grid_cells_are_every_combination_filter_axes_first_last_axis_fastest() -> None:
-    spec = spec_of(campaign={"runs": 3, "duration_s": 10, "seed": 1},
-                   filter={"preset": ["baseline", "fn-0.2"], "sigma_drift_meru": [0.05, 0.1]},
-                   truth={"sway_tau_s": [20.0, 200.0]})  # fmt: skip
+    spec = spec_of(
+        campaign={"runs": 3, "duration_s": 10, "seed": 1},
+        filter={"preset": ["baseline", "fn-0.2"], "sigma_drift_meru": [0.05, 0.1]},
+        truth={"sway_tau_s": [20.0, 200.0]},
+    )
     cells = spec.cells()
     assert len(cells) == 8
     assert [a.column for a in spec.axes()] == ["filter_preset", "filter_sigma_drift_meru", "truth_sway_tau_s"]
@@ -65,8 +73,11 @@ def test_grid_cells_are_every_combination_filter_axes_first_last_axis_fastest() 
 
 
 def test_cells_that_differ_only_in_the_filter_share_the_truth_and_its_draws() -> None:
-    spec = spec_of(campaign={"runs": 10, "duration_s": 5, "seed": 1},
-                   filter={"preset": ["baseline", "adaptive"]}, truth={"sway_freq_hz": 0.2})  # fmt: skip
+    spec = spec_of(
+        campaign={"runs": 10, "duration_s": 5, "seed": 1},
+        filter={"preset": ["baseline", "adaptive"]},
+        truth={"sway_freq_hz": 0.2},
+    )
     a, b = spec.cells()
     assert a.truth == b.truth and a.truth_key == b.truth_key
     tasks = plan(spec)
@@ -76,29 +87,44 @@ def test_cells_that_differ_only_in_the_filter_share_the_truth_and_its_draws() ->
 
 
 def test_a_truth_preset_starts_from_that_preset() -> None:
-    c = spec_of(campaign={"runs": 1, "duration_s": 5, "seed": 1}, filter={"preset": "baseline"},
-                truth={"preset": "tau-20", "sigma_sway_mps": 1.0}).cells()[0]  # fmt: skip
+    c = spec_of(
+        campaign={"runs": 1, "duration_s": 5, "seed": 1},
+        filter={"preset": "baseline"},
+        truth={"preset": "tau-20", "sigma_sway_mps": 1.0},
+    ).cells()[0]
     assert (c.truth.sway_tau_s, c.truth.sigma_sway_mps, c.config.sway_tau_s) == (20.0, 1.0, 200.0)
 
 
 @pytest.mark.parametrize(
     ("tables", "expected"),
     [
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1, "walltime": 3}},
-         "unknown key(s) 'walltime' in [campaign]"),
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_freq": 0.2}},
-         "unknown key(s) 'sway_freq' in [filter]"),
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "truth": {"sway_model": "adaptive"}},
-         "what a filter is told, not what a pad does"),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1, "walltime": 3}},
+            "unknown key(s) 'walltime' in [campaign]",
+        ),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_freq": 0.2}},
+            "unknown key(s) 'sway_freq' in [filter]",
+        ),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "truth": {"sway_model": "adaptive"}},
+            "what a filter is told, not what a pad does",
+        ),
         ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "truth": {"dt_s": 0.5}}, "dt_s is the filter's epoch"),
         ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "truth": {"mode": "pad"}}, "unknown key(s) 'mode'"),
         ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_tau_s": []}}, "an empty list"),
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_tau_s": [20.0, 20.0]}},
-         "lists a value twice"),
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_tau_s": [20.0, -1.0]}},
-         "cell 1 (filter_sway_tau_s=-1.0)"),
-        ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"preset": ["baseline", "nope"]}},
-         "unknown preset 'nope'"),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_tau_s": [20.0, 20.0]}},
+            "lists a value twice",
+        ),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"sway_tau_s": [20.0, -1.0]}},
+            "cell 1 (filter_sway_tau_s=-1.0)",
+        ),
+        (
+            {"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "filter": {"preset": ["baseline", "nope"]}},
+            "unknown preset 'nope'",
+        ),
         ({"campaign": {"runs": 1, "duration_s": 5, "seed": 1}, "truth": {"model": "ocean"}}, "model must be one of"),
         ({"campaign": {"runs": 0, "duration_s": 5, "seed": 1}}, "runs must be a whole number >= 1"),
         ({"campaign": {"runs": [10, 20], "duration_s": 5, "seed": 1}}, "must be a number (no grid here)"),
@@ -114,16 +140,19 @@ def test_a_bad_spec_is_refused_naming_what_is_wrong(tables: dict, expected: str)
 
 
 def test_the_cli_refuses_a_bad_spec_and_a_silent_scheduler_in_one_line_exit_2_nothing_written(tmp_path: Path) -> None:
-    bad = write_spec(tmp_path / "bad.toml",
-                     "[campaign]\nruns = 10\nduration_s = 5\nseed = 1\n[filter]\nsway_tau_s = []\n")
+    bad = write_spec(
+        tmp_path / "bad.toml", "[campaign]\nruns = 10\nduration_s = 5\nseed = 1\n[filter]\nsway_tau_s = []\n"
+    )
     good = write_spec(tmp_path / "good.toml", "[campaign]\nruns = 10\nduration_s = 5\nseed = 1\n")
     with socket.socket() as s:  # a port on loopback that nothing listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     for argv, expected in [
         (["campaign", str(bad), "--out", "o"], "[filter] sway_tau_s: an empty list"),
-        (["campaign", str(good), "--out", "o", "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1"],
-         f"the Dask scheduler at tcp://127.0.0.1:{port} does not answer within 1 s"),
+        (
+            ["campaign", str(good), "--out", "o", "--scheduler", f"tcp://127.0.0.1:{port}", "--connect-timeout", "1"],
+            f"the Dask scheduler at tcp://127.0.0.1:{port} does not answer within 1 s",
+        ),
         (["campaign", str(tmp_path / "missing.toml"), "--out", "o"], "cannot read the campaign spec"),
     ]:
         proc = cli(*argv, cwd=tmp_path, timeout=120)
@@ -136,8 +165,10 @@ def test_the_cli_refuses_a_bad_spec_and_a_silent_scheduler_in_one_line_exit_2_no
 def test_the_chunks_add_up_to_an_independent_recomputation_of_every_run(tmp_path: Path) -> None:
     """The campaign's rows against the project's batch Monte Carlo tools (metrics.run_filter and
     settle_times) run over the same chunks' truths: equal to rounding (1e-12 relative)."""
-    spec = spec_of(campaign={"runs": 700, "duration_s": 40, "seed": 7, "chunk_runs": 300, "report_every_s": 5},
-                   truth={"sway_freq_hz": [0.25, 0.2]})  # fmt: skip
+    spec = spec_of(
+        campaign={"runs": 700, "duration_s": 40, "seed": 7, "chunk_runs": 300, "report_every_s": 5},
+        truth={"sway_freq_hz": [0.25, 0.2]},
+    )
     stats, _ = run_campaign(spec, tmp_path / "c", workers=0, progress=False)
     for s, task_group in zip(stats, [plan(spec)[:3], plan(spec)[3:]], strict=True):
         errs, stays = [], []
@@ -171,8 +202,10 @@ def test_the_baseline_cell_matches_the_filter_sigma_and_the_mismatch_cell_the_kn
     np.testing.assert_allclose(sigma60, [6.6, 5.8], atol=0.05)
     rms60 = base.rms_rad[59] * RAD_TO_ARCSEC
     np.testing.assert_allclose(rms60, sigma60, rtol=0.04)
-    print(f"baseline at 60 s: RMS {rms60.round(2)} sigma {sigma60.round(2)}; "
-          f"0.2 Hz pad at 30 s: RMS {(mismatch.rms_rad[29] * RAD_TO_ARCSEC).round(1)}")
+    print(
+        f"baseline at 60 s: RMS {rms60.round(2)} sigma {sigma60.round(2)}; "
+        f"0.2 Hz pad at 30 s: RMS {(mismatch.rms_rad[29] * RAD_TO_ARCSEC).round(1)}"
+    )
     np.testing.assert_allclose(mismatch.rms_rad[29] * RAD_TO_ARCSEC, [37.2, 38.4], rtol=0.12)
     assert mismatch.beyond_3_sigma[29] > 0.2, "the mismatched filter is overconfident at 30 s"
 
@@ -203,7 +236,7 @@ def test_the_pad_model_runs_the_whole_service_per_run(tmp_path: Path) -> None:
     """``model = "pad"``: the emulator's rocking pad through the service, one seed per run (the same
     runs however they are chunked); its RMS at 30 s is of the baseline's sigma (16.8 arcsec): with
     6 runs, within a factor of 2."""
-    text = "[campaign]\nruns = 6\nduration_s = 30\nseed = 5\nchunk_runs = {}\n[truth]\nmodel = \"pad\"\n"
+    text = '[campaign]\nruns = 6\nduration_s = 30\nseed = 5\nchunk_runs = {}\n[truth]\nmodel = "pad"\n'
     a = run_campaign(Spec.from_mapping(_toml(text.format(3))), tmp_path / "a", workers=0, progress=False)[0][0]
     assert a.cell.truth_model == "pad" and a.stay_s.size == 6
     rms30 = a.rms_rad[29] * RAD_TO_ARCSEC
@@ -240,15 +273,43 @@ def loopback_cluster(tmp_path: Path):  # type: ignore[no-untyped-def]
         pytest.fail(f"the dask command is not installed beside {sys.executable}")
     sched_file = tmp_path / "scheduler.json"
     quiet = {"stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL, "start_new_session": True}
-    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
-                               "--scheduler-file", str(sched_file)], **quiet)]  # type: ignore[call-overload]
+    procs = [
+        subprocess.Popen(
+            [
+                str(dask),
+                "scheduler",
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--no-dashboard",
+                "--scheduler-file",
+                str(sched_file),
+            ],
+            **quiet,
+        )
+    ]  # type: ignore[call-overload]
     try:
         deadline = time.monotonic() + 60
         while not sched_file.exists() and time.monotonic() < deadline:
             time.sleep(0.1)
         address = json.loads(sched_file.read_text())["address"]
-        procs.append(subprocess.Popen([str(dask), "worker", "--scheduler-file", str(sched_file), "--nworkers", "2",
-                                       "--nthreads", "1", "--no-dashboard"], **quiet))  # type: ignore[call-overload]
+        procs.append(
+            subprocess.Popen(
+                [
+                    str(dask),
+                    "worker",
+                    "--scheduler-file",
+                    str(sched_file),
+                    "--nworkers",
+                    "2",
+                    "--nthreads",
+                    "1",
+                    "--no-dashboard",
+                ],
+                **quiet,
+            )
+        )  # type: ignore[call-overload]
         from distributed import Client
 
         with Client(address, timeout=30) as client:
@@ -266,8 +327,11 @@ def test_the_embedded_cluster_and_a_real_scheduler_and_workers_give_identical_re
 ) -> None:
     spec = write_spec(tmp_path / "spec.toml", SMALL)
     outs = {}
-    for name, extra in [("inline", ["--workers", "0"]), ("embedded", ["--workers", "2"]),
-                        ("cluster", ["--scheduler", loopback_cluster])]:  # fmt: skip
+    for name, extra in [
+        ("inline", ["--workers", "0"]),
+        ("embedded", ["--workers", "2"]),
+        ("cluster", ["--scheduler", loopback_cluster]),
+    ]:
         proc = cli("campaign", str(spec), "--out", name, "--quiet", *extra, cwd=tmp_path)
         assert proc.returncode == 0, proc.stderr
         outs[name] = (tmp_path / name / "results.csv").read_bytes()
@@ -281,11 +345,14 @@ def test_the_embedded_cluster_and_a_real_scheduler_and_workers_give_identical_re
 
 @pytest.mark.slow  # three campaigns of 80 chunks, two cluster starts: ~20 s (CI runs -m slow)
 def test_ctrl_c_stops_cleanly_and_the_same_command_resumes_to_the_same_numbers(tmp_path: Path) -> None:
-    spec = write_spec(tmp_path / "spec.toml", "[campaign]\nruns = 16000\nduration_s = 60\nseed = 9\n"
-                                              "chunk_runs = 400\n[truth]\nsway_freq_hz = [0.25, 0.2]\n")  # fmt: skip
+    spec = write_spec(
+        tmp_path / "spec.toml",
+        "[campaign]\nruns = 16000\nduration_s = 60\nseed = 9\nchunk_runs = 400\n[truth]\nsway_freq_hz = [0.25, 0.2]\n",
+    )
     argv = [sys.executable, "-m", "sdins.tools.cli", "campaign", str(spec), "--out", "c", "--workers", "1", "--quiet"]
-    proc = subprocess.Popen(argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)  # fmt: skip
+    proc = subprocess.Popen(
+        argv, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True
+    )
     chunks = tmp_path / "c" / "chunks"
 
     def kept_chunks() -> int:  # (".KEY.tmp.npz" is a chunk being written)
@@ -344,8 +411,11 @@ def test_a_folder_of_another_campaign_or_other_files_is_refused(tmp_path: Path) 
 
 def test_outputs_parquet_equals_csv_and_the_summary_and_plots_are_written(tmp_path: Path) -> None:
     pq = pytest.importorskip("pyarrow.parquet", reason="pyarrow is not installed: results.parquet is not written")
-    spec = spec_of(campaign={"runs": 50, "duration_s": 20, "seed": 1, "report_every_s": 10},
-                   filter={"sigma_drift_meru": [0.05, 0.1]}, truth={"sway_freq_hz": [0.2, 0.25, 0.3]})  # fmt: skip
+    spec = spec_of(
+        campaign={"runs": 50, "duration_s": 20, "seed": 1, "report_every_s": 10},
+        filter={"sigma_drift_meru": [0.05, 0.1]},
+        truth={"sway_freq_hz": [0.2, 0.25, 0.3]},
+    )
     run_campaign(spec, tmp_path / "c", workers=0, progress=False)
     rows = read_rows(tmp_path / "c" / "results.csv")
     table = pq.read_table(tmp_path / "c" / "results.parquet").to_pylist()
@@ -389,8 +459,9 @@ def test_a_chunk_that_fails_is_named_and_the_chunks_done_are_kept(
 
 def test_a_theta0_triple_is_one_value_and_a_list_of_triples_is_an_axis() -> None:
     one = spec_of(campaign={"runs": 1, "duration_s": 5, "seed": 1}, truth={"theta0_deg": [0.5, 0.5, 0.5]})
-    two = spec_of(campaign={"runs": 1, "duration_s": 5, "seed": 1},
-                  truth={"theta0_deg": [[0.5, 0.5, 0.5], [1.0, -2.0, 4.0]]})  # fmt: skip
+    two = spec_of(
+        campaign={"runs": 1, "duration_s": 5, "seed": 1}, truth={"theta0_deg": [[0.5, 0.5, 0.5], [1.0, -2.0, 4.0]]}
+    )
     assert one.axes() == [] and one.cells()[0].truth.theta0_deg == (0.5, 0.5, 0.5)
     assert [c.truth.theta0_deg for c in two.cells()] == [(0.5, 0.5, 0.5), (1.0, -2.0, 4.0)]
     assert [a.column for a in two.axes()] == ["truth_theta0_deg"]

@@ -78,8 +78,10 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --feed j1939 --heading-deg 400", "--heading-deg must be a finite angle in [-360, 360]"),
     ("filter --bus virtual:e --feed j1939 --mount 1,0,0,0,2,0,0,0,1", "--mount must be a rotation: it is not ortho"),
     ("filter --bus virtual:e --feed j1939 --mount 1,0,0,0,1,0,0,0,-1", "determinant -1 (a reflection"),
-    ("filter --bus virtual:e --feed {d}/acme.toml", "[gyro]: unknown key(s) quantitty; expected some of exponent, "
-     "quantity, resolution, signals, unit"),
+    (
+        "filter --bus virtual:e --feed {d}/acme.toml",
+        "[gyro]: unknown key(s) quantitty; expected some of exponent, quantity, resolution, signals, unit",
+    ),
     ("filter --bus virtual:e --replay {d}/garbage.log --rerun spawn --feed j1939", "give either --bus SPEC"),
     ("filter --replay {d}/garbage.log --out {d}/o/x.jsonl", "garbage.log: not a valid .log recording"),
     # emulate
@@ -139,9 +141,13 @@ def inputs(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize(("argv", "expected"), CASES, ids=[c[0] or "(none)" for c in CASES])
 def test_bad_input_is_one_line_exit_2_and_nothing_started(
-    argv: str, expected: str, inputs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+    argv: str,
+    expected: str,
+    inputs: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
     monkeypatch: pytest.MonkeyPatch,
-) -> None:  # fmt: skip
+) -> None:
     work = tmp_path / "work"
     work.mkdir()
     monkeypatch.chdir(work)  # a relative default output (bench.json, results/) would land here
@@ -172,8 +178,15 @@ def test_the_installed_command_exits_2_with_one_line(tmp_path: Path) -> None:
         # a driver that is missing: python-can's own log line ("Kvaser canlib is unavailable.") is not printed
         (["filter", "--bus", "kvaser:0"], "the kvaser driver is not usable on this machine"),
     ]:
-        proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", *argv], cwd=tmp_path, capture_output=True,
-                              text=True, check=False, timeout=60, env=env)  # fmt: skip
+        proc = subprocess.run(
+            [sys.executable, "-m", "sdins.tools.cli", *argv],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=60,
+            env=env,
+        )
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr
     assert list(tmp_path.iterdir()) == []

@@ -18,10 +18,23 @@ CODEC = Codec.load()
 CANTOOLS_DB = cantools.database.load_file(str(dbc_path()))
 NAMES = sorted(CODEC.messages)
 EXPECTED = {
-    "ERECT_Control", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_Status", "EMU_Truth",
-    "EMU_TruthAzimuth", "EMU_TruthDrift", "ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth",
-    "ERECT_Status", "ERECT_Counters", "ERECT_AzimuthState", "IMU_VelocityAccum", "IMU_AngleAccum", "EMU_EndOfStream",
-}  # fmt: skip
+    "ERECT_Control",
+    "IMU_DeltaVelocity",
+    "IMU_DeltaAngle",
+    "IMU_Status",
+    "EMU_Truth",
+    "EMU_TruthAzimuth",
+    "EMU_TruthDrift",
+    "ERECT_Estimate",
+    "ERECT_Sigma",
+    "ERECT_Azimuth",
+    "ERECT_Status",
+    "ERECT_Counters",
+    "ERECT_AzimuthState",
+    "IMU_VelocityAccum",
+    "IMU_AngleAccum",
+    "EMU_EndOfStream",
+}
 
 
 def _raw_strategy(codec: MessageCodec) -> st.SearchStrategy[dict[str, int]]:
@@ -34,8 +47,17 @@ def test_contract_has_every_message_and_unit() -> None:
     contract = load_contract()
     units = {s.name: s.unit for m in contract.messages for s in m.signals}
     assert units["DV_X"] == "m/s" and units["DTH_Z"] == "rad" and units["SamplePeriod"] == "s"
-    for name in ("EST_ALPHA", "EST_BETA", "EST_GAMMA", "SIG_ALPHA", "SIG_BETA", "SIG_GAMMA",
-                 "TRUE_ALPHA", "TRUE_BETA", "TRUE_GAMMA"):  # fmt: skip
+    for name in (
+        "EST_ALPHA",
+        "EST_BETA",
+        "EST_GAMMA",
+        "SIG_ALPHA",
+        "SIG_BETA",
+        "SIG_GAMMA",
+        "TRUE_ALPHA",
+        "TRUE_BETA",
+        "TRUE_GAMMA",
+    ):
         assert units[name] == "arcsec"
     for name in ("TRUE_DX", "TRUE_DY", "TRUE_DZ"):
         assert units[name] == "meru"
@@ -46,8 +68,12 @@ def test_contract_has_every_message_and_unit() -> None:
 
 def test_resolution_and_range_of_the_interface() -> None:
     c = load_contract().by_name
-    for msg, sig in [("ERECT_Estimate", "EST_BETA"), ("ERECT_Estimate", "EST_GAMMA"),
-                     ("ERECT_Azimuth", "EST_ALPHA"), ("ERECT_Sigma", "SIG_BETA")]:  # fmt: skip
+    for msg, sig in [
+        ("ERECT_Estimate", "EST_BETA"),
+        ("ERECT_Estimate", "EST_GAMMA"),
+        ("ERECT_Azimuth", "EST_ALPHA"),
+        ("ERECT_Sigma", "SIG_BETA"),
+    ]:
         s = c[msg].signal(sig)
         assert s.scale <= 0.01
         assert s.raw_max * s.scale >= 20 * 3600  # +-20 deg in arcsec

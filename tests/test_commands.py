@@ -28,8 +28,9 @@ def test_help_imports_nothing_heavy(command: str) -> None:
         "assert 'usage: sdins' in out.getvalue()\n"
         f"print(sorted({{m.split('.')[0] for m in sys.modules}} & set({HEAVY!r})))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60,
-                          check=False)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60, check=False
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]", f"sdins {command} --help imports {proc.stdout.strip()}"
 
@@ -54,7 +55,8 @@ def test_the_run_loops_import_no_command_line_module() -> None:
         "import sdins.tools.bench_service\n"
         "print(sorted(m for m in sys.modules if m.startswith(('sdins.tools.commands', 'sdins.tools.cli'))))\n"
     )
-    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
-                          check=False)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False
+    )
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]", f"a run loop imports the command line: {proc.stdout.strip()}"

@@ -121,8 +121,13 @@ def test_bad_crc(tmp_path: Path) -> None:
 
 def test_reorder_swaps_adjacent_frames(tmp_path: Path) -> None:
     frames, emu = _run_recorded(tmp_path, Faults(reorder_rate=0.05), "emu_reorder")
-    order = {IDS["IMU_VelocityAccum"]: -2, IDS["IMU_AngleAccum"]: -1, IDS["IMU_Status"]: 0,
-             IDS["IMU_DeltaVelocity"]: 1, IDS["IMU_DeltaAngle"]: 2}  # fmt: skip
+    order = {
+        IDS["IMU_VelocityAccum"]: -2,
+        IDS["IMU_AngleAccum"]: -1,
+        IDS["IMU_Status"]: 0,
+        IDS["IMU_DeltaVelocity"]: 1,
+        IDS["IMU_DeltaAngle"]: 2,
+    }
     keys, k_run = [], 0
     for f in _imu(frames):
         v = CODEC.by_id[f.arbitration_id].decode(f.data)

@@ -23,8 +23,26 @@ CLI = [sys.executable, "-m", "sdins.tools.cli"]
 @pytest.fixture(scope="module")
 def j1939_15s(tmp_path_factory: pytest.TempPathFactory) -> Path:
     blf = tmp_path_factory.mktemp("exits") / "j1939.blf"
-    assert main(["emulate", "--bus", "virtual:exits", "--feed", "j1939", "--scenario", "pad-default", "--duration",
-                 "15", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "emulate",
+                "--bus",
+                "virtual:exits",
+                "--feed",
+                "j1939",
+                "--scenario",
+                "pad-default",
+                "--duration",
+                "15",
+                "--fast",
+                "--record",
+                str(blf),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return blf
 
 
@@ -33,13 +51,19 @@ def _events(path: Path) -> list[dict]:  # type: ignore[type-arg]
 
 
 def _run(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=wall_s(timeout),
-                          check=False, env=env)  # fmt: skip
+    return subprocess.run(
+        [*CLI, *args], cwd=ROOT, capture_output=True, text=True, timeout=wall_s(timeout), check=False, env=env
+    )
 
 
 def test_record_ends_with_status_0_at_the_emulators_end_of_stream(tmp_path: Path) -> None:
-    emu = subprocess.Popen([*CLI, "emulate", "--bus", "pty", "--duration", "3", "--quiet"], cwd=ROOT,
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    emu = subprocess.Popen(
+        [*CLI, "emulate", "--bus", "pty", "--duration", "3", "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
@@ -67,8 +91,9 @@ def test_a_feed_that_never_matches_is_a_fault_event_and_status_4(
     j1939_15s: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "w.jsonl"
-    rc, _, err = _main(capsys, "filter", "--replay", str(j1939_15s), "--feed", "bosch-mm7", "--out", str(out),
-                       "--quiet")  # fmt: skip
+    rc, _, err = _main(
+        capsys, "filter", "--replay", str(j1939_15s), "--feed", "bosch-mm7", "--out", str(out), "--quiet"
+    )
     assert rc == 4, err
     events = _events(out)
     assert [e["event"] for e in events] == ["no_feed_frames"] and "bosch-mm7" in events[0]["detail"], events
@@ -81,8 +106,19 @@ def test_a_mounting_that_never_levels_is_a_fault_event_and_status_4(
     j1939_15s: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "m.jsonl"
-    rc, _, err = _main(capsys, "filter", "--replay", str(j1939_15s), "--feed", "j1939", "--mount", "1,0,0,0,1,0,0,0,1",
-                       "--out", str(out), "--quiet")  # fmt: skip
+    rc, _, err = _main(
+        capsys,
+        "filter",
+        "--replay",
+        str(j1939_15s),
+        "--feed",
+        "j1939",
+        "--mount",
+        "1,0,0,0,1,0,0,0,1",
+        "--out",
+        str(out),
+        "--quiet",
+    )
     assert rc == 4, err
     assert {e["event"] for e in _events(out)} == {"coarse_level"}
     assert "no level: FAULT coarse_level" in err and "set --mount" in err
@@ -90,8 +126,10 @@ def test_a_mounting_that_never_levels_is_a_fault_event_and_status_4(
 
 def test_epochs_ends_a_replay_too(j1939_15s: Path, tmp_path: Path) -> None:
     out = tmp_path / "e.jsonl"
-    assert main(["filter", "--replay", str(j1939_15s), "--feed", "j1939", "--epochs", "3", "--out", str(out),
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(["filter", "--replay", str(j1939_15s), "--feed", "j1939", "--epochs", "3", "--out", str(out), "--quiet"])
+        == 0
+    )
     assert [json.loads(x)["epoch"] for x in out.read_text().splitlines() if '"epoch"' in x] == [1, 2, 3]
 
 
@@ -125,8 +163,13 @@ def test_demo_on_a_bus_this_machine_cannot_open_is_refused_before_any_file(
 
 
 def test_the_emulator_ends_when_its_pty_peer_is_gone_and_says_so() -> None:
-    emu = subprocess.Popen([*CLI, "emulate", "--bus", "pty", "--duration", "600", "--quiet", "--peer-timeout", "1"],
-                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    emu = subprocess.Popen(
+        [*CLI, "emulate", "--bus", "pty", "--duration", "600", "--quiet", "--peer-timeout", "1"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = emu.stdout.readline() if emu.stdout else ""
         filt = _run("filter", "--bus", f"slcan:{line.split()[1]}", "--epochs", "2", "--quiet")

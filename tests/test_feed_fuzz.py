@@ -40,15 +40,35 @@ def clean(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[can.Messag
     out = {}
     for profile in SHIPPED:
         blf = tmp_path_factory.mktemp("fuzz") / f"{profile}.blf"
-        assert main(["emulate", "--bus", f"virtual:fuzz_{profile}", "--feed", profile, "--scenario", "pad-default",
-                     "--seed", "11", "--duration", str(SECONDS), "--fast", "--record", str(blf),
-                     "--quiet"]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "emulate",
+                    "--bus",
+                    f"virtual:fuzz_{profile}",
+                    "--feed",
+                    profile,
+                    "--scenario",
+                    "pad-default",
+                    "--seed",
+                    "11",
+                    "--duration",
+                    str(SECONDS),
+                    "--fast",
+                    "--record",
+                    str(blf),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         out[profile] = list(replay(blf))
     return out
 
 
-def _odd(real: can.Message, profile_ids: list[int], sizes: dict[int, int], ext: bool, rng: np.random.Generator,
-         j1939: bool) -> can.Message:  # fmt: skip
+def _odd(
+    real: can.Message, profile_ids: list[int], sizes: dict[int, int], ext: bool, rng: np.random.Generator, j1939: bool
+) -> can.Message:
     """One odd frame of a random kind, modelled on a real one."""
     kind = int(rng.integers(0, 6))
     data = bytearray(real.data)
@@ -113,8 +133,13 @@ def test_a_fifth_of_odd_frames_leaves_the_level_and_every_frame_is_counted(
     for axis in ("beta", "gamma"):
         d = got[-1]["est_arcsec"][axis] - base[-1]["est_arcsec"][axis]
         assert abs(d) < 3.5 * base[-1]["sigma_arcsec"][axis], (profile, axis, d, base[-1]["sigma_arcsec"][axis])
-    print(profile, "odd frames:", {k: v for k, v in svc.decoder.counts.items() if k != "frames"},
-          "sampler:", dict(svc.sampler.stats))  # fmt: skip
+    print(
+        profile,
+        "odd frames:",
+        {k: v for k, v in svc.decoder.counts.items() if k != "frames"},
+        "sampler:",
+        dict(svc.sampler.stats),
+    )
 
 
 @pytest.mark.slow

@@ -177,15 +177,19 @@ def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
         ({"period_s": 0}, "period_s must be > 0"),
         ({"ids": "standard"}, "29-bit ID"),
         ({"group": "sometimes"}, "group must be one of"),
-        ({"gyro": {"quantity": "rate", "signals": ["ARI.Nope", "ARI.RollRate", "ARI.YawRate"], "unit": "deg/s"}},
-         "has no signal 'Nope'"),
-        ({"gyro": {"quantity": "rate", "signals": ["ARI.PitchRate", "ARI.RollRate", "ARI.YawRate"], "unit": "rpm"}},
-         "unit must be one of"),
+        (
+            {"gyro": {"quantity": "rate", "signals": ["ARI.Nope", "ARI.RollRate", "ARI.YawRate"], "unit": "deg/s"}},
+            "has no signal 'Nope'",
+        ),
+        (
+            {"gyro": {"quantity": "rate", "signals": ["ARI.PitchRate", "ARI.RollRate", "ARI.YawRate"], "unit": "rpm"}},
+            "unit must be one of",
+        ),
         ({"mount": [1, 0, 0, 0, 1, 0, 0, 0, 2]}, "must be a rotation"),
         ({"colour": "red"}, "unknown key"),
         ({"arrival_jitter_s": 2.0}, "must be <= 1 s"),
     ],
-)  # fmt: skip
+)
 def test_a_bad_profile_is_refused_with_the_key_named(tmp_path: Path, change: dict, match: str) -> None:
     import tomllib
 
@@ -251,8 +255,16 @@ def test_a_counted_arrival_feed_drops_a_repeated_and_an_older_sample() -> None:
 
 
 # -- end to end ---------------------------------------------------------------------------------------
-def _run(profile_name: str | Path, scenario: str = "baseline", *, seed: int = 1, mount: np.ndarray | None = None,
-         alpha_deg: float | None = None, via: str = "direct", heading_deg: float | None = None):  # fmt: skip
+def _run(
+    profile_name: str | Path,
+    scenario: str = "baseline",
+    *,
+    seed: int = 1,
+    mount: np.ndarray | None = None,
+    alpha_deg: float | None = None,
+    via: str = "direct",
+    heading_deg: float | None = None,
+):
     p = load_profile(profile_name)
     sc = load_scenario(scenario)
     sc = dataclasses.replace(sc, rate_hz=1.0 / p.period_s)
@@ -348,8 +360,15 @@ def _stalled(frames: list[can.Message], at_s: float, stall_s: float) -> list[can
 
 
 def _at(m: can.Message, t: float) -> can.Message:
-    return can.Message(timestamp=t, arbitration_id=m.arbitration_id, data=m.data, is_extended_id=m.is_extended_id,
-                       is_remote_frame=m.is_remote_frame, dlc=m.dlc, channel=m.channel)  # fmt: skip
+    return can.Message(
+        timestamp=t,
+        arbitration_id=m.arbitration_id,
+        data=m.data,
+        is_extended_id=m.is_extended_id,
+        is_remote_frame=m.is_remote_frame,
+        dlc=m.dlc,
+        channel=m.channel,
+    )
 
 
 def test_j1939_with_frames_dropped_levels_the_same_through_host_stalls(tmp_path: Path) -> None:
@@ -359,9 +378,30 @@ def test_j1939_with_frames_dropped_levels_the_same_through_host_stalls(tmp_path:
     is what the clean replay had, in its place (a sample a slot off moves the integrators by the sway's
     acceleration times a period, many quanta): the same counts, the same level to 0.01 sigma."""
     blf = tmp_path / "drop.blf"
-    assert main(["emulate", "--bus", "virtual:burst_drop", "--feed", "j1939", "--scenario", "pad-default",
-                 "--seed", "1", "--duration", "40", "--drop", "0.01", "--fast", "--record", str(blf),
-                 "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "emulate",
+                "--bus",
+                "virtual:burst_drop",
+                "--feed",
+                "j1939",
+                "--scenario",
+                "pad-default",
+                "--seed",
+                "1",
+                "--duration",
+                "40",
+                "--drop",
+                "0.01",
+                "--fast",
+                "--record",
+                str(blf),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     frames = list(replay(blf))
     clean, _ = replay_feed(frames, "j1939", tmp_path / "clean.jsonl")
     for at_s, stall_s in [(17.0, 0.3), (22.0, 1.0), (28.0, 3.0)]:
@@ -381,10 +421,45 @@ def test_cli_replay_of_a_j1939_recording_levels_a_navigation_grade_pad(tmp_path:
     from sdins.tools.cli import main
 
     blf, out = tmp_path / "pad_j1939.blf", tmp_path / "erect.jsonl"
-    assert main(["emulate", "--bus", "virtual:feed_record", "--feed", "j1939", "--scenario", "pad-default",
-                 "--seed", "5", "--duration", "121", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
-    assert main(["filter", "--replay", str(blf), "--feed", "j1939", "--mount", "0,0,1,1,0,0,0,1,0",
-                 "--out", str(out), "--quiet"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "emulate",
+                "--bus",
+                "virtual:feed_record",
+                "--feed",
+                "j1939",
+                "--scenario",
+                "pad-default",
+                "--seed",
+                "5",
+                "--duration",
+                "121",
+                "--fast",
+                "--record",
+                str(blf),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "filter",
+                "--replay",
+                str(blf),
+                "--feed",
+                "j1939",
+                "--mount",
+                "0,0,1,1,0,0,0,1,0",
+                "--out",
+                str(out),
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     import json
 
     epochs = {e["epoch"]: e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e}

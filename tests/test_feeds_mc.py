@@ -33,9 +33,12 @@ def _mc(path: str | Path) -> dict[int, np.ndarray]:
     p = load_profile(path)
     sc = load_scenario(SCENARIO)
     g = p.grade
-    imu = dataclasses.replace(sc.imu, gyro_drift_sigma_meru=g.get("sigma_drift_meru", 0.0),
-                              gyro_arw_deg_rt_h=g.get("gyro_arw_deg_rt_h", 0.0),
-                              accel_vrw_mps_rt_h=g.get("accel_vrw_mps_rt_h", 0.0))  # fmt: skip
+    imu = dataclasses.replace(
+        sc.imu,
+        gyro_drift_sigma_meru=g.get("sigma_drift_meru", 0.0),
+        gyro_arw_deg_rt_h=g.get("gyro_arw_deg_rt_h", 0.0),
+        accel_vrw_mps_rt_h=g.get("accel_vrw_mps_rt_h", 0.0),
+    )
     sc = dataclasses.replace(sc, rate_hz=1.0 / p.period_s, imu=imu)
     z: dict[int, list[np.ndarray]] = {60: [], 120: []}
     for seed in range(2000, 2000 + RUNS):
@@ -95,9 +98,13 @@ def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str,
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
         out = tmp_path / "f.jsonl"
-        filt = subprocess.Popen([*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out",
-                                 str(out), "--quiet"], cwd=root, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                text=True)  # fmt: skip
+        filt = subprocess.Popen(
+            [*cli, "filter", "--bus", f"slcan:{line.split()[1]}", "--feed", feed, "--out", str(out), "--quiet"],
+            cwd=root,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             deadline = time.monotonic() + 30.0
             while not (out.exists() and '"epoch"' in out.read_text()) and time.monotonic() < deadline:

@@ -28,8 +28,16 @@ def test_each_sample_in_the_contracts_order() -> None:
     for f in frames:
         by_k.setdefault(f.k, []).append(NAME[f.arbitration_id])
     plain = ["IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle"]
-    tenth = ["EMU_Truth", "EMU_TruthAzimuth", "EMU_TruthDrift", "IMU_VelocityAccum", "IMU_AngleAccum",
-             "IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle"]  # fmt: skip
+    tenth = [
+        "EMU_Truth",
+        "EMU_TruthAzimuth",
+        "EMU_TruthDrift",
+        "IMU_VelocityAccum",
+        "IMU_AngleAccum",
+        "IMU_Status",
+        "IMU_DeltaVelocity",
+        "IMU_DeltaAngle",
+    ]
     for k in range(30):
         assert by_k[k] == (tenth if (k + 1) % 10 == 0 else plain), f"sample {k}: {by_k[k]}"
 

@@ -133,8 +133,10 @@ def _batch(plan: Plan, n: int) -> list[can.Message]:
     while len(out) < n:
         if rng.random() < plan.good:
             if not clean:
-                clean = [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
-                         for f in source.next(100)][::-1]  # fmt: skip
+                clean = [
+                    can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
+                    for f in source.next(100)
+                ][::-1]
             out.append(clean.pop())
             recent = [*recent[-49:], out[-1]]
         elif rng.random() < plan.control:
@@ -196,8 +198,9 @@ def test_1e6_fuzzed_frames_all_counted_and_the_filter_stays_sound(plan: Plan) ->
 # -- good data around bad -----------------------------------------------------------------------------
 def _clean_stream() -> list[can.Message]:
     source = FrameSource(load_scenario("baseline"), CODEC, seed=4)
-    return [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
-            for f in source.next(1500)]  # 15 s at 100 Hz  # fmt: skip
+    return [
+        can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False) for f in source.next(1500)
+    ]  # 15 s at 100 Hz
 
 
 CLEAN = _clean_stream()

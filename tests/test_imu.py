@@ -84,8 +84,15 @@ def test_carry_bound_at_every_sample_at_100_hz() -> None:
     # |sum(counts) q - integral| < q at every sample, on both instruments, over 10 min of a rocking pad
     # with every IMU error switched on.
     sc = load_scenario("pad-default")
-    sc = sc.replace(imu=replace(sc.imu, gyro_arw_deg_rt_h=0.01, accel_vrw_mps_rt_h=0.03,
-                                accel_bias_ug=(50.0, -20.0, 10.0), accel_scale_ppm=100.0))  # fmt: skip
+    sc = sc.replace(
+        imu=replace(
+            sc.imu,
+            gyro_arw_deg_rt_h=0.01,
+            accel_vrw_mps_rt_h=0.03,
+            accel_bias_ug=(50.0, -20.0, 10.0),
+            accel_scale_ppm=100.0,
+        )
+    )
     emu = ImuEmulator(sc, seed=3)
     integ_g, integ_a = np.zeros(3), np.zeros(3)
     sum_g, sum_a = np.zeros(3, dtype=np.int64), np.zeros(3, dtype=np.int64)

@@ -34,14 +34,29 @@ from sdins.tools.summary import load_jsonl
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "sdins.tools.cli"]
 CODEC = Codec.load()
-NOISE = [b"\x00\xff\xfe\r", b"\x00", b"t10G2AB01\r", b"t1002AB\r", b"t9002AB01\r", b"hello world\r", b"A" * 400,
-         b"\r\r", b"\n", bytes(range(256))]  # fmt: skip
+NOISE = [
+    b"\x00\xff\xfe\r",
+    b"\x00",
+    b"t10G2AB01\r",
+    b"t1002AB\r",
+    b"t9002AB01\r",
+    b"hello world\r",
+    b"A" * 400,
+    b"\r\r",
+    b"\n",
+    bytes(range(256)),
+]
 
 
 def _filter(bus: str, tmp: Path, *extra: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([*CLI, "filter", "--bus", bus, "--out", str(tmp / "f.jsonl"), "--quiet", *extra],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # fmt: skip
+    return subprocess.Popen(
+        [*CLI, "filter", "--bus", bus, "--out", str(tmp / "f.jsonl"), "--quiet", *extra],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+    )
 
 
 def _communicate(proc: subprocess.Popen[str], timeout: float) -> tuple[str, str]:
@@ -167,8 +182,13 @@ def test_reconnect_keeps_the_state_and_carries_on_when_the_adapter_is_back(tmp_p
 
 
 def test_every_epoch_arrives_at_the_end_of_a_pty_run(tmp_path: Path) -> None:
-    emu = subprocess.Popen([*CLI, "emulate", "--bus", "pty", "--duration", "15", "--speed", "5", "--quiet"],
-                           cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    emu = subprocess.Popen(
+        [*CLI, "emulate", "--bus", "pty", "--duration", "15", "--speed", "5", "--quiet"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
@@ -193,8 +213,14 @@ def test_a_port_with_no_slcan_device_is_one_line_and_the_terminal_is_given_back(
         attrs[3] |= termios.ECHO | termios.ICANON
         termios.tcsetattr(slave, termios.TCSANOW, attrs)
         before = termios.tcgetattr(slave)
-        proc = subprocess.run([*CLI, "filter", "--bus", f"slcan:{path}"], cwd=ROOT, capture_output=True, text=True,
-                              timeout=30, check=False)  # fmt: skip
+        proc = subprocess.run(
+            [*CLI, "filter", "--bus", f"slcan:{path}"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=False,
+        )
         after = termios.tcgetattr(slave)
     finally:
         os.close(master)
@@ -228,10 +254,24 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
     if command == "emulate":  # a paced run whose producer has filled its queue (it blocked for 5 s)
         args = ["emulate", "--bus", "virtual:cc", "--duration", "600", "--record", str(tmp_path / "r.log"), "--quiet"]
     else:
-        args = ["filter", "--bus", "virtual:cc", "--out", str(tmp_path / "f.jsonl"), "--rerun",
-                str(tmp_path / "f.rrd"), "--quiet"]  # fmt: skip
-    proc = subprocess.Popen([*CLI, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONFAULTHANDLER": "1"})  # a hang shows its threads  # fmt: skip
+        args = [
+            "filter",
+            "--bus",
+            "virtual:cc",
+            "--out",
+            str(tmp_path / "f.jsonl"),
+            "--rerun",
+            str(tmp_path / "f.rrd"),
+            "--quiet",
+        ]
+    proc = subprocess.Popen(
+        [*CLI, *args],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},
+    )  # a hang shows its threads
     try:
         if command == "emulate":  # 2 s of frames out (350 a second): its producer's queue (0.8 s) is full
             rec = tmp_path / "r.log"
@@ -259,8 +299,9 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
 
 def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    proc = subprocess.Popen([*CLI, "demo", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [*CLI, "demo", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         wait_until(lambda: len(_lines(out / "demo.jsonl")) >= 12, "12 epochs of the demo", 60.0)
         t0 = time.monotonic()
@@ -285,8 +326,14 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
 def _rrd_verify(path: Path) -> subprocess.CompletedProcess[str]:
     """``rerun rrd verify`` (the rerun CLI, no viewer): the file loads and has its footer."""
     rerun = Path(sys.executable).parent / "rerun"
-    return subprocess.run([str(rerun), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=60,
-                          check=False, env={**os.environ, "RERUN_ANALYTICS": "0"})  # fmt: skip
+    return subprocess.run(
+        [str(rerun), "rrd", "verify", str(path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    )
 
 
 def _lines(path: Path) -> list[str]:
@@ -372,8 +419,14 @@ def test_frames_are_handled_on_the_notifiers_thread_and_a_service_error_is_raise
 
 
 def test_control_dry_run_prints_the_frame_for_cansend() -> None:
-    proc = subprocess.run([*CLI, "control", "reset", "--dry-run", "--counter", "1"], cwd=ROOT, capture_output=True,
-                          text=True, timeout=30, check=True)  # fmt: skip
+    proc = subprocess.run(
+        [*CLI, "control", "reset", "--dry-run", "--counter", "1"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=True,
+    )
     ident, data = proc.stdout.strip().split("#")
     msg = can.Message(arbitration_id=int(ident, 16), data=bytes.fromhex(data), is_extended_id=False)
     service = ErectionService()  # running, WAITING for its first sample

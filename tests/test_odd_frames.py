@@ -22,13 +22,35 @@ from sdins.tools.cli import main
 
 SHARE = 0.05  # of the feed's frames, each followed by an odd one
 LATE_S = 1e-5  # the odd frame 10 us after its real one
+
+
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[can.Message]]:
     out = {}
     for profile in ("j1939", "xsens-mti"):
         blf = tmp_path_factory.mktemp("odd") / f"{profile}.blf"
-        assert main(["emulate", "--bus", f"virtual:odd_{profile}", "--feed", profile, "--scenario", "pad-default",
-                     "--seed", "5", "--duration", "60", "--fast", "--record", str(blf), "--quiet"]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "emulate",
+                    "--bus",
+                    f"virtual:odd_{profile}",
+                    "--feed",
+                    profile,
+                    "--scenario",
+                    "pad-default",
+                    "--seed",
+                    "5",
+                    "--duration",
+                    "60",
+                    "--fast",
+                    "--record",
+                    str(blf),
+                    "--quiet",
+                ]
+            )
+            == 0
+        )
         out[profile] = list(replay(blf))
     return out
 

@@ -156,11 +156,14 @@ def test_an_imu_restart_releases_what_was_pending_and_starts_again() -> None:
     np.testing.assert_allclose([s.dv for s in out[60:]], again.dv * Q_DV, rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"q_dv": 0.0, "q_dth": Q_DTH}, "q_dv must be > 0"),
-    ({"q_dv": Q_DV, "q_dth": -1.0}, "q_dth must be > 0"),
-    ({"q_dv": Q_DV, "q_dth": Q_DTH, "window": 9}, "window must be 1..8 samples"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"q_dv": 0.0, "q_dth": Q_DTH}, "q_dv must be > 0"),
+        ({"q_dv": Q_DV, "q_dth": -1.0}, "q_dth must be > 0"),
+        ({"q_dv": Q_DV, "q_dth": Q_DTH, "window": 9}, "window must be 1..8 samples"),
+    ],
+)
 def test_bad_construction_is_refused(kwargs: dict, message: str) -> None:  # type: ignore[type-arg]
     with pytest.raises(ValueError, match=message):
         SamplePairer(**kwargs)

@@ -130,8 +130,10 @@ def test_truth_imports_nothing_of_the_filter() -> None:
                 names = [node.module or ""] if node.level != 2 else [f"sdins.{node.module or ''}"]
             bad = [n for n in names if n.startswith(("sdins.filter_service", "filter_service")) or n == "sdins"]
             assert not bad, f"{path} imports {bad}"
-    code = ("import sys, sdins.emulator.emulate, sdins.emulator.paper_truth; "
-            "sys.exit(any(m.startswith('sdins.filter_service') for m in sys.modules))")  # fmt: skip
+    code = (
+        "import sys, sdins.emulator.emulate, sdins.emulator.paper_truth; "
+        "sys.exit(any(m.startswith('sdins.filter_service') for m in sys.modules))"
+    )
     assert subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=False).returncode == 0
 
 

@@ -21,19 +21,27 @@ from sdins.protocol.feeds import FeedEncoder, load_profile
 DATA = Path(__file__).parent / "data" / "broad"
 TRIALS = ("03_undisturbed_slow_rotation_C", "10_undisturbed_slow_translation_A")
 # the consumer IMU's grade and the table it lies on (the README of tests/data/broad)
-CONFIG = {"latitude_deg": 52.5, "sigma_drift_meru": 100_000.0, "gyro_arw_deg_rt_h": 1.0,
-          "accel_vrw_mps_rt_h": 0.1, "sigma_sway_mps": 0.001, "sigma_misalignment_deg": 2.0}  # fmt: skip
+CONFIG = {
+    "latitude_deg": 52.5,
+    "sigma_drift_meru": 100_000.0,
+    "gyro_arw_deg_rt_h": 1.0,
+    "accel_vrw_mps_rt_h": 0.1,
+    "sigma_sway_mps": 0.001,
+    "sigma_misalignment_deg": 2.0,
+}
 BAR_DEG = 0.3  # the bar: the reference itself is good to about 0.1 deg
 REFERENCE_S = 1.0  # the reference is the mean of the last second of the rest
 
 
 def _quat_to_mat(q: np.ndarray) -> np.ndarray:
     w, x, y, z = q / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def _angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -73,8 +81,9 @@ def vqf_up(d: dict[str, np.ndarray]) -> np.ndarray:
     from vqf import VQF
 
     fs = float(d["sampling_rate"])
-    out = VQF(1.0 / fs).updateBatch(np.ascontiguousarray(d["imu_gyr"], dtype=float),
-                                    np.ascontiguousarray(d["imu_acc"], dtype=float))  # fmt: skip
+    out = VQF(1.0 / fs).updateBatch(
+        np.ascontiguousarray(d["imu_gyr"], dtype=float), np.ascontiguousarray(d["imu_acc"], dtype=float)
+    )
     return _quat_to_mat(out["quat6D"][-1]).T @ np.array([0.0, 0.0, 1.0])
 
 

@@ -104,9 +104,23 @@ def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Pa
 
     dev = PtySlcanBus(announce=False)
     out = tmp_path / "r.log"
-    proc = subprocess.Popen([sys.executable, "-m", "sdins.tools.cli", "record", "--bus", f"slcan:{dev.channel_info}",
-                             "--out", str(out), "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "record",
+            "--bus",
+            f"slcan:{dev.channel_info}",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert dev.wait_open(30)
         for i in range(100):

@@ -43,7 +43,6 @@ def test_reproduce_is_deterministic(tmp_path: Path) -> None:
     b = json.loads((tmp_path / "b" / "results.json").read_text())["cases"]
     assert a == b
 
-
     assert not (tmp_path / "o" / "results.json").exists()
 
 

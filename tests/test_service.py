@@ -57,8 +57,14 @@ def test_output_frames_are_the_contract_and_cantools_reads_them() -> None:
     r = run_scenario(load_scenario("baseline"), seed=2, duration_s=5.0)
     frames = r.service.output_frames(r.epochs[-1])
     names = [CODEC.by_id[f.arbitration_id].name for f in frames]
-    assert names == ["ERECT_Estimate", "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters",
-                     "ERECT_AzimuthState"]  # fmt: skip
+    assert names == [
+        "ERECT_Estimate",
+        "ERECT_Sigma",
+        "ERECT_Azimuth",
+        "ERECT_Status",
+        "ERECT_Counters",
+        "ERECT_AzimuthState",
+    ]
     est = db.decode_message(frames[0].arbitration_id, frames[0].data)
     assert est["EST_BETA"] == pytest.approx(r.epochs[-1].est_body_rad[1] * RAD_TO_ARCSEC, abs=0.006)
     status = db.decode_message(frames[3].arbitration_id, frames[3].data)
@@ -232,10 +238,28 @@ def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) ->
     # Two processes over the pty SLCAN link: the emulator (10x real time) and the service; the service
     # is killed (SIGKILL) 40 s into the run and a new one opens the same pty.
     emu = subprocess.Popen(
-        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline", "--seed", "12",
-         "--duration", "150", "--speed", "10", "--quiet"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "emulate",
+            "--bus",
+            "pty",
+            "--scenario",
+            "baseline",
+            "--seed",
+            "12",
+            "--duration",
+            "150",
+            "--speed",
+            "10",
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = emu.stdout.readline() if emu.stdout else ""
         assert line.startswith("pty: "), line
@@ -243,10 +267,24 @@ def test_service_killed_and_restarted_mid_run_converges_again(tmp_path: Path) ->
 
         def service(out: Path) -> subprocess.Popen[str]:
             return subprocess.Popen(
-                [sys.executable, "-m", "sdins.tools.cli", "filter", "--bus", f"slcan:{path}", "--out", str(out),
-                 "--idle-exit", "2", "--quiet"],
-                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            )  # fmt: skip
+                [
+                    sys.executable,
+                    "-m",
+                    "sdins.tools.cli",
+                    "filter",
+                    "--bus",
+                    f"slcan:{path}",
+                    "--out",
+                    str(out),
+                    "--idle-exit",
+                    "2",
+                    "--quiet",
+                ],
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
 
         first = service(tmp_path / "a.jsonl")
         wait_until(lambda: len(_rows(tmp_path / "a.jsonl")) >= 40, "40 epochs of the first service", 60.0)
@@ -297,20 +335,53 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
     finally:
         bus.shutdown()
     rrd = tmp_path / "run.rrd"
-    proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--rerun", str(rrd),
-                           "--quiet"], cwd=ROOT, capture_output=True, text=True, timeout=120, check=False)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--rerun", str(rrd), "--quiet"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert proc.returncode == 0, proc.stderr
     rerun_exe = Path(sys.executable).parent / "rerun"
-    printed = subprocess.run([str(rerun_exe), "rrd", "print", str(rrd)], capture_output=True, text=True,
-                             timeout=60, check=True, env={**os.environ, "RERUN_ANALYTICS": "0"}).stdout  # fmt: skip
-    for path in ("/angles/beta/estimate", "/angles/beta/truth", "/error/gamma/plus_3_sigma", "/integrators/m1",
-                 "/innovation/nis", "/frames/OK", "/state/state"):  # fmt: skip
+    printed = subprocess.run(
+        [str(rerun_exe), "rrd", "print", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+        env={**os.environ, "RERUN_ANALYTICS": "0"},
+    ).stdout
+    for path in (
+        "/angles/beta/estimate",
+        "/angles/beta/truth",
+        "/error/gamma/plus_3_sigma",
+        "/integrators/m1",
+        "/innovation/nis",
+        "/frames/OK",
+        "/state/state",
+    ):
         assert path in printed, path
     assert "/view/" in printed  # the default blueprint
     port = 9000 + os.getpid() % 500
-    svc = subprocess.Popen([sys.executable, "-m", "sdins.tools.cli", "filter", "--replay", str(rec), "--rerun",
-                            f"serve:{port}", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)  # fmt: skip
+    svc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "filter",
+            "--replay",
+            str(rec),
+            "--rerun",
+            f"serve:{port}",
+            "--quiet",
+        ],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         wait_until(lambda: bool(_listeners(port)) or svc.poll() is not None, f"a listener on port {port}", 30.0)
         addrs = _listeners(port)
@@ -336,8 +407,14 @@ def test_a_refused_imu_status_says_why_by_kind() -> None:
 
     codec = Codec.load()
     svc = ErectionService()
-    values = {"SampleIndex": 0, "SamplePeriod": 0.003, "Fault": 0, "GyroSaturated": 0, "AccelSaturated": 0,
-              "Restarted": 0}  # fmt: skip  # (1 s is not whole samples of 3 ms)
+    values = {
+        "SampleIndex": 0,
+        "SamplePeriod": 0.003,
+        "Fault": 0,
+        "GyroSaturated": 0,
+        "AccelSaturated": 0,
+        "Restarted": 0,
+    }  # (1 s is not whole samples of 3 ms)
     status = codec.encode_frame("IMU_Status", values, counter=0)
     assert svc.handle(status) == []
     assert svc.status_problems == {"period_not_dividing": 1}
@@ -453,7 +530,12 @@ def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_
             while (f := listen.recv(0)) is not None:
                 rest.append(f)
             assert [CODEC.by_id[f.arbitration_id].name for f in rest] == [
-                "ERECT_Sigma", "ERECT_Azimuth", "ERECT_Status", "ERECT_Counters", "ERECT_AzimuthState"]
+                "ERECT_Sigma",
+                "ERECT_Azimuth",
+                "ERECT_Status",
+                "ERECT_Counters",
+                "ERECT_AzimuthState",
+            ]
             for f in [ahead[0], *rest]:
                 got = rx.classify(f)
                 assert got.frame_class is FrameClass.OK, (epochs, CODEC.by_id[f.arbitration_id].name, got)

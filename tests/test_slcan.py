@@ -23,13 +23,27 @@ from sdins.protocol.slcan import MAX_LINE, LineSplitter, LinkLostError, SlcanBus
 @pytest.mark.parametrize(
     ("line", "kind"),
     [
-        (b"", "ack"), (b"z", "ack"), (b"Z", "ack"), (b"\a", "nak"), (b"V1013", "reply"), (b"NSDIN", "reply"),
-        (b"\x00\xff\xfe", "non_ascii"), (b"t100\xff", "non_ascii"), (b"A" * (MAX_LINE + 1), "overlong"),
-        (b"t10G2AB01", "bad_hex"), (b"t1002AB0", "bad_length"), (b"t1002AB0102", "bad_length"), (b"t10", "bad_length"),
-        (b"t8002AB01", "bad_id"), (b"T200000000", "bad_id"), (b"t1009" + b"00" * 9, "bad_dlc"), (b"q", "unknown"),
-        (b"V10 13", "unknown"), (b"\a\a", "unknown"),
+        (b"", "ack"),
+        (b"z", "ack"),
+        (b"Z", "ack"),
+        (b"\a", "nak"),
+        (b"V1013", "reply"),
+        (b"NSDIN", "reply"),
+        (b"\x00\xff\xfe", "non_ascii"),
+        (b"t100\xff", "non_ascii"),
+        (b"A" * (MAX_LINE + 1), "overlong"),
+        (b"t10G2AB01", "bad_hex"),
+        (b"t1002AB0", "bad_length"),
+        (b"t1002AB0102", "bad_length"),
+        (b"t10", "bad_length"),
+        (b"t8002AB01", "bad_id"),
+        (b"T200000000", "bad_id"),
+        (b"t1009" + b"00" * 9, "bad_dlc"),
+        (b"q", "unknown"),
+        (b"V10 13", "unknown"),
+        (b"\a\a", "unknown"),
     ],
-)  # fmt: skip
+)
 def test_every_kind_of_line(line: bytes, kind: str) -> None:
     assert parse_line(line) == kind
 
@@ -44,8 +58,13 @@ def _frames(rng: np.random.Generator, n: int) -> list[can.Message]:
     for _ in range(n):
         ext = bool(rng.random() < 0.3)
         dlc = int(rng.integers(0, 9))
-        out.append(can.Message(arbitration_id=int(rng.integers(0, 1 << 29 if ext else 1 << 11)), is_extended_id=ext,
-                               data=rng.integers(0, 256, dlc, dtype=np.uint8).tobytes()))  # fmt: skip
+        out.append(
+            can.Message(
+                arbitration_id=int(rng.integers(0, 1 << 29 if ext else 1 << 11)),
+                is_extended_id=ext,
+                data=rng.integers(0, 256, dlc, dtype=np.uint8).tobytes(),
+            )
+        )
     return out
 
 

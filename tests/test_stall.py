@@ -46,8 +46,7 @@ def test_with_frames_dropped_exactly_the_samples_never_sent_whole_are_lost(profi
     """1 % of the frames dropped by the emulator and two stalls: the samples of which no frame came are
     lost and imputed, no more (the others are incomplete readings, their missing instrument held). On a
     quiet host."""
-    run = run_pair(tmp_path, profile, speed=2.0, duration_s=DURATION_S, stalls=STALLS[1:3],
-                   emulate=["--drop", "0.01"])  # fmt: skip
+    run = run_pair(tmp_path, profile, speed=2.0, duration_s=DURATION_S, stalls=STALLS[1:3], emulate=["--drop", "0.01"])
     check_no_sample_invented(run, COARSE_EPOCHS)
     feed = run.epochs[-1]["feed"]
     assert feed["frames"].get("incomplete", 0) > 0, feed  # the drops happened

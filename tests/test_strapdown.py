@@ -85,11 +85,14 @@ def test_reset_makes_the_body_frame_one_again() -> None:
     assert np.array_equal(sd.mat_12, np.eye(3)) and np.array_equal(sd.m, np.zeros(2)) and sd.samples == 0
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"latitude_deg": 95.0, "period_s": T}, "latitude_deg"),
-    ({"latitude_deg": 36.5, "period_s": 0.0}, "period_s must be > 0 s"),
-    ({"latitude_deg": float("nan"), "period_s": T}, "latitude_deg"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"latitude_deg": 95.0, "period_s": T}, "latitude_deg"),
+        ({"latitude_deg": 36.5, "period_s": 0.0}, "period_s must be > 0 s"),
+        ({"latitude_deg": float("nan"), "period_s": T}, "latitude_deg"),
+    ],
+)
 def test_bad_construction_is_refused(kwargs: dict, message: str) -> None:  # type: ignore[type-arg]
     with pytest.raises(ValueError, match=message):
         Strapdown(**kwargs)

@@ -160,8 +160,12 @@ def _machine() -> dict[str, Any]:
 
     import numba
 
-    return {"date": datetime.date.today().isoformat(), "cpus": os.cpu_count(), "numba": numba.__version__,
-            "platform": platform.platform()}  # fmt: skip
+    return {
+        "date": datetime.date.today().isoformat(),
+        "cpus": os.cpu_count(),
+        "numba": numba.__version__,
+        "platform": platform.platform(),
+    }
 
 
 @dataclass(frozen=True)
@@ -202,8 +206,10 @@ def run_bench(args: BenchOptions) -> int:
         mc = bench_monte_carlo(n, args.epochs, args.seed)
         mc["runs_per_s"] = n / mc["total_s"]
         scaling.append(mc)
-        print(f"  Monte Carlo {n:6d} runs x {mc['epochs']} epochs (baseline): truth {mc['truth_s']:6.2f} s, "
-              f"filter {mc['filter_s']:5.2f} s, total {mc['total_s']:6.2f} s ({mc['runs_per_s']:7.0f} runs/s)")
+        print(
+            f"  Monte Carlo {n:6d} runs x {mc['epochs']} epochs (baseline): truth {mc['truth_s']:6.2f} s, "
+            f"filter {mc['filter_s']:5.2f} s, total {mc['total_s']:6.2f} s ({mc['runs_per_s']:7.0f} runs/s)"
+        )
     results["monte_carlo_scaling"] = scaling
     results["monte_carlo"] = scaling[-1]
     st = bench_step(args.steps, args.seed)
@@ -231,21 +237,28 @@ def run_bench(args: BenchOptions) -> int:
 
         ef = bench_emulator_fast(1.0)
         results["emulator_fast"] = ef
-        print(f"  emulator, 1 h of 100 Hz pad data generated and encoded: {ef['seconds']:.1f} s "
-              f"({ef['frames']} frames)")  # fmt: skip
+        print(
+            f"  emulator, 1 h of 100 Hz pad data generated and encoded: {ef['seconds']:.1f} s ({ef['frames']} frames)"
+        )
         eb = bench_emulator_bus(60.0)
         results["emulator_bus"] = eb
-        print(f"  emulator --fast onto a virtual bus with one receiver: {eb['frames_per_s']:.0f} frames/s "
-              f"(python-can copies each frame per receiver), {eb['received']}/{eb['frames']} received")  # fmt: skip
+        print(
+            f"  emulator --fast onto a virtual bus with one receiver: {eb['frames_per_s']:.0f} frames/s "
+            f"(python-can copies each frame per receiver), {eb['received']}/{eb['frames']} received"
+        )
         for rate in (100.0, 1000.0):
             j = bench_jitter(rate, args.jitter_seconds)
             results[f"jitter_{rate:g}hz"] = j
-            print(f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
-                  f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples")  # fmt: skip
+            print(
+                f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
+                f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples"
+            )
         sv = bench_service(args.service_seconds, 10_000.0)  # 60 s of frames at 10,000 frames/s
         results["service_throughput"] = sv
-        print(f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
-              f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs")  # fmt: skip
+        print(
+            f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
+            f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs"
+        )
         from .bench_service import bench_rerun
 
         rr_cost = bench_rerun()
@@ -258,13 +271,17 @@ def run_bench(args: BenchOptions) -> int:
 
         lp = bench_latency_two_processes(args.latency_seconds)
         results["service_latency_100hz_two_processes"] = lp
-        print(f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
-              f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
-              f"max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs")  # fmt: skip
+        print(
+            f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
+            f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
+            f"max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs"
+        )
         la = bench_latency(args.service_seconds)
         results["service_latency_100hz_one_process"] = la
-        print(f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
-              f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms")  # fmt: skip
+        print(
+            f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
+            f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms"
+        )
         results.update(_slcan(args.slcan_seconds))
         results.update(_adaptive(args))
         results["campaign"] = bench_campaign()
@@ -302,21 +319,24 @@ def _slcan(seconds: float) -> dict[str, Any]:
     for receiver in ("sdins", "python-can"):
         r = bench_slcan_two_processes(seconds if receiver == "sdins" else seconds / 3, receiver)
         out[f"slcan_two_processes_{receiver.replace('-', '_')}"] = r
-        print(f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
-              f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, "
-              f"{r['lost']} lost")  # fmt: skip
+        print(
+            f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
+            f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, "
+            f"{r['lost']} lost"
+        )
     return out
 
 
 PARTS = ("slcan", "cli", "step", "adaptive", "campaign")
 
 #: The throughput campaign: the baseline filter on two pads (2 cells, 2 truths), 40 chunks a cell.
-THROUGHPUT_SPEC = {"campaign": {"runs": 40_000, "duration_s": 120, "seed": 1},
-                   "truth": {"sway_freq_hz": [0.25, 0.2]}}  # fmt: skip
+THROUGHPUT_SPEC = {"campaign": {"runs": 40_000, "duration_s": 120, "seed": 1}, "truth": {"sway_freq_hz": [0.25, 0.2]}}
 #: The 10^6-run campaign: five assumed sway frequencies on two pads, 10^5 runs a cell.
-MILLION_SPEC = {"campaign": {"runs": 100_000, "duration_s": 120, "seed": 2026},
-                "filter": {"sway_freq_hz": [0.2, 0.225, 0.25, 0.275, 0.3]},
-                "truth": {"sway_freq_hz": [0.2, 0.25]}}  # fmt: skip
+MILLION_SPEC = {
+    "campaign": {"runs": 100_000, "duration_s": 120, "seed": 2026},
+    "filter": {"sway_freq_hz": [0.2, 0.225, 0.25, 0.275, 0.3]},
+    "truth": {"sway_freq_hz": [0.2, 0.25]},
+}
 
 
 def bench_campaign(million: bool = True) -> dict[str, Any]:
@@ -330,37 +350,58 @@ def bench_campaign(million: bool = True) -> dict[str, Any]:
     from .campaign import Spec, run_campaign
 
     spec = Spec.from_mapping(THROUGHPUT_SPEC)
-    out: dict[str, Any] = {"cells": len(spec.cells()), "runs_per_cell": spec.runs,
-                           "epochs": round(spec.duration_s), "engines": {}}  # fmt: skip
+    out: dict[str, Any] = {
+        "cells": len(spec.cells()),
+        "runs_per_cell": spec.runs,
+        "epochs": round(spec.duration_s),
+        "engines": {},
+    }
     csv: dict[str, bytes] = {}
     with tempfile.TemporaryDirectory() as tmp:
         for name, workers in (("this process", 0), ("1 worker", 1), ("2 workers", 2)):
             t0 = time.perf_counter()
             _, info = run_campaign(spec, Path(tmp) / name, workers=workers, progress=False)
             wall = time.perf_counter() - t0
-            out["engines"][name] = {"workers": workers, "run_epochs": info.run_epochs, "compute_s": info.seconds,
-                                    "wall_s": wall, "run_epochs_per_s": info.run_epochs_per_s}  # fmt: skip
+            out["engines"][name] = {
+                "workers": workers,
+                "run_epochs": info.run_epochs,
+                "compute_s": info.seconds,
+                "wall_s": wall,
+                "run_epochs_per_s": info.run_epochs_per_s,
+            }
             csv[name] = (Path(tmp) / name / "results.csv").read_bytes()
-            print(f"  campaign throughput, {name}: {info.run_epochs_per_s:,.0f} run-epochs/s "
-                  f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s wall, start-up included)")  # fmt: skip
+            print(
+                f"  campaign throughput, {name}: {info.run_epochs_per_s:,.0f} run-epochs/s "
+                f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s wall, start-up included)"
+            )
         if len(set(csv.values())) != 1:
             raise RuntimeError("the engines' results.csv differ: the campaign is not engine-independent")
         e = out["engines"]
         out["scaling_2_over_1"] = e["2 workers"]["run_epochs_per_s"] / e["1 worker"]["run_epochs_per_s"]
         out["dask_over_inline_1_worker"] = e["1 worker"]["run_epochs_per_s"] / e["this process"]["run_epochs_per_s"]
-        print(f"  scaling 1 -> 2 workers: x{out['scaling_2_over_1']:.2f}; 1 worker vs this process alone: "
-              f"x{out['dask_over_inline_1_worker']:.2f}; results identical on all three")  # fmt: skip
+        print(
+            f"  scaling 1 -> 2 workers: x{out['scaling_2_over_1']:.2f}; 1 worker vs this process alone: "
+            f"x{out['dask_over_inline_1_worker']:.2f}; results identical on all three"
+        )
         if million:
             big = Spec.from_mapping(MILLION_SPEC)
             t0 = time.perf_counter()
             stats, info = run_campaign(big, Path(tmp) / "million", progress=False)
             wall = time.perf_counter() - t0
             runs = big.runs * len(stats)
-            out["million"] = {"cells": len(stats), "runs": runs, "epochs": round(big.duration_s),
-                              "workers": os.cpu_count() or 1, "wall_s": wall, "compute_s": info.seconds,
-                              "run_epochs_per_s": info.run_epochs_per_s}  # fmt: skip
-            print(f"  a {runs:,}-run campaign ({len(stats)} cells x {big.runs:,} runs x {round(big.duration_s)} s) "
-                  f"on {info.workers} workers: {wall:.0f} s ({info.run_epochs_per_s:,.0f} run-epochs/s)")  # fmt: skip
+            out["million"] = {
+                "cells": len(stats),
+                "runs": runs,
+                "epochs": round(big.duration_s),
+                "workers": os.cpu_count() or 1,
+                "wall_s": wall,
+                "compute_s": info.seconds,
+                "run_epochs_per_s": info.run_epochs_per_s,
+            }
+            print(
+                f"  a {runs:,}-run campaign ({len(stats)} cells x {big.runs:,} runs x {round(big.duration_s)} s) "
+                f"on {info.workers} workers: {wall:.0f} s ({info.run_epochs_per_s:,.0f} run-epochs/s)"
+            )
     return out
 
 
@@ -384,9 +425,16 @@ def bench_adaptive_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[st
         if i in (30, 60, 120):
             batch.P_theta()  # what a Monte Carlo scores
     t3 = time.perf_counter()
-    return {"runs": n_runs, "epochs": n_epochs, "models": batch.n_models, "warmup_s": t1 - t0,
-            "truth_s": t2 - t1, "filter_s": t3 - t2, "total_s": t3 - t1,
-            "models_alive_at_end": float(batch.bank.alive.sum(axis=1).mean())}  # fmt: skip
+    return {
+        "runs": n_runs,
+        "epochs": n_epochs,
+        "models": batch.n_models,
+        "warmup_s": t1 - t0,
+        "truth_s": t2 - t1,
+        "filter_s": t3 - t2,
+        "total_s": t3 - t1,
+        "models_alive_at_end": float(batch.bank.alive.sum(axis=1).mean()),
+    }
 
 
 def _adaptive(args: BenchOptions) -> dict[str, Any]:
@@ -395,9 +443,11 @@ def _adaptive(args: BenchOptions) -> dict[str, Any]:
     from .bench_service import bench_latency_two_processes
 
     mc = bench_adaptive_monte_carlo(args.runs, args.epochs, args.seed)
-    print(f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
-          f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
-          f"(compile or cache load first: {mc['warmup_s']:.1f} s)")  # fmt: skip
+    print(
+        f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
+        f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
+        f"(compile or cache load first: {mc['warmup_s']:.1f} s)"
+    )
     import os
 
     # each process on its own CPU when there are two: the emulator stands in for an IMU, which does not
@@ -408,11 +458,13 @@ def _adaptive(args: BenchOptions) -> dict[str, Any]:
     plain = bench_latency_two_processes(args.latency_seconds, None, cpus)  # the same run's plain service
     lp["plain"] = plain
     where = f" (emulator on CPU {cpus[0]}, service on CPU {cpus[1]})" if cpus else ""
-    print(f"  adaptive service latency at 100 Hz, emulator in its own process (pty link){where}: "
-          f"p50 {lp['p50_ms']:.2f} ms, "
-          f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "
-          f"just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
-          f"max {plain['max_ms']:.2f} ms")  # fmt: skip
+    print(
+        f"  adaptive service latency at 100 Hz, emulator in its own process (pty link){where}: "
+        f"p50 {lp['p50_ms']:.2f} ms, "
+        f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "
+        f"just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
+        f"max {plain['max_ms']:.2f} ms"
+    )
     return {"adaptive_monte_carlo": mc, "adaptive_latency_100hz_two_processes": lp}
 
 
@@ -434,8 +486,10 @@ def bench_cli_help(repeats: int = 15) -> dict[str, Any]:
 
 def _cli() -> dict[str, Any]:
     r = bench_cli_help()
-    print(f"  sdins filter --help: median {r['median_s'] * 1e3:.0f} ms, max {r['max_s'] * 1e3:.0f} ms "
-          f"over {r['repeats']} starts")  # fmt: skip
+    print(
+        f"  sdins filter --help: median {r['median_s'] * 1e3:.0f} ms, max {r['max_s'] * 1e3:.0f} ms "
+        f"over {r['repeats']} starts"
+    )
     return {"cli_help": r}
 
 

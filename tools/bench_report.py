@@ -26,82 +26,120 @@ def render_markdown(r: dict[str, Any]) -> str:
     rows: list[tuple[str, str]] = []
     st = r["step"]
     if "speedup_min" in st:  # the median ratio over several rounds, with its range
-        ratio = (f"**x{st['speedup']:.1f}** (median of {st['rounds']} rounds; x{st['speedup_min']:.1f}-"
-                 f"{st['speedup_max']:.1f})")  # fmt: skip
+        ratio = (
+            f"**x{st['speedup']:.1f}** (median of {st['rounds']} rounds; x{st['speedup_min']:.1f}-"
+            f"{st['speedup_max']:.1f})"
+        )
     else:
         ratio = f"**{_ratio(st['filterpy_us'], st['ours_us'])}**"
     when = f" (measured {st['measured']})" if "measured" in st and st["measured"] != m["date"] else ""
-    rows.append((
-        "one `ErectionFilter.step` (validation, Phi/Q, predict, Joseph update) beside filterpy `KalmanFilter` "
-        f"predict+update (Phi/Q prebuilt), same 12-state model{when}",
-        f"{st['ours_us']:.2f} us vs {st['filterpy_us']:.2f} us: {ratio}; "
-        f"outputs agree to {st['max_x_diff']:.0e} (x) and {st['max_P_diff']:.0e} (P) of their scale over "
-        f"{st['steps']} steps",
-    ))  # fmt: skip
+    rows.append(
+        (
+            "one `ErectionFilter.step` (validation, Phi/Q, predict, Joseph update) beside filterpy `KalmanFilter` "
+            f"predict+update (Phi/Q prebuilt), same 12-state model{when}",
+            f"{st['ours_us']:.2f} us vs {st['filterpy_us']:.2f} us: {ratio}; "
+            f"outputs agree to {st['max_x_diff']:.0e} (x) and {st['max_P_diff']:.0e} (P) of their scale over "
+            f"{st['steps']} steps",
+        )
+    )
     scal = r["monte_carlo_scaling"]
     parts = [f"{s['runs']:,}: {s['runs_per_s']:,.0f} runs/s ({s['total_s']:.2f} s)" for s in scal]
     rows.append((f"batch Monte Carlo, truth + filter, {scal[0]['epochs']} epochs (baseline)", "; ".join(parts)))
     big = scal[-1]
-    rows.append((
-        f"of which the batch filter alone, {big['runs']:,} runs",
-        f"{big['filter_s']:.2f} s ({big['runs'] * big['epochs'] / big['filter_s'] / 1e6:.1f} million run-epochs/s)",
-    ))  # fmt: skip
+    rows.append(
+        (
+            f"of which the batch filter alone, {big['runs']:,} runs",
+            f"{big['filter_s']:.2f} s ({big['runs'] * big['epochs'] / big['filter_s'] / 1e6:.1f} million run-epochs/s)",
+        )
+    )
     cd = r["codec"]
     names = [n for n in cd if n != "crc"]
     dec = [cd[n]["cantools_decode_us"] / cd[n]["ours_decode_us"] for n in names]
     enc = [cd[n]["cantools_encode_us"] / cd[n]["ours_encode_us"] for n in names]
-    rows.append((
-        f"decode / encode one frame, ours beside cantools ({', '.join(names)})",
-        f"decode {min(cd[n]['ours_decode_us'] for n in names):.1f}-{max(cd[n]['ours_decode_us'] for n in names):.1f}"
-        f" vs {min(cd[n]['cantools_decode_us'] for n in names):.1f}-"
-        f"{max(cd[n]['cantools_decode_us'] for n in names):.1f} us (x{min(dec):.1f}-{max(dec):.1f}); "
-        f"encode {min(cd[n]['ours_encode_us'] for n in names):.1f}-{max(cd[n]['ours_encode_us'] for n in names):.1f}"
-        f" vs {min(cd[n]['cantools_encode_us'] for n in names):.1f}-"
-        f"{max(cd[n]['cantools_encode_us'] for n in names):.1f} us (x{min(enc):.1f}-{max(enc):.1f})",
-    ))  # fmt: skip
+
+    def span(key: str) -> str:
+        return f"{min(cd[n][key] for n in names):.1f}-{max(cd[n][key] for n in names):.1f}"
+
+    rows.append(
+        (
+            f"decode / encode one frame, ours beside cantools ({', '.join(names)})",
+            f"decode {span('ours_decode_us')} vs {span('cantools_decode_us')} us (x{min(dec):.1f}-{max(dec):.1f}); "
+            f"encode {span('ours_encode_us')} vs {span('cantools_encode_us')} us (x{min(enc):.1f}-{max(enc):.1f})",
+        )
+    )
     c = cd["crc"]
     crc = f"{c['ours_us']:.2f} us vs {c['crccheck_us']:.2f} us ({_ratio(c['crccheck_us'], c['ours_us'])})"
     rows.append(("E2E CRC-8 of one frame, ours beside crccheck", crc))
     if "emulator_fast" in r:
         ef, eb = r["emulator_fast"], r["emulator_bus"]
-        rows.append(("emulator: 1 h of 100 Hz pad data generated and encoded",
-                     f"{ef['seconds']:.1f} s ({ef['frames']:,} frames)"))  # fmt: skip
-        rows.append(("emulator `--fast` onto python-can's virtual bus, one receiver",
-                     f"{eb['frames_per_s']:,.0f} frames/s, {eb['received']:,}/{eb['frames']:,} received"))  # fmt: skip
+        rows.append(
+            (
+                "emulator: 1 h of 100 Hz pad data generated and encoded",
+                f"{ef['seconds']:.1f} s ({ef['frames']:,} frames)",
+            )
+        )
+        rows.append(
+            (
+                "emulator `--fast` onto python-can's virtual bus, one receiver",
+                f"{eb['frames_per_s']:,.0f} frames/s, {eb['received']:,}/{eb['frames']:,} received",
+            )
+        )
         j1, j2 = r["jitter_100hz"], r["jitter_1000hz"]
-        rows.append(("paced emulator, send-time deviation from the schedule (p50 / p99 / max)",
-                     f"100 Hz: {j1['p50_us']:.0f} / {j1['p99_us']:.0f} / {j1['max_us']:.0f} us; "
-                     f"1 kHz: {j2['p50_us']:.0f} / {j2['p99_us']:.0f} / {j2['max_us']:.0f} us"))  # fmt: skip
+        rows.append(
+            (
+                "paced emulator, send-time deviation from the schedule (p50 / p99 / max)",
+                f"100 Hz: {j1['p50_us']:.0f} / {j1['p99_us']:.0f} / {j1['max_us']:.0f} us; "
+                f"1 kHz: {j2['p50_us']:.0f} / {j2['p99_us']:.0f} / {j2['max_us']:.0f} us",
+            )
+        )
         sv = r["service_throughput"]
-        rows.append((f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames) for "
-                     f"{sv['seconds']:.0f} s, virtual bus",
-                     f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost; epoch latency "
-                     f"p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} / "
-                     f"max {sv['latency_max_ms']:.2f} ms"))  # fmt: skip
+        rows.append(
+            (
+                f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames) for "
+                f"{sv['seconds']:.0f} s, virtual bus",
+                f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost; epoch latency "
+                f"p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} / "
+                f"max {sv['latency_max_ms']:.2f} ms",
+            )
+        )
         lp = r["service_latency_100hz_two_processes"]
-        rows.append(("service latency, 100 Hz, emulator in its own process (pty SLCAN): last frame of an epoch "
-                     "received -> ERECT_Estimate sent",
-                     f"p50 {lp['p50_ms']:.2f} / p99 {lp['p99_ms']:.2f} / max {lp['max_ms']:.2f} ms "
-                     f"over {lp['epochs']} epochs"))  # fmt: skip
+        rows.append(
+            (
+                "service latency, 100 Hz, emulator in its own process (pty SLCAN): last frame of an epoch "
+                "received -> ERECT_Estimate sent",
+                f"p50 {lp['p50_ms']:.2f} / p99 {lp['p99_ms']:.2f} / max {lp['max_ms']:.2f} ms "
+                f"over {lp['epochs']} epochs",
+            )
+        )
         rr = r["rerun_logging"]
-        rows.append(("rerun logging (batched `send_columns`, headless .rrd)",
-                     f"{rr['per_epoch_us'] / 1e3:.2f} ms per epoch ({100 * rr['fraction_of_1s_epoch']:.3f} % "
-                     f"of a 1 s epoch)"))  # fmt: skip
+        rows.append(
+            (
+                "rerun logging (batched `send_columns`, headless .rrd)",
+                f"{rr['per_epoch_us'] / 1e3:.2f} ms per epoch ({100 * rr['fraction_of_1s_epoch']:.3f} % "
+                f"of a 1 s epoch)",
+            )
+        )
     if "adaptive_monte_carlo" in r:
         a, al = r["adaptive_monte_carlo"], r["adaptive_latency_100hz_two_processes"]
         when = f" (measured {a['measured']})" if "measured" in a and a["measured"] != m["date"] else ""
-        rows.append((f"adaptive filter ({a['models']:,} sway models), batch Monte Carlo, truth + filter, "
-                     f"{a['runs']:,} runs x {a['epochs']} epochs (tau-20 pad){when}",
-                     f"{a['total_s']:.1f} s (filter {a['filter_s']:.1f} s; the plain filter's: "
-                     f"{r['monte_carlo']['filter_s']:.2f} s); numba compile or cache load first: "
-                     f"{a['warmup_s']:.1f} s"))  # fmt: skip
+        rows.append(
+            (
+                f"adaptive filter ({a['models']:,} sway models), batch Monte Carlo, truth + filter, "
+                f"{a['runs']:,} runs x {a['epochs']} epochs (tau-20 pad){when}",
+                f"{a['total_s']:.1f} s (filter {a['filter_s']:.1f} s; the plain filter's: "
+                f"{r['monte_carlo']['filter_s']:.2f} s); numba compile or cache load first: "
+                f"{a['warmup_s']:.1f} s",
+            )
+        )
         text = f"p50 {al['p50_ms']:.2f} / p99 {al['p99_ms']:.2f} / max {al['max_ms']:.2f} ms over {al['epochs']} epochs"
         if "over_2ms" in al:
             text += f" ({al['over_2ms']} over 2 ms)"
         if "plain" in al:
             pl = al["plain"]
-            text += (f"; the plain service in the same run: p50 {pl['p50_ms']:.2f} / p99 {pl['p99_ms']:.2f} / "
-                     f"max {pl['max_ms']:.2f} ms")  # fmt: skip
+            text += (
+                f"; the plain service in the same run: p50 {pl['p50_ms']:.2f} / p99 {pl['p99_ms']:.2f} / "
+                f"max {pl['max_ms']:.2f} ms"
+            )
             if "over_2ms" in pl:
                 text += f" ({pl['over_2ms']} over 2 ms)"
         pinned = ""
@@ -112,34 +150,53 @@ def render_markdown(r: dict[str, Any]) -> str:
         c = r["campaign"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
         e = c["engines"]
-        rows.append((f"`sdins campaign`, {c['cells']} cells x {c['runs_per_cell']:,} runs x {c['epochs']} epochs "
-                     f"(truth + filter), run-epochs/s{when}",
-                     f"embedded Dask cluster, 1 worker: {e['1 worker']['run_epochs_per_s']:,.0f}; 2 workers: "
-                     f"{e['2 workers']['run_epochs_per_s']:,.0f} (**x{c['scaling_2_over_1']:.2f}**); this process "
-                     f"alone, no Dask: {e['this process']['run_epochs_per_s']:,.0f}; results.csv identical on "
-                     "all three"))  # fmt: skip
+        rows.append(
+            (
+                f"`sdins campaign`, {c['cells']} cells x {c['runs_per_cell']:,} runs x {c['epochs']} epochs "
+                f"(truth + filter), run-epochs/s{when}",
+                f"embedded Dask cluster, 1 worker: {e['1 worker']['run_epochs_per_s']:,.0f}; 2 workers: "
+                f"{e['2 workers']['run_epochs_per_s']:,.0f} (**x{c['scaling_2_over_1']:.2f}**); this process "
+                f"alone, no Dask: {e['this process']['run_epochs_per_s']:,.0f}; results.csv identical on "
+                "all three",
+            )
+        )
         if "million" in c:
             mm = c["million"]
-            rows.append((f"a {mm['runs']:,}-run campaign ({mm['cells']} cells x {mm['runs'] // mm['cells']:,} runs x "
-                         f"{mm['epochs']} epochs), embedded cluster on {mm['workers']} workers{when}",
-                         f"{mm['wall_s']:.0f} s from the spec to results.csv "
-                         f"({mm['run_epochs_per_s']:,.0f} run-epochs/s)"))  # fmt: skip
+            rows.append(
+                (
+                    f"a {mm['runs']:,}-run campaign ({mm['cells']} cells x {mm['runs'] // mm['cells']:,} runs x "
+                    f"{mm['epochs']} epochs), embedded cluster on {mm['workers']} workers{when}",
+                    f"{mm['wall_s']:.0f} s from the spec to results.csv ({mm['run_epochs_per_s']:,.0f} run-epochs/s)",
+                )
+            )
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""
-        text = (f"{ours['frames_per_s']:,.0f} frames/s, {ours['received']:,}/{ours['frames']:,} received, "
-                f"{ours['lost']} lost")  # fmt: skip
+        text = (
+            f"{ours['frames_per_s']:,.0f} frames/s, {ours['received']:,}/{ours['frames']:,} received, "
+            f"{ours['lost']} lost"
+        )
         if theirs is not None:
-            text += (f"; python-can's own slcan: {theirs['frames_per_s']:,.0f} frames/s, {theirs['lost']} lost "
-                     f"({_ratio(ours['frames_per_s'], theirs['frames_per_s'])})")  # fmt: skip
-        rows.append(("two processes over the pty SLCAN link, `sdins emulate --fast` -> SLCAN -> the service "
-                     f"(a saturated 1 Mbit/s bus is about 9,000 frames/s){when}", text))  # fmt: skip
+            text += (
+                f"; python-can's own slcan: {theirs['frames_per_s']:,.0f} frames/s, {theirs['lost']} lost "
+                f"({_ratio(ours['frames_per_s'], theirs['frames_per_s'])})"
+            )
+        rows.append(
+            (
+                "two processes over the pty SLCAN link, `sdins emulate --fast` -> SLCAN -> the service "
+                f"(a saturated 1 Mbit/s bus is about 9,000 frames/s){when}",
+                text,
+            )
+        )
     if "cli_help" in r:
         c = r["cli_help"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
-        rows.append((f"`sdins filter --help`, the installed command (no heavy import before the command runs){when}",
-                     f"median {c['median_s'] * 1e3:.0f} ms, max {c['max_s'] * 1e3:.0f} ms over {c['repeats']} "
-                     "starts"))  # fmt: skip
+        rows.append(
+            (
+                f"`sdins filter --help`, the installed command (no heavy import before the command runs){when}",
+                f"median {c['median_s'] * 1e3:.0f} ms, max {c['max_s'] * 1e3:.0f} ms over {c['repeats']} starts",
+            )
+        )
     lines = [
         f"Measured by `make bench` on {m['date']}: {m['cpus']} CPUs, Python {r['python']}, numpy {r['numpy']}, "
         f"numba {m['numba']}. Ratios are side by side in the same run.",

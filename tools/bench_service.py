@@ -55,8 +55,9 @@ def bench_emulator_bus(seconds: float = 60.0) -> dict[str, float]:
 
 def bench_jitter(rate_hz: float, seconds: float) -> dict[str, float]:
     """Paced: deviation of each IMU_Status receive timestamp from its ideal time, microseconds."""
-    sc = load_scenario("baseline").replace(rate_hz=rate_hz, truth_rate_hz=min(10.0, rate_hz),
-                                           accum_rate_hz=min(10.0, rate_hz))  # fmt: skip
+    sc = load_scenario("baseline").replace(
+        rate_hz=rate_hz, truth_rate_hz=min(10.0, rate_hz), accum_rate_hz=min(10.0, rate_hz)
+    )
     tx, rx = open_bus(f"virtual:bench_jit_{rate_hz:g}"), open_bus(f"virtual:bench_jit_{rate_hz:g}")
     status_id = Codec.load()["IMU_Status"].frame_id
     stamps: list[float] = []
@@ -72,8 +73,12 @@ def bench_jitter(rate_hz: float, seconds: float) -> dict[str, float]:
     k = np.arange(t.size)
     ideal = t[0] + k / rate_hz  # the schedule, anchored at the first sample
     dev = np.abs((t - ideal) - np.median(t - ideal)) * 1e6
-    return {"samples": int(t.size), "p50_us": float(np.percentile(dev, 50)), "p99_us": float(np.percentile(dev, 99)),
-            "max_us": float(dev.max())}  # fmt: skip
+    return {
+        "samples": int(t.size),
+        "p50_us": float(np.percentile(dev, 50)),
+        "p99_us": float(np.percentile(dev, 99)),
+        "max_us": float(dev.max()),
+    }
 
 
 def bench_rerun(epochs: int = 600) -> dict[str, float]:
@@ -121,8 +126,12 @@ def bench_latency(seconds: float = 60.0) -> dict[str, float]:
             lat.append((m.timestamp - last) * 1e3)
     listen.shutdown()
     a = np.asarray(lat)
-    return {"epochs": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max())}  # fmt: skip
+    return {
+        "epochs": int(a.size),
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "max_ms": float(a.max()),
+    }
 
 
 def bench_latency_two_processes(
@@ -155,10 +164,24 @@ def _latency_two_processes(
     service = ErectionService(config)  # made before the link opens, as `sdins filter` does: the emulator
     # streams from then on
     emu = subprocess.Popen(
-        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
-         "--duration", str(seconds), "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, preexec_fn=preexec,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "emulate",
+            "--bus",
+            "pty",
+            "--scenario",
+            "baseline",
+            "--duration",
+            str(seconds),
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        preexec_fn=preexec,
+    )
     lat: list[float] = []
     try:
         line = emu.stdout.readline() if emu.stdout else ""
@@ -195,8 +218,13 @@ def _latency_two_processes(
         if emu.poll() is None:
             emu.kill()
     a = np.asarray(lat)
-    return {"epochs": int(a.size), "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "max_ms": float(a.max()), "over_2ms": int((a > 2.0).sum())}  # fmt: skip
+    return {
+        "epochs": int(a.size),
+        "p50_ms": float(np.percentile(a, 50)),
+        "p99_ms": float(np.percentile(a, 99)),
+        "max_ms": float(a.max()),
+        "over_2ms": int((a > 2.0).sum()),
+    }
 
 
 def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str, Any]:
@@ -210,8 +238,9 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
     done = 0
     while done < n_samples:
         m = min(1000, n_samples - done)
-        frames += [can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)
-                   for f in source.next(m)]  # fmt: skip
+        frames += [
+            can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False) for f in source.next(m)
+        ]
         done += m
     tx, rx = open_bus("virtual:bench_svc"), open_bus("virtual:bench_svc")
     out_bus = open_bus("virtual:bench_svc")
@@ -276,10 +305,24 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
     import time
 
     emu = subprocess.Popen(
-        [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", "pty", "--scenario", "baseline",
-         "--duration", str(seconds), "--fast", "--quiet"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "sdins.tools.cli",
+            "emulate",
+            "--bus",
+            "pty",
+            "--scenario",
+            "baseline",
+            "--duration",
+            str(seconds),
+            "--fast",
+            "--quiet",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     first = last = 0.0
     try:
         line = emu.stdout.readline() if emu.stdout else ""
@@ -316,6 +359,13 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
     m = re.search(r"sent (\d+) frames", out)
     sent = int(m.group(1)) if m else -1
     received = service.rx.total
-    return {"receiver": receiver, "frames": sent, "received": received, "lost": sent - received,
-            "seconds": last - first, "frames_per_s": received / (last - first), "epochs": outputs.epochs,
-            "end": result.end.value}  # fmt: skip
+    return {
+        "receiver": receiver,
+        "frames": sent,
+        "received": received,
+        "lost": sent - received,
+        "seconds": last - first,
+        "frames_per_s": received / (last - first),
+        "epochs": outputs.epochs,
+        "end": result.end.value,
+    }

@@ -56,8 +56,9 @@ def timelines_png(rows: list[dict[str, Any]], path: Path) -> None:
     t = np.array([r["t_s"] for r in rows])
     fig, axes = plt.subplots(4, 1, figsize=(9, 11), sharex=True)
     for ax, name in zip(axes[:2], ("beta", "gamma"), strict=True):
-        err = np.array([np.nan if not r["truth_arcsec"] else r["est_arcsec"][name] - r["truth_arcsec"][name]
-                        for r in rows])  # fmt: skip
+        err = np.array(
+            [np.nan if not r["truth_arcsec"] else r["est_arcsec"][name] - r["truth_arcsec"][name] for r in rows]
+        )
         sig = np.array([r["sigma_arcsec"][name] for r in rows])
         ax.fill_between(t, -3 * sig, 3 * sig, color="C1", alpha=0.25, label="+-3 sigma")
         ax.plot(t, err, "C0-", lw=1.0, label=f"{name} error (estimate - truth)")
@@ -98,8 +99,10 @@ def _progress(rows: list[dict[str, Any]], duration: float, speed: float, started
     err = "" if not tr else f"beta err {e['beta'] - tr['beta']:+8.2f}  gamma err {e['gamma'] - tr['gamma']:+8.2f}"
     left = max(0.0, (duration - r["t_s"]) / speed)
     elapsed = time.monotonic() - started
-    return (f"\r[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
-            f"{s['gamma']:7.2f} arcsec  elapsed {elapsed:4.0f} s, about {left:3.0f} s left   ")  # fmt: skip
+    return (
+        f"\r[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
+        f"{s['gamma']:7.2f} arcsec  elapsed {elapsed:4.0f} s, about {left:3.0f} s left   "
+    )
 
 
 def _stop(procs: list[subprocess.Popen[str]], timeout_s: float = 3.0) -> None:
@@ -128,8 +131,15 @@ def _rerun_command() -> str:
 
 
 def run_demo(
-    *, out: str | Path, bus: str, scenario: str, seed: int, duration: float, speed: float,
-    preset: str = "baseline", rate_hz: float | None = None,
+    *,
+    out: str | Path,
+    bus: str,
+    scenario: str,
+    seed: int,
+    duration: float,
+    speed: float,
+    preset: str = "baseline",
+    rate_hz: float | None = None,
 ) -> int:
     """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran)."""
     out = check_output_path(out, "--out", directory=True)
@@ -140,8 +150,21 @@ def run_demo(
     jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     for path in (jsonl, rrd, png, summary_md):
         path.unlink(missing_ok=True)
-    emu_cmd = [*CLI, "emulate", "--bus", bus, "--scenario", scenario, "--seed", str(seed),
-               "--duration", str(duration), "--speed", str(speed), "--quiet"]  # fmt: skip
+    emu_cmd = [
+        *CLI,
+        "emulate",
+        "--bus",
+        bus,
+        "--scenario",
+        scenario,
+        "--seed",
+        str(seed),
+        "--duration",
+        str(duration),
+        "--speed",
+        str(speed),
+        "--quiet",
+    ]
     if rate_hz is not None:
         emu_cmd += ["--rate", str(rate_hz)]
     threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
@@ -160,10 +183,25 @@ def run_demo(
         else:
             filter_bus = bus
         filt = subprocess.Popen(
-            [*CLI, "filter", "--bus", filter_bus, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
-             "--preset", preset, "--quiet"],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
+            [
+                *CLI,
+                "filter",
+                "--bus",
+                filter_bus,
+                "--out",
+                str(jsonl),
+                "--rerun",
+                str(rrd),
+                "--idle-exit",
+                "5",
+                "--preset",
+                preset,
+                "--quiet",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         procs.append(filt)
         if not spec.is_pty:  # the service listens before the IMU starts talking: its first event says so
             listening = time.monotonic() + 30.0
@@ -173,8 +211,11 @@ def run_demo(
                 time.sleep(0.02)
             emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
-        print(f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "
-              f"({duration:g} s of pad time in about {duration / speed:.0f} s)", flush=True)  # fmt: skip
+        print(
+            f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "
+            f"({duration:g} s of pad time in about {duration / speed:.0f} s)",
+            flush=True,
+        )
         try:
             while filt.poll() is None:
                 rows = _rows(jsonl)
@@ -189,8 +230,10 @@ def run_demo(
         emu_out, emu_err = emu.communicate(timeout=30)
         _, f_err = filt.communicate(timeout=30)
         if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
-            raise ValueError(f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
-                             f"service {filt.returncode} {f_err.strip()[-300:]}")  # fmt: skip
+            raise ValueError(
+                f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
+                f"service {filt.returncode} {f_err.strip()[-300:]}"
+            )
     finally:
         _stop(procs, timeout_s=1.0)
     rows = _rows(jsonl)
@@ -209,8 +252,10 @@ def run_demo(
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
     summary_md.write_text(text, encoding="utf-8")
     print(text)
-    print(f"[demo] wrote {jsonl}, {rrd} (open with: {_rerun_command()} {rrd}), {png}, {summary_md} "
-          f"in {time.monotonic() - start:.0f} s")  # fmt: skip
+    print(
+        f"[demo] wrote {jsonl}, {rrd} (open with: {_rerun_command()} {rrd}), {png}, {summary_md} "
+        f"in {time.monotonic() - start:.0f} s"
+    )
     return 130 if interrupted else 0
 
 

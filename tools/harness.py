@@ -81,8 +81,9 @@ def run_scenario(
             for fr in source.next(m):
                 t = (fr.k + 1) * T + (float(jitter.uniform(0.0, jitter_s)) if jitter is not None else 0.0)
                 last = max(last, t)  # frames keep their order on a bus
-                msg = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended,
-                                  timestamp=last)  # fmt: skip
+                msg = can.Message(
+                    arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended, timestamp=last
+                )
                 epochs += service.handle(msg)
             done += m
         epochs += service.finish()

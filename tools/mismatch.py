@@ -126,8 +126,10 @@ def run_pads(
 def table_markdown(results: list[PadResult]) -> str:
     """The issue's table, one row per pad and filter: RMS at 30/60/120 s, RMS over sigma and the share
     beyond 3 sigma at 120 s, and the RMS over the matched filter's at each time."""
-    head = ("| pad | filter | RMS beta/gamma at 30 s | 60 s | 120 s | x matched at 30 / 60 / 120 s (worse axis) "
-            "| RMS / sigma at 120 s | beyond 3 sigma at 120 s |")  # fmt: skip
+    head = (
+        "| pad | filter | RMS beta/gamma at 30 s | 60 s | 120 s | x matched at 30 / 60 / 120 s (worse axis) "
+        "| RMS / sigma at 120 s | beyond 3 sigma at 120 s |"
+    )
     lines = [head, "|" + "---|" * 8]
     for r in results:
         for name, s in [("matched", r.matched), *r.scores.items()]:

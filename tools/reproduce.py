@@ -191,7 +191,7 @@ def results_markdown(summaries: list[dict[str, Any]], meta: dict[str, Any]) -> s
         )
     lines += [
         "",
-        "The paper reports 29 s (beta) and 37 s (gamma) for its single baseline run. \"Stays\" is the time "
+        'The paper reports 29 s (beta) and 37 s (gamma) for its single baseline run. "Stays" is the time '
         "after the last epoch outside 10 arcsec: a run whose error touches 10 arcsec once more at 50 s counts "
         "from then, so the median of it comes later than the time at which the ensemble's RMS error falls "
         "below 10 arcsec (40-45 s for the baseline, the table below).",
@@ -250,8 +250,10 @@ def mismatch_figure(path: Path, pads: list[PadResult]) -> Path:
         ratio = [np.max(p.scores[name].rms_arcsec[1] / p.matched.rms_arcsec[1]) for p in pads]
         ax_c.bar(x + j * w, cons, w, label=name)
         ax_r.bar(x + j * w, ratio, w, label=name)
-    for ax, title, goal in ((ax_c, "RMS / reported sigma at 120 s (worse axis)", (0.75, 1.25)),
-                            (ax_r, "RMS / matched filter's RMS at 60 s (worse axis)", (None, 1.15))):  # fmt: skip
+    for ax, title, goal in (
+        (ax_c, "RMS / reported sigma at 120 s (worse axis)", (0.75, 1.25)),
+        (ax_r, "RMS / matched filter's RMS at 60 s (worse axis)", (None, 1.15)),
+    ):
         for g in goal:
             if g is not None:
                 ax.axhline(g, color="k", lw=0.8, ls="--")
@@ -314,17 +316,23 @@ def reproduce(
     md = results_markdown(summaries, meta)
     if pads:
         result["mismatch"] = [
-            {"pad": p.name, "filter": name, "epochs_s": list(SCORE_EPOCHS), "rms_arcsec": sc.rms_arcsec.tolist(),
-             "rms_over_sigma": sc.consistency.tolist(), "beyond_3_sigma": sc.beyond_3_sigma.tolist()}
-            for p in pads for name, sc in [("matched", p.matched), *p.scores.items()]
-        ]  # fmt: skip
+            {
+                "pad": p.name,
+                "filter": name,
+                "epochs_s": list(SCORE_EPOCHS),
+                "rms_arcsec": sc.rms_arcsec.tolist(),
+                "rms_over_sigma": sc.consistency.tolist(),
+                "beyond_3_sigma": sc.beyond_3_sigma.tolist(),
+            }
+            for p in pads
+            for name, sc in [("matched", p.matched), *p.scores.items()]
+        ]
         md += (
             "\n\n## Pads that sway otherwise: the baseline beside the adaptive filter\n\n"
             f"{n_runs} runs per pad, 120 s, the same truth for every filter of a pad. `matched` is the filter "
             "told the pad's true sway; `baseline` is told the paper's (fn 0.25 Hz, tau 200 s, sigma_v 0.5 m/s); "
             "`adaptive` only the ranges (fn 0.05-0.6 Hz, tau 10-1000 s, sigma_v 0.05-2 m/s). RMS in arcsec; "
-            "RMS / sigma near 1 is an honest sigma, above 1 an overconfident one.\n\n"
-            + table_markdown(pads) + "\n"
+            "RMS / sigma near 1 is an honest sigma, above 1 an overconfident one.\n\n" + table_markdown(pads) + "\n"
         )
     (out / "results.json").write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     (out / "results.md").write_text(md, encoding="utf-8")

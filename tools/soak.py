@@ -100,13 +100,17 @@ class SoakResult:
         for a, b in itertools.pairwise(edges):
             sel = lat[(lat[:, 0] >= a) & (lat[:, 0] < b), 1] if len(lat) else np.zeros(0)
             mem = [m for t, m in self.rss_mib if a <= t < b] or [math.nan]
-            out.append({
-                "from_s": float(a), "to_s": float(b), "epochs": int(sel.size),
-                "p50_ms": float(np.percentile(sel, 50)) if sel.size else math.nan,
-                "p99_ms": float(np.percentile(sel, 99)) if sel.size else math.nan,
-                "max_ms": float(sel.max()) if sel.size else math.nan,
-                "rss_mib": float(mem[-1]),
-            })  # fmt: skip
+            out.append(
+                {
+                    "from_s": float(a),
+                    "to_s": float(b),
+                    "epochs": int(sel.size),
+                    "p50_ms": float(np.percentile(sel, 50)) if sel.size else math.nan,
+                    "p99_ms": float(np.percentile(sel, 99)) if sel.size else math.nan,
+                    "max_ms": float(sel.max()) if sel.size else math.nan,
+                    "rss_mib": float(mem[-1]),
+                }
+            )
         return out
 
     def markdown(self) -> str:
@@ -138,8 +142,9 @@ class SoakResult:
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
-        d.update(rss_growth_mib=self.rss_growth_mib, rss_slope_mib_per_h=self.rss_slope_mib_per_h,
-                 windows=self.windows())  # fmt: skip
+        d.update(
+            rss_growth_mib=self.rss_growth_mib, rss_slope_mib_per_h=self.rss_slope_mib_per_h, windows=self.windows()
+        )
         return d
 
 

@@ -95,16 +95,22 @@ def summary_markdown(s: dict[str, Any]) -> str:
                 f"{a['final_error_arcsec']:+.2f} | {a['final_sigma_arcsec']:.2f} |"
             )
     lines.append("")
-    lines.append(f"epochs {s.get('epochs', 0)}, final state {s.get('final_state', '-')}, "
-                 f"first CONVERGED at {fmt(s.get('first_converged_s'))}")  # fmt: skip
+    lines.append(
+        f"epochs {s.get('epochs', 0)}, final state {s.get('final_state', '-')}, "
+        f"first CONVERGED at {fmt(s.get('first_converged_s'))}"
+    )
     if s.get("azimuth_floor_arcsec") is not None:
-        lines.append(f"azimuth: heading to a sigma of {s['azimuth_floor_arcsec']:.1f} arcsec (gyrocompassing), "
-                     f"within reach from {fmt(s.get('azimuth_converged_s'))}")  # fmt: skip
+        lines.append(
+            f"azimuth: heading to a sigma of {s['azimuth_floor_arcsec']:.1f} arcsec (gyrocompassing), "
+            f"within reach from {fmt(s.get('azimuth_converged_s'))}"
+        )
     if s.get("sway"):
         w = s["sway"]
-        lines.append(f"sway identified: fn {w['fn_hz']:.4f} +- {w['fn_sigma_hz']:.4f} Hz, tau {w['tau_s']:.1f} s "
-                     f"(x/ {w['tau_factor']:.2f}), sigma_v {w['sigma_v_mps']:.3f} m/s (x/ {w['sigma_v_factor']:.2f})"
-                     f"{', at the edge of its ranges' if w['at_edge'] else ''}")  # fmt: skip
+        lines.append(
+            f"sway identified: fn {w['fn_hz']:.4f} +- {w['fn_sigma_hz']:.4f} Hz, tau {w['tau_s']:.1f} s "
+            f"(x/ {w['tau_factor']:.2f}), sigma_v {w['sigma_v_mps']:.3f} m/s (x/ {w['sigma_v_factor']:.2f})"
+            f"{', at the edge of its ranges' if w['at_edge'] else ''}"
+        )
     frames = s.get("frames", {})
     if frames:
         lines.append("frames: " + format_counts(frames))

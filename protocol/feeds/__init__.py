@@ -20,8 +20,14 @@ from typing import TYPE_CHECKING, Any
 from .names import NATIVE, SHIPPED
 
 # the rest loads on first use (PEP 562): the command line's help needs only the names
-_EXPORTS = {"FeedDecoder": "decode", "Reading": "decode", "FeedEncoder": "encode", "FeedProfile": "profile",
-            "load_profile": "profile", "parse_mount": "profile"}  # fmt: skip
+_EXPORTS = {
+    "FeedDecoder": "decode",
+    "Reading": "decode",
+    "FeedEncoder": "encode",
+    "FeedProfile": "profile",
+    "load_profile": "profile",
+    "parse_mount": "profile",
+}
 
 if TYPE_CHECKING:
     from .decode import FeedDecoder, Reading

@@ -41,9 +41,22 @@ FloatArray = NDArray[np.floating[Any]]
 J1939_VALID_MAX = {8: 0xFA, 16: 0xFAFF, 32: 0xFAFFFFFF}
 #: The classes every frame the decoder is given falls in, one each (:attr:`FeedDecoder.counts` has also
 #: ``samples`` and ``incomplete``: of the readings).
-FRAME_CLASSES = ("frames", "unknown_id", "other_source", "wrong_dlc", "bad_crc", "bad_value", "not_available",
-                 "error_indicator", "reserved_value", "invalid_value", "beyond_limits", "repeated_frame",
-                 "time_conflict", "no_time")  # fmt: skip
+FRAME_CLASSES = (
+    "frames",
+    "unknown_id",
+    "other_source",
+    "wrong_dlc",
+    "bad_crc",
+    "bad_value",
+    "not_available",
+    "error_indicator",
+    "reserved_value",
+    "invalid_value",
+    "beyond_limits",
+    "repeated_frame",
+    "time_conflict",
+    "no_time",
+)
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
 LEADER_SAMPLES = 20  # group = "arrival": long gaps before a message's frames before it is the one samples start with
 LEADER_MARGIN = 3.0  # ... and this many times as many as before any other message's
@@ -303,8 +316,12 @@ class FeedDecoder:
             gap, self._prev_frame_s = t - self._prev_frame_s, t
             if len(self._needed) > 1:
                 self._learn_leader(name, t)
-        if (p.group == "arrival" and name in self._group and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s
-                and not self._next_in_burst(name, values, gap)):  # fmt: skip
+        if (
+            p.group == "arrival"
+            and name in self._group
+            and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s
+            and not self._next_in_burst(name, values, gap)
+        ):
             self.counts["frames"] -= 1  # the same frame again at once: a duplicate, not the next sample's
             self.counts["repeated_frame"] += 1
             if self._nearer_last(name, values, self._group[name]):

@@ -133,9 +133,11 @@ class FeedEncoder:
                     raw[s.name] = counter
                 elif v is None:  # a signal the receiver does not read (FOM, latency, CRC): zero
                     raw[s.name] = 0
-                elif s.name == (p.time_signal.signal if p.time_signal else None) or (
-                    p.gyro.exponent is not None and s.name == p.gyro.exponent.signal
-                ) or (p.accel.exponent is not None and s.name == p.accel.exponent.signal):
+                elif (
+                    s.name == (p.time_signal.signal if p.time_signal else None)
+                    or (p.gyro.exponent is not None and s.name == p.gyro.exponent.signal)
+                    or (p.accel.exponent is not None and s.name == p.accel.exponent.signal)
+                ):
                     raw[s.name] = int(v)
                 else:
                     raw[s.name] = self._raw(msg, s.name, v)

@@ -40,8 +40,26 @@ UNITS: dict[str, dict[str, float]] = {
     "increment_accel": {"m/s": 1.0},
 }
 QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
-TOP_KEYS = {"description", "dbc", "ids", "period_s", "time", "arrival_jitter_s", "group", "axes", "mount",
-            "time_signal", "gyro", "accel", "counter", "crc", "j1939", "grade", "limits", "invalid"}  # fmt: skip
+TOP_KEYS = {
+    "description",
+    "dbc",
+    "ids",
+    "period_s",
+    "time",
+    "arrival_jitter_s",
+    "group",
+    "axes",
+    "mount",
+    "time_signal",
+    "gyro",
+    "accel",
+    "counter",
+    "crc",
+    "j1939",
+    "grade",
+    "limits",
+    "invalid",
+}
 ARRIVAL_JITTER_S = 0.05  # default: how late a frame may come before its sample counts as lost
 MAX_ARRIVAL_JITTER_S = 1.0
 GRADE_KEYS = {"sigma_drift_meru", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h"}
@@ -184,8 +202,10 @@ def parse_mount(values: Any, where: str = "mount") -> FloatArray:
     det = float(np.linalg.det(mat))
     off = float(np.abs(mat @ mat.T - np.eye(3)).max())
     if off > 1e-6:
-        raise ValueError(f"{where} must be a rotation: it is not orthonormal (R R^T differs from I by {off:.3g}; "
-                         f"its rows must be unit vectors at right angles)")  # fmt: skip
+        raise ValueError(
+            f"{where} must be a rotation: it is not orthonormal (R R^T differs from I by {off:.3g}; "
+            f"its rows must be unit vectors at right angles)"
+        )
     if abs(det - 1.0) > 1e-6:
         raise ValueError(f"{where} must be a rotation: determinant {det:.6g} (a reflection: flip one axis's sign)")
     return mat
@@ -212,8 +232,9 @@ def _known_keys(name: str, table: str, data: Any, keys: set[str]) -> None:
         raise ValueError(f"{_where(name, table)} must be a table of {', '.join(sorted(keys))}")
     unknown = sorted(set(data) - keys)
     if unknown:
-        raise ValueError(f"{_where(name, table)}: unknown key(s) {', '.join(unknown)}; expected some of "
-                         f"{', '.join(sorted(keys))}")  # fmt: skip
+        raise ValueError(
+            f"{_where(name, table)}: unknown key(s) {', '.join(unknown)}; expected some of {', '.join(sorted(keys))}"
+        )
 
 
 def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
@@ -263,35 +284,47 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
     """Validate a profile's TOML content (``path``: where it came from; its DBC is next to it)."""
     unknown = sorted(set(data) - TOP_KEYS)
     if unknown:
-        raise ValueError(f"feed profile {name!r}: unknown key(s) {', '.join(unknown)}; expected some of "
-                         f"{', '.join(sorted(TOP_KEYS))}")  # fmt: skip
+        raise ValueError(
+            f"feed profile {name!r}: unknown key(s) {', '.join(unknown)}; expected some of "
+            f"{', '.join(sorted(TOP_KEYS))}"
+        )
     db = _load_dbc(name, path.parent, data.get("dbc"))
     ids = _choice(name, "ids", data.get("ids", "standard"), ("standard", "extended", "j1939"))
     for m in db.messages:
         if m.is_extended_frame != (ids != "standard"):
-            raise ValueError(f"{_where(name, 'ids')} is {ids!r}, but the DBC's {m.name} has a "
-                             f"{'29' if m.is_extended_frame else '11'}-bit ID")  # fmt: skip
+            raise ValueError(
+                f"{_where(name, 'ids')} is {ids!r}, but the DBC's {m.name} has a "
+                f"{'29' if m.is_extended_frame else '11'}-bit ID"
+            )
     period = _number(name, "period_s", data.get("period_s"), gt=0.0)
     time = _choice(name, "time", data.get("time", "arrival"), ("arrival", "device"))
     jitter = _number(name, "arrival_jitter_s", data.get("arrival_jitter_s", ARRIVAL_JITTER_S), ge=0.0)
     if time == "arrival" and jitter > MAX_ARRIVAL_JITTER_S:
-        raise ValueError(f"{_where(name, 'arrival_jitter_s')} must be <= {MAX_ARRIVAL_JITTER_S:g} s (the time base "
-                         f"is off by up to it), got {jitter!r}")  # fmt: skip
+        raise ValueError(
+            f"{_where(name, 'arrival_jitter_s')} must be <= {MAX_ARRIVAL_JITTER_S:g} s (the time base "
+            f"is off by up to it), got {jitter!r}"
+        )
     group = _choice(name, "group", data.get("group", "arrival"), ("arrival", "counter", "timestamp"))
     mount = parse_mount(data.get("mount", [1, 0, 0, 0, 1, 0, 0, 0, 1]), where=_where(name, "mount"))
     gyro = _instrument(name, "gyro", data.get("gyro"), db)
     accel = _instrument(name, "accel", data.get("accel"), db)
     kw: dict[str, Any] = {}
-    tables = {"time_signal": {"signal", "tick_s", "modulo"}, "counter": {"signal", "modulo"},
-              "crc": {"signal", "poly", "init", "xorout"}, "j1939": {"source_address", "priority"}}  # fmt: skip
+    tables = {
+        "time_signal": {"signal", "tick_s", "modulo"},
+        "counter": {"signal", "modulo"},
+        "crc": {"signal", "poly", "init", "xorout"},
+        "j1939": {"source_address", "priority"},
+    }
     for table, keys in tables.items():
         if table in data:
             _known_keys(name, f"[{table}]", data[table], keys)
     ts = data.get("time_signal")
     if time == "device" or group == "timestamp":
         if not isinstance(ts, dict) or "signal" not in ts:
-            raise ValueError(f"{_where(name, '[time_signal]')} (signal, tick_s, modulo) is needed for "
-                             f"time = 'device' or group = 'timestamp'")  # fmt: skip
+            raise ValueError(
+                f"{_where(name, '[time_signal]')} (signal, tick_s, modulo) is needed for "
+                f"time = 'device' or group = 'timestamp'"
+            )
         kw["time_signal"] = _ref(name, "[time_signal] signal", ts["signal"], db)
         kw["tick_s"] = _number(name, "[time_signal] tick_s", ts.get("tick_s"), gt=0.0)
         kw["time_modulo"] = int(_number(name, "[time_signal] modulo", ts.get("modulo", 2**32), gt=1.0))
@@ -303,8 +336,9 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         kw["counter_modulo"] = int(_number(name, "[counter] modulo", c.get("modulo", 16), gt=1.0))
     if "crc" in data:
         c = data["crc"]
-        kw["crc"] = Crc(str(c.get("signal", "CRC")), int(c.get("poly", 0x1D)), int(c.get("init", 0xFF)),
-                        int(c.get("xorout", 0xFF)))  # fmt: skip
+        kw["crc"] = Crc(
+            str(c.get("signal", "CRC")), int(c.get("poly", 0x1D)), int(c.get("init", 0xFF)), int(c.get("xorout", 0xFF))
+        )
     messages = {r.message for r in (*gyro.signals, *accel.signals)}
     for extra in ("counter_signal",):
         sig = kw.get(extra)
@@ -319,15 +353,19 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
     grade = data.get("grade", {})
     bad = sorted(set(grade) - GRADE_KEYS)
     if bad:
-        raise ValueError(f"{_where(name, '[grade]')}: unknown key(s) {', '.join(bad)}; expected some of "
-                         f"{', '.join(sorted(GRADE_KEYS))}")  # fmt: skip
+        raise ValueError(
+            f"{_where(name, '[grade]')}: unknown key(s) {', '.join(bad)}; expected some of "
+            f"{', '.join(sorted(GRADE_KEYS))}"
+        )
     kw["grade"] = {k: _number(name, f"[grade] {k}", v, ge=0.0) for k, v in grade.items()}
     limits = data.get("limits", {})
     if not isinstance(limits, dict):
         raise ValueError(f"{_where(name, '[limits]')} must be a table ({', '.join(sorted(LIMIT_KEYS))})")
     if bad := sorted(set(limits) - LIMIT_KEYS):
-        raise ValueError(f"{_where(name, '[limits]')}: unknown key(s) {', '.join(bad)}; expected some of "
-                         f"{', '.join(sorted(LIMIT_KEYS))}")  # fmt: skip
+        raise ValueError(
+            f"{_where(name, '[limits]')}: unknown key(s) {', '.join(bad)}; expected some of "
+            f"{', '.join(sorted(LIMIT_KEYS))}"
+        )
     lim = {k: _number(name, f"[limits] {k}", limits.get(k, v), gt=0.0) for k, v in DEFAULT_LIMITS.items()}
     kw["max_rate_rad_s"] = lim["rate_deg_s"] * DEG_TO_RAD
     kw["max_accel_mps2"] = lim["accel_mps2"]
@@ -340,9 +378,22 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         if not isinstance(values, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
             raise ValueError(f"{_where(name, f'[invalid] {key}')} must be a list of raw integers, got {values!r}")
         kw["invalid"][ref] = frozenset(values)
-    return FeedProfile(name=name, path=path, description=str(data.get("description", "")), db=db, ids=ids,
-                       period_s=period, time=time, arrival_jitter_s=jitter, group=group,
-                       axes=str(data.get("axes", "")), mount=mount, gyro=gyro, accel=accel, **kw)  # fmt: skip
+    return FeedProfile(
+        name=name,
+        path=path,
+        description=str(data.get("description", "")),
+        db=db,
+        ids=ids,
+        period_s=period,
+        time=time,
+        arrival_jitter_s=jitter,
+        group=group,
+        axes=str(data.get("axes", "")),
+        mount=mount,
+        gyro=gyro,
+        accel=accel,
+        **kw,
+    )
 
 
 def load_profile(name_or_path: str | Path) -> FeedProfile:
@@ -361,7 +412,8 @@ def load_profile(name_or_path: str | Path) -> FeedProfile:
         path = Path(text)
         name = path.stem
     else:
-        raise ValueError(f"unknown feed {text!r}: expected {NATIVE}, one of {', '.join(SHIPPED)}, "
-                         f"or a path to a .toml profile")  # fmt: skip
+        raise ValueError(
+            f"unknown feed {text!r}: expected {NATIVE}, one of {', '.join(SHIPPED)}, or a path to a .toml profile"
+        )
     data = read_toml(path, "the feed profile")
     return profile_from_mapping(data, name=name, path=path)

@@ -33,6 +33,7 @@ CAMPAIGN_FILE = "campaign.json"
 class ChunkFailedError(RuntimeError):
     """A chunk raised on its worker: its key and the worker's error (the chunks done are kept)."""
 
+
 CHUNKS = "chunks"
 RUN_INFO = "run_info.json"  # how the chunks were computed (the account a finished campaign keeps)
 TMP_SUFFIX = ".tmp.npz"  # a chunk being written (".KEY.tmp.npz"), renamed to "KEY.npz" once whole
@@ -55,8 +56,21 @@ def plan(spec: Spec, cells: list[Cell] | None = None) -> list[Task]:
         for k in range(n_chunks):
             n = min(spec.chunk_runs, spec.runs - k * spec.chunk_runs)
             configs = tuple((c.index, c.config) for c in members)
-            tasks.append(Task(f"{digest}-{k:05d}", spec.seed, first.truth_model, first.truth, digest, k, n, n_epochs,
-                              every, bound_rad(spec.bound_arcsec), configs))  # fmt: skip
+            tasks.append(
+                Task(
+                    f"{digest}-{k:05d}",
+                    spec.seed,
+                    first.truth_model,
+                    first.truth,
+                    digest,
+                    k,
+                    n,
+                    n_epochs,
+                    every,
+                    bound_rad(spec.bound_arcsec),
+                    configs,
+                )
+            )
     return tasks
 
 
@@ -73,11 +87,14 @@ class ChunkStore:
             except (OSError, ValueError) as exc:
                 raise ValueError(f"{meta}: unreadable ({exc}); remove the folder or use another --out") from None
             if held.get("digest") != spec.digest():
-                raise ValueError(f"{out} holds another campaign (spec {held.get('digest')}, this one {spec.digest()}); "
-                                 "use another --out, or remove it to start again")  # fmt: skip
+                raise ValueError(
+                    f"{out} holds another campaign (spec {held.get('digest')}, this one {spec.digest()}); "
+                    "use another --out, or remove it to start again"
+                )
         elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-            raise ValueError(f"{out} is not an empty folder and holds no campaign; use an empty or new folder "
-                             "for --out")  # fmt: skip
+            raise ValueError(
+                f"{out} is not an empty folder and holds no campaign; use an empty or new folder for --out"
+            )
 
     def create(self) -> None:
         """Make the folder and record the spec (once)."""
@@ -162,8 +179,9 @@ def aggregate(spec: Spec, cells: list[Cell], tasks: list[Task], store: ChunkStor
             var += p.sum_var
             beyond += p.n_beyond
         t = dt[c.index] * np.arange(1, err2.shape[0] + 1)
-        out.append(CellStats(c, t, np.sqrt(err2 / n), np.sqrt(var / n), beyond / n,
-                             np.concatenate([p.stay_s for p in ps])))  # fmt: skip
+        out.append(
+            CellStats(c, t, np.sqrt(err2 / n), np.sqrt(var / n), beyond / n, np.concatenate([p.stay_s for p in ps]))
+        )
     return out
 
 
@@ -220,8 +238,10 @@ class Engine:
             try:
                 self._client = Client(self.scheduler, timeout=self.timeout)
             except (OSError, TimeoutError) as exc:
-                raise ValueError(f"the Dask scheduler at {self.scheduler} does not answer within {self.timeout:g} s "
-                                 f"({type(exc).__name__})") from None  # fmt: skip
+                raise ValueError(
+                    f"the Dask scheduler at {self.scheduler} does not answer within {self.timeout:g} s "
+                    f"({type(exc).__name__})"
+                ) from None
             self.workers = len(self._client.scheduler_info().get("workers", {}))
             self.name = f"dask cluster at {self.scheduler}"
             return self
@@ -231,9 +251,14 @@ class Engine:
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
-            self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=":0", silence_logs=logging.ERROR,
-                                         env={"NUMBA_NUM_THREADS": str(threads)})  # fmt: skip
+            self._cluster = LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0",
+                silence_logs=logging.ERROR,
+                env={"NUMBA_NUM_THREADS": str(threads)},
+            )
         finally:
             if previous is not None:
                 signal.signal(signal.SIGINT, previous)
@@ -268,8 +293,9 @@ class Engine:
                 try:
                     sums = fut.result()
                 except Exception as exc:
-                    raise ChunkFailedError(f"chunk {futures[fut].key} failed on {self.name}: "
-                                           f"{type(exc).__name__}: {exc}") from exc  # fmt: skip
+                    raise ChunkFailedError(
+                        f"chunk {futures[fut].key} failed on {self.name}: {type(exc).__name__}: {exc}"
+                    ) from exc
                 on_done(futures[fut], sums)
         except BaseException:
             with suppress(Exception):
@@ -316,8 +342,14 @@ def run_campaign(
         if progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=len(tasks), initial=len(tasks) - len(todo), unit="chunk", desc="campaign",
-                       file=sys.stderr, dynamic_ncols=True)  # fmt: skip
+            bar = tqdm(
+                total=len(tasks),
+                initial=len(tasks) - len(todo),
+                unit="chunk",
+                desc="campaign",
+                file=sys.stderr,
+                dynamic_ncols=True,
+            )
             bar.set_postfix_str(f"cells {len(done_cells)}/{len(cells)}")
 
         def on_done(task: Task, sums: dict[int, CellSums]) -> None:
@@ -337,16 +369,25 @@ def run_campaign(
             bar = None
         kept = sum(store.done(t) for t in tasks)
         why = "stopped" if isinstance(exc, KeyboardInterrupt) else "stopped on a failed chunk"
-        print(f"[campaign] {why}: {kept} of {len(tasks)} chunks kept in {store.dir}; the same command resumes",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            f"[campaign] {why}: {kept} of {len(tasks)} chunks kept in {store.dir}; the same command resumes",
+            file=sys.stderr,
+            flush=True,
+        )
         raise
     finally:
         if bar is not None:
             bar.close()
         engine.__exit__(None, None, None)
     account = store.dir / RUN_INFO
-    info = RunInfo(engine.name if todo else "nothing left to compute", engine.workers if todo else 0, len(tasks),
-                   len(tasks) - len(todo), sum(t.run_epochs for t in todo), seconds)  # fmt: skip
+    info = RunInfo(
+        engine.name if todo else "nothing left to compute",
+        engine.workers if todo else 0,
+        len(tasks),
+        len(tasks) - len(todo),
+        sum(t.run_epochs for t in todo),
+        seconds,
+    )
     told = info  # what the summary says of the computing: this call's, or (nothing left) the run's that did it
     if todo:
         info.save(account)

@@ -20,9 +20,16 @@ from .spec import Axis, Spec
 
 #: results.csv's columns after the grid's.
 COLUMNS: tuple[str, ...] = (
-    "t_s", "rms_beta_arcsec", "rms_gamma_arcsec", "sigma_beta_arcsec", "sigma_gamma_arcsec",
-    "stay_inside_median_s", "stay_inside_p90_s", "beyond_3_sigma", "runs",
-)  # fmt: skip
+    "t_s",
+    "rms_beta_arcsec",
+    "rms_gamma_arcsec",
+    "sigma_beta_arcsec",
+    "sigma_gamma_arcsec",
+    "stay_inside_median_s",
+    "stay_inside_p90_s",
+    "beyond_3_sigma",
+    "runs",
+)
 #: Most cells drawn in one RMS plot (the rest are in results.csv).
 MAX_LINES = 12
 
@@ -37,16 +44,21 @@ def rows(stats: list[CellStats]) -> list[dict[str, Any]]:
     for s in stats:
         median, p90 = s.stay_quantile(0.5), s.stay_quantile(0.9)
         for e in range(s.t_s.size):
-            out.append({
-                "cell": s.cell.index, **{k: _value(v) for k, v in s.cell.values.items()},
-                "t_s": float(s.t_s[e]),
-                "rms_beta_arcsec": float(s.rms_rad[e, 0] * RAD_TO_ARCSEC),
-                "rms_gamma_arcsec": float(s.rms_rad[e, 1] * RAD_TO_ARCSEC),
-                "sigma_beta_arcsec": float(s.sigma_rad[e, 0] * RAD_TO_ARCSEC),
-                "sigma_gamma_arcsec": float(s.sigma_rad[e, 1] * RAD_TO_ARCSEC),
-                "stay_inside_median_s": median, "stay_inside_p90_s": p90,
-                "beyond_3_sigma": float(s.beyond_3_sigma[e]), "runs": int(s.stay_s.size),
-            })  # fmt: skip
+            out.append(
+                {
+                    "cell": s.cell.index,
+                    **{k: _value(v) for k, v in s.cell.values.items()},
+                    "t_s": float(s.t_s[e]),
+                    "rms_beta_arcsec": float(s.rms_rad[e, 0] * RAD_TO_ARCSEC),
+                    "rms_gamma_arcsec": float(s.rms_rad[e, 1] * RAD_TO_ARCSEC),
+                    "sigma_beta_arcsec": float(s.sigma_rad[e, 0] * RAD_TO_ARCSEC),
+                    "sigma_gamma_arcsec": float(s.sigma_rad[e, 1] * RAD_TO_ARCSEC),
+                    "stay_inside_median_s": median,
+                    "stay_inside_p90_s": p90,
+                    "beyond_3_sigma": float(s.beyond_3_sigma[e]),
+                    "runs": int(s.stay_s.size),
+                }
+            )
     return out
 
 
@@ -103,12 +115,13 @@ def summary_markdown(spec: Spec, stats: list[CellStats], info: RunInfo, plots: l
         f"{len(stats)} cell(s) x {spec.runs:,} runs of {spec.duration_s:g} s, seed {spec.seed}, "
         f"{spec.chunk_runs:,} runs a chunk. Truth: {', '.join(sorted({s.cell.truth_model for s in stats}))} model. "
         f"Computed on {info.engine} ({info.workers} worker(s)): {info.run_epochs:,} run-epochs in "
-        f"{info.seconds:.1f} s" + (f", {info.resumed} of {info.tasks} chunks from an earlier run" if info.resumed
-                                   else "") + ".",
+        f"{info.seconds:.1f} s"
+        + (f", {info.resumed} of {info.tasks} chunks from an earlier run" if info.resumed else "")
+        + ".",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
-    ]  # fmt: skip
+    ]
     for s in stats:
         cells = [str(s.cell.index), *[str(_value(s.cell.values[a.column])) for a in axes]]
         for t in times:
@@ -121,9 +134,12 @@ def summary_markdown(spec: Spec, stats: list[CellStats], info: RunInfo, plots: l
         cells.append(f"{_fmt_time(s.stay_quantile(0.5))} / {_fmt_time(s.stay_quantile(0.9))}")
         cells.append(f"{s.beyond_3_sigma[-1]:.1%}")
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "RMS is over the runs; sigma is the RMS of the sigma the filter reports (an honest filter: "
-              "RMS near sigma, about 0.3 % beyond 3 sigma). The time to stay inside is per run, from when beta "
-              "and gamma both stay inside the bound to the run's end ('never': outside at the end)."]  # fmt: skip
+    lines += [
+        "",
+        "RMS is over the runs; sigma is the RMS of the sigma the filter reports (an honest filter: "
+        "RMS near sigma, about 0.3 % beyond 3 sigma). The time to stay inside is per run, from when beta "
+        "and gamma both stay inside the bound to the run's end ('never': outside at the end).",
+    ]
     if plots:
         lines += ["", "Plots: " + ", ".join(f"[{p}]({p})" for p in plots) + "."]
     lines += ["", "Every row at every epoch is in results.csv."]

@@ -45,9 +45,18 @@ from sdins.protocol.fields import read_toml
 
 #: ErectionConfig keys that say what a pad does (the rest say what a filter is told).
 PHYSICAL_KEYS: tuple[str, ...] = (
-    "latitude_deg", "sigma_misalignment_deg", "sigma_drift_meru", "sigma_sway_mps", "quantum_mps",
-    "sway_freq_hz", "sway_tau_s", "drift_model", "gyro_arw_deg_rt_h", "accel_vrw_mps_rt_h", "accel_bias_ug",
-)  # fmt: skip
+    "latitude_deg",
+    "sigma_misalignment_deg",
+    "sigma_drift_meru",
+    "sigma_sway_mps",
+    "quantum_mps",
+    "sway_freq_hz",
+    "sway_tau_s",
+    "drift_model",
+    "gyro_arw_deg_rt_h",
+    "accel_vrw_mps_rt_h",
+    "accel_bias_ug",
+)
 #: Keys only the truth has.
 TRUTH_ONLY_KEYS: tuple[str, ...] = ("model", "theta0_deg", "substeps")
 TRUTH_MODELS: tuple[str, ...] = ("paper", "pad")
@@ -179,8 +188,10 @@ class Spec:
         camp = dict(data.get("campaign", {}))
         bad = sorted(set(camp) - set(CAMPAIGN_KEYS))
         if bad:
-            raise ValueError(f"unknown key(s) {', '.join(map(repr, bad))} in [campaign]; expected some of: "
-                             f"{', '.join(CAMPAIGN_KEYS)}")  # fmt: skip
+            raise ValueError(
+                f"unknown key(s) {', '.join(map(repr, bad))} in [campaign]; expected some of: "
+                f"{', '.join(CAMPAIGN_KEYS)}"
+            )
         for key in ("runs", "duration_s", "seed"):
             if key not in camp:
                 raise ValueError(f"[campaign] needs {key!r}")
@@ -205,17 +216,23 @@ class Spec:
         known_filter = {f.name for f in fields(ErectionConfig)} | {"preset"}
         bad = sorted(set(filt) - known_filter)
         if bad:
-            raise ValueError(f"unknown key(s) {', '.join(map(repr, bad))} in [filter]; expected a preset or "
-                             f"ErectionConfig keys: {', '.join(sorted(known_filter))}")  # fmt: skip
+            raise ValueError(
+                f"unknown key(s) {', '.join(map(repr, bad))} in [filter]; expected a preset or "
+                f"ErectionConfig keys: {', '.join(sorted(known_filter))}"
+            )
         known_truth = set(PHYSICAL_KEYS) | set(TRUTH_ONLY_KEYS) | {"preset"}
         told = sorted(set(truth) & (known_filter - known_truth))
         if told:
-            raise ValueError(f"[truth] {', '.join(map(repr, told))}: what a filter is told, not what a pad does "
-                             "(dt_s is the filter's epoch, at which the truth is read)")  # fmt: skip
+            raise ValueError(
+                f"[truth] {', '.join(map(repr, told))}: what a filter is told, not what a pad does "
+                "(dt_s is the filter's epoch, at which the truth is read)"
+            )
         bad = sorted(set(truth) - known_truth)
         if bad:
-            raise ValueError(f"unknown key(s) {', '.join(map(repr, bad))} in [truth]; expected some of: "
-                             f"{', '.join(sorted(known_truth))}")  # fmt: skip
+            raise ValueError(
+                f"unknown key(s) {', '.join(map(repr, bad))} in [truth]; expected some of: "
+                f"{', '.join(sorted(known_truth))}"
+            )
         for table, t in (("filter", filt), ("truth", truth)):
             for key, value in t.items():
                 if _is_grid(key, value):
@@ -269,15 +286,23 @@ class Spec:
             raise ValueError(f"duration_s ({self.duration_s:g} s) must be a whole number of epochs ({dt_s:g} s)")
         every = 1.0 if self.report_every_s is None else self.report_every_s / dt_s
         if abs(every - round(every)) > 1e-9 or round(every) < 1:
-            raise ValueError(f"report_every_s ({self.report_every_s:g} s) must be a whole number of epochs "
-                             f"({dt_s:g} s)")  # fmt: skip
+            raise ValueError(
+                f"report_every_s ({self.report_every_s:g} s) must be a whole number of epochs ({dt_s:g} s)"
+            )
         return round(n), round(every)
 
     def canonical(self) -> dict[str, Any]:
         """What decides the numbers (a resumed campaign must have the same)."""
-        return {"runs": self.runs, "duration_s": self.duration_s, "seed": self.seed, "chunk_runs": self.chunk_runs,
-                "report_every_s": self.report_every_s, "bound_arcsec": self.bound_arcsec,
-                "filter": self.filter_table, "truth": self.truth_table}  # fmt: skip
+        return {
+            "runs": self.runs,
+            "duration_s": self.duration_s,
+            "seed": self.seed,
+            "chunk_runs": self.chunk_runs,
+            "report_every_s": self.report_every_s,
+            "bound_arcsec": self.bound_arcsec,
+            "filter": self.filter_table,
+            "truth": self.truth_table,
+        }
 
     def digest(self) -> str:
         return hashlib.sha256(json.dumps(self.canonical(), sort_keys=True).encode()).hexdigest()[:16]

@@ -108,8 +108,10 @@ class CellSums:
 
     @classmethod
     def from_arrays(cls, data: Any, prefix: str) -> CellSums:
-        return cls(int(data[f"{prefix}n_runs"]), *(np.asarray(data[f"{prefix}{k}"]) for k in
-                   ("sum_err2", "sum_var", "n_beyond", "stay_s")))  # fmt: skip
+        return cls(
+            int(data[f"{prefix}n_runs"]),
+            *(np.asarray(data[f"{prefix}{k}"]) for k in ("sum_err2", "sum_var", "n_beyond", "stay_s")),
+        )
 
 
 class _Scorer:
@@ -186,12 +188,18 @@ def pad_scenario(truth: PaperTruthParams, rng: np.random.Generator) -> Any:
         mis = Misalignment(alpha_deg=a, beta_deg=b, gamma_deg=g, random_sigma_deg=0.0)
     draw = rng.normal(0.0, truth.accel_bias_ug, 3) if truth.accel_bias_ug else np.zeros(3)
     bias = (float(draw[0]), float(draw[1]), float(draw[2]))  # micro-g, a draw per run
-    imu = dataclasses.replace(sc.imu, gyro_drift_model=truth.drift_model,
-                              gyro_drift_sigma_meru=truth.sigma_drift_meru, gyro_arw_deg_rt_h=truth.gyro_arw_deg_rt_h,
-                              accel_vrw_mps_rt_h=truth.accel_vrw_mps_rt_h, accel_bias_ug=bias,
-                              accel_quantum_mps=truth.quantum_mps)  # fmt: skip
-    sway = dataclasses.replace(sc.sway, sigma_mps=truth.sigma_sway_mps, freq_hz=truth.sway_freq_hz,
-                               tau_s=truth.sway_tau_s)  # fmt: skip
+    imu = dataclasses.replace(
+        sc.imu,
+        gyro_drift_model=truth.drift_model,
+        gyro_drift_sigma_meru=truth.sigma_drift_meru,
+        gyro_arw_deg_rt_h=truth.gyro_arw_deg_rt_h,
+        accel_vrw_mps_rt_h=truth.accel_vrw_mps_rt_h,
+        accel_bias_ug=bias,
+        accel_quantum_mps=truth.quantum_mps,
+    )
+    sway = dataclasses.replace(
+        sc.sway, sigma_mps=truth.sigma_sway_mps, freq_hz=truth.sway_freq_hz, tau_s=truth.sway_tau_s
+    )
     return dataclasses.replace(sc, latitude_deg=truth.latitude_deg, misalignment=mis, imu=imu, sway=sway)
 
 
@@ -200,8 +208,10 @@ def _run_pad(task: Task) -> dict[int, CellSums]:
 
     n_rows = task.n_epochs // task.every
     seeds = task.seed_sequence().spawn(task.n_runs)
-    scorers = {index: _Scorer(task.n_runs, n_rows, task.every, config.dt_s, task.bound_rad, 0.0)
-               for index, config in task.cells}  # fmt: skip
+    scorers = {
+        index: _Scorer(task.n_runs, n_rows, task.every, config.dt_s, task.bound_rad, 0.0)
+        for index, config in task.cells
+    }
     errs: dict[int, list[FloatArray]] = {index: [] for index, _ in task.cells}
     vars_: dict[int, list[FloatArray]] = {index: [] for index, _ in task.cells}
     for ss in seeds:
@@ -212,8 +222,10 @@ def _run_pad(task: Task) -> dict[int, CellSums]:
             r = run_scenario(sc, run_seed, task.n_epochs * config.dt_s, config=config)
             e, s = r.errors()[: task.n_epochs, 1:], r.sigmas()[: task.n_epochs, 1:]
             if e.shape[0] < task.n_epochs or not np.all(np.isfinite(e)):
-                raise RuntimeError(f"task {task.key}: the service gave {e.shape[0]} of {task.n_epochs} epochs "
-                                   "with truth; the pad run is incomplete")  # fmt: skip
+                raise RuntimeError(
+                    f"task {task.key}: the service gave {e.shape[0]} of {task.n_epochs} epochs "
+                    "with truth; the pad run is incomplete"
+                )
             errs[index].append(e)
             vars_[index].append(s**2)  # the service's sigma already holds the accelerometer bias floor
     for index, _ in task.cells:

@@ -17,15 +17,24 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--seed", type=nonneg_int, default=7)
     p.add_argument("--skip-service", action="store_true", help="only the filter and codec figures")
     p.add_argument("--service-seconds", type=positive_float, default=60.0, help="seconds of each service run (60)")
-    p.add_argument("--latency-seconds", type=positive_float, default=300.0,
-                   help="seconds (epochs) of each two-process latency run (300: its p99 is the 3rd worst)")
+    p.add_argument(
+        "--latency-seconds",
+        type=positive_float,
+        default=300.0,
+        help="seconds (epochs) of each two-process latency run (300: its p99 is the 3rd worst)",
+    )
     p.add_argument("--jitter-seconds", type=positive_float, default=30.0, help="seconds of each paced run (30)")
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
     p.add_argument("--readme", default=None, help="also regenerate this README's performance table")
-    p.add_argument("--slcan-seconds", type=positive_float, default=600.0,
-                   help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)")
-    p.add_argument("--only", default=None,
-                   help="run only these parts (slcan, cli, step, adaptive, campaign) and merge into --json")
+    p.add_argument(
+        "--slcan-seconds",
+        type=positive_float,
+        default=600.0,
+        help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)",
+    )
+    p.add_argument(
+        "--only", default=None, help="run only these parts (slcan, cli, step, adaptive, campaign) and merge into --json"
+    )
     p.set_defaults(func=run)
 
 

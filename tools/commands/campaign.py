@@ -16,14 +16,22 @@ def run(args: argparse.Namespace) -> int:
     spec = Spec.from_toml(args.spec)  # a bad spec is one line (exit 2) before anything starts
     out = check_output_path(args.out, "--out", directory=True)
     try:
-        stats, info = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers,
-                                   connect_timeout_s=args.connect_timeout, progress=not args.quiet)  # fmt: skip
+        stats, info = run_campaign(
+            spec,
+            out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            connect_timeout_s=args.connect_timeout,
+            progress=not args.quiet,
+        )
     except ChunkFailedError as exc:
         print(f"sdins campaign: {exc}", file=sys.stderr)
         return 1
     rate = f", {info.run_epochs_per_s:,.0f} run-epochs/s" if info.run_epochs else ""
-    print(f"{len(stats)} cell(s) on {info.engine}: {info.tasks - info.resumed} chunk(s) computed, "
-          f"{info.resumed} resumed{rate}")  # fmt: skip
+    print(
+        f"{len(stats)} cell(s) on {info.engine}: {info.tasks - info.resumed} chunk(s) computed, "
+        f"{info.resumed} resumed{rate}"
+    )
     print(f"wrote into {out}: {', '.join(info.written)}")
     return 0
 
@@ -38,17 +46,29 @@ DESCRIPTION = (
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    p = subparsers.add_parser("campaign", help="a Monte Carlo campaign over a grid of parameters, on Dask",
-                              description=DESCRIPTION)  # fmt: skip
+    p = subparsers.add_parser(
+        "campaign", help="a Monte Carlo campaign over a grid of parameters, on Dask", description=DESCRIPTION
+    )
     p.add_argument("spec", metavar="SPEC.toml", help="the campaign spec ([campaign], [filter], [truth])")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (kept chunks make it resumable)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--scheduler", metavar="ADDRESS",
-                       help="an existing Dask cluster's scheduler (tcp://HOST:PORT); default: an embedded one")
-    where.add_argument("--workers", type=nonneg_int, metavar="N",
-                       help="worker processes of the embedded cluster (default: one per core); 0: this process, "
-                            "no Dask")  # fmt: skip
-    p.add_argument("--connect-timeout", type=positive_float, default=10.0, metavar="S",
-                   help="seconds to wait for --scheduler to answer (default: %(default)s)")
+    where.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="an existing Dask cluster's scheduler (tcp://HOST:PORT); default: an embedded one",
+    )
+    where.add_argument(
+        "--workers",
+        type=nonneg_int,
+        metavar="N",
+        help="worker processes of the embedded cluster (default: one per core); 0: this process, no Dask",
+    )
+    p.add_argument(
+        "--connect-timeout",
+        type=positive_float,
+        default=10.0,
+        metavar="S",
+        help="seconds to wait for --scheduler to answer (default: %(default)s)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

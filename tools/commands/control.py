@@ -37,8 +37,10 @@ def run(args: argparse.Namespace) -> int:
             time.sleep(0.05)  # let the frame leave before the bus closes
     finally:
         bus.shutdown()
-    print(f"sent {args.action.upper()} ({msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}) on {spec.text}",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"sent {args.action.upper()} ({msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}) on {spec.text}",
+        file=sys.stderr,
+    )
     return 0
 
 

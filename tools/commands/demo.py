@@ -9,8 +9,16 @@ import argparse
 def run(args: argparse.Namespace) -> int:
     from ..demo import run_demo
 
-    return run_demo(out=args.out, bus=args.bus, scenario=args.scenario, seed=args.seed, duration=args.duration,
-                    speed=args.speed, preset=args.preset, rate_hz=args.rate)  # fmt: skip
+    return run_demo(
+        out=args.out,
+        bus=args.bus,
+        scenario=args.scenario,
+        seed=args.seed,
+        duration=args.duration,
+        speed=args.speed,
+        preset=args.preset,
+        rate_hz=args.rate,
+    )
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -20,9 +28,14 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
     p.add_argument("--speed", type=float, default=6.0, help="real-time factor (default: 6)")
-    p.add_argument("--rate", type=float, default=None,
-                   help="IMU sample rate, Hz (default: the scenario's); a lower rate runs a long demo faster")
-    p.add_argument("--preset", default="baseline",
-                   help="the service's filter preset, e.g. adaptive (default: %(default)s)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        help="IMU sample rate, Hz (default: the scenario's); a lower rate runs a long demo faster",
+    )
+    p.add_argument(
+        "--preset", default="baseline", help="the service's filter preset, e.g. adaptive (default: %(default)s)"
+    )
     p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     p.set_defaults(func=run)

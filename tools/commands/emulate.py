@@ -24,6 +24,7 @@ from ..cliutil import add_bus_arguments, check_output_path, nonneg_int, positive
 if TYPE_CHECKING:
     from sdins.emulator.emulate import Emulator
 
+
 def _window(text: str) -> Window:
     try:
         at, dur = (float(x) for x in text.split(":"))
@@ -92,8 +93,9 @@ def run(args: argparse.Namespace) -> int:
         rate = 1.0 / profile.period_s
         if args.rate is not None and not math.isclose(args.rate, rate, rel_tol=1e-9):
             raise ValueError(f"--rate {args.rate:g} Hz: feed {profile.name!r} runs at {rate:g} Hz (its period_s)")
-        sc = sc.replace(rate_hz=rate, truth_rate_hz=min(sc.truth_rate_hz, rate),
-                        accum_rate_hz=min(sc.accum_rate_hz, rate))  # fmt: skip
+        sc = sc.replace(
+            rate_hz=rate, truth_rate_hz=min(sc.truth_rate_hz, rate), accum_rate_hz=min(sc.accum_rate_hz, rate)
+        )
     elif args.mount is not None:
         raise ValueError("--mount needs --feed (the native feed's axes are the body's)")
     else:
@@ -117,16 +119,27 @@ def run(args: argparse.Namespace) -> int:
     previous: dict[signal.Signals, Any] = {}
     gone: list[str] = []  # why the run ended early, when its pty peer left
     try:
-        emu = Emulator(sc, bus, seed=args.seed, speed=None if args.fast else args.speed,
-                       record=args.record, status=not args.quiet, feed=profile, mount=mount)  # fmt: skip
+        emu = Emulator(
+            sc,
+            bus,
+            seed=args.seed,
+            speed=None if args.fast else args.speed,
+            record=args.record,
+            status=not args.quiet,
+            feed=profile,
+            mount=mount,
+        )
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
         if spec.is_pty:
             print(f"pty: {bus.channel_info}", flush=True)
             for path in getattr(bus, "tap_paths", []):
                 print(f"tap: {path}", flush=True)  # for sdins control, sdins record: the same bus
-            print(f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
-                  file=sys.stderr, flush=True)  # fmt: skip
+            print(
+                f"[emulate] waiting for a peer to open {bus.channel_info} (slcan:{bus.channel_info})",
+                file=sys.stderr,
+                flush=True,
+            )
             while not bus.wait_open(timeout=0.1):
                 if emu.stopping:
                     return 130
@@ -154,8 +167,9 @@ def _watch_peer(emu: Emulator, bus: Any, timeout_s: float, gone: list[str], k: i
     the run (a new one on the same path within it carries on, as a restarted service does)."""
     away = bus.peer_gone_s
     if away is not None and away > timeout_s and not gone:
-        gone.append(f"the peer closed {bus.channel_info} {away:.1f} s ago and did not come back: ended at "
-                    f"sample {k} of the run")  # fmt: skip
+        gone.append(
+            f"the peer closed {bus.channel_info} {away:.1f} s ago and did not come back: ended at sample {k} of the run"
+        )
         emu.stop()
 
 
@@ -199,12 +213,20 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     pace.add_argument("--fast", action="store_true", help="as fast as the bus takes the frames")
     p.add_argument("--record", default=None, help="also write every frame sent to .log/.asc/.blf")
     p.add_argument("--quiet", action="store_true", help="no live status line")
-    p.add_argument("--taps", type=nonneg_int, default=0,
-                   help="pty: this many more links on the same bus (printed as 'tap: PATH'), for sdins control "
-                        "and sdins record beside the service (default: %(default)s)")  # fmt: skip
-    p.add_argument("--peer-timeout", type=positive_float, default=10.0,
-                   help="pty: end when the peer that opened the link has been gone this long, s (a service "
-                        "restarted on the same path within it carries on; default: %(default)s)")  # fmt: skip
+    p.add_argument(
+        "--taps",
+        type=nonneg_int,
+        default=0,
+        help="pty: this many more links on the same bus (printed as 'tap: PATH'), for sdins control "
+        "and sdins record beside the service (default: %(default)s)",
+    )
+    p.add_argument(
+        "--peer-timeout",
+        type=positive_float,
+        default=10.0,
+        help="pty: end when the peer that opened the link has been gone this long, s (a service "
+        "restarted on the same path within it carries on; default: %(default)s)",
+    )
     add_feed_arguments(p, receiver=False)
     g = p.add_argument_group("faults (added to the scenario's)")
     g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")

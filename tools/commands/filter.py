@@ -38,6 +38,7 @@ EXIT_NO_LEVEL = 4  # the run ended without one epoch: its feed never matched, or
 def _service_from_args(args: argparse.Namespace) -> ErectionService:
     from sdins.filter_service.config import ServiceConfig
     from sdins.filter_service.service import ErectionService
+
     feed = feed_setup(args)
     base = None if feed is None else feed_filter_config_of(feed)
     if args.config is not None:
@@ -66,19 +67,25 @@ def _preset_keys(name: str) -> dict[str, Any]:
 
 def feed_filter_config_of(feed: Any) -> ErectionConfig:
     from sdins.filter_service.feed import feed_filter_config
+
     return feed_filter_config(feed.profile)
 
 
 def feed_setup(args: argparse.Namespace) -> Any:
     """The ``--feed``/``--mount``/``--heading-deg``/``--j1939-source`` arguments as a FeedSetup (None: native)."""
     from sdins.protocol.feeds import NATIVE, load_profile, parse_mount
+
     if args.feed in (None, NATIVE):
-        for flag, v in (("--mount", args.mount), ("--heading-deg", args.heading_deg),
-                        ("--j1939-source", args.j1939_source)):  # fmt: skip
+        for flag, v in (
+            ("--mount", args.mount),
+            ("--heading-deg", args.heading_deg),
+            ("--j1939-source", args.j1939_source),
+        ):
             if v is not None:
                 raise ValueError(f"{flag} needs --feed (the native feed's axes are the body's)")
         return None
     from sdins.filter_service.feed import FeedSetup
+
     h = args.heading_deg
     if h is not None and not (math.isfinite(h) and -360.0 <= h <= 360.0):
         raise ValueError(f"--heading-deg must be a finite angle in [-360, 360] deg, got {h!r}")
@@ -91,17 +98,34 @@ def feed_setup(args: argparse.Namespace) -> Any:
 
 def add_feed_arguments(p: argparse.ArgumentParser, *, receiver: bool) -> None:
     from sdins.protocol.feeds.names import SHIPPED
+
     g = p.add_argument_group("feed (a real IMU's frames)")
-    g.add_argument("--feed", default=None, metavar="NAME|FILE.toml",
-                   help=f"feed profile: native (default), {', '.join(SHIPPED)}, or a profile file")  # fmt: skip
-    g.add_argument("--mount", default=None, metavar="R11,...,R33",
-                   help="rotation from the feed's sensor axes to the body's (body = R sensor, row-major; "
-                        "default: the profile's)")  # fmt: skip
+    g.add_argument(
+        "--feed",
+        default=None,
+        metavar="NAME|FILE.toml",
+        help=f"feed profile: native (default), {', '.join(SHIPPED)}, or a profile file",
+    )
+    g.add_argument(
+        "--mount",
+        default=None,
+        metavar="R11,...,R33",
+        help="rotation from the feed's sensor axes to the body's (body = R sensor, row-major; default: the profile's)",
+    )
     if receiver:
-        g.add_argument("--heading-deg", type=float, default=None,
-                       help="the body's heading (its z axis, clockwise from north), if known")  # fmt: skip
-        g.add_argument("--j1939-source", type=lambda t: int(t, 0), default=None, metavar="SA",
-                       help="J1939: take only this source address (default: lock the first seen)")  # fmt: skip
+        g.add_argument(
+            "--heading-deg",
+            type=float,
+            default=None,
+            help="the body's heading (its z axis, clockwise from north), if known",
+        )
+        g.add_argument(
+            "--j1939-source",
+            type=lambda t: int(t, 0),
+            default=None,
+            metavar="SA",
+            help="J1939: take only this source address (default: lock the first seen)",
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -112,14 +136,17 @@ def run(args: argparse.Namespace) -> int:
     from sdins.protocol.receive import format_counts
     from sdins.protocol.record import SUFFIXES, replay
     from sdins.protocol.transport import BusSpec, open_bus
+
     if (args.bus is None) == (args.replay is None):
         raise ValueError("give either --bus SPEC (live) or --replay FILE")
     r = args.rerun
     if r is not None and r != "spawn" and not r.endswith(".rrd") and not (r == "serve" or r.startswith("serve:")):
         raise ValueError(f"--rerun {r}: expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'")
     if r == "spawn" and shutil.which("rerun") is None:
-        raise ValueError("--rerun spawn: no rerun viewer on PATH (the project's is .venv/bin/rerun: activate the "
-                         "venv, or write --rerun FILE.rrd and open it with rerun later)")  # fmt: skip
+        raise ValueError(
+            "--rerun spawn: no rerun viewer on PATH (the project's is .venv/bin/rerun: activate the "
+            "venv, or write --rerun FILE.rrd and open it with rerun later)"
+        )
     service = _service_from_args(args)  # config errors before anything starts
     if args.out is not None:
         check_output_path(args.out, "--out")
@@ -132,21 +159,28 @@ def run(args: argparse.Namespace) -> int:
         first = next(frames, None)  # a recording that is not one is refused before any output is made
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
-            n = run_replay(service, itertools.chain([] if first is None else [first], frames), replay_out,
-                           max_epochs=args.epochs)  # fmt: skip
+            n = run_replay(
+                service, itertools.chain([] if first is None else [first], frames), replay_out, max_epochs=args.epochs
+            )
         finally:
             replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
         return _no_level(service, n) or 0
     spec: BusSpec = args.bus
     if spec.interface == "sdins_slcan" and spec.channel and spec.channel.startswith("/dev/pts/") and spec.kwargs:
-        print(f"[filter] {spec.text}: a pseudo-terminal carries no CAN bit rate; the device is told "
-              f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it", file=sys.stderr)  # fmt: skip
+        print(
+            f"[filter] {spec.text}: a pseudo-terminal carries no CAN bit rate; the device is told "
+            f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it",
+            file=sys.stderr,
+        )
     bus = open_bus(spec)
     if args.wait_start:
-        print(f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
-              f"sdins control start --bus <the emulator's tap> with sdins emulate --bus pty --taps 1)",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
+            f"sdins control start --bus <the emulator's tap> with sdins emulate --bus pty --taps 1)",
+            file=sys.stderr,
+            flush=True,
+        )
     holder = {"bus": bus}
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
@@ -163,9 +197,17 @@ def run(args: argparse.Namespace) -> int:
 
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: stop.set())
-        result = run_live(service, bus, outputs, stop=stop, max_epochs=args.epochs, idle_exit_s=args.idle_exit,
-                          record_input=args.record_input, reopen=(lambda: open_bus(spec)) if args.reconnect else None,
-                          on_bus=on_bus)  # fmt: skip
+        result = run_live(
+            service,
+            bus,
+            outputs,
+            stop=stop,
+            max_epochs=args.epochs,
+            idle_exit_s=args.idle_exit,
+            record_input=args.record_input,
+            reopen=(lambda: open_bus(spec)) if args.reconnect else None,
+            on_bus=on_bus,
+        )
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
@@ -179,8 +221,10 @@ def run(args: argparse.Namespace) -> int:
     state = last.state.name if last is not None else State.WAITING.name
     link = getattr(holder["bus"], "stats", None)
     link_text = f"; link noise {link.noise_lines} lines ({format_counts(dict(link.noise))})" if link else ""
-    print(f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; "
-          f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}")  # fmt: skip
+    print(
+        f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; "
+        f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}"
+    )
     if result is None or result.end is End.STOPPED:
         return 130
     if result.end is End.LINK_LOST:
@@ -194,18 +238,23 @@ def _no_level(service: ErectionService, epochs: int) -> int | None:
     if epochs or not faults & {"no_feed_frames", "coarse_level"}:
         return None
     why = service.feed_problem or ", ".join(sorted(faults))
-    print(f"sdins filter: no level: FAULT {', '.join(sorted(faults & {'no_feed_frames', 'coarse_level'}))}: {why}",
-          file=sys.stderr)  # fmt: skip
+    print(
+        f"sdins filter: no level: FAULT {', '.join(sorted(faults & {'no_feed_frames', 'coarse_level'}))}: {why}",
+        file=sys.stderr,
+    )
     return EXIT_NO_LEVEL
 
 
 def _frames_text(service: ErectionService) -> str:
     """The contract's frame classes, and a feed's own counts (its profile's frames, the other nodes')."""
     from sdins.protocol.receive import format_counts
+
     text = format_counts(service.rx.summary())
     if service.feed is not None and service.decoder is not None:
-        text += (f"; feed {service.feed.profile.name}: {format_counts(dict(service.decoder.counts))}, "
-                 f"other nodes' frames {service.feed_frames_other}")  # fmt: skip
+        text += (
+            f"; feed {service.feed.profile.name}: {format_counts(dict(service.decoder.counts))}, "
+            f"other nodes' frames {service.feed_frames_other}"
+        )
         if service.feed_problem is not None:
             text += f"; {service.feed_problem}"
     return text
@@ -213,6 +262,7 @@ def _frames_text(service: ErectionService) -> str:
 
 def _end_text(service: ErectionService, result: LiveResult | None) -> str:
     from sdins.filter_service.live import End
+
     if result is None:
         return "interrupted"
     text = f"ended: {result.end.value}"

@@ -29,8 +29,16 @@ def run(args: argparse.Namespace) -> int:
     try:
         if spec.is_pty:
             print(f"pty: {bus.channel_info}", flush=True)
-        n = record(bus, args.out, duration_s=args.duration, count=args.count, progress=not args.quiet, link=lost,
-                   until_end_of_stream=not args.through_end, ended=ended)  # fmt: skip
+        n = record(
+            bus,
+            args.out,
+            duration_s=args.duration,
+            count=args.count,
+            progress=not args.quiet,
+            link=lost,
+            until_end_of_stream=not args.through_end,
+            ended=ended,
+        )
     except KeyboardInterrupt:
         return 130
     finally:

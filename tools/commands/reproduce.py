@@ -52,7 +52,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--seed", type=nonneg_int, default=2026, help="master seed (default: %(default)s)")
     p.add_argument("--case", action="append", choices=CASE_NAMES, help="only this case (repeatable)")
     p.add_argument("--no-figures", action="store_true", help="write results only")
-    p.add_argument("--no-mismatch", action="store_true",
-                   help="leave out the table of the baseline and the adaptive filter on mismatched pads")
+    p.add_argument(
+        "--no-mismatch",
+        action="store_true",
+        help="leave out the table of the baseline and the adaptive filter on mismatched pads",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
