@@ -17,32 +17,15 @@ import enum
 from collections import Counter as _Tally
 
 from .contract import COUNTER_MODULO  # alive counter 0..14 (the DBC's Counter range)
+from .crc import SAE_J1850, crc8, crc8_table
 
-CRC_POLY = 0x1D
-CRC_INIT = 0xFF
-CRC_XOROUT = 0xFF
-
-
-def _make_table() -> tuple[int, ...]:
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ CRC_POLY) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return tuple(table)
-
-
-CRC_TABLE = _make_table()
+CRC_POLY, CRC_INIT, CRC_XOROUT = SAE_J1850
+CRC_TABLE = crc8_table(CRC_POLY)
 
 
 def crc8_sae_j1850(data: bytes | bytearray | memoryview, init: int = CRC_INIT) -> int:
-    """CRC-8/SAE-J1850 of ``data`` (table driven; with ``init`` to continue a running CRC)."""
-    crc = init
-    table = CRC_TABLE
-    for b in data:
-        crc = table[crc ^ b]
-    return crc ^ CRC_XOROUT
+    """CRC-8/SAE-J1850 of ``data`` (:func:`sdins.protocol.crc.crc8`; with ``init`` to continue a running CRC)."""
+    return crc8(data, CRC_POLY, init, CRC_XOROUT)
 
 
 def e2e_crc(frame_id: int, payload: bytes | bytearray | memoryview) -> int:

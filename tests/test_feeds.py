@@ -8,6 +8,7 @@ import math
 from pathlib import Path
 
 import can
+import cantools.j1939
 import numpy as np
 import pytest
 from acme_imu import USER_DBC, USER_PROFILE
@@ -17,8 +18,9 @@ from stall_run import check_no_sample_invented, run_pair
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
 from sdins.filter_service.service import ErectionService
+from sdins.protocol.crc import crc8
 from sdins.protocol.feeds import SHIPPED, FeedDecoder, FeedEncoder, Reading, load_profile, parse_mount
-from sdins.protocol.feeds.decode import crc8, j1939_pgn
+from sdins.protocol.feeds.decode import j1939_pgn
 from sdins.protocol.record import replay
 from sdins.protocol.units import DEG_TO_RAD, RAD_TO_ARCSEC
 from sdins.tools.cli import main
@@ -46,6 +48,16 @@ def test_j1939_known_frames_decode_at_any_priority_and_lock_the_first_source() -
     dec.feed(_msg(0x100, bytes(8), ext=False))  # a standard ID: not this feed's
     assert (dec.counts["other_source"], dec.counts["unknown_id"], dec.counts["samples"]) == (1, 2, 2)
     assert j1939_pgn(0x0CF02A80) == 61482 and j1939_pgn(0x08F02D80) == 61485
+
+
+def test_j1939_pgn_agrees_with_cantools_over_every_pdu_format() -> None:
+    """The decoder's PGN of a frame ID (a few integer operations, on every frame) is cantools' ``j1939``
+    one for 2000 random 29-bit IDs and both ends of each PDU format range."""
+    rng = np.random.default_rng(11)
+    ids = [int(v) for v in rng.integers(0, 1 << 29, 2000)]
+    ids += [(pf << 16) | (ps << 8) | 0x80 for pf in (0, 239, 240, 255) for ps in (0, 0xFF)]
+    for can_id in ids:
+        assert j1939_pgn(can_id) == cantools.j1939.pgn_from_frame_id(can_id), hex(can_id)
 
 
 def test_j1939_source_given_takes_only_it() -> None:
@@ -188,6 +200,8 @@ def test_xsens_delta_v_uses_the_exponent_on_the_wire() -> None:
         ({"mount": [1, 0, 0, 0, 1, 0, 0, 0, 2]}, "must be a rotation"),
         ({"colour": "red"}, "unknown key"),
         ({"arrival_jitter_s": 2.0}, "must be <= 1 s"),
+        ({"crc": {"signal": "CRC", "poly": 0x11D}}, r"\[crc\] poly must be a byte \(1..255\), got 285"),
+        ({"crc": {"signal": "CRC", "init": 1.5}}, r"\[crc\] init must be a byte \(0..255\)"),
     ],
 )
 def test_a_bad_profile_is_refused_with_the_key_named(tmp_path: Path, change: dict, match: str) -> None:

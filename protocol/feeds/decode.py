@@ -30,9 +30,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import can
+import cantools.j1939
 import numpy as np
 from numpy.typing import NDArray
 
+from ..crc import crc8
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
@@ -71,7 +73,9 @@ J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a gr
 
 
 def j1939_pgn(can_id: int) -> int:
-    """The parameter group number of a 29-bit J1939 ID (priority and source address dropped).
+    """The parameter group number of a 29-bit J1939 ID (priority and source address dropped): cantools'
+    ``j1939.pgn_from_frame_id`` in a few integer operations (this runs on every frame; cantools' takes
+    about 100 us, through bitstruct; tests/test_feeds.py checks the two agree).
 
     >>> hex(j1939_pgn(0x0CF02A80)), hex(j1939_pgn(0x18EAFF00))
     ('0xf02a', '0xea00')
@@ -85,20 +89,6 @@ def j1939_pgn(can_id: int) -> int:
 def _off(v: dict[str, Any], ref: dict[str, Any]) -> float:
     """How far a frame's values ``v`` are from ``ref``'s: their |differences| summed (physical units)."""
     return sum(abs(float(v[k]) - float(ref[k])) for k in ref)
-
-
-def crc8(data: bytes, poly: int, init: int, xorout: int) -> int:
-    """CRC-8, not reflected (SAE J1850 with 0x1D, 0xFF, 0xFF: check value 0x4B).
-
-    >>> hex(crc8(b"123456789", 0x1D, 0xFF, 0xFF))
-    '0x4b'
-    """
-    crc = init
-    for b in data:
-        crc ^= b
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-    return crc ^ xorout
 
 
 def quaternion_to_rotvec(q: FloatArray) -> FloatArray:
@@ -165,7 +155,7 @@ class FeedDecoder:
         self.counts: Counter[str] = Counter()
         self._by_key: dict[int, Any] = {}
         for m in profile.db.messages:
-            key = j1939_pgn(m.frame_id) if profile.ids == "j1939" else m.frame_id
+            key = cantools.j1939.pgn_from_frame_id(m.frame_id) if profile.ids == "j1939" else m.frame_id
             self._by_key[key] = m
         self._needed = set(profile.messages)
         self._checks: dict[str, list[tuple[str, int, str, float, float, str | None]]] = {}

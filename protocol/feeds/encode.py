@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .decode import crc8
+from ..crc import crc8
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]

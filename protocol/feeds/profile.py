@@ -336,9 +336,17 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         kw["counter_modulo"] = int(_number(name, "[counter] modulo", c.get("modulo", 16), gt=1.0))
     if "crc" in data:
         c = data["crc"]
-        kw["crc"] = Crc(
-            str(c.get("signal", "CRC")), int(c.get("poly", 0x1D)), int(c.get("init", 0xFF)), int(c.get("xorout", 0xFF))
-        )
+        if not isinstance(c, dict):
+            raise ValueError(f"{_where(name, '[crc]')} must be a table (signal, poly, init, xorout)")
+        byte = {
+            k: _number(name, f"[crc] {k}", c.get(k, d), ge=0.0)
+            for k, d in (("poly", 0x1D), ("init", 0xFF), ("xorout", 0xFF))
+        }
+        for k, v in byte.items():
+            low = 1 if k == "poly" else 0
+            if v != int(v) or not low <= v <= 0xFF:
+                raise ValueError(f"{_where(name, f'[crc] {k}')} must be a byte ({low}..255), got {c.get(k)!r}")
+        kw["crc"] = Crc(str(c.get("signal", "CRC")), int(byte["poly"]), int(byte["init"]), int(byte["xorout"]))
     messages = {r.message for r in (*gyro.signals, *accel.signals)}
     for extra in ("counter_signal",):
         sig = kw.get(extra)
