@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo reproduce test test-slow test-loaded lint bench soak clean link
+.PHONY: demo reproduce test test-slow test-loaded lint docs bench soak clean link
 
 # The package is installed editable in strict mode (a tree of links to the files, which mypy reads too);
 # `link` links it again when a module was added or removed (a find and a cmp when nothing changed).
@@ -32,14 +32,19 @@ lint: link
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
-test: link lint
+docs: link  # (not --quiet: it would hide the warnings that --strict turns into errors)
+	@mkdir -p build
+	@$(VENV)/bin/mkdocs build --strict > build/mkdocs.log 2>&1 || { cat build/mkdocs.log; exit 1; }
+	@echo "docs built into build/site (mkdocs --strict)"
+
+test: link lint docs
 	$(PY) -m pytest
 
 reproduce: link
 	$(VENV)/bin/sdins reproduce --out results/paper
 
 bench: link
-	$(VENV)/bin/sdins bench --json docs/bench.json --readme README.md
+	$(VENV)/bin/sdins bench --json docs/bench.json --table docs/performance.md
 
 test-slow: link
 	$(PY) -m pytest -m slow tests

@@ -1,5 +1,5 @@
 """A made-up IMU nobody shipped ("ACME-1"): its DBC and the feed profile a user writes for it, step
-by step as the README says (tests/test_feeds.py, tests/test_feeds_mc.py)."""
+by step as docs/feeds.md says (tests/test_feeds.py, tests/test_feeds_mc.py)."""
 
 USER_DBC = """VERSION ""
 
@@ -21,7 +21,7 @@ BO_ 1553 ACME_Accel: 8 ACME
  SG_ Ay : 16|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
  SG_ Az : 32|16@1- (0.0005,0) [-16.384|16.3835] "m/s^2" HOST
 """
-USER_PROFILE = """# a made-up IMU nobody shipped: the README's steps, one by one
+USER_PROFILE = """# a made-up IMU nobody shipped: the steps of docs/feeds.md, one by one
 description = "ACME-1: rates and accelerations, 16 bits, a shared sequence number, 50 Hz"
 dbc = "acme.dbc"
 ids = "standard"

@@ -1,4 +1,4 @@
-"""tools.bench_report: the README's performance table is generated from sdins bench's JSON."""
+"""tools.bench_report: docs/performance.md's table is generated from sdins bench's JSON."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ from sdins.tools.bench_report import BEGIN, END, readme_block, render_markdown, 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_the_readme_table_is_the_one_generated_from_docs_bench_json() -> None:
+def test_the_docs_table_is_the_one_generated_from_docs_bench_json() -> None:
     results = json.loads((ROOT / "docs" / "bench.json").read_text(encoding="utf-8"))
-    assert readme_block(ROOT / "README.md") == render_markdown(results), (
-        "README's performance table was edited by hand or docs/bench.json changed: run make bench"
+    assert readme_block(ROOT / "docs" / "performance.md") == render_markdown(results), (
+        "docs/performance.md's table was edited by hand or docs/bench.json changed: run make bench"
     )
 
 

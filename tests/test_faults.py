@@ -23,8 +23,8 @@ def test_no_fault_is_converged_or_aligning_by_sigma() -> None:
     assert state_of(set(), converged=False) is State.ALIGNING
 
 
-def test_every_fault_is_in_the_readme() -> None:
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+def test_every_fault_is_in_the_docs() -> None:
+    readme = (ROOT / "docs" / "outputs.md").read_text(encoding="utf-8")
     section = readme[readme.index("FAULT gives its reasons") :][:2500]
     for fault in Fault:
-        assert f"`{fault.value}`" in section, f"README does not explain the fault {fault.value!r}"
+        assert f"`{fault.value}`" in section, f"docs/outputs.md does not explain the fault {fault.value!r}"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import math
 import subprocess
 import sys
@@ -166,3 +167,13 @@ def test_an_accelerometer_bias_adds_b_t_and_changes_no_other_draw() -> None:
     np.testing.assert_allclose(slope, slope[:, :1].repeat(10, axis=1), rtol=0, atol=1e-15)
     sigma_b = 100.0 * MICRO_G_TO_MPS2
     np.testing.assert_allclose(np.std(slope[:, 0], axis=0), sigma_b, rtol=0.03)
+
+
+def test_the_truths_defaults_are_the_filter_configs() -> None:
+    """The truth never imports the filter's model, so the paper's numbers are written twice (the pad's
+    and the filter's): every field the two share has the same default, and they share the paper's 12."""
+    truth = {f.name: f.default for f in dataclasses.fields(PaperTruthParams)}
+    config = {f.name: f.default for f in dataclasses.fields(ErectionConfig)}
+    shared = truth.keys() & config.keys()
+    assert len(shared) == 12 and truth.keys() - shared == {"substeps", "theta0_deg"}, sorted(truth.keys() - shared)
+    assert {k: truth[k] for k in shared} == {k: config[k] for k in shared}

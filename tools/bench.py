@@ -183,19 +183,19 @@ class BenchOptions:
     jitter_seconds: float = 30.0  # seconds of each paced run
     slcan_seconds: float = 600.0  # seconds of 100 Hz data over the pty SLCAN link (210,000 frames)
     json: str | None = "bench.json"
-    readme: str | None = None  # also regenerate this README's performance table
+    readme: str | None = None  # also regenerate the performance table of this Markdown file
     only: str | None = None  # run only these parts (PARTS) and merge into json
 
 
 def run_bench(args: BenchOptions) -> int:
-    """Run the benchmarks, print the table, write the JSON (and the README's table)."""
+    """Run the benchmarks, print the table, write the JSON (and the docs' table)."""
     if args.json:
         check_output_path(args.json, "--json", suffixes=(".json",))
     if args.readme:
         from .bench_report import BEGIN
 
         if BEGIN not in Path(args.readme).read_text(encoding="utf-8"):
-            raise ValueError(f"--readme {args.readme}: no generated-table marker in it")
+            raise ValueError(f"--table {args.readme}: no generated-table marker in it")
     results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__, "machine": _machine()}
     if args.only:
         return _run_only(args, results)
@@ -300,7 +300,7 @@ def _print_step(st: dict[str, Any]) -> None:
 
 
 def _write(args: BenchOptions, results: dict[str, Any]) -> None:
-    """The JSON (``--json``) and the README's generated table (``--readme``)."""
+    """The JSON (``--json``) and the docs' generated table (``--table``)."""
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")

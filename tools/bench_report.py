@@ -1,8 +1,8 @@
-"""The README's performance table, generated from ``sdins bench``'s JSON.
+"""The performance table of ``docs/performance.md``, generated from ``sdins bench``'s JSON.
 
-``sdins bench --json docs/bench.json --readme README.md`` (``make bench``) writes both; the table sits
+``sdins bench --json docs/bench.json --table docs/performance.md`` (``make bench``) writes both; the table sits
 between the two markers below and is never edited by hand (a test checks it matches the JSON).
-``python -m sdins.tools.bench_report docs/bench.json README.md`` regenerates it from a saved JSON.
+``python -m sdins.tools.bench_report docs/bench.json docs/performance.md`` regenerates it from a saved JSON.
 """
 
 from __future__ import annotations
@@ -227,7 +227,7 @@ def readme_block(readme: Path) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m sdins.tools.bench_report", description=__doc__.splitlines()[0])
     p.add_argument("json", help="sdins bench's JSON")
-    p.add_argument("readme", help="the README to update")
+    p.add_argument("readme", help="the Markdown file whose table is updated (docs/performance.md)")
     args = p.parse_args(argv)
     update_readme(Path(args.readme), json.loads(Path(args.json).read_text(encoding="utf-8")))
     return 0

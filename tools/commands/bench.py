@@ -25,7 +25,14 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     )
     p.add_argument("--jitter-seconds", type=positive_float, default=30.0, help="seconds of each paced run (30)")
     p.add_argument("--json", default="bench.json", help="JSON output (default: %(default)s; '' for none)")
-    p.add_argument("--readme", default=None, help="also regenerate this README's performance table")
+    p.add_argument(
+        "--table",
+        "--readme",
+        dest="readme",
+        default=None,
+        metavar="FILE.md",
+        help="also regenerate the performance table in this Markdown file (make bench: docs/performance.md)",
+    )
     p.add_argument(
         "--slcan-seconds",
         type=positive_float,
