@@ -19,6 +19,7 @@ from __future__ import annotations
 import enum
 import functools
 import json
+import logging
 import queue
 import sys
 import threading
@@ -36,6 +37,8 @@ from sdins.protocol.slcan import LinkLostError
 from .realtime import PacedCollector
 from .results import EpochResult
 from .service import ErectionService
+
+log = logging.getLogger(__name__)
 
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
 BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)
@@ -159,7 +162,7 @@ class Outputs:
 
             self.rerun = RerunLogger(rerun)
             if rerun.startswith("serve"):
-                print(f"[filter] rerun: connect a viewer to {self.rerun.url}", file=sys.stderr, flush=True)
+                log.warning("rerun: connect a viewer to %s", self.rerun.url)
 
     def _send(self, msg: can.Message) -> None:
         assert self.bus is not None
@@ -200,12 +203,13 @@ class Outputs:
                 self.print_status(r)
 
     def event(self, kind: str, detail: str) -> None:
-        """A state change between epochs: one line on stderr and one JSON line ``{"event": kind, ...}``."""
+        """A state change between epochs: a warning on this module's logger (the CLI shows it as one line)
+        and one JSON line ``{"event": kind, ...}``."""
         s = self.service
         if self._status_shown:
             print(file=sys.stderr)
             self._status_shown = False
-        print(f"[filter] {s.state.name} {kind}: {detail}", file=sys.stderr, flush=True)
+        log.warning("%s %s: %s", s.state.name, kind, detail)
         if self._file is not None:
             record = {
                 "event": kind,
@@ -377,7 +381,7 @@ def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Ou
         except ValueError as exc:
             if str(exc) != last:
                 last = str(exc)
-                print(f"[filter] reconnecting (every <= {longest:g} s): {exc}", file=sys.stderr, flush=True)
+                log.warning("reconnecting (every <= %g s): %s", longest, exc)
         stop.wait(wait)
         wait = min(2 * wait, longest)
     return None

@@ -10,6 +10,7 @@ measurable against the real-time budget even at a 1 kHz IMU (see ``sdins bench``
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import shutil
@@ -28,6 +29,8 @@ from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .model import STATE_NAMES
 from .results import ANGLE_NAMES, EpochResult
+
+log = logging.getLogger(__name__)
 
 FLUSH_EPOCHS = 10
 FLUSH_TIMEOUT_S = 5.0  # the most the close waits for rerun to write what it holds
@@ -157,7 +160,7 @@ class RerunLogger:
         try:  # bounded: a sink that never drains must not keep the process from ending
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except Exception as exc:  # rerun raises its own error type when the timeout is reached
-            print(f"[filter] rerun: flush did not finish within {FLUSH_TIMEOUT_S:g} s ({exc})", file=sys.stderr)
+            log.warning("rerun: flush did not finish within %g s (%s)", FLUSH_TIMEOUT_S, exc)
         self.rec.disconnect()
         if self._server is not None:
             stop_server(self._server)

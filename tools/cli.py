@@ -6,6 +6,7 @@ import argparse
 import importlib
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from .cliutil import OneLineArgumentParser
 from .commands import COMMANDS
@@ -25,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; exit status 0 on success, 2 on bad input, 3 on a lost link (filter), 130 on Ctrl-C."""
     _quiet_driver_logs()
+    _show_library_logs()
     parser = build_parser()
     args = parser.parse_args(argv)
     import can  # (after parsing: --help needs no python-can)
@@ -37,6 +39,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError, can.CanError) as exc:  # bad input, a missing file, a bus that won't open
         print(f"sdins {args.command}: error: {exc}", file=sys.stderr)
         return 2
+
+
+class _TagFormatter:
+    """A library log record as the CLI's one line: ``[filter] FAULT link_lost: ...`` (the component from
+    the logger's name: the library logs, the CLI decides how it is shown)."""
+
+    TAGS = (("sdins.filter_service", "filter"), ("sdins.tools.campaign", "campaign"), ("sdins.protocol", "link"),
+            ("sdins.emulator", "emulate"))  # fmt: skip
+
+    def format(self, record: Any) -> str:
+        tag = next((t for prefix, t in self.TAGS if record.name.startswith(prefix)), "sdins")
+        return f"[{tag}] {record.getMessage()}"
+
+
+def _show_library_logs() -> None:
+    """The sdins library's log lines on stderr, tagged (:class:`_TagFormatter`), from INFO up;
+    ``SDINS_LOG=warning`` (or debug) sets the level."""
+    import logging
+    import os
+
+    log = logging.getLogger("sdins")
+    if log.handlers:
+        return
+    handler = logging.StreamHandler()
+    handler.setFormatter(_TagFormatter())  # type: ignore[arg-type]
+    log.addHandler(handler)
+    level = os.environ.get("SDINS_LOG", "").upper()
+    log.setLevel(getattr(logging, level, logging.INFO) if level else logging.INFO)
+    log.propagate = False
 
 
 def _quiet_driver_logs() -> None:

@@ -27,6 +27,8 @@ import numpy as np
 from .spec import Cell, Spec
 from .work import CellSums, Task, bound_rad, run_task
 
+log = logging.getLogger(__name__)
+
 CAMPAIGN_FILE = "campaign.json"
 
 
@@ -369,11 +371,7 @@ def run_campaign(
             bar = None
         kept = sum(store.done(t) for t in tasks)
         why = "stopped" if isinstance(exc, KeyboardInterrupt) else "stopped on a failed chunk"
-        print(
-            f"[campaign] {why}: {kept} of {len(tasks)} chunks kept in {store.dir}; the same command resumes",
-            file=sys.stderr,
-            flush=True,
-        )
+        log.warning("%s: %d of %d chunks kept in %s; the same command resumes", why, kept, len(tasks), store.dir)
         raise
     finally:
         if bar is not None:
