@@ -24,7 +24,7 @@ from sdins.filter_service.erection import ErectionFilterBatch
 from sdins.filter_service.model import BETA, GAMMA
 from sdins.protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
 from sdins.tools.campaign import Spec, run_campaign
-from sdins.tools.campaign.engine import CHUNKS, ChunkStore, plan
+from sdins.tools.campaign.chunks import CHUNKS, ChunkStore, plan
 from sdins.tools.metrics import run_filter, settle_times
 
 ROOT = Path(__file__).resolve().parents[1]

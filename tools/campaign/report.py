@@ -15,8 +15,8 @@ import numpy as np
 
 from sdins.protocol.units import RAD_TO_ARCSEC
 
-from .engine import CellStats, RunInfo
 from .spec import Axis, Spec
+from .stats import CellStats, RunInfo
 
 #: results.csv's columns after the grid's.
 COLUMNS: tuple[str, ...] = (
