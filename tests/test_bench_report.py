@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from sdins.tools import bench
 from sdins.tools.bench_report import BEGIN, END, readme_block, render_markdown, update_readme
 
@@ -38,3 +40,17 @@ def test_a_small_real_bench_writes_json_and_regenerates_the_table(tmp_path: Path
     assert st["speedup_min"] <= st["speedup"] <= st["speedup_max"]
     update_readme(readme, results)  # idempotent
     assert readme.read_text(encoding="utf-8") == text
+
+
+def test_only_runs_the_named_parts_of_the_one_registry_and_merges_them(tmp_path: Path) -> None:
+    out = tmp_path / "bench.json"
+    out.write_text(json.dumps({"campaign": {"kept": True}}), encoding="utf-8")
+    assert bench.run_bench(bench.BenchOptions(only="step", steps=40, json=str(out))) == 0
+    results = json.loads(out.read_text(encoding="utf-8"))
+    assert results["campaign"] == {"kept": True}  # what was not asked for is kept
+    assert results["step"]["steps"] == 40 and results["step"]["measured"].count("-") == 2  # with its date
+    assert "monte_carlo" not in results  # nothing else ran
+    names = [p.name for p in bench.PARTS]
+    assert len(set(names)) == len(names)
+    with pytest.raises(ValueError, match=r"unknown part.*expected monte_carlo, step, codec"):
+        bench.run_bench(bench.BenchOptions(only="nope", json=str(out)))

@@ -1,4 +1,10 @@
-"""``sdins bench``: benchmarks that print a table and write JSON."""
+"""``sdins bench``: benchmarks that print a table and write JSON.
+
+One registry of parts (:data:`PARTS`): each measures (:mod:`.bench_filter`, :mod:`.bench_service`),
+prints its lines and returns its keys of the JSON. A full run is every part in order (``skip_service``
+leaves out those that need processes and minutes); ``--only a,b`` runs the named ones and merges them
+into the JSON, each with the date it was measured.
+"""
 
 from __future__ import annotations
 
@@ -7,165 +13,21 @@ import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from sdins.emulator.paper_truth import simulate_paper_truth
-from sdins.filter_service.config import ErectionConfig
-from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
-
-from .cases import truth_params
+from .bench_filter import (
+    bench_adaptive_monte_carlo,
+    bench_campaign,
+    bench_cli_help,
+    bench_codec,
+    bench_monte_carlo,
+    bench_step,
+    machine,
+)
 from .cliutil import check_output_path
-
-
-def _best_of(fn: Callable[[], Any], repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
-
-
-def bench_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, float]:
-    """Truth simulation and batch filtering of the baseline, seconds."""
-    t0 = time.perf_counter()
-    truth = simulate_paper_truth(truth_params("baseline"), n_runs, n_epochs, seed=seed)
-    t1 = time.perf_counter()
-    batch = ErectionFilterBatch(ErectionConfig(), n_runs)
-    for i in range(1, n_epochs + 1):
-        batch.step(truth.readings[:, i])
-    t2 = time.perf_counter()
-    return {"runs": n_runs, "epochs": n_epochs, "truth_s": t1 - t0, "filter_s": t2 - t1, "total_s": t2 - t0}
-
-
-def bench_step(n_steps: int, seed: int, rounds: int = 7) -> dict[str, Any]:
-    """One scalar ``ErectionFilter.step`` beside filterpy's ``KalmanFilter`` predict+update on the same model.
-
-    Timed in ``rounds`` rounds, each the best of 5 loops of ours then of filterpy's, side by side; the
-    ratio is reported as its median over the rounds with its range (a busy machine shows as spread).
-    Then run in lockstep to compare x, P, the innovation and S at every step, each against its
-    scale: ``RuntimeError`` when any differs by more than 1e-9.
-    """
-    from filterpy.kalman import KalmanFilter
-
-    cfg = ErectionConfig()
-    truth = simulate_paper_truth(truth_params("baseline"), 1, n_steps, seed=seed)
-    y = truth.readings[0]
-    ours = ErectionFilter(cfg)
-    model = ours.model
-    transitions = [model.transition(i) for i in range(1, n_steps + 1)]
-    kf = KalmanFilter(dim_x=12, dim_z=2)
-
-    def run_ours() -> None:
-        ours.reset()
-        for i in range(1, n_steps + 1):
-            ours.step(y[i])
-
-    def run_filterpy() -> None:
-        kf.x = np.zeros(12)
-        kf.P = model.P0.copy()
-        kf.H, kf.R = model.H, model.R
-        for i in range(1, n_steps + 1):
-            kf.F, kf.Q = transitions[i - 1]
-            kf.predict()
-            kf.update(y[i])
-
-    run_ours()  # compiled once (numba caches it on disk), not timed
-    pairs = [(_best_of(run_ours, 5) / n_steps, _best_of(run_filterpy, 5) / n_steps) for _ in range(rounds)]
-    ratios = sorted(fp / o for o, fp in pairs)
-    t_ours, t_fp = (float(np.median([p[k] for p in pairs])) for k in (0, 1))
-    ours.reset()
-    kf.x, kf.P = np.zeros(12), model.P0.copy()
-    scale = np.sqrt(np.diag(model.P0)) + 1e-3  # m1, m2 start known: 1 mm/s is their scale
-    dx = dP = dy = dS = 0.0
-    for i in range(1, n_steps + 1):
-        kf.F, kf.Q = transitions[i - 1]
-        kf.predict()
-        kf.update(y[i])
-        est = ours.step(y[i])
-        assert est.innovation is not None and est.S is not None
-        dx = max(dx, float(np.max(np.abs(est.x - kf.x) / scale)))
-        dP = max(dP, float(np.max(np.abs(est.P - kf.P) / np.outer(scale, scale))))
-        dy = max(dy, float(np.max(np.abs(est.innovation - kf.y))) / float(np.sqrt(kf.S[0, 0])))
-        dS = max(dS, float(np.max(np.abs(est.S - kf.S))) / float(kf.S.max()))
-    worst = max(dx, dP, dy, dS)
-    if worst > 1e-9:
-        raise RuntimeError(f"our step differs from filterpy's by {worst:.2e} of scale (bar 1e-9)")
-    return {
-        "steps": n_steps,
-        "ours_us": t_ours * 1e6,
-        "filterpy_us": t_fp * 1e6,
-        "speedup": float(np.median(ratios)),
-        "speedup_min": ratios[0],
-        "speedup_max": ratios[-1],
-        "rounds": rounds,
-        "max_x_diff": dx,
-        "max_P_diff": dP,
-        "max_innovation_diff": dy,
-        "max_S_diff": dS,
-    }
-
-
-def bench_codec(n: int) -> dict[str, dict[str, float]]:
-    """Per-frame decode and encode, ours beside cantools on the same DBC, and our CRC beside crccheck."""
-    import timeit
-
-    import cantools
-    from crccheck.crc import Crc8SaeJ1850
-
-    from sdins.protocol.codec import Codec
-    from sdins.protocol.dbc import dbc_path
-    from sdins.protocol.e2e import e2e_crc
-
-    codec = Codec.load()
-    db = cantools.database.load_file(str(dbc_path()))
-    if not isinstance(db, cantools.database.can.Database):
-        raise ValueError("the contract is not a CAN database")
-
-    def per_frame_us(fn: Callable[[], object]) -> float:
-        return timeit.timeit(fn, number=n) / n * 1e6
-
-    out: dict[str, dict[str, float]] = {}
-    for name in ("IMU_DeltaVelocity", "IMU_Status", "ERECT_Estimate"):
-        c = codec[name]
-        values = {s.name: (1 if s.is_integer else 3 * s.scale) for s in c._payload_signals}
-        data = c.encode(values, counter=1)
-        full = c.decode(data)
-        if db.decode_message(c.frame_id, data, decode_choices=False) != full:
-            raise RuntimeError(f"{name}: our decode differs from cantools'")
-        out[name] = {
-            "ours_decode_us": per_frame_us(partial(c.decode, data)),
-            "cantools_decode_us": per_frame_us(partial(db.decode_message, c.frame_id, data, decode_choices=False)),
-            "ours_encode_us": per_frame_us(partial(c.encode, values, counter=1)),
-            "cantools_encode_us": per_frame_us(partial(db.encode_message, c.frame_id, full)),
-        }
-    data = codec["IMU_DeltaVelocity"].encode({"SampleTag": 1, "DV_X": 0.02, "DV_Y": 0.0, "DV_Z": -9.8}, counter=1)
-    crc_input = bytes([0x00, 0x01]) + data[1:]
-    if Crc8SaeJ1850.calc(crc_input) != e2e_crc(0x100, data):
-        raise RuntimeError("our CRC differs from crccheck's")
-    out["crc"] = {
-        "ours_us": per_frame_us(partial(e2e_crc, 0x100, data)),
-        "crccheck_us": per_frame_us(partial(Crc8SaeJ1850.calc, crc_input)),
-    }
-    return out
-
-
-def _machine() -> dict[str, Any]:
-    import datetime
-    import os
-
-    import numba
-
-    return {
-        "date": datetime.date.today().isoformat(),
-        "cpus": os.cpu_count(),
-        "numba": numba.__version__,
-        "platform": platform.platform(),
-    }
 
 
 @dataclass(frozen=True)
@@ -177,32 +39,20 @@ class BenchOptions:
     steps: int = 2000  # scalar steps timed
     codec_frames: int = 20_000  # frames timed per codec figure
     seed: int = 7
-    skip_service: bool = False  # only the filter and codec figures
+    skip_service: bool = False  # only the parts measured in this process (the filter, the codecs, the CLI)
     service_seconds: float = 60.0  # seconds of each service run
     latency_seconds: float = 300.0  # seconds (= epochs) of each two-process latency run: a p99 of 300
     jitter_seconds: float = 30.0  # seconds of each paced run
     slcan_seconds: float = 600.0  # seconds of 100 Hz data over the pty SLCAN link (210,000 frames)
     json: str | None = "bench.json"
     readme: str | None = None  # also regenerate the performance table of this Markdown file
-    only: str | None = None  # run only these parts (PARTS) and merge into json
+    only: str | None = None  # run only these parts (PARTS, by name) and merge into json
 
 
-def run_bench(args: BenchOptions) -> int:
-    """Run the benchmarks, print the table, write the JSON (and the docs' table)."""
-    if args.json:
-        check_output_path(args.json, "--json", suffixes=(".json",))
-    if args.readme:
-        from .bench_report import BEGIN
-
-        if BEGIN not in Path(args.readme).read_text(encoding="utf-8"):
-            raise ValueError(f"--table {args.readme}: no generated-table marker in it")
-    results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__, "machine": _machine()}
-    if args.only:
-        return _run_only(args, results)
-    print("sdins bench")
-    sizes = sorted({n for n in (100, 1000, args.runs) if n <= args.runs})
+# -- the parts: each measures, prints its lines, returns its keys of the JSON -------------------------
+def _monte_carlo(args: BenchOptions) -> dict[str, Any]:
     scaling = []
-    for n in sizes:
+    for n in sorted({n for n in (100, 1000, args.runs) if n <= args.runs}):
         mc = bench_monte_carlo(n, args.epochs, args.seed)
         mc["runs_per_s"] = n / mc["total_s"]
         scaling.append(mc)
@@ -210,13 +60,22 @@ def run_bench(args: BenchOptions) -> int:
             f"  Monte Carlo {n:6d} runs x {mc['epochs']} epochs (baseline): truth {mc['truth_s']:6.2f} s, "
             f"filter {mc['filter_s']:5.2f} s, total {mc['total_s']:6.2f} s ({mc['runs_per_s']:7.0f} runs/s)"
         )
-    results["monte_carlo_scaling"] = scaling
-    results["monte_carlo"] = scaling[-1]
+    return {"monte_carlo_scaling": scaling, "monte_carlo": scaling[-1]}
+
+
+def _step(args: BenchOptions) -> dict[str, Any]:
     st = bench_step(args.steps, args.seed)
-    results["step"] = st
-    _print_step(st)
+    print(
+        f"  one step: ours {st['ours_us']:.2f} us (validation, Phi/Q, predict, Joseph), "
+        f"filterpy predict+update {st['filterpy_us']:.2f} us (Phi/Q prebuilt): x{st['speedup']:.2f} "
+        f"(x{st['speedup_min']:.2f}-{st['speedup_max']:.2f} over {st['rounds']} rounds); x, P agree to "
+        f"{st['max_x_diff']:.1e}, {st['max_P_diff']:.1e} of scale over {st['steps']} steps"
+    )
+    return {"step": st}
+
+
+def _codec(args: BenchOptions) -> dict[str, Any]:
     cd = bench_codec(args.codec_frames)
-    results["codec"] = cd
     print("  codec, microseconds per frame (ours / cantools):")
     for name, r in cd.items():
         if name == "crc":
@@ -232,71 +91,198 @@ def run_bench(args: BenchOptions) -> int:
         f"  E2E CRC-8/SAE-J1850 of one frame: ours {r['ours_us']:.2f} us, crccheck {r['crccheck_us']:.2f} us"
         f" (x{r['crccheck_us'] / r['ours_us']:.1f}: ours kept, above the 3x bar)"
     )
-    if not args.skip_service:
-        from .bench_service import bench_emulator_bus, bench_emulator_fast, bench_jitter, bench_latency, bench_service
+    return {"codec": cd}
 
-        ef = bench_emulator_fast(1.0)
-        results["emulator_fast"] = ef
-        print(
-            f"  emulator, 1 h of 100 Hz pad data generated and encoded: {ef['seconds']:.1f} s ({ef['frames']} frames)"
-        )
-        eb = bench_emulator_bus(60.0)
-        results["emulator_bus"] = eb
-        print(
-            f"  emulator --fast onto a virtual bus with one receiver: {eb['frames_per_s']:.0f} frames/s "
-            f"(python-can copies each frame per receiver), {eb['received']}/{eb['frames']} received"
-        )
-        for rate in (100.0, 1000.0):
-            j = bench_jitter(rate, args.jitter_seconds)
-            results[f"jitter_{rate:g}hz"] = j
-            print(
-                f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
-                f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples"
-            )
-        sv = bench_service(args.service_seconds, 10_000.0)  # 60 s of frames at 10,000 frames/s
-        results["service_throughput"] = sv
-        print(
-            f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
-            f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs"
-        )
-        from .bench_service import bench_rerun
 
-        rr_cost = bench_rerun()
-        results["rerun_logging"] = rr_cost
-        print(
-            f"  rerun logging (batched send_columns, headless .rrd): {rr_cost['per_epoch_us']:.0f} us per epoch, "
-            f"{100 * rr_cost['fraction_of_1s_epoch']:.3f} % of a 1 s epoch (a 1 kHz IMU's epoch has 1000 samples)"
-        )
-        from .bench_service import bench_latency_two_processes
+def _emulator(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_emulator_bus, bench_emulator_fast
 
-        lp = bench_latency_two_processes(args.latency_seconds)
-        results["service_latency_100hz_two_processes"] = lp
+    ef = bench_emulator_fast(1.0)
+    print(f"  emulator, 1 h of 100 Hz pad data generated and encoded: {ef['seconds']:.1f} s ({ef['frames']} frames)")
+    eb = bench_emulator_bus(60.0)
+    print(
+        f"  emulator --fast onto a virtual bus with one receiver: {eb['frames_per_s']:.0f} frames/s "
+        f"(python-can copies each frame per receiver), {eb['received']}/{eb['frames']} received"
+    )
+    return {"emulator_fast": ef, "emulator_bus": eb}
+
+
+def _jitter(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_jitter
+
+    out = {}
+    for rate in (100.0, 1000.0):
+        j = out[f"jitter_{rate:g}hz"] = bench_jitter(rate, args.jitter_seconds)
         print(
-            f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
-            f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
-            f"max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs"
+            f"  paced {rate:g} Hz, send-time deviation from the schedule: p50 {j['p50_us']:.0f} us, "
+            f"p99 {j['p99_us']:.0f} us, max {j['max_us']:.0f} us over {j['samples']} samples"
         )
-        la = bench_latency(args.service_seconds)
-        results["service_latency_100hz_one_process"] = la
+    return out
+
+
+def _service(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_service
+
+    sv = bench_service(args.service_seconds, 10_000.0)  # 60 s of frames at 10,000 frames/s
+    print(
+        f"  service at {sv['offered_frames_per_s']:.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
+        f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs"
+    )
+    return {"service_throughput": sv}
+
+
+def _rerun(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_rerun
+
+    rr = bench_rerun()
+    print(
+        f"  rerun logging (batched send_columns, headless .rrd): {rr['per_epoch_us']:.0f} us per epoch, "
+        f"{100 * rr['fraction_of_1s_epoch']:.3f} % of a 1 s epoch (a 1 kHz IMU's epoch has 1000 samples)"
+    )
+    return {"rerun_logging": rr}
+
+
+def _latency(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_latency, bench_latency_two_processes
+
+    lp = bench_latency_two_processes(args.latency_seconds)
+    print(
+        f"  service latency at 100 Hz, emulator in its own process (pty link): epoch's last frame received "
+        f"-> ERECT_Estimate sent: p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, "
+        f"max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs"
+    )
+    la = bench_latency(args.service_seconds)
+    print(
+        f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
+        f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms"
+    )
+    return {"service_latency_100hz_two_processes": lp, "service_latency_100hz_one_process": la}
+
+
+def _slcan(args: BenchOptions) -> dict[str, Any]:
+    from .bench_service import bench_slcan_two_processes
+
+    out: dict[str, Any] = {}
+    for receiver in ("sdins", "python-can"):
+        seconds = args.slcan_seconds if receiver == "sdins" else args.slcan_seconds / 3
+        r = out[f"slcan_two_processes_{receiver.replace('-', '_')}"] = bench_slcan_two_processes(seconds, receiver)
         print(
-            f"  the same with emulator and service in one process (one GIL), virtual bus, send -> send: "
-            f"p50 {la['p50_ms']:.2f} ms, p99 {la['p99_ms']:.2f} ms, max {la['max_ms']:.2f} ms"
+            f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
+            f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, {r['lost']} lost"
         )
-        results.update(_slcan(args.slcan_seconds))
-        results.update(_adaptive(args))
-        results["campaign"] = bench_campaign()
-    results.update(_cli())
+    return out
+
+
+def _adaptive(args: BenchOptions) -> dict[str, Any]:
+    import os
+
+    from sdins.filter_service.config import preset
+
+    from .bench_service import bench_latency_two_processes
+
+    mc = bench_adaptive_monte_carlo(args.runs, args.epochs, args.seed)
+    print(
+        f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
+        f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
+        f"(compile or cache load first: {mc['warmup_s']:.1f} s)"
+    )
+    # each process on its own CPU when there are two: the emulator stands in for an IMU, which does not
+    # share the service's CPU (on shared CPUs its sample generation competes with the service's epoch)
+    mine = sorted(os.sched_getaffinity(0))
+    cpus = (mine[0], mine[1]) if len(mine) >= 2 else None
+    lp: dict[str, Any] = dict(bench_latency_two_processes(args.latency_seconds, preset("adaptive"), cpus))
+    plain = bench_latency_two_processes(args.latency_seconds, None, cpus)  # the same run's plain service
+    lp["plain"] = plain
+    where = f" (emulator on CPU {cpus[0]}, service on CPU {cpus[1]})" if cpus else ""
+    print(
+        f"  adaptive service latency at 100 Hz, emulator in its own process (pty link){where}: "
+        f"p50 {lp['p50_ms']:.2f} ms, p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} "
+        f"epochs; the plain service just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
+        f"max {plain['max_ms']:.2f} ms"
+    )
+    return {"adaptive_monte_carlo": mc, "adaptive_latency_100hz_two_processes": lp}
+
+
+def _campaign(args: BenchOptions) -> dict[str, Any]:
+    return {"campaign": bench_campaign()}
+
+
+def _cli(args: BenchOptions) -> dict[str, Any]:
+    r = bench_cli_help()
+    print(
+        f"  sdins filter --help: median {r['median_s'] * 1e3:.0f} ms, max {r['max_s'] * 1e3:.0f} ms "
+        f"over {r['repeats']} starts"
+    )
+    return {"cli_help": r}
+
+
+@dataclass(frozen=True)
+class Part:
+    """A benchmark part: its name (``--only``), its run, and whether it needs processes and minutes."""
+
+    name: str
+    run: Callable[[BenchOptions], dict[str, Any]]
+    service: bool = False
+
+
+#: Every part, in the order a full run measures them.
+PARTS: tuple[Part, ...] = (
+    Part("monte_carlo", _monte_carlo),
+    Part("step", _step),
+    Part("codec", _codec),
+    Part("emulator", _emulator, service=True),
+    Part("jitter", _jitter, service=True),
+    Part("service", _service, service=True),
+    Part("rerun", _rerun, service=True),
+    Part("latency", _latency, service=True),
+    Part("slcan", _slcan, service=True),
+    Part("adaptive", _adaptive, service=True),
+    Part("campaign", _campaign, service=True),
+    Part("cli", _cli),
+)
+
+
+def run_bench(args: BenchOptions) -> int:
+    """Run the benchmarks (:data:`PARTS`), print the table, write the JSON (and the docs' table)."""
+    if args.json:
+        check_output_path(args.json, "--json", suffixes=(".json",))
+    if args.readme:
+        from .bench_report import BEGIN
+
+        if BEGIN not in Path(args.readme).read_text(encoding="utf-8"):
+            raise ValueError(f"--table {args.readme}: no generated-table marker in it")
+    results: dict[str, Any] = {"python": platform.python_version(), "numpy": np.__version__, "machine": machine()}
+    if args.only:
+        return _run_only(args, results)
+    print("sdins bench")
+    for part in PARTS:
+        if not (part.service and args.skip_service):
+            results.update(part.run(args))
     _write(args, results)
     return 0
 
 
-def _print_step(st: dict[str, Any]) -> None:
-    print(
-        f"  one step: ours {st['ours_us']:.2f} us (validation, Phi/Q, predict, Joseph), "
-        f"filterpy predict+update {st['filterpy_us']:.2f} us (Phi/Q prebuilt): x{st['speedup']:.2f} "
-        f"(x{st['speedup_min']:.2f}-{st['speedup_max']:.2f} over {st['rounds']} rounds); x, P agree to "
-        f"{st['max_x_diff']:.1e}, {st['max_P_diff']:.1e} of scale over {st['steps']} steps"
-    )
+def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
+    """Run the named parts and merge them into the existing JSON (each part keeps its own date)."""
+    names = [p for p in (args.only or "").split(",") if p]
+    by_name = {p.name: p for p in PARTS}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise ValueError(f"--only {args.only}: unknown part(s) {', '.join(unknown)}; expected {', '.join(by_name)}")
+    old: dict[str, Any] = {}
+    if args.json and Path(args.json).exists():
+        old = json.loads(Path(args.json).read_text(encoding="utf-8"))
+    print(f"sdins bench --only {args.only}")
+    new: dict[str, Any] = {}
+    for part in PARTS:  # (in the registry's order, whatever the order asked)
+        if part.name in names:
+            new.update(part.run(args))
+    today = time.strftime("%Y-%m-%d")
+    for value in new.values():
+        if isinstance(value, dict):
+            value["measured"] = today
+    _write(args, {**old, **new})
+    return 0
 
 
 def _write(args: BenchOptions, results: dict[str, Any]) -> None:
@@ -310,213 +296,3 @@ def _write(args: BenchOptions, results: dict[str, Any]) -> None:
 
         update_readme(Path(args.readme), results)
         print(f"  updated the performance table of {args.readme}")
-
-
-def _slcan(seconds: float) -> dict[str, Any]:
-    from .bench_service import bench_slcan_two_processes
-
-    out: dict[str, Any] = {}
-    for receiver in ("sdins", "python-can"):
-        r = bench_slcan_two_processes(seconds if receiver == "sdins" else seconds / 3, receiver)
-        out[f"slcan_two_processes_{receiver.replace('-', '_')}"] = r
-        print(
-            f"  two processes over the pty SLCAN link, emulate --fast -> {receiver} slcan -> service: "
-            f"{r['frames_per_s']:,.0f} frames/s, {r['received']}/{r['frames']} received, "
-            f"{r['lost']} lost"
-        )
-    return out
-
-
-PARTS = ("slcan", "cli", "step", "adaptive", "campaign")
-
-#: The throughput campaign: the baseline filter on two pads (2 cells, 2 truths), 40 chunks a cell.
-THROUGHPUT_SPEC = {"campaign": {"runs": 40_000, "duration_s": 120, "seed": 1}, "truth": {"sway_freq_hz": [0.25, 0.2]}}
-#: The 10^6-run campaign: five assumed sway frequencies on two pads, 10^5 runs a cell.
-MILLION_SPEC = {
-    "campaign": {"runs": 100_000, "duration_s": 120, "seed": 2026},
-    "filter": {"sway_freq_hz": [0.2, 0.225, 0.25, 0.275, 0.3]},
-    "truth": {"sway_freq_hz": [0.2, 0.25]},
-}
-
-
-def bench_campaign(million: bool = True) -> dict[str, Any]:
-    """``sdins campaign``'s throughput: run-epochs per second of the embedded Dask cluster on 1 and 2
-    workers, and this process alone (no Dask), on :data:`THROUGHPUT_SPEC`; the same numbers from each
-    (checked); then the 10^6-run :data:`MILLION_SPEC` on every core, wall time from the spec to the
-    written results. ``RuntimeError`` when two engines' results differ."""
-    import os
-    import tempfile
-
-    from .campaign import Spec, run_campaign
-
-    spec = Spec.from_mapping(THROUGHPUT_SPEC)
-    out: dict[str, Any] = {
-        "cells": len(spec.cells()),
-        "runs_per_cell": spec.runs,
-        "epochs": round(spec.duration_s),
-        "engines": {},
-    }
-    csv: dict[str, bytes] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        for name, workers in (("this process", 0), ("1 worker", 1), ("2 workers", 2)):
-            t0 = time.perf_counter()
-            _, info = run_campaign(spec, Path(tmp) / name, workers=workers, progress=False)
-            wall = time.perf_counter() - t0
-            out["engines"][name] = {
-                "workers": workers,
-                "run_epochs": info.run_epochs,
-                "compute_s": info.seconds,
-                "wall_s": wall,
-                "run_epochs_per_s": info.run_epochs_per_s,
-            }
-            csv[name] = (Path(tmp) / name / "results.csv").read_bytes()
-            print(
-                f"  campaign throughput, {name}: {info.run_epochs_per_s:,.0f} run-epochs/s "
-                f"({info.run_epochs:,} in {info.seconds:.1f} s; {wall:.1f} s wall, start-up included)"
-            )
-        if len(set(csv.values())) != 1:
-            raise RuntimeError("the engines' results.csv differ: the campaign is not engine-independent")
-        e = out["engines"]
-        out["scaling_2_over_1"] = e["2 workers"]["run_epochs_per_s"] / e["1 worker"]["run_epochs_per_s"]
-        out["dask_over_inline_1_worker"] = e["1 worker"]["run_epochs_per_s"] / e["this process"]["run_epochs_per_s"]
-        print(
-            f"  scaling 1 -> 2 workers: x{out['scaling_2_over_1']:.2f}; 1 worker vs this process alone: "
-            f"x{out['dask_over_inline_1_worker']:.2f}; results identical on all three"
-        )
-        if million:
-            big = Spec.from_mapping(MILLION_SPEC)
-            t0 = time.perf_counter()
-            stats, info = run_campaign(big, Path(tmp) / "million", progress=False)
-            wall = time.perf_counter() - t0
-            runs = big.runs * len(stats)
-            out["million"] = {
-                "cells": len(stats),
-                "runs": runs,
-                "epochs": round(big.duration_s),
-                "workers": os.cpu_count() or 1,
-                "wall_s": wall,
-                "compute_s": info.seconds,
-                "run_epochs_per_s": info.run_epochs_per_s,
-            }
-            print(
-                f"  a {runs:,}-run campaign ({len(stats)} cells x {big.runs:,} runs x {round(big.duration_s)} s) "
-                f"on {info.workers} workers: {wall:.0f} s ({info.run_epochs_per_s:,.0f} run-epochs/s)"
-            )
-    return out
-
-
-def bench_adaptive_monte_carlo(n_runs: int, n_epochs: int, seed: int) -> dict[str, Any]:
-    """The adaptive filter's batch Monte Carlo (truth + filter) on the tau-20 pad, seconds; its compile
-    (or numba cache load) is done first on a small batch and reported apart."""
-    from sdins.filter_service.adaptive import AdaptiveErectionFilterBatch
-    from sdins.filter_service.config import preset
-
-    cfg = preset("adaptive")
-    t0 = time.perf_counter()
-    warm = AdaptiveErectionFilterBatch(cfg, 2)
-    warm.step(np.zeros((2, 2)))
-    warm.P_theta()
-    t1 = time.perf_counter()
-    truth = simulate_paper_truth(truth_params("tau-20"), n_runs, n_epochs, seed=seed)
-    t2 = time.perf_counter()
-    batch = AdaptiveErectionFilterBatch(cfg, n_runs)
-    for i in range(1, n_epochs + 1):
-        batch.step(truth.readings[:, i])
-        if i in (30, 60, 120):
-            batch.P_theta()  # what a Monte Carlo scores
-    t3 = time.perf_counter()
-    return {
-        "runs": n_runs,
-        "epochs": n_epochs,
-        "models": batch.n_models,
-        "warmup_s": t1 - t0,
-        "truth_s": t2 - t1,
-        "filter_s": t3 - t2,
-        "total_s": t3 - t1,
-        "models_alive_at_end": float(batch.bank.alive.sum(axis=1).mean()),
-    }
-
-
-def _adaptive(args: BenchOptions) -> dict[str, Any]:
-    from sdins.filter_service.config import preset
-
-    from .bench_service import bench_latency_two_processes
-
-    mc = bench_adaptive_monte_carlo(args.runs, args.epochs, args.seed)
-    print(
-        f"  adaptive Monte Carlo {mc['runs']} runs x {mc['epochs']} epochs, {mc['models']} models: truth "
-        f"{mc['truth_s']:.2f} s, filter {mc['filter_s']:.2f} s, total {mc['total_s']:.2f} s "
-        f"(compile or cache load first: {mc['warmup_s']:.1f} s)"
-    )
-    import os
-
-    # each process on its own CPU when there are two: the emulator stands in for an IMU, which does not
-    # share the service's CPU (on shared CPUs its sample generation competes with the service's epoch)
-    mine = sorted(os.sched_getaffinity(0))
-    cpus = (mine[0], mine[1]) if len(mine) >= 2 else None
-    lp: dict[str, Any] = dict(bench_latency_two_processes(args.latency_seconds, preset("adaptive"), cpus))
-    plain = bench_latency_two_processes(args.latency_seconds, None, cpus)  # the same run's plain service
-    lp["plain"] = plain
-    where = f" (emulator on CPU {cpus[0]}, service on CPU {cpus[1]})" if cpus else ""
-    print(
-        f"  adaptive service latency at 100 Hz, emulator in its own process (pty link){where}: "
-        f"p50 {lp['p50_ms']:.2f} ms, "
-        f"p99 {lp['p99_ms']:.2f} ms, max {lp['max_ms']:.2f} ms over {lp['epochs']} epochs; the plain service "
-        f"just after: p50 {plain['p50_ms']:.2f}, p99 {plain['p99_ms']:.2f}, "
-        f"max {plain['max_ms']:.2f} ms"
-    )
-    return {"adaptive_monte_carlo": mc, "adaptive_latency_100hz_two_processes": lp}
-
-
-def bench_cli_help(repeats: int = 15) -> dict[str, Any]:
-    """Wall time of ``sdins filter --help`` as a user types it (the installed script), seconds."""
-    import shutil
-    import subprocess
-    import sys
-
-    exe = shutil.which("sdins", path=str(Path(sys.executable).parent)) or "sdins"
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        subprocess.run([exe, "filter", "--help"], check=True, capture_output=True)
-        times.append(time.perf_counter() - t0)
-    a = np.asarray(times)
-    return {"repeats": repeats, "median_s": float(np.median(a)), "max_s": float(a.max())}
-
-
-def _cli() -> dict[str, Any]:
-    r = bench_cli_help()
-    print(
-        f"  sdins filter --help: median {r['median_s'] * 1e3:.0f} ms, max {r['max_s'] * 1e3:.0f} ms "
-        f"over {r['repeats']} starts"
-    )
-    return {"cli_help": r}
-
-
-def _run_only(args: BenchOptions, results: dict[str, Any]) -> int:
-    """Run the named parts and merge them into the existing JSON (each part keeps its own date)."""
-    parts = [p for p in (args.only or "").split(",") if p]
-    unknown = [p for p in parts if p not in PARTS]
-    if unknown:
-        raise ValueError(f"--only {args.only}: unknown part(s) {', '.join(unknown)}; expected {', '.join(PARTS)}")
-    old: dict[str, Any] = {}
-    if args.json and Path(args.json).exists():
-        old = json.loads(Path(args.json).read_text(encoding="utf-8"))
-    print(f"sdins bench --only {args.only}")
-    new: dict[str, Any] = {}
-    if "slcan" in parts:
-        new.update(_slcan(args.slcan_seconds))
-    if "cli" in parts:
-        new.update(_cli())
-    if "step" in parts:
-        new["step"] = bench_step(args.steps, args.seed)
-        _print_step(new["step"])
-    if "adaptive" in parts:
-        new.update(_adaptive(args))
-    if "campaign" in parts:
-        new["campaign"] = bench_campaign()
-    today = time.strftime("%Y-%m-%d")
-    for value in new.values():
-        value["measured"] = today
-    _write(args, {**old, **new})
-    return 0

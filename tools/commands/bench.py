@@ -15,7 +15,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--steps", type=positive_int, default=2000, help="scalar steps timed (default: %(default)s)")
     p.add_argument("--codec-frames", type=positive_int, default=20_000, help="frames timed per codec figure")
     p.add_argument("--seed", type=nonneg_int, default=7)
-    p.add_argument("--skip-service", action="store_true", help="only the filter and codec figures")
+    p.add_argument(
+        "--skip-service", action="store_true", help="only the parts measured in this process (filter, codecs, CLI)"
+    )
     p.add_argument("--service-seconds", type=positive_float, default=60.0, help="seconds of each service run (60)")
     p.add_argument(
         "--latency-seconds",
@@ -40,7 +42,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="seconds of 100 Hz data sent over the pty SLCAN link (600: 210,000 frames)",
     )
     p.add_argument(
-        "--only", default=None, help="run only these parts (slcan, cli, step, adaptive, campaign) and merge into --json"
+        "--only",
+        default=None,
+        metavar="PART,...",
+        help="run only these parts (tools/bench.py's PARTS: an unknown name lists them) and merge into --json",
     )
     p.set_defaults(func=run)
 
