@@ -13,7 +13,7 @@ ValueError: reading y must be finite, got [nan, 0.0] m/s; filter state unchanged
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -196,12 +196,19 @@ class ErectionFilter:
         return self.estimate()
 
     def step(
-        self, y: Sequence[float] | ArrayLike, q_extra: ArrayLike | None = None, r_extra: ArrayLike | None = None
+        self,
+        y: Sequence[float] | ArrayLike,
+        q_extra: ArrayLike | None = None,
+        r_extra: ArrayLike | None = None,
+        *,
+        on_mean: Callable[[FloatArray], None] | None = None,
     ) -> Estimate:
         """Advance one epoch and use the quantized integrator readings ``y = (m1, m2)``, m/s.
 
         ``q_extra`` (shape (12,), SI variances) is added to the diagonal of G Q G' for this epoch, and
         ``r_extra`` (shape (2,), (m/s)^2) to the diagonal of R (a reading known to be less exact).
+        ``on_mean``, if given, is called with the new x, shape (12,), before the estimate is returned
+        (the adaptive filter calls it before its covariance is summed: one interface for a service).
 
         Raises
         ------
@@ -244,11 +251,17 @@ class ErectionFilter:
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
         self._x, self._P, self._epoch = x, P, i
+        if on_mean is not None:
+            on_mean(x)
         return _new_estimate(Estimate, (i, i * self._dt, x, P, innov, S, nis_value))
 
     def prepare(self) -> None:
         """Nothing to compute ahead (the adaptive filter's covariances are; see
         :meth:`AdaptiveErectionFilter.prepare`): a service calls it between epochs."""
+
+    def sway(self) -> None:
+        """The sway this filter found: None, it is told the sway (the adaptive filter's finds it)."""
+        return None
 
     def zero_states(self, states: slice) -> FloatArray:
         """Set ``x[states]`` to zero (their estimate was fed back into what they describe, an error-state

@@ -46,11 +46,11 @@ from sdins.protocol.units import (
     TWO_PI,
 )
 
-from .adaptive import AdaptiveErectionFilter, erection_filter
 from .config import ErectionConfig, ServiceConfig
-from .erection import ErectionFilter, Estimate
+from .erection import Estimate
 from .faults import Fault, state_of
 from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
+from .filters import OneRunFilter, erection_filter
 from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
 from .pairing import SHORT_MEAN, Sample, SamplePairer
 from .results import EpochResult, erect_signals, estimate_signals
@@ -132,7 +132,7 @@ class ErectionService:
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
         self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
-        self.filter: ErectionFilter | AdaptiveErectionFilter = erection_filter(self.config)
+        self.filter: OneRunFilter = erection_filter(self.config)
         self.feed_frames_other = 0  # feed mode: frames neither the profile's nor the contract's
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
@@ -570,8 +570,8 @@ class ErectionService:
     def _sway_now(self) -> tuple[float, float, float]:
         """The sway the filter works with (fn Hz, tau s, sigma_v m/s): the config's, or the adaptive
         filter's identified one, its sigma_v taken at +1 sigma (a lost stretch is not under-charged)."""
-        if isinstance(self.filter, AdaptiveErectionFilter):
-            w = self.filter.identified()
+        w = self.filter.sway()
+        if w is not None:
             return w.fn_hz, w.tau_s, w.sigma_v_mps * w.sigma_v_factor
         cfg = self.config
         return cfg.sway_freq_hz, cfg.sway_tau_s, cfg.sigma_sway_mps
@@ -602,12 +602,8 @@ class ErectionService:
         if acc.received == 0:
             est = self.filter.predict(q_extra)  # a missing epoch: no sample of it arrived
             updated = False
-        elif isinstance(self.filter, AdaptiveErectionFilter) and self.on_estimate is not None:
-            # the bank's mean goes out before its covariance is summed over the models
-            est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean)
-            updated = True
-        else:
-            est = self.filter.step(m, q_extra, r_extra)
+        else:  # the estimate goes out as soon as the mean is known (the bank's: before its covariance)
+            est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean if self.on_estimate else None)
             updated = True
         body = self._body(est)
         if self.on_estimate is not None and self._mean_sent != est.epoch:
@@ -626,10 +622,8 @@ class ErectionService:
         if self._level_floor > 0.0:  # an accelerometer bias b is a tilt b/g no reading separates
             sigma_body = sigma_body.copy()
             sigma_body[1:] = np.hypot(sigma_body[1:], self._level_floor)
-        sway = None
-        if isinstance(self.filter, AdaptiveErectionFilter):
-            ident = self.filter.identified()
-            sway = ident.as_dict()
+        ident = self.filter.sway()
+        sway = None if ident is None else ident.as_dict()
         self._prepare_next = True
         faults: set[Fault] = set()
         if est.nis is not None and est.nis > self.settings.nis_bound:
@@ -703,7 +697,8 @@ class ErectionService:
         return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
 
     def _send_mean(self, x: FloatArray) -> None:
-        """The adaptive filter's ``on_mean``: this epoch's ERECT_Estimate from the mixture's mean."""
+        """The filter's ``on_mean``: this epoch's ERECT_Estimate from its mean (the adaptive bank's before
+        its covariance is summed over the models)."""
         assert self.on_estimate is not None
         epoch = self.filter.epoch
         self.on_estimate(epoch, self.estimate_frame(epoch, self._body_of(x)))

@@ -1,4 +1,4 @@
-"""The adaptive erection filter (filter_service/adaptive.py): it is the plain filter when told the truth,
+"""The adaptive erection filter (filter_service/adaptive/): it is the plain filter when told the truth,
 its grid, bad input, a small seeded Monte Carlo, and the service's report of the sway it found.
 
 The Monte Carlo holding every goal of the issue on pads drawn from the ranges is tests/test_adaptive_mc.py
@@ -20,12 +20,11 @@ from sdins.filter_service.adaptive import (
     AdaptiveErectionFilter,
     AdaptiveErectionFilterBatch,
     SwayGrid,
-    erection_filter,
-    erection_filter_batch,
     fold_frequency,
 )
 from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
 from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
+from sdins.filter_service.filters import erection_filter, erection_filter_batch
 from sdins.filter_service.model import BETA, GAMMA, STATE_NAMES
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
 from sdins.tools.harness import run_scenario
@@ -384,10 +383,10 @@ def test_the_serial_and_parallel_kernels_have_caches_of_their_own() -> None:
     (numba issue #6845): compiled from one function, the one-run kernel would load the parallel one
     from the cache (or the reverse), whichever was saved last. Each variant is compiled from a copy
     under its own name."""
-    from sdins.filter_service import adaptive
+    from sdins.filter_service.adaptive import kernels
 
     for name in ("_riccati", "_runs_epoch", "_mixture"):
-        one, par = getattr(adaptive, f"{name}_one"), getattr(adaptive, f"{name}_par")
+        one, par = getattr(kernels, f"{name}_one"), getattr(kernels, f"{name}_par")
         assert one.py_func.__qualname__ != par.py_func.__qualname__, name
         assert one.py_func.__code__ is par.py_func.__code__, f"{name}: the two variants run the same code"
         assert par.targetoptions.get("parallel") and not one.targetoptions.get("parallel"), name

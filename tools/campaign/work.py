@@ -22,8 +22,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.emulator.paper_truth import PaperTruthParams, simulate_paper_truth
-from sdins.filter_service.adaptive import AdaptiveErectionFilterBatch, erection_filter_batch
+from sdins.filter_service.adaptive import AdaptiveErectionFilterBatch
 from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.filters import erection_filter_batch
 from sdins.filter_service.model import BETA, GAMMA
 from sdins.protocol.units import ARCSEC_TO_RAD, GRAVITY_MPS2, MICRO_G_TO_MPS2
 
