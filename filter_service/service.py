@@ -33,7 +33,6 @@ from sdins.protocol.contract import (
     State,
 )
 from sdins.protocol.e2e import E2ESender, e2e_crc
-from sdins.protocol.feeds import FeedDecoder
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.units import (
     ARCSEC_TO_RAD,
@@ -49,8 +48,9 @@ from sdins.protocol.units import (
 from .config import ErectionConfig, ServiceConfig
 from .erection import Estimate
 from .faults import Fault, state_of
-from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSampler, FeedSetup, coarse_level, with_wire_noise
+from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with_wire_noise
 from .filters import OneRunFilter, erection_filter
+from .front_feed import CanFeedFront
 from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
 from .pairing import SHORT_MEAN, Sample, SamplePairer
 from .results import EpochResult, erect_signals, estimate_signals
@@ -104,12 +104,11 @@ class ErectionService:
         self.settings = service if service is not None else ServiceConfig()
         self.codec = codec if codec is not None else Codec.load()
         self.feed = feed
-        self.decoder: FeedDecoder | None = None
+        self.front: CanFeedFront | None = None  # a feed profile's front end (None: the contract's own frames)
         if feed is not None:
             self._feed_config = self.config  # the user's (the profile's grade), before the wire's noise
             self.config, self._tilt_floor = with_wire_noise(self.config, feed.profile)
-            self.decoder = FeedDecoder(feed.profile, feed.j1939_source)
-            self._native_ids = {self.codec[n].frame_id for n in self.codec.messages}
+            self.front = CanFeedFront(feed, {self.codec[n].frame_id for n in self.codec.messages})
         self.rx = ReceiveClassifier(self.codec)
         self.sender = E2ESender()
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
@@ -133,7 +132,6 @@ class ErectionService:
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
         self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
         self.filter: OneRunFilter = erection_filter(self.config)
-        self.feed_frames_other = 0  # feed mode: frames neither the profile's nor the contract's
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
         self.events: list[tuple[str, str]] = []  # (kind, text) found between epochs, for the outputs
@@ -170,8 +168,8 @@ class ErectionService:
         self._last_wire_index = 0
         self._gap_left = 0  # imputed samples left in the current long gap
         self._pending_samples: list[Sample] = []  # released, not yet through the strapdown
-        if self.feed is not None:
-            self.sampler = FeedSampler(self.feed.profile, self.feed.mount)
+        if self.front is not None:
+            self.front.reset()
             self._coarse_buf: list[Sample] | None = []  # the coarse window's samples (None once levelled)
             self._t_s = 0.0  # feed time since sample 0's start, s
             self.coarse = None
@@ -192,7 +190,7 @@ class ErectionService:
         if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
             self.control_frames += 1
             return self._handle_control(msg)
-        if self.decoder is not None and (msg.is_extended_id or msg.arbitration_id not in self._native_ids):
+        if self.front is not None and self.front.takes(msg):
             return self._handle_feed(msg)
         if msg.arbitration_id in self._truth_ids and not msg.is_extended_id and self._closing_sample_next():
             # the emulator's truth for the sample that closes an epoch: scored once the estimate is out
@@ -270,10 +268,9 @@ class ErectionService:
         self._take_deferred()
         if not self.running:
             return []
-        if self.feed is not None:
-            assert self.decoder is not None
-            out = self._feed_samples([s for r in self.decoder.flush() for s in self.sampler.add(r)])
-            out += self._feed_samples(self.sampler.flush())  # the last losses, found now
+        if self.front is not None:
+            out = self._feed_samples(self.front.flush_readings())
+            out += self._feed_samples(self.front.flush_losses())  # the last losses, found now
             if self._coarse_buf:  # a stream shorter than the coarse window: level on what came
                 out += self._level_coarsely()
             return out
@@ -282,19 +279,15 @@ class ErectionService:
 
     # -- a feed profile's stream ----------------------------------------------------------------------
     def _handle_feed(self, msg: can.Message) -> list[EpochResult]:
-        assert self.decoder is not None
+        assert self.front is not None
         self._acc.frames_total += 1
-        before = self.decoder.counts["frames"]
-        readings = self.decoder.feed(msg)
-        if self.decoder.counts["frames"] == before:
-            if self.decoder.message_for(msg) is None:
-                self.feed_frames_other += 1  # another node's frame: counted, never a fault
-            else:
-                self._acc.frames_rejected += 1  # the profile's frame, refused (DLC, CRC, source, value)
+        readings, refused = self.front.frame(msg)
+        if refused:
+            self._acc.frames_rejected += 1  # the profile's frame, refused (DLC, CRC, source, value)
         if not self.running or not readings:
             return []
         self._last_sample_time = msg.timestamp
-        return self._feed_samples([s for r in readings for s in self.sampler.add(r)])
+        return self._feed_samples(self.front.samples(readings))
 
     def _feed_samples(self, samples: list[Sample]) -> list[EpochResult]:
         if not samples:
@@ -312,8 +305,10 @@ class ErectionService:
         buf, self._coarse_buf = self._coarse_buf, None
         f_b = np.sum([s.dv for s in buf], axis=0)
         up_b = f_b / (float(np.linalg.norm(f_b)) or 1.0)
-        rounding = {"gyro": self.sampler.rounding("gyro"), "accel": self.sampler.rounding("accel", up_b)}
-        tau = {"gyro": self.sampler.rounding_time_s("gyro"), "accel": self.sampler.rounding_time_s("accel", up_b)}
+        sampler = self.front.sampler if self.front is not None else None
+        assert sampler is not None
+        rounding = {"gyro": sampler.rounding("gyro"), "accel": sampler.rounding("accel", up_b)}
+        tau = {"gyro": sampler.rounding_time_s("gyro"), "accel": sampler.rounding_time_s("accel", up_b)}
         self._rounding = {**rounding, "gyro_s": round(tau["gyro"], 6), "accel_s": round(tau["accel"], 6)}
         cfg, self._tilt_floor = with_wire_noise(self._feed_config, self.feed.profile, rounding, tau)
         self.config = cfg
@@ -421,19 +416,9 @@ class ErectionService:
 
     def feed_summary(self) -> dict[str, Any]:
         """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
-        assert self.feed is not None and self.decoder is not None
+        assert self.front is not None
         c = self.coarse
-        out: dict[str, Any] = {
-            "profile": self.feed.profile.name,
-            "frames": dict(self.decoder.counts),
-            "other_frames": self.feed_frames_other,
-            "samples": dict(self.sampler.stats),
-            "clock": self.sampler.clock_state(),
-        }
-        if self.decoder.source is not None and self.feed.profile.ids == "j1939":
-            out["j1939_source"] = self.decoder.source
-        if self.feed.profile.group == "arrival" and len(self.feed.profile.messages) > 1:
-            out["leader"] = self.decoder.leader  # the message a sample starts with (None: not learnt yet)
+        out = self.front.summary()
         if c is not None:
             out["heading"] = c.heading
             out["rounding"] = self._rounding
@@ -752,17 +737,9 @@ class ErectionService:
                 self.no_input_reported = True
                 self.state = State.FAULT
                 self._faults.add(Fault.STALE_INPUT)
-                if self.feed is not None and self.feed_frames_other + self._acc.frames_total > 0:
+                if self.front is not None and self.front.other_frames + self._acc.frames_total > 0:
                     self._faults.add(Fault.NO_FEED_FRAMES)
-                    assert self.decoder is not None
-                    n = self.feed_frames_other + self._acc.frames_total
-                    own = {k: v for k, v in self.decoder.counts.items() if k not in ("frames", "unknown_id")}
-                    why = ", ".join(f"{k} {v}" for k, v in own.items())
-                    self.feed_problem = (
-                        f"no frame of feed profile {self.feed.profile.name!r} "
-                        f"({', '.join(self.feed.profile.messages)}) in the first {n} frames received "
-                        f"({self.feed_frames_other} of other nodes; of its own refused: {why or 'none'})"
-                    )
+                    self.feed_problem = self.front.no_frames_text(self.front.other_frames + self._acc.frames_total)
                 return True
             return False
         if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:

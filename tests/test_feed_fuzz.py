@@ -124,10 +124,10 @@ def test_a_fifth_of_odd_frames_leaves_the_level_and_every_frame_is_counted(
     base, svc0 = _service_run(clean[profile], profile, tmp_path)
     frames = _mixed(clean[profile], profile, ODD, rng)
     got, svc = _service_run(frames, profile, tmp_path)
-    assert svc.decoder is not None and svc0.decoder is not None
+    assert svc.front is not None and svc0.front is not None
     native = set(Codec.load().by_id)  # the contract's: the service's own classifier
     fed = sum(1 for m in frames if m.is_extended_id or m.arbitration_id not in native)
-    assert sum(svc.decoder.counts[k] for k in FRAME_CLASSES) == fed, svc.decoder.counts  # each in one class
+    assert sum(svc.front.decoder.counts[k] for k in FRAME_CLASSES) == fed, svc.front.decoder.counts  # each in one class
     assert svc.rx.total == len(frames) - fed  # and the rest in the contract's classes
     assert len(got) <= len(base) and got[-1]["epoch"] == base[-1]["epoch"] == SECONDS
     for axis in ("beta", "gamma"):
@@ -136,9 +136,9 @@ def test_a_fifth_of_odd_frames_leaves_the_level_and_every_frame_is_counted(
     print(
         profile,
         "odd frames:",
-        {k: v for k, v in svc.decoder.counts.items() if k != "frames"},
+        {k: v for k, v in svc.front.decoder.counts.items() if k != "frames"},
         "sampler:",
-        dict(svc.sampler.stats),
+        dict(svc.front.sampler.stats),
     )
 
 

@@ -337,7 +337,7 @@ def test_a_feed_whose_frames_never_match_is_a_fault_naming_the_profile() -> None
     svc.tick(0.0)
     assert svc.tick(1.0)
     assert "no_feed_frames" in svc.faults and svc.feed_problem is not None and "'j1939'" in svc.feed_problem
-    assert svc.feed_frames_other == 100
+    assert svc.front is not None and svc.front.other_frames == 100
 
 
 def test_a_mounting_that_leaves_the_body_x_axis_level_is_refused_clearly() -> None:
@@ -500,7 +500,9 @@ def test_a_feed_across_processes_over_the_pty_slcan_link_rides_out_a_host_stall(
     failed = run.send_failed  # frames the emulator gave up on (0 unless the host was very busy)
     assert feed["frames"]["frames"] + failed == 4800 and feed["frames"]["samples"] >= 2400 - failed, feed
     assert feed["samples"].get("lost", 0) <= failed, feed  # late, not lost
-    assert feed["clock"]["max_delay_s"] >= 0.3 and feed["clock"]["pace"] == 2.0, feed["clock"]
+    # the stall seen as a delay: the first frame sent after the stop began waits it less up to a period
+    # (5 ms at 2x), and the line sits on the least delays (a few ms under a loaded host's): 0.3 s less 2 periods
+    assert feed["clock"]["max_delay_s"] >= 0.3 - 2 * 0.005 and feed["clock"]["pace"] == 2.0, feed["clock"]
     assert "2400 samples sent, 2400 processed" in run.filter_out, run.filter_out
     check_no_sample_invented(run, coarse_epochs=10)
 

@@ -94,7 +94,7 @@ def test_j1939_not_available_frames_of_the_locked_source_are_counted_and_never_r
 
     frames, added = _with(recordings["j1939"], "j1939", not_available, rng)
     got, svc = _level(frames, "j1939", tmp_path)
-    assert svc.decoder is not None and svc.decoder.counts["not_available"] == added > 200, svc.decoder.counts
+    assert svc.front is not None and svc.front.decoder.counts["not_available"] == added > 200, svc.front.decoder.counts
     assert got[-1]["feed"]["frames"]["samples"] == clean[-1]["feed"]["frames"]["samples"] == 6000
     _check_level(got, clean)
 
@@ -116,11 +116,11 @@ def test_j1939_other_sources_and_random_data_from_the_locked_one_are_refused(
 
     frames, added = _with(recordings["j1939"], "j1939", foreign, rng)
     got, svc = _level(frames, "j1939", tmp_path)
-    assert svc.decoder is not None
-    counts = svc.decoder.counts
+    assert svc.front is not None
+    counts = svc.front.decoder.counts
     assert counts["other_source"] == added - locked and locked >= 5, (counts, locked)
     judged = sum(counts[k] for k in ("not_available", "error_indicator", "reserved_value", "beyond_limits"))
-    early = svc.sampler.stats["early"]
+    early = svc.front.sampler.stats["early"]
     feed = got[-1]["feed"]
     assert judged + early + counts["repeated_frame"] >= locked - 1, (counts, early)  # at most one got through
     assert feed["frames"]["samples"] - early <= 6000 + 1
@@ -144,8 +144,8 @@ def test_j1939_junk_of_every_kind_is_counted_and_harmless(
 
     frames, _ = _with(recordings["j1939"], "j1939", junk, rng)
     got, svc = _level(frames, "j1939", tmp_path)
-    assert svc.decoder is not None
-    counts = svc.decoder.counts
+    assert svc.front is not None
+    counts = svc.front.decoder.counts
     assert counts["wrong_dlc"] == kinds["wrong_dlc"] and counts["unknown_id"] >= kinds["remote"] + kinds["unknown_id"]
     _check_level(got, clean)
 
@@ -167,13 +167,15 @@ def test_random_data_on_an_xsens_feeds_own_identifiers_makes_no_epoch_and_moves_
 
     frames, added = _with(recordings[profile], profile, random_on_ours, rng)
     got, svc = _level(frames, profile, tmp_path)
-    assert svc.decoder is not None
-    c = svc.decoder.counts
-    print("xsens-mti with random frames:", dict(c), dict(svc.sampler.stats), "added", added)
+    assert svc.front is not None
+    c = svc.front.decoder.counts
+    print("xsens-mti with random frames:", dict(c), dict(svc.front.sampler.stats), "added", added)
     # every frame in one class: the clean stream's 18000 and the odd ones
     assert sum(c[k] for k in FRAME_CLASSES) == 18000 + added, c
     assert c["frames"] <= 18000 + 0.4 * added, c  # most odd ones refused outright, by kind
     assert [e["epoch"] for e in got] == [e["epoch"] for e in clean]  # not one epoch more
     # a random time frame between a sample's own splits it: its data then held for one sample (1 %)
-    assert svc.sampler.stats["lost"] <= 2 and svc.sampler.stats["imputed"] <= 0.015 * 6000, svc.sampler.stats
+    assert svc.front.sampler.stats["lost"] <= 2 and svc.front.sampler.stats["imputed"] <= 0.015 * 6000, (
+        svc.front.sampler.stats
+    )
     _check_level(got, clean)

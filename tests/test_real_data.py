@@ -103,7 +103,7 @@ def test_real_trial_levels_within_bar_of_the_optical_reference(name: str) -> Non
     assert err["sdins"] < BAR_DEG, err
     # the run was a real one: every sample through, the epochs on time at 285.714 Hz, no fault
     n = d["imu_gyr"].shape[0]
-    assert service.decoder is not None and service.decoder.counts["samples"] == n
+    assert service.front is not None and service.front.decoder.counts["samples"] == n
     assert epochs[-1].t_s == float(len(epochs)), "epochs close on time (t_s exact)"
     assert epochs[-1].feed is not None and epochs[-1].feed["heading"] == "unknown"  # consumer gyro: no gyrocompass
     assert not epochs[-1].faults, epochs[-1].faults

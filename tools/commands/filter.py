@@ -250,10 +250,10 @@ def _frames_text(service: ErectionService) -> str:
     from sdins.protocol.receive import format_counts
 
     text = format_counts(service.rx.summary())
-    if service.feed is not None and service.decoder is not None:
+    if service.front is not None:
         text += (
-            f"; feed {service.feed.profile.name}: {format_counts(dict(service.decoder.counts))}, "
-            f"other nodes' frames {service.feed_frames_other}"
+            f"; feed {service.front.profile.name}: {format_counts(dict(service.front.decoder.counts))}, "
+            f"other nodes' frames {service.front.other_frames}"
         )
         if service.feed_problem is not None:
             text += f"; {service.feed_problem}"

@@ -1,0 +1,98 @@
+"""A CAN feed profile's front end: one IMU's frames in, timed body-axis samples out.
+
+A front end turns what the link carries into :class:`~.pairing.Sample` s (body axes, with their
+durations and their losses counted): here the frames of a feed profile (:mod:`sdins.protocol.feeds`),
+judged and grouped by its :class:`~sdins.protocol.feeds.FeedDecoder`, placed on the IMU's time base by
+a :class:`~.feed.FeedSampler`. Every frame is counted once: the profile's (read or refused, by kind in
+the decoder's counts) or another node's (``other_frames``). The service owns what comes after: the
+coarse levelling, the strapdown and the epochs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import can
+
+from sdins.protocol.feeds import FeedDecoder, Reading
+
+from .feed import FeedSampler, FeedSetup
+from .pairing import Sample
+
+
+class CanFeedFront:
+    """The front end of a CAN feed profile.
+
+    Parameters
+    ----------
+    setup : FeedSetup
+        The profile, its mounting and J1939 source.
+    native_ids : set of int
+        The contract's 11-bit IDs (control, the emulator's truth): not the feed's, the service's own.
+    """
+
+    def __init__(self, setup: FeedSetup, native_ids: set[int]) -> None:
+        self.setup = setup
+        self.profile = setup.profile
+        self.decoder = FeedDecoder(setup.profile, setup.j1939_source)
+        self.sampler = FeedSampler(setup.profile, setup.mount)
+        self.other_frames = 0  # frames neither the profile's nor the contract's: counted, never a fault
+        self._native_ids = frozenset(native_ids)
+
+    def takes(self, msg: can.Message) -> bool:
+        """True for a frame this front end reads (not one of the contract's 11-bit IDs)."""
+        return bool(msg.is_extended_id) or msg.arbitration_id not in self._native_ids
+
+    def reset(self) -> None:
+        """A new stream (RESET): the time base starts again; the frame counts go on."""
+        self.sampler = FeedSampler(self.profile, self.setup.mount)
+
+    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
+        """One frame: the readings it completed, and True when it was the profile's own frame refused
+        (a wrong DLC, CRC, source or value; the decoder counts why)."""
+        before = self.decoder.counts["frames"]
+        readings = self.decoder.feed(msg)
+        refused = False
+        if self.decoder.counts["frames"] == before:
+            if self.decoder.message_for(msg) is None:
+                self.other_frames += 1
+            else:
+                refused = True
+        return readings, refused
+
+    def samples(self, readings: list[Reading]) -> list[Sample]:
+        """The readings on the IMU's time base (an imputed sample first where some were lost)."""
+        return [s for r in readings for s in self.sampler.add(r)]
+
+    def flush_readings(self) -> list[Sample]:
+        """The end of the stream: the readings still being assembled, as far as they came."""
+        return self.samples(self.decoder.flush())
+
+    def flush_losses(self) -> list[Sample]:
+        """... then the last losses, found now (an arrival-timed feed's)."""
+        return self.sampler.flush()
+
+    def no_frames_text(self, received: int) -> str:
+        """Why no sample came although ``received`` frames did (FAULT no_feed_frames)."""
+        own = {k: v for k, v in self.decoder.counts.items() if k not in ("frames", "unknown_id")}
+        why = ", ".join(f"{k} {v}" for k, v in own.items())
+        return (
+            f"no frame of feed profile {self.profile.name!r} ({', '.join(self.profile.messages)}) in the first "
+            f"{received} frames received ({self.other_frames} of other nodes; of its own refused: {why or 'none'})"
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The front end's part of the JSON's ``feed``: the frames by kind, the samples' time base, the
+        clock, the J1939 source locked and the frame a sample starts with."""
+        out: dict[str, Any] = {
+            "profile": self.profile.name,
+            "frames": dict(self.decoder.counts),
+            "other_frames": self.other_frames,
+            "samples": dict(self.sampler.stats),
+            "clock": self.sampler.clock_state(),
+        }
+        if self.decoder.source is not None and self.profile.ids == "j1939":
+            out["j1939_source"] = self.decoder.source
+        if self.profile.group == "arrival" and len(self.profile.messages) > 1:
+            out["leader"] = self.decoder.leader  # the message a sample starts with (None: not learnt yet)
+        return out
