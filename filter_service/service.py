@@ -16,7 +16,6 @@ attitude uncertainty (the body may have rotated unseen).
 from __future__ import annotations
 
 import math
-from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -51,8 +50,9 @@ from .faults import Fault, state_of
 from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with_wire_noise
 from .filters import OneRunFilter, erection_filter
 from .front_feed import CanFeedFront
+from .front_native import IMU_MESSAGES, NativeFront
 from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
-from .pairing import SHORT_MEAN, Sample, SamplePairer
+from .pairing import SHORT_MEAN, Sample
 from .results import EpochResult, erect_signals, estimate_signals
 from .strapdown import Strapdown
 from .truth import TruthStore
@@ -129,8 +129,7 @@ class ErectionService:
         self.control_rejected = 0
         self.control_frames = 0  # frames on the control ID, taken before the classifier
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
-        self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
-        self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
+        self.native = NativeFront(self._q_dv, self._q_dth, self.config.dt_s, self.settings.max_index_jump_s)
         self.filter: OneRunFilter = erection_filter(self.config)
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
@@ -153,7 +152,7 @@ class ErectionService:
     def _reset_stream(self) -> None:
         self._take_deferred()  # (the old stream's)
         self.filter.reset()
-        self.pairer = SamplePairer(q_dv=self._q_dv, q_dth=self._q_dth)
+        self.native.reset()
         # noise of imputed data not yet recovered by a sync: a running sum (a list would grow without
         # bound on a stream that has losses and no running-sum frames)
         self._uncharged = np.zeros(N_STATES)
@@ -233,30 +232,15 @@ class ErectionService:
             return []
         if not self.running or self.feed is not None:  # a feed's stream: the contract's IMU frames are not it
             return []
-        samples: list[Sample] = []
-        if name == "IMU_Status" and (problem := self._status_problem(v)) is not None:
+        if name not in IMU_MESSAGES:
+            return []
+        samples, status = self.native.frame(name, v)
+        if status == "restarted":  # the IMU restarted behind the last sample: its E2E sequence too
+            self.rx.reset_sequence()
+        elif status is not None:  # an IMU_Status that passed E2E but cannot be used
             self.content_rejected += 1
-            kind, text = problem
-            self.status_problems[kind] += 1
-            self.last_status_problem[kind] = text
             self._acc.frames_rejected += 1
             self._acc.status_rejected += 1
-            return []
-        if name == "IMU_Status":
-            if v["Restarted"] and self.pairer.latest is not None and v["SampleIndex"] < self.pairer.latest:
-                self.rx.reset_sequence()
-            samples = self.pairer.status(int(v["SampleIndex"]), float(v["SamplePeriod"]), bool(v["Restarted"]))
-        elif name == "IMU_DeltaVelocity":
-            samples = self.pairer.velocity(int(v["SampleTag"]), (v["DV_X"], v["DV_Y"], v["DV_Z"]))
-        elif name == "IMU_DeltaAngle":
-            samples = self.pairer.angle(int(v["SampleTag"]), (v["DTH_X"], v["DTH_Y"], v["DTH_Z"]))
-        elif name == "IMU_VelocityAccum":
-            raw = [round(v[a] / self._q_dv) for a in ("ACC_DV_X", "ACC_DV_Y", "ACC_DV_Z")]
-            samples = self.pairer.accumulated(int(v["SampleTag"]), "dv", raw)
-        elif name == "IMU_AngleAccum":
-            raw = [round(v[a] / self._q_dth) for a in ("ACC_DTH_X", "ACC_DTH_Y", "ACC_DTH_Z")]
-            samples = self.pairer.accumulated(int(v["SampleTag"]), "dtheta", raw)
-        else:
             return []
         if samples:
             self._last_sample_time = msg.timestamp
@@ -274,7 +258,7 @@ class ErectionService:
             if self._coarse_buf:  # a stream shorter than the coarse window: level on what came
                 out += self._level_coarsely()
             return out
-        samples = self.pairer.flush()
+        samples = self.native.flush()
         return self._process(samples) if samples else []
 
     # -- a feed profile's stream ----------------------------------------------------------------------
@@ -454,39 +438,8 @@ class ErectionService:
         return []
 
     # -- samples and epochs -------------------------------------------------------------------------
-    def _status_problem(self, v: dict[str, Any]) -> tuple[str, str] | None:
-        """Why an E2E-valid ``IMU_Status`` cannot be used (a kind and a sentence), or None.
-
-        Before the stream starts its period must divide the epoch; once it runs the period must stay
-        the same (the strapdown and the epoch are built on it: a new rate needs a RESET). Its index
-        may not jump ahead by more than ``max_index_jump_s``.
-        """
-        period = float(v["SamplePeriod"])
-        index = int(v["SampleIndex"])
-        latest = self.pairer.latest
-        if latest is not None and period > 0 and index - latest > self.settings.max_index_jump_s / period:
-            return "index_jump", (
-                f"IMU_Status SampleIndex {index} jumps {index - latest} samples ahead of {latest} "
-                f"(more than max_index_jump_s = {self.settings.max_index_jump_s} s)"
-            )
-        established = self.pairer.period_s if self.strapdown is not None else None
-        if established is not None:
-            if abs(period - established) > 1e-9 * established:
-                return "period_changed", (
-                    f"IMU_Status SamplePeriod {period} s differs from the stream's {established} s (RESET to change)"
-                )
-            return None
-        if not (period > 0):
-            return "period_not_positive", f"IMU_Status SamplePeriod {period} s is not > 0"
-        n = self.config.dt_s / period
-        if abs(n - round(n)) > 1e-6 or round(n) < 1:
-            return "period_not_dividing", (
-                f"IMU_Status SamplePeriod {period} s: the epoch ({self.config.dt_s} s) is not whole samples of it"
-            )
-        return None
-
     def _start(self) -> None:
-        period = self.pairer.period_s
+        period = self.native.period_s
         if period is None or period <= 0:
             raise ValueError("the IMU's sample period is unknown")
         n = self.config.dt_s / period
@@ -494,6 +447,7 @@ class ErectionService:
             raise ValueError(f"the epoch ({self.config.dt_s} s) is not a whole number of samples of {period} s")
         self.samples_per_epoch = round(n)
         self.strapdown = Strapdown(self.config.latitude_deg, period)
+        self.native.running = True
         self.state = State.ALIGNING
 
     def _process(self, samples: list[Sample]) -> list[EpochResult]:
@@ -564,7 +518,7 @@ class ErectionService:
     def _gap_noise(self, gap: int) -> FloatArray:
         """Variances the filter needs when ``gap`` samples were lost and not (yet) recovered."""
         extra = np.zeros(N_STATES)
-        T = self.pairer.period_s or self.config.dt_s
+        T = self.native.period_s or self.config.dt_s
         d = gap * T
         fn, tau, sigma_v = self._sway_now()
         corr = math.exp(-d / tau) * math.cos(TWO_PI * fn * d)

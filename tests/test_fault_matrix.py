@@ -80,7 +80,7 @@ def test_burst_of_50_resyncs_within_one_epoch() -> None:
 
 def test_imu_restart_resyncs_without_fault() -> None:
     r = _run(Faults(restart_s=(30.0,)))
-    assert len(r.epochs) == 91 and r.service.pairer.stats.restarts == 1
+    assert len(r.epochs) == 91 and r.service.native.pairer.stats.restarts == 1
     assert all(e.state is not State.FAULT for e in r.epochs)
     _converges_normally(r)
     _row("IMU restart at 30 s", r, "index and counters reset; no sample lost, no FAULT")

@@ -417,8 +417,8 @@ def test_a_refused_imu_status_says_why_by_kind() -> None:
     }  # (1 s is not whole samples of 3 ms)
     status = codec.encode_frame("IMU_Status", values, counter=0)
     assert svc.handle(status) == []
-    assert svc.status_problems == {"period_not_dividing": 1}
-    assert "SamplePeriod 0.003 s" in svc.last_status_problem["period_not_dividing"]
+    assert svc.native.status_problems == {"period_not_dividing": 1}
+    assert "SamplePeriod 0.003 s" in svc.native.last_status_problem["period_not_dividing"]
     assert svc.content_rejected == 1
 
 

@@ -271,8 +271,8 @@ def _end_text(service: ErectionService, result: LiveResult | None) -> str:
         text += f" ({eos['reason'].lower()}: {eos['samples']} samples sent, {service.n_samples} processed)"
     if result.link_lost:
         text += f"; link lost {len(result.link_lost)}x ({result.link_lost[-1]}), reopened {result.reconnects}x"
-    for kind, n in service.status_problems.most_common(3):
-        text += f"; refused {n} IMU_Status ({kind}; the last: {service.last_status_problem[kind]})"
+    for kind, n in service.native.status_problems.most_common(3):
+        text += f"; refused {n} IMU_Status ({kind}; the last: {service.native.last_status_problem[kind]})"
     if result.reader_errors:
         text += f"; reader errors {result.reader_errors} (last: {result.last_reader_error})"
     return text

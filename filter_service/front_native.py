@@ -1,0 +1,111 @@
+"""The contract's own front end: the IMU frames of ``sdins.dbc`` (what the emulator sends) in, samples out.
+
+``IMU_Status`` (index, period, restart), ``IMU_DeltaVelocity`` / ``IMU_DeltaAngle`` (one sample's
+pulse counts, by tag) and the running sums ``IMU_VelocityAccum`` / ``IMU_AngleAccum`` are paired into
+:class:`~.pairing.Sample` s by :class:`~.pairing.SamplePairer`: lost data imputed, then recovered
+from the sums. An ``IMU_Status`` that passed E2E but cannot be used is refused here, by kind.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+from .pairing import Sample, SamplePairer
+
+#: The contract's messages this front end reads (the rest are the service's: control, truth, end).
+IMU_MESSAGES = frozenset({"IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_VelocityAccum", "IMU_AngleAccum"})
+
+
+class NativeFront:
+    """The front end of the contract's IMU frames.
+
+    Parameters
+    ----------
+    q_dv, q_dth : float, m/s and rad
+        The wire's quanta of a velocity and an angle count (the DBC's scales).
+    dt_s : float, s
+        The epoch: a stream's period must divide it.
+    max_index_jump_s : float, s
+        An ``IMU_Status`` whose index jumps further ahead is refused (a corrupted frame past the CRC).
+    """
+
+    def __init__(self, q_dv: float, q_dth: float, dt_s: float, max_index_jump_s: float) -> None:
+        self.q_dv, self.q_dth = q_dv, q_dth
+        self.dt_s = dt_s
+        self.max_index_jump_s = max_index_jump_s
+        self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
+        self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
+        self.reset()
+
+    def reset(self) -> None:
+        """A new stream: sample 0 is the next one received."""
+        self.pairer = SamplePairer(q_dv=self.q_dv, q_dth=self.q_dth)
+        self.running = False  # the stream's period is taken (the service started its strapdown on it)
+
+    @property
+    def period_s(self) -> float | None:
+        """The stream's sample period, s (None until an ``IMU_Status`` said it)."""
+        return self.pairer.period_s
+
+    def frame(self, name: str, v: dict[str, Any]) -> tuple[list[Sample], str | None]:
+        """One E2E-valid IMU frame's values: the samples it completed, and what became of it when it was
+        an ``IMU_Status``: the kind of problem when it cannot be used (then refused, counted here, and no
+        sample), ``"restarted"`` when the IMU restarted behind the last sample (the E2E sequence begins
+        again)."""
+        if name == "IMU_Status":
+            if (problem := self._status_problem(v)) is not None:
+                kind, text = problem
+                self.status_problems[kind] += 1
+                self.last_status_problem[kind] = text
+                return [], kind
+            latest = self.pairer.latest
+            behind = bool(v["Restarted"]) and latest is not None and v["SampleIndex"] < latest
+            samples = self.pairer.status(int(v["SampleIndex"]), float(v["SamplePeriod"]), bool(v["Restarted"]))
+            return samples, "restarted" if behind else None
+        if name == "IMU_DeltaVelocity":
+            return self.pairer.velocity(int(v["SampleTag"]), (v["DV_X"], v["DV_Y"], v["DV_Z"])), None
+        if name == "IMU_DeltaAngle":
+            return self.pairer.angle(int(v["SampleTag"]), (v["DTH_X"], v["DTH_Y"], v["DTH_Z"])), None
+        if name == "IMU_VelocityAccum":
+            raw = [round(v[a] / self.q_dv) for a in ("ACC_DV_X", "ACC_DV_Y", "ACC_DV_Z")]
+            return self.pairer.accumulated(int(v["SampleTag"]), "dv", raw), None
+        if name == "IMU_AngleAccum":
+            raw = [round(v[a] / self.q_dth) for a in ("ACC_DTH_X", "ACC_DTH_Y", "ACC_DTH_Z")]
+            return self.pairer.accumulated(int(v["SampleTag"]), "dtheta", raw), None
+        return [], None
+
+    def flush(self) -> list[Sample]:
+        """The end of the stream: the samples still waiting for frames (imputed)."""
+        return self.pairer.flush()
+
+    def _status_problem(self, v: dict[str, Any]) -> tuple[str, str] | None:
+        """Why an E2E-valid ``IMU_Status`` cannot be used (a kind and a sentence), or None.
+
+        Before the stream starts its period must divide the epoch; once it runs the period must stay
+        the same (the strapdown and the epoch are built on it: a new rate needs a RESET). Its index
+        may not jump ahead by more than ``max_index_jump_s``.
+        """
+        period = float(v["SamplePeriod"])
+        index = int(v["SampleIndex"])
+        latest = self.pairer.latest
+        if latest is not None and period > 0 and index - latest > self.max_index_jump_s / period:
+            return "index_jump", (
+                f"IMU_Status SampleIndex {index} jumps {index - latest} samples ahead of {latest} "
+                f"(more than max_index_jump_s = {self.max_index_jump_s} s)"
+            )
+        established = self.pairer.period_s if self.running else None
+        if established is not None:
+            if abs(period - established) > 1e-9 * established:
+                return "period_changed", (
+                    f"IMU_Status SamplePeriod {period} s differs from the stream's {established} s (RESET to change)"
+                )
+            return None
+        if not (period > 0):
+            return "period_not_positive", f"IMU_Status SamplePeriod {period} s is not > 0"
+        n = self.dt_s / period
+        if abs(n - round(n)) > 1e-6 or round(n) < 1:
+            return "period_not_dividing", (
+                f"IMU_Status SamplePeriod {period} s: the epoch ({self.dt_s} s) is not whole samples of it"
+            )
+        return None
