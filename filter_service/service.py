@@ -518,7 +518,8 @@ class ErectionService:
     def _gap_noise(self, gap: int) -> FloatArray:
         """Variances the filter needs when ``gap`` samples were lost and not (yet) recovered."""
         extra = np.zeros(N_STATES)
-        T = self.native.period_s or self.config.dt_s
+        # the stream's sample period: a feed's profile's (its pairer never hears an IMU_Status)
+        T = self.front.profile.period_s if self.front is not None else (self.native.period_s or self.config.dt_s)
         d = gap * T
         fn, tau, sigma_v = self._sway_now()
         corr = math.exp(-d / tau) * math.cos(TWO_PI * fn * d)

@@ -17,6 +17,7 @@ from stall_run import check_no_sample_invented, run_pair
 
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
+from sdins.filter_service.model import M1, M2
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.crc import crc8
 from sdins.protocol.feeds import SHIPPED, FeedDecoder, FeedEncoder, Reading, load_profile, parse_mount
@@ -544,3 +545,15 @@ def test_a_bus_busy_with_other_frames_says_no_feed_frames_live(tmp_path: Path) -
     events = [e for e in map(json.loads, out.read_text().splitlines()) if "event" in e]
     assert [e["event"] for e in events] == ["no_feed_frames"], events
     assert "'j1939'" in events[0]["detail"] and "no_feed_frames" in svc.faults
+
+
+def test_a_feeds_long_gap_is_charged_the_sway_over_its_own_duration() -> None:
+    """The noise of a gap of n samples is the sway's change over n periods of the feed (was: n epochs,
+    since a feed's stream has no IMU_Status: 100 samples of j1939 charged as 100 s of sway, not 1 s)."""
+    p = load_profile("j1939")
+    svc = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
+    fn, tau, sigma = svc.config.sway_freq_hz, svc.config.sway_tau_s, svc.config.sigma_sway_mps
+    d = 100 * p.period_s
+    expected = 2.0 * sigma**2 * (1.0 - math.exp(-d / tau) * math.cos(2.0 * math.pi * fn * d))
+    extra = svc._gap_noise(100)
+    assert extra[M1] == pytest.approx(expected, rel=1e-12) and extra[M2] == pytest.approx(expected, rel=1e-12)
