@@ -35,7 +35,7 @@ from sdins.protocol.record import replay
 from sdins.protocol.slcan import LinkLostError
 
 from .realtime import PacedCollector
-from .results import EpochResult
+from .results import EpochResult, ErectFrames
 from .service import ErectionService
 
 log = logging.getLogger(__name__)
@@ -126,7 +126,8 @@ class _Forward(can.Listener):
 
 class Outputs:
     """Where each epoch goes: the bus, a JSON-lines file, rerun, and a status line; events (a lost
-    link, no input) go to the JSON lines and stderr."""
+    link, no input) go to the JSON lines and the log. The service's :class:`~.sink.Sink`: it pushes the
+    estimate (sent at once) and its events here; the run loops hand on what it returns (:meth:`emit`)."""
 
     def __init__(
         self,
@@ -144,9 +145,8 @@ class Outputs:
         self.total_s = total_s
         self.send_failed = 0
         self.estimate_sent_at = 0.0
-        self._sent_ahead: set[int] = set()  # epochs whose ERECT_Estimate went out ahead of their results
-        if bus is not None:
-            service.on_estimate = self._send_estimate
+        self.frames = ErectFrames(service.codec)
+        service.sink = self
         self.epochs = 0
         self.last: EpochResult | None = None
         self.link: Callable[[], dict[str, Any] | None] = lambda: None
@@ -171,20 +171,20 @@ class Outputs:
         except can.CanError:
             self.send_failed += 1
 
-    def _send_estimate(self, epoch: int, msg: can.Message) -> None:
-        """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the service's ``on_estimate``)."""
-        self._send(msg)
+    def estimate(self, epoch: int, est_body_rad: Any) -> None:
+        """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the sink's estimate)."""
+        if self.bus is None:
+            return
+        self._send(self.frames.estimate(epoch, est_body_rad))
         self.estimate_sent_at = time.time()
-        self._sent_ahead.add(epoch)
 
     def emit(self, results: Iterable[EpochResult]) -> None:
         for r in results:
             if self.bus is not None:
-                # the estimate of an epoch this service closed went out already (on_estimate); another
-                # result (one closed before these outputs were attached) is sent whole
-                sent = r.epoch in self._sent_ahead
-                self._sent_ahead.discard(r.epoch)
-                for msg in self.service.output_frames(r, estimate=not sent):
+                # the estimate went out already (estimate_sent: to this sink, which has had a bus since it
+                # was made); a result closed before these outputs were attached is sent whole
+                sent = r.estimate_sent
+                for msg in self.frames.frames(r, estimate=not sent):
                     self._send(msg)
                 if not sent:
                     self.estimate_sent_at = time.time()
@@ -266,15 +266,11 @@ def run_replay(
         if max_epochs is not None:
             results = results[: max(0, max_epochs - outputs.epochs)]  # (a feed's coarse window closes several)
         outputs.emit(results)
-        while service.events:
-            outputs.event(*service.events.pop(0))
         if max_epochs is not None and outputs.epochs >= max_epochs:
             return outputs.epochs
         _tick(service, outputs, seen, msg.timestamp)
         seen = True
     outputs.emit(service.finish())
-    while service.events:
-        outputs.event(*service.events.pop(0))
     return outputs.epochs
 
 
@@ -420,8 +416,6 @@ def _pump(
             return
         results = service.handle(msg)
         outputs.emit(results)
-        while service.events:  # what the service found between epochs (a feed it cannot level)
-            outputs.event(*service.events.pop(0))
         if max_epochs is not None and outputs.epochs >= max_epochs:
             done.set()
         if results:  # the epoch's outputs are out: the next epoch's frames are far off

@@ -7,10 +7,13 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import can
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.codec import Codec
 from sdins.protocol.contract import EPOCH_MODULO, EPOCH_TAG_MODULO, REJECTED_MAX, RX_COUNTER_MODULO, State
+from sdins.protocol.e2e import E2ESender
 from sdins.protocol.units import MERU_TO_RAD_S, RAD_TO_ARCSEC
 
 from .model import ALPHA, GAMMA, STATE_NAMES
@@ -51,6 +54,10 @@ class EpochResult:
     azimuth_floor_rad: float = float("inf")  # the sigma the azimuth is heading to (gyrocompassing)
     azimuth_converged: bool = False
     heading_known: bool = True
+    #: the receiver's counts at the close, for ERECT_Status and ERECT_Counters: (rejected, wrong CRC,
+    #: wrong sequence, lost by the E2E counters)
+    rx_counts: tuple[int, int, int, int] = (0, 0, 0, 0)
+    estimate_sent: bool = False  # its ERECT_Estimate went out at once, to the sink (the rest follow)
 
     def to_json(self) -> dict[str, Any]:
         def arcsec(v: FloatArray | None) -> dict[str, float] | None:
@@ -141,3 +148,36 @@ def erect_signals(
             },
         ),
     ]
+
+
+class ErectFrames:
+    """The ERECT frames of the service's results, each with its alive counter (E2E profile 1): what the
+    run loops' outputs encode, so that results flow one way, from the service to the bus.
+
+    Parameters
+    ----------
+    codec : Codec
+    """
+
+    def __init__(self, codec: Codec) -> None:
+        self.codec = codec
+        self.sender = E2ESender()
+        self._ids = {n: codec[n].frame_id for n in codec.messages}
+
+    def estimate(self, epoch: int, est_body_rad: FloatArray) -> can.Message:
+        """An epoch's ERECT_Estimate (the body's angles, rad), with its alive counter."""
+        name = "ERECT_Estimate"
+        values = estimate_signals(epoch, est_body_rad)
+        return self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
+
+    def frames(self, r: EpochResult, *, estimate: bool = True) -> list[can.Message]:
+        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status, ERECT_Counters and ERECT_AzimuthState of
+        an epoch, each with its alive counter; without ERECT_Estimate when ``estimate`` is False (it went
+        out already, :attr:`EpochResult.estimate_sent`)."""
+        rejected, wrong_crc, wrong_sequence, lost = r.rx_counts
+        signals = erect_signals(r, rejected=rejected, wrong_crc=wrong_crc, wrong_sequence=wrong_sequence, lost=lost)
+        return [
+            self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
+            for name, values in signals
+            if estimate or name != "ERECT_Estimate"
+        ]

@@ -16,7 +16,6 @@ attitude uncertainty (the body may have rotated unseen).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,7 +30,7 @@ from sdins.protocol.contract import (
     Reason,
     State,
 )
-from sdins.protocol.e2e import E2ESender, e2e_crc
+from sdins.protocol.e2e import e2e_crc
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.units import (
     ARCSEC_TO_RAD,
@@ -53,7 +52,8 @@ from .front_feed import CanFeedFront
 from .front_native import IMU_MESSAGES, NativeFront
 from .model import ALPHA, DRIFT, GAMMA, M1, M2, N_STATES, THETA, azimuth_floor_rad
 from .pairing import SHORT_MEAN, Sample
-from .results import EpochResult, erect_signals, estimate_signals
+from .results import EpochResult
+from .sink import Sink
 from .strapdown import Strapdown
 from .truth import TruthStore
 
@@ -110,13 +110,11 @@ class ErectionService:
             self.config, self._tilt_floor = with_wire_noise(self.config, feed.profile)
             self.front = CanFeedFront(feed, {self.codec[n].frame_id for n in self.codec.messages})
         self.rx = ReceiveClassifier(self.codec)
-        self.sender = E2ESender()
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
-        #: Called with each epoch's number and ERECT_Estimate frame as soon as the filter has it, before the
-        #: sigma, the faults and the rest of the epoch are worked out (the outputs send it at once);
-        #: :meth:`output_frames` then leaves it out (``estimate=False``).
-        self.on_estimate: Callable[[int, can.Message], None] | None = None
-        self._mean_sent = -1  # the epoch whose estimate went out from the adaptive filter's mean
+        #: Where the outputs go, one way (:class:`~.sink.Sink`): each epoch's estimate as soon as the filter
+        #: has it, and the events found between epochs. None: nowhere (the events are kept in :attr:`events`).
+        self.sink: Sink | None = None
+        self._estimate_sent = -1  # the epoch whose estimate went to the sink
         self._control = self.codec["ERECT_Control"]
         self._q_dv = self.codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
         self._q_dth = self.codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
@@ -133,7 +131,7 @@ class ErectionService:
         self.filter: OneRunFilter = erection_filter(self.config)
         self.coarse: Coarse | None = None
         self.feed_problem: str | None = None  # why a feed's stream is not taken (FAULT no_feed_frames)
-        self.events: list[tuple[str, str]] = []  # (kind, text) found between epochs, for the outputs
+        self.events: list[tuple[str, str]] = []  # (kind, text) found between epochs: every one, in order
         self.end_of_stream: dict[str, Any] | None = None  # EMU_EndOfStream's values once it came
         self.link_down: str | None = None  # why the link is down (FAULT link_lost), None while it is up
         self._first_tick: float | None = None
@@ -303,7 +301,7 @@ class ErectionService:
             coarse = coarse_level(buf, cfg, self.feed, remove)
         except ValueError as exc:
             if self.feed_problem != str(exc):
-                self.events.append((Fault.COARSE_LEVEL.value, str(exc)))
+                self._event(Fault.COARSE_LEVEL.value, str(exc))
             self.feed_problem = str(exc)
             self._faults.add(Fault.COARSE_LEVEL)
             self.state = State.FAULT
@@ -538,17 +536,17 @@ class ErectionService:
             r_extra = self._uncharged[M1 : M2 + 1].copy()
         q_extra = acc.q_extra if acc.q_extra.any() else None
         est: Estimate
-        self._mean_sent = -1
+        self._estimate_sent = -1
         if acc.received == 0:
             est = self.filter.predict(q_extra)  # a missing epoch: no sample of it arrived
             updated = False
         else:  # the estimate goes out as soon as the mean is known (the bank's: before its covariance)
-            est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean if self.on_estimate else None)
+            est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean if self.sink else None)
             updated = True
         body = self._body(est)
-        if self.on_estimate is not None and self._mean_sent != est.epoch:
-            # the estimate goes out now; its sigma, state and the rest follow
-            self.on_estimate(est.epoch, self.estimate_frame(est.epoch, body))
+        if self.sink is not None and self._estimate_sent != est.epoch:  # (a predict: no mean went out)
+            self.sink.estimate(est.epoch, body)
+            self._estimate_sent = est.epoch
         self._take_deferred()  # the truth of this epoch's last sample, held back until the estimate was out
         sigma_body = self._body_sigma(est, body)
         feed_info = None
@@ -627,6 +625,13 @@ class ErectionService:
             azimuth_floor_rad=az_floor,
             azimuth_converged=az_converged,
             heading_known=heading_known,
+            rx_counts=(
+                self.rx.rejected + self.control_rejected,
+                self.rx.counts[FrameClass.WRONG_CRC],
+                self.rx.counts[FrameClass.WRONG_SEQUENCE],
+                self.rx.e2e.lost,
+            ),
+            estimate_sent=self._estimate_sent == est.epoch,
         )
         self._acc = _EpochAcc()
         return result
@@ -637,12 +642,18 @@ class ErectionService:
         return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
 
     def _send_mean(self, x: FloatArray) -> None:
-        """The filter's ``on_mean``: this epoch's ERECT_Estimate from its mean (the adaptive bank's before
-        its covariance is summed over the models)."""
-        assert self.on_estimate is not None
+        """The filter's ``on_mean``: this epoch's estimate to the sink from its mean (the adaptive bank's
+        before its covariance is summed over the models)."""
+        assert self.sink is not None
         epoch = self.filter.epoch
-        self.on_estimate(epoch, self.estimate_frame(epoch, self._body_of(x)))
-        self._mean_sent = epoch
+        self.sink.estimate(epoch, self._body_of(x))
+        self._estimate_sent = epoch
+
+    def _event(self, kind: str, detail: str) -> None:
+        """A state change between epochs: kept, and to the sink."""
+        self.events.append((kind, detail))
+        if self.sink is not None:
+            self.sink.event(kind, detail)
 
     def _body(self, est: Estimate) -> FloatArray:
         """The body's exact angles: ``mat_0b = mat_01 @ mat_12`` (frame (1)'s estimate, diverged: as is)."""
@@ -717,27 +728,3 @@ class ErectionService:
     def restore_link(self) -> None:
         """The link is back: the next epochs say whether the stream is sound again."""
         self.link_down = None
-
-    # -- outputs ------------------------------------------------------------------------------------
-    def estimate_frame(self, epoch: int, est_body_rad: FloatArray) -> can.Message:
-        """An epoch's ERECT_Estimate with its alive counter (:attr:`on_estimate`)."""
-        name = "ERECT_Estimate"
-        values = estimate_signals(epoch, est_body_rad)
-        return self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
-
-    def output_frames(self, r: EpochResult, *, estimate: bool = True) -> list[can.Message]:
-        """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status, ERECT_Counters and ERECT_AzimuthState of an
-        epoch, each with its alive counter; without ERECT_Estimate when ``estimate`` is False (it went out
-        already, through :attr:`on_estimate`)."""
-        signals = erect_signals(
-            r,
-            rejected=self.rx.rejected + self.control_rejected,
-            wrong_crc=self.rx.counts[FrameClass.WRONG_CRC],
-            wrong_sequence=self.rx.counts[FrameClass.WRONG_SEQUENCE],
-            lost=self.rx.e2e.lost,
-        )
-        return [
-            self.codec.encode_frame(name, values, counter=self.sender.next(self._ids[name]), saturate=True)
-            for name, values in signals
-            if estimate or name != "ERECT_Estimate"
-        ]

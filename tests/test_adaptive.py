@@ -26,6 +26,7 @@ from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
 from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
 from sdins.filter_service.filters import erection_filter, erection_filter_batch
 from sdins.filter_service.model import BETA, GAMMA, STATE_NAMES
+from sdins.filter_service.results import ErectFrames
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
 from sdins.tools.harness import run_scenario
 from sdins.tools.metrics import run_filter
@@ -293,7 +294,7 @@ def test_the_azimuth_reports_its_own_state_on_a_long_run() -> None:
     js = last.to_json()["azimuth"]
     assert js["converged"] is True and js["heading_known"] is True
     assert js["floor_arcsec"] == pytest.approx(floor[-1]) and js["sigma_arcsec"] == pytest.approx(sigma[-1])
-    decoded = dict(run.service.codec.decode_frame(m) for m in run.service.output_frames(last))
+    decoded = dict(run.service.codec.decode_frame(m) for m in ErectFrames(run.service.codec).frames(last))
     v = next(values for c, values in decoded.items() if c.name == "ERECT_AzimuthState")
     assert v["AzimuthConverged"] == 1 and v["HeadingKnown"] == 1
     assert v["FLOOR_ALPHA"] == pytest.approx(floor[-1], abs=0.005)  # 0.01 arcsec per count

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.kalman import is_positive_definite
-from sdins.filter_service.results import EpochResult
+from sdins.filter_service.results import EpochResult, ErectFrames
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Command
@@ -152,7 +152,7 @@ def _check_epoch(r: EpochResult, service: ErectionService) -> None:
     x, P = r.x, service.filter.P  # the filter's covariance is this epoch's until the next closes
     assert np.all(np.isfinite(x)) and np.all(np.isfinite(P)), f"epoch {r.epoch}: non-finite state"
     assert np.array_equal(P, P.T), f"epoch {r.epoch}: P not symmetric"
-    for msg in service.output_frames(r):  # the outputs encode whatever the state (saturated)
+    for msg in ErectFrames(service.codec).frames(r):  # the outputs encode whatever the state (saturated)
         assert len(msg.data) == 8
 
 

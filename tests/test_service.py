@@ -20,7 +20,7 @@ from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
 from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
 from sdins.filter_service.live import Outputs, run_replay
-from sdins.filter_service.results import estimate_signals
+from sdins.filter_service.results import ErectFrames, estimate_signals
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Command, State
@@ -55,7 +55,7 @@ def test_output_frames_are_the_contract_and_cantools_reads_them() -> None:
 
     db = cantools.database.load_file(str(dbc_path()))
     r = run_scenario(load_scenario("baseline"), seed=2, duration_s=5.0)
-    frames = r.service.output_frames(r.epochs[-1])
+    frames = ErectFrames(r.service.codec).frames(r.epochs[-1])
     names = [CODEC.by_id[f.arbitration_id].name for f in frames]
     assert names == [
         "ERECT_Estimate",
@@ -441,7 +441,15 @@ def test_the_closing_samples_truth_is_taken_after_its_estimate_went_out() -> Non
     truth_ids = {CODEC[n].frame_id for n in ("EMU_Truth", "EMU_TruthAzimuth")}
     service = ErectionService()
     classified_at_estimate: list[int] = []
-    service.on_estimate = lambda epoch, msg: classified_at_estimate.append(service.rx.total)
+
+    class Recorder:  # the service's sink: what was classified when the estimate came
+        def estimate(self, epoch: int, est_body_rad: np.ndarray) -> None:
+            classified_at_estimate.append(service.rx.total)
+
+        def event(self, kind: str, detail: str) -> None:
+            pass
+
+    service.sink = Recorder()
     handled, epochs, last_truth = 0, 0, {}
     for m in frames:
         if m.arbitration_id in truth_ids:
