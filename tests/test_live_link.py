@@ -299,11 +299,18 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
 
 def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -> None:
     out = tmp_path / "demo"
+    # 600 s of pad time (100 s at the demo's 6x): still running when a loaded host's test gets to the
+    # signal (with the default 120 s a starved test saw the whole demo end first, status 0)
     proc = subprocess.Popen(
-        [*CLI, "demo", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        [*CLI, "demo", "--out", str(out), "--duration", "600"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         wait_until(lambda: len(_lines(out / "demo.jsonl")) >= 12, "12 epochs of the demo", 60.0)
+        assert proc.poll() is None, "the demo ended before it was interrupted"
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         _, stderr = _communicate(proc, timeout=30)
@@ -315,7 +322,7 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
     # both processes stop within a second; the summary and the PNG of what ran take a moment more
     assert took < wall_s(2.5), f"{took:.2f} s"
     rows = load_jsonl(out / "demo.jsonl")
-    assert 12 <= len(rows) < 120
+    assert 12 <= len(rows) < 600
     verify = _rrd_verify(out / "demo.rrd")
     assert verify.returncode == 0, verify.stderr
     summary = (out / "summary.md").read_text()
