@@ -16,7 +16,8 @@ import can
 
 from sdins.protocol.feeds import FeedDecoder, Reading
 
-from .feed import FeedSampler, FeedSetup
+from .feed import FeedSampler
+from .feed_setup import FeedSetup
 from .pairing import Sample
 
 

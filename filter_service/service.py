@@ -46,7 +46,7 @@ from sdins.protocol.units import (
 from .config import ErectionConfig, ServiceConfig
 from .erection import Estimate
 from .faults import Fault, state_of
-from .feed import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with_wire_noise
+from .feed_setup import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with_wire_noise
 from .filters import OneRunFilter, erection_filter
 from .front_feed import CanFeedFront
 from .front_native import IMU_MESSAGES, NativeFront
@@ -90,7 +90,7 @@ class ErectionService:
         A feed profile's stream instead of the native pulse counts (:mod:`filter_service.feed`):
         the profile's frames are decoded into samples on its time base, levelled coarsely, and
         epochs close on time. ``config`` is then the filter's for the feed's grade
-        (:func:`~filter_service.feed.feed_filter_config`); the feed's resolution is added to it.
+        (:func:`~filter_service.feed_setup.feed_filter_config`); the feed's resolution is added to it.
     """
 
     def __init__(

@@ -16,7 +16,8 @@ from feed_runs import replay_feed
 from stall_run import check_no_sample_invented, run_pair
 
 from sdins.emulator.scenario import load_scenario
-from sdins.filter_service.feed import FeedSampler, FeedSetup, feed_filter_config
+from sdins.filter_service.feed import FeedSampler
+from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
 from sdins.filter_service.model import M1, M2
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.crc import crc8

@@ -18,7 +18,7 @@ import pytest
 from acme_imu import USER_DBC, USER_PROFILE
 
 from sdins.emulator.scenario import load_scenario
-from sdins.filter_service.feed import FeedSetup, feed_filter_config
+from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
 from sdins.protocol.feeds import SHIPPED, load_profile
 from sdins.tools.harness import run_scenario
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from sdins.filter_service.config import ServiceConfig
-from sdins.filter_service.feed import FeedSetup, feed_filter_config
+from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.feeds import FeedEncoder, load_profile
 

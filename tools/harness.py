@@ -20,7 +20,7 @@ from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
 from sdins.filter_service.config import ErectionConfig, ServiceConfig
-from sdins.filter_service.feed import FeedSetup
+from sdins.filter_service.feed_setup import FeedSetup
 from sdins.filter_service.live import Outputs, run_live
 from sdins.filter_service.results import EpochResult
 from sdins.filter_service.service import ErectionService

@@ -66,7 +66,7 @@ def _preset_keys(name: str) -> dict[str, Any]:
 
 
 def feed_filter_config_of(feed: Any) -> ErectionConfig:
-    from sdins.filter_service.feed import feed_filter_config
+    from sdins.filter_service.feed_setup import feed_filter_config
 
     return feed_filter_config(feed.profile)
 
@@ -84,7 +84,7 @@ def feed_setup(args: argparse.Namespace) -> Any:
             if v is not None:
                 raise ValueError(f"{flag} needs --feed (the native feed's axes are the body's)")
         return None
-    from sdins.filter_service.feed import FeedSetup
+    from sdins.filter_service.feed_setup import FeedSetup
 
     h = args.heading_deg
     if h is not None and not (math.isfinite(h) and -360.0 <= h <= 360.0):
