@@ -23,7 +23,7 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.attitude import angles_from_mat_0b, mat_0b_from_angles
+from sdins.protocol.attitude import mat_0b_from_angles
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import (
     Command,
@@ -43,6 +43,7 @@ from sdins.protocol.units import (
     TWO_PI,
 )
 
+from .body import body_angles, body_sigma, in_domain
 from .config import ErectionConfig, ServiceConfig
 from .erection import Estimate
 from .faults import Fault, state_of
@@ -60,7 +61,6 @@ from .truth import TruthStore
 FloatArray = NDArray[np.floating[Any]]
 STRAPDOWN_BATCH = 8  # samples carried through the strapdown at once (and at every epoch's end)
 FEEDBACK_DRIFT_SIGN = 1.0  # theta' = -[w0] theta - d: a drift d in frame 1 is the gyros' excess rate
-MAX_TILT_RAD = 0.5  # beyond this tilt (28.6 deg) the erection model means nothing: FAULT "diverged"
 
 
 @dataclass
@@ -388,7 +388,7 @@ class ErectionService:
         stays within the paper's small angles however far a poor gyro would carry it."""
         assert self.strapdown is not None
         theta = np.asarray(self.filter.x[ALPHA : GAMMA + 1])
-        if not self._in_domain(theta):
+        if not in_domain(theta):
             return
         mat_12 = self.strapdown.mat_12
         drift_1 = self.filter.zero_states(DRIFT)
@@ -543,12 +543,13 @@ class ErectionService:
         else:  # the estimate goes out as soon as the mean is known (the bank's: before its covariance)
             est = self.filter.step(m, q_extra, r_extra, on_mean=self._send_mean if self.sink else None)
             updated = True
-        body = self._body(est)
+        assert self.strapdown is not None
+        body = body_angles(est.x, self.strapdown.mat_12)
         if self.sink is not None and self._estimate_sent != est.epoch:  # (a predict: no mean went out)
             self.sink.estimate(est.epoch, body)
             self._estimate_sent = est.epoch
         self._take_deferred()  # the truth of this epoch's last sample, held back until the estimate was out
-        sigma_body = self._body_sigma(est, body)
+        sigma_body = body_sigma(est.x, est.P, self.strapdown.mat_12)
         feed_info = None
         if self.feed is not None:
             feed_info = self.feed_summary()
@@ -578,7 +579,7 @@ class ErectionService:
             faults.add(Fault.STALE_INPUT)
         if acc.status_rejected:
             faults.add(Fault.IMU_STATUS)
-        if not self._in_domain(np.asarray(est.x[ALPHA : GAMMA + 1])):
+        if not in_domain(np.asarray(est.x[ALPHA : GAMMA + 1])):
             faults.add(Fault.DIVERGED)
         if self.link_down is not None:
             faults.add(Fault.LINK_LOST)
@@ -636,17 +637,13 @@ class ErectionService:
         self._acc = _EpochAcc()
         return result
 
-    @staticmethod
-    def _in_domain(theta: FloatArray) -> bool:
-        """The estimate is a tilt the erection model can mean: beta, gamma within 0.5 rad (28.6 deg)."""
-        return bool(np.all(np.isfinite(theta))) and float(theta[1] ** 2 + theta[2] ** 2) < MAX_TILT_RAD**2
-
     def _send_mean(self, x: FloatArray) -> None:
         """The filter's ``on_mean``: this epoch's estimate to the sink from its mean (the adaptive bank's
         before its covariance is summed over the models)."""
         assert self.sink is not None
         epoch = self.filter.epoch
-        self.sink.estimate(epoch, self._body_of(x))
+        assert self.strapdown is not None
+        self.sink.estimate(epoch, body_angles(x, self.strapdown.mat_12))
         self._estimate_sent = epoch
 
     def _event(self, kind: str, detail: str) -> None:
@@ -654,38 +651,6 @@ class ErectionService:
         self.events.append((kind, detail))
         if self.sink is not None:
             self.sink.event(kind, detail)
-
-    def _body(self, est: Estimate) -> FloatArray:
-        """The body's exact angles: ``mat_0b = mat_01 @ mat_12`` (frame (1)'s estimate, diverged: as is)."""
-        return self._body_of(est.x)
-
-    def _body_of(self, x: FloatArray) -> FloatArray:
-        assert self.strapdown is not None
-        theta = np.array(x[ALPHA : GAMMA + 1])
-        if not self._in_domain(theta):  # diverged (garbage accepted, or a wrong model): no exact angles
-            return theta
-        return angles_from_mat_0b(mat_0b_from_angles(*theta) @ self.strapdown.mat_12)
-
-    def _body_sigma(self, est: Estimate, b: FloatArray) -> FloatArray:
-        """The sigma of the body's angles ``b`` (:meth:`_body`) through the Jacobian."""
-        assert self.strapdown is not None
-        mat_12 = self.strapdown.mat_12
-        theta = np.array(est.x[ALPHA : GAMMA + 1])
-        if not self._in_domain(theta):
-            return np.sqrt(np.maximum(np.diag(np.asarray(est.P))[ALPHA : GAMMA + 1], 0.0))
-
-        def body(th: FloatArray) -> FloatArray:
-            return angles_from_mat_0b(mat_0b_from_angles(*th) @ mat_12)
-
-        h = 1e-7
-        J = np.empty((3, 3))
-        for j in range(3):
-            d = np.zeros(3)
-            d[j] = h
-            J[:, j] = (body(theta + d) - body(theta - d)) / (2 * h)
-        J[0] = np.where(np.abs(J[0]) > 1e3, 0.0, J[0])  # alpha wraps at +-pi: no Jacobian across it
-        P = np.asarray(est.P)[ALPHA : GAMMA + 1, ALPHA : GAMMA + 1]
-        return np.sqrt(np.maximum(np.diag(J @ P @ J.T), 0.0))
 
     # -- time ---------------------------------------------------------------------------------------
     def tick(self, now: float) -> bool:
