@@ -17,7 +17,7 @@ FloatArray = NDArray[np.floating[Any]]
 
 
 class Sink(Protocol):
-    """The service's outputs (``live.Outputs``; a test's recorder)."""
+    """The service's outputs (``outputs.Outputs``; a test's recorder)."""
 
     def estimate(self, epoch: int, est_body_rad: FloatArray) -> None:
         """Epoch ``epoch``'s estimate of the body's angles (alpha, beta, gamma), rad, at once."""

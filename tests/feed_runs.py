@@ -10,7 +10,8 @@ from typing import Any
 import can
 
 from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
-from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.live import run_replay
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.feeds import load_profile
 

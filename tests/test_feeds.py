@@ -515,7 +515,8 @@ def test_a_bus_busy_with_other_frames_says_no_feed_frames_live(tmp_path: Path) -
     import json
     import threading
 
-    from sdins.filter_service.live import Outputs, run_live
+    from sdins.filter_service.live import run_live
+    from sdins.filter_service.outputs import Outputs
     from sdins.protocol.transport import open_bus
 
     p = load_profile("j1939")

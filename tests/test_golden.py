@@ -18,7 +18,8 @@ from typing import Any
 
 import pytest
 
-from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.live import run_replay
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 
 DATA = Path(__file__).resolve().parent / "data"

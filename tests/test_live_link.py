@@ -23,7 +23,8 @@ from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.config import ServiceConfig
-from sdins.filter_service.live import End, Outputs, run_live
+from sdins.filter_service.live import End, run_live
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import State

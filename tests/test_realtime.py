@@ -10,7 +10,8 @@ import pytest
 
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.scenario import load_scenario
-from sdins.filter_service.live import Outputs, run_live
+from sdins.filter_service.live import run_live
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.realtime import PacedCollector
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.transport import open_bus

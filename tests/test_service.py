@@ -19,7 +19,8 @@ from timing import wait_until
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
 from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
-from sdins.filter_service.live import Outputs, run_replay
+from sdins.filter_service.live import run_replay
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.results import ErectFrames, estimate_signals
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec

@@ -21,7 +21,8 @@ from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
 from sdins.filter_service.config import ErectionConfig, ServiceConfig
 from sdins.filter_service.feed_setup import FeedSetup
-from sdins.filter_service.live import Outputs, run_live
+from sdins.filter_service.live import run_live
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.results import EpochResult
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.transport import open_bus

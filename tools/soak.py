@@ -28,7 +28,8 @@ import numpy as np
 
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.scenario import load_scenario
-from sdins.filter_service.live import LiveResult, Outputs, run_live
+from sdins.filter_service.live import LiveResult, run_live
+from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.transport import open_bus

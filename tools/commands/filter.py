@@ -131,7 +131,8 @@ def add_feed_arguments(p: argparse.ArgumentParser, *, receiver: bool) -> None:
 def run(args: argparse.Namespace) -> int:
     import can
 
-    from sdins.filter_service.live import End, Outputs, run_live, run_replay
+    from sdins.filter_service.live import End, run_live, run_replay
+    from sdins.filter_service.outputs import Outputs
     from sdins.protocol.contract import State
     from sdins.protocol.receive import format_counts
     from sdins.protocol.record import SUFFIXES, replay

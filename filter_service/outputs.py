@@ -1,0 +1,147 @@
+"""Where each epoch goes: the bus (the ERECT frames), a JSON-lines file, rerun, and a status line;
+the events to the JSON lines and the log. :class:`Outputs` is the service's sink (:mod:`.sink`): the
+service pushes the estimate and its events to it, and the run loops (:mod:`.live`) hand on the results
+:meth:`~.service.ErectionService.handle` returns."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import IO, Any
+
+import can
+
+from .results import EpochResult, ErectFrames
+from .service import ErectionService
+
+log = logging.getLogger(__name__)
+
+
+class Outputs:
+    """Where each epoch goes: the bus, a JSON-lines file, rerun, and a status line; events (a lost
+    link, no input) go to the JSON lines and the log. The service's :class:`~.sink.Sink`: it pushes the
+    estimate (sent at once) and its events here; the run loops hand on what it returns (:meth:`emit`)."""
+
+    def __init__(
+        self,
+        service: ErectionService,
+        *,
+        bus: can.BusABC | None = None,
+        out: str | Path | None = None,
+        rerun: str | None = None,
+        status: bool = False,
+        total_s: float | None = None,
+    ) -> None:
+        self.service = service
+        self.bus = bus
+        self.status = status
+        self.total_s = total_s
+        self.send_failed = 0
+        self.estimate_sent_at = 0.0
+        self.frames = ErectFrames(service.codec)
+        service.sink = self
+        self.epochs = 0
+        self.last: EpochResult | None = None
+        self.link: Callable[[], dict[str, Any] | None] = lambda: None
+        self._file: IO[str] | None = None
+        self._status_shown = False
+        if out is not None:
+            path = Path(out)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = path.open("w", encoding="utf-8")
+        self.rerun = None
+        if rerun is not None:
+            from .rerun_log import RerunLogger
+
+            self.rerun = RerunLogger(rerun)
+            if rerun.startswith("serve"):
+                log.warning("rerun: connect a viewer to %s", self.rerun.url)
+
+    def _send(self, msg: can.Message) -> None:
+        assert self.bus is not None
+        try:
+            self.bus.send(msg, timeout=0.1)
+        except can.CanError:
+            self.send_failed += 1
+
+    def estimate(self, epoch: int, est_body_rad: Any) -> None:
+        """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the sink's estimate)."""
+        if self.bus is None:
+            return
+        self._send(self.frames.estimate(epoch, est_body_rad))
+        self.estimate_sent_at = time.time()
+
+    def emit(self, results: Iterable[EpochResult]) -> None:
+        for r in results:
+            if self.bus is not None:
+                # the estimate went out already (estimate_sent: to this sink, which has had a bus since it
+                # was made); a result closed before these outputs were attached is sent whole
+                sent = r.estimate_sent
+                for msg in self.frames.frames(r, estimate=not sent):
+                    self._send(msg)
+                if not sent:
+                    self.estimate_sent_at = time.time()
+            if self._file is not None:
+                record = r.to_json()
+                link = self.link()
+                if link is not None:
+                    record["link"] = link
+                self._file.write(json.dumps(record) + "\n")
+                self._file.flush()
+            if self.rerun is not None:
+                self.rerun.log(r)
+            self.epochs += 1
+            self.last = r
+            if self.status:
+                self.print_status(r)
+
+    def event(self, kind: str, detail: str) -> None:
+        """A state change between epochs: a warning on this module's logger (the CLI shows it as one line)
+        and one JSON line ``{"event": kind, ...}``."""
+        s = self.service
+        if self._status_shown:
+            print(file=sys.stderr)
+            self._status_shown = False
+        log.warning("%s %s: %s", s.state.name, kind, detail)
+        if self._file is not None:
+            record = {
+                "event": kind,
+                "time": time.time(),
+                "state": s.state.name,
+                "faults": s.faults,
+                "detail": detail,
+                "epochs": self.epochs,
+                "frames": s.rx.summary(),
+            }
+            link = self.link()
+            if link is not None:
+                record["link"] = link
+            self._file.write(json.dumps(record) + "\n")
+            self._file.flush()
+
+    def print_status(self, r: EpochResult) -> None:
+        arc = r.to_json()
+        est, sig = arc["est_arcsec"], arc["sigma_arcsec"]
+        rx = self.service.rx
+        total = f"/{self.total_s:g}" if self.total_s else ""
+        print(
+            f"\r[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
+            f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
+            f"frames {rx.total} rejected {rx.rejected}   ",
+            end="",
+            file=sys.stderr,
+            flush=True,
+        )
+        self._status_shown = True
+
+    def close(self) -> None:
+        if self._status_shown:
+            print(file=sys.stderr)
+        if self._file is not None:
+            self._file.close()
+        if self.rerun is not None:
+            self.rerun.close()
