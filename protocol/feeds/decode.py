@@ -35,12 +35,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..crc import crc8
+from .judge import FrameJudge
 from .profile import FeedProfile, Instrument
 
 FloatArray = NDArray[np.floating[Any]]
-#: SAE J1939-71's largest valid raw value of an 8-, 16- and 32-bit parameter; above it the ranges mean
-#: "parameter specific" and reserved (0xFB..0xFD), "error indicator" (0xFE..) and "not available" (0xFF..)
-J1939_VALID_MAX = {8: 0xFA, 16: 0xFAFF, 32: 0xFAFFFFFF}
 #: The classes every frame the decoder is given falls in, one each (:attr:`FeedDecoder.counts` has also
 #: ``samples`` and ``incomplete``: of the readings).
 FRAME_CLASSES = (
@@ -158,7 +156,7 @@ class FeedDecoder:
             key = cantools.j1939.pgn_from_frame_id(m.frame_id) if profile.ids == "j1939" else m.frame_id
             self._by_key[key] = m
         self._needed = set(profile.messages)
-        self._checks: dict[str, list[tuple[str, int, str, float, float, str | None]]] = {}
+        self._judge = FrameJudge(profile)
         self._last_values: dict[str, dict[str, Any]] = {}  # each message's values in the last sample given out
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
@@ -180,53 +178,6 @@ class FeedDecoder:
             m0 = profile.db.get_message_by_name(profile.messages[0])
             sig = m0.get_signal_by_name(crc.signal)
             self._crc_byte = sig.start // 8
-
-    def _checks_for(self, m: Any) -> list[tuple[str, int, str, float, float, str | None]]:
-        """The measurement signals of message ``m`` to judge: (signal, bit length, instrument quantity,
-        to SI per unit, the limit in SI per second, the exponent signal in the same frame or None)."""
-        checks = self._checks.get(m.name)
-        if checks is None:
-            p = self.profile
-            checks = []
-            for inst, limit in ((p.gyro, p.max_rate_rad_s), (p.accel, p.max_accel_mps2)):
-                exp = inst.exponent.signal if inst.exponent is not None and inst.exponent.message == m.name else None
-                for ref in inst.signals:
-                    if ref.message == m.name:
-                        length = m.get_signal_by_name(ref.signal).length
-                        checks.append((ref.signal, length, inst.quantity, inst.to_si, limit, exp))
-            self._checks[m.name] = checks
-        return checks
-
-    def _judge(self, m: Any, data: bytes, values: dict[str, Any]) -> str | None:
-        """Why a decoded frame of the profile's is no reading, or None: a J1939 parameter in its
-        reserved ranges (SAE J1939-71: ``error_indicator``, ``not_available``, ``reserved_value``), one
-        of the profile's ``[invalid]`` raw values (``invalid_value``), or a value beyond what an IMU on
-        a pad can read (``[limits]``: ``beyond_limits``)."""
-        p = self.profile
-        checks = self._checks_for(m)
-        raw: dict[str, Any] | None = None
-        if p.ids == "j1939" or p.invalid:
-            raw = m.decode(data, decode_choices=False, scaling=False)
-        if p.ids == "j1939" and raw is not None:
-            for sig, length, *_ in checks:
-                if length in J1939_VALID_MAX and int(raw[sig]) > J1939_VALID_MAX[length]:
-                    top = int(raw[sig]) >> (length - 8)  # the parameter's most significant byte
-                    return "not_available" if top == 0xFF else "error_indicator" if top == 0xFE else "reserved_value"
-        if p.invalid and raw is not None:
-            for ref, bad in p.invalid.items():
-                if ref.message == m.name and int(raw[ref.signal]) in bad:
-                    return "invalid_value"
-        for sig, _, quantity, to_si, limit, exp in checks:
-            v = float(values[sig]) * to_si
-            if exp is not None:
-                v *= 2.0 ** -float(values[exp])
-            if quantity == "increment":
-                v /= p.period_s
-            elif quantity == "delta_quaternion":
-                v = 2.0 * v / p.period_s if sig != p.gyro.signals[0].signal else 0.0  # the vector part: a rate
-            if not abs(v) <= limit:
-                return "beyond_limits"
-        return None
 
     @property
     def extended(self) -> bool:
@@ -267,7 +218,7 @@ class FeedDecoder:
         except Exception:  # cantools' own errors: a payload its layout cannot take
             self.counts["bad_value"] += 1
             return []
-        if (why := self._judge(m, data, values)) is not None:
+        if (why := self._judge.why(m, data, values)) is not None:
             self.counts[why] += 1  # the profile's frame, but no reading: never believed
             return []
         self.counts["frames"] += 1
