@@ -308,13 +308,15 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # a hang shows its threads
     )
     try:
         wait_until(lambda: len(_lines(out / "demo.jsonl")) >= 12, "12 epochs of the demo", 60.0)
         assert proc.poll() is None, "the demo ended before it was interrupted"
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
-        _, stderr = _communicate(proc, timeout=30)
+        # three processes end and the PNG is drawn: on a host loaded past its cores that took over 30 s
+        _, stderr = _communicate(proc, timeout=wall_s(30.0))
         took = time.monotonic() - t0
     finally:
         if proc.poll() is None:
