@@ -301,7 +301,8 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
 def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     # 600 s of pad time (100 s at the demo's 6x): still running when a loaded host's test gets to the
-    # signal (with the default 120 s a starved test saw the whole demo end first, status 0)
+    # signal. Started with SIGINT ignored, as a non-interactive shell starts a background job (a CI
+    # runner's `... &`): Python keeps it ignored unless told, and the demo then ran on to its end (status 0)
     proc = subprocess.Popen(
         [*CLI, "demo", "--out", str(out), "--duration", "600"],
         cwd=ROOT,
@@ -309,6 +310,7 @@ def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -
         stderr=subprocess.PIPE,
         text=True,
         env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # a hang shows its threads
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         wait_until(lambda: len(_lines(out / "demo.jsonl")) >= 12, "12 epochs of the demo", 60.0)

@@ -27,6 +27,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; exit status 0 on success, 2 on bad input, 3 on a lost link (filter), 130 on Ctrl-C."""
     _quiet_driver_logs()
     _show_library_logs()
+    _interruptible()
     parser = build_parser()
     args = parser.parse_args(argv)
     import can  # (after parsing: --help needs no python-can)
@@ -68,6 +69,17 @@ def _show_library_logs() -> None:
     level = os.environ.get("SDINS_LOG", "").upper()
     log.setLevel(getattr(logging, level, logging.INFO) if level else logging.INFO)
     log.propagate = False
+
+
+def _interruptible() -> None:
+    """SIGINT raises KeyboardInterrupt (every command ends on it with status 130), also when the process
+    started with SIGINT ignored: a non-interactive shell starts its background jobs so, and Python then
+    keeps it ignored (``sdins demo &`` would run on through ``kill -INT``)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def _quiet_driver_logs() -> None:
