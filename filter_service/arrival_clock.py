@@ -46,7 +46,9 @@ MIN_SPAN_S = 0.5  # ... and this long
 PERIOD_RANGE = (1.0 / 64.0, 4.0)  # the period on the host's clock, as a multiple of the nominal one
 PACE_STEP = 0.25  # the stream's pace (nominal / host period: an emulator's --speed) is a multiple of this ...
 PACE_SNAP = 0.03  # ... when the first readings say within this of one (else the line's own, not held)
-PACE_READINGS = 2048  # the first readings whose median spacing says the pace
+PACE_READINGS = 1024  # the first readings whose spacing says the pace (once this many came) ...
+PACE_SKIP = 0.5  # ... leaving out this share of them (the frames queued while the service started) ...
+PACE_WINDOW = 64  # ... over windows of this many readings (a loaded host reads in clumps)
 FIT_SPAN_S = 30.0  # the line is the LP's over about this much of the newest arrivals
 MAX_DRIFT = 5e-4  # then the period stays within this of the paced one (a crystal is within 1e-4)
 MAX_HULL = 4096  # hull vertices kept (the oldest half dropped beyond: the line then follows a drifting clock)
@@ -97,7 +99,7 @@ class ArrivalClock:
         self._offset = 0.0  # the line: a - a_ref = offset + slope j
         self._paced: float | None = None  # the period the pace says, once the line was first ready
         self._paced_tried = False
-        self._spacing: list[float] = []  # the first readings' spacing per sample, s (the pace)
+        self._firsts: list[tuple[int, float]] = []  # the first readings' (base, y): the pace
         self._last: tuple[int, float] | None = None
         self.max_delay_s = 0.0
         self.last_delay_s = 0.0
@@ -162,7 +164,7 @@ class ArrivalClock:
             log.warning("arrival clock: %.1f s of steady readings above the line: it starts again", run_s)
             self._paced = None
             self._paced_tried = False
-            self._spacing.clear()
+            self._firsts.clear()
             h.clear()
             self._n = 0
             self._sum_j = 0.0
@@ -210,7 +212,7 @@ class ArrivalClock:
         near): from the first readings' median spacing per sample, which a loss, a stall's burst or a
         duplicate 10 us after a reading hardly moves; else from the line (losses and duplicates not
         found yet in it make it a few per cent off)."""
-        for spacing in (float(np.median(self._spacing)) if self._spacing else 0.0, self._slope):
+        for spacing in (self._first_spacing(), self._slope):
             snapped = self._snap(spacing)
             if snapped is not None:
                 return snapped
@@ -220,6 +222,20 @@ class ArrivalClock:
             PACE_STEP,
         )
         return None
+
+    def _first_spacing(self) -> float:
+        """The first readings' spacing per sample, s: the median over windows of :data:`PACE_WINDOW`
+        readings of their time per sample, past the first :data:`PACE_SKIP` of them (a service that
+        starts late reads a queue at once). A loaded host reads in clumps (a reading's own gap is then
+        0 or several periods, and their median anything between: 6.75x for a 4x stream was seen); over
+        a window the clumps average out, and the few windows with a loss, a burst or a duplicate are
+        outvoted."""
+        pts = self._firsts[int(PACE_SKIP * len(self._firsts)) :]
+        k = min(PACE_WINDOW, len(pts) // 4)
+        if k < 1:
+            return 0.0
+        rates = [(pts[i + k][1] - pts[i][1]) / (pts[i + k][0] - pts[i][0]) for i in range(len(pts) - k)]
+        return float(np.median(rates))
 
     def _snap(self, spacing: float) -> float | None:
         if not spacing > 0:
@@ -254,7 +270,7 @@ class ArrivalClock:
             lo, hi = self._paced * (1.0 - MAX_DRIFT), self._paced * (1.0 + MAX_DRIFT)
         self._slope = min(max((y2 - y1) / (x2 - x1), lo), hi)
         self._offset = y1 - self._slope * x1
-        if self._paced is None and not self._paced_tried and self.ready:
+        if self._paced is None and not self._paced_tried and self.ready and len(self._firsts) >= PACE_READINGS:
             self._paced_tried = True
             self._paced = self._pace()
             if self._paced is not None:
@@ -280,8 +296,8 @@ class ArrivalClock:
         self._unit = unit
         y = a - self._a_ref
         last = self._last
-        if self._paced is None and last is not None and base > last[0] and len(self._spacing) < PACE_READINGS:
-            self._spacing.append((y - last[1]) / (base - last[0]))
+        if self._paced is None and (last is None or base > last[0]) and len(self._firsts) < PACE_READINGS:
+            self._firsts.append((base, y))
         self._last = (base, y)
         self._push(base, y)
         r = self._recent
