@@ -12,11 +12,11 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from timing import wait_until
 
 from sdins.emulator.paper_truth import simulate_paper_truth
 from sdins.filter_service.config import ErectionConfig
@@ -290,9 +290,7 @@ def loopback_cluster(tmp_path: Path):  # type: ignore[no-untyped-def]
         )
     ]  # type: ignore[call-overload]
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.1)
+        wait_until(sched_file.exists, "the Dask scheduler's address file", 60.0, poll_s=0.1)
         address = json.loads(sched_file.read_text())["address"]
         procs.append(
             subprocess.Popen(
@@ -358,9 +356,7 @@ def test_ctrl_c_stops_cleanly_and_the_same_command_resumes_to_the_same_numbers(t
     def kept_chunks() -> int:  # (".KEY.tmp.npz" is a chunk being written)
         return len([p for p in chunks.glob("*.npz") if not p.name.startswith(".")]) if chunks.exists() else 0
 
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and kept_chunks() < 4:
-        time.sleep(0.05)
+    wait_until(lambda: kept_chunks() >= 4, "4 chunks kept", 120.0, poll_s=0.05)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
