@@ -121,7 +121,9 @@ class FeedSampler:
         if imp_th or imp_v:
             self.stats["imputed"] += 1
         m = self.mount
-        return Sample(index, m @ dth, m @ dv, imp_th, imp_v, gap if gap else int(imp_th or imp_v), duration_s=duration)
+        g = gap if gap else int(imp_th or imp_v)
+        span = max(1, g) if imp_th and imp_v else 1  # a hole's imputed sample stands for the hole
+        return Sample(index, m @ dth, m @ dv, imp_th, imp_v, g, duration_s=duration, span=span)
 
     def rounding(self, kind: str, up_b: FloatArray | None = None) -> str:
         """How an instrument's first readings round, on every axis that matters:

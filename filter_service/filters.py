@@ -109,3 +109,12 @@ def erection_filter_batch(
     if config.sway_model == "adaptive":
         return AdaptiveErectionFilterBatch(config, n_runs)
     return ErectionFilterBatch(config, n_runs)
+
+
+def sway_in_use(filt: OneRunFilter, config: ErectionConfig) -> tuple[float, float, float]:
+    """The sway the filter works with (fn Hz, tau s, sigma_v m/s): the config's, or the adaptive
+    filter's identified one, its sigma_v taken at +1 sigma (a lost stretch is not under-charged)."""
+    w = filt.sway()
+    if w is not None:
+        return w.fn_hz, w.tau_s, w.sigma_v_mps * w.sigma_v_factor
+    return config.sway_freq_hz, config.sway_tau_s, config.sigma_sway_mps

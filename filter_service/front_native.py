@@ -8,8 +8,11 @@ from the sums. An ``IMU_Status`` that passed E2E but cannot be used is refused h
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from typing import Any
+
+from sdins.protocol.codec import Codec
 
 from .pairing import Sample, SamplePairer
 
@@ -37,6 +40,25 @@ class NativeFront:
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
         self.last_status_problem: dict[str, str] = {}  # the last one's text, by kind
         self.reset()
+
+    @classmethod
+    def from_codec(cls, codec: Codec, quantum_mps: float | None, dt_s: float, max_index_jump_s: float) -> NativeFront:
+        """The front end of the contract's frames as ``codec`` lays them out.
+
+        Raises
+        ------
+        ValueError
+            When ``quantum_mps`` (the filter's: R and the imputed-loss noise) is given and is not the
+            wire's count of velocity.
+        """
+        q_dv = codec["IMU_DeltaVelocity"].spec.signal("DV_X").scale
+        q_dth = codec["IMU_DeltaAngle"].spec.signal("DTH_X").scale
+        if quantum_mps is not None and not math.isclose(quantum_mps, q_dv, rel_tol=1e-12):
+            raise ValueError(
+                f"quantum_mps = {quantum_mps:g} m/s in the filter config, but the wire (sdins.dbc) "
+                f"carries counts of {q_dv:g} m/s: set quantum_mps = {q_dv:g}"
+            )
+        return cls(q_dv, q_dth, dt_s, max_index_jump_s)
 
     def reset(self) -> None:
         """A new stream: sample 0 is the next one received."""

@@ -46,6 +46,7 @@ class Sample:
     synced: bool = False  # the IMU's running sums were matched at this sample (lost data recovered)
     baseline: bool = False  # the first sums seen mid-stream: what was imputed before stays unrecovered
     duration_s: float = 0.0  # what it spans, s (a feed profile's samples; 0: the stream's fixed period)
+    span: int = 1  # the stream's samples it stands for (a feed's imputed sample over a hole: the hole's)
 
 
 class _Instrument:

@@ -363,6 +363,7 @@ def test_rerun_timelines_of_the_sway_found_and_the_azimuth(tmp_path) -> None:
 def test_a_lost_stretch_is_charged_with_the_sway_found_not_the_papers() -> None:
     """Samples lost for a while: the readings' extra variance comes from the sway the adaptive filter
     identified (a tau-20 pad's: far more than the paper's 200 s sway would say over 3 s)."""
+    from sdins.filter_service.filters import sway_in_use
     from sdins.filter_service.service import ErectionService
 
     sc = load_scenario("tau-20")
@@ -370,7 +371,7 @@ def test_a_lost_stretch_is_charged_with_the_sway_found_not_the_papers() -> None:
     svc: ErectionService = run.service
     w = run.epochs[-1].sway
     assert w is not None
-    fn, tau, sigma_v = svc._sway_now()
+    fn, tau, sigma_v = sway_in_use(svc.filter, svc.config)
     assert (fn, tau) == (pytest.approx(w["fn_hz"]), pytest.approx(w["tau_s"]))
     assert sigma_v == pytest.approx(w["sigma_v_mps"] * w["sigma_v_factor"])
     gap = 300  # 3 s at 100 Hz
