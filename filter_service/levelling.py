@@ -21,7 +21,7 @@ from .feed_setup import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with
 from .pairing import Sample
 
 if TYPE_CHECKING:
-    from .front_feed import CanFeedFront
+    from .fronts import FrontEnd
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,7 @@ class Levelled:
     problem: str | None = None
 
 
-def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, front: CanFeedFront) -> Levelled:
+def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, front: FrontEnd) -> Levelled:
     """Level coarsely on the window's samples; the fine filter's config for what follows.
 
     Parameters
@@ -58,7 +58,7 @@ def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, f
     feed_config : ErectionConfig
         The filter's config for the feed's grade, before the wire's noise.
     setup : FeedSetup
-    front : CanFeedFront
+    front : FrontEnd
         Its sampler saw the first readings (how they round).
     """
     f_b = np.sum([s.dv for s in window], axis=0)
@@ -94,10 +94,10 @@ class CoarseWindow:
     feed_config : ErectionConfig
         The filter's config for the feed's grade, before the wire's noise.
     setup : FeedSetup
-    front : CanFeedFront
+    front : FrontEnd
     """
 
-    def __init__(self, seconds: float, feed_config: ErectionConfig, setup: FeedSetup, front: CanFeedFront) -> None:
+    def __init__(self, seconds: float, feed_config: ErectionConfig, setup: FeedSetup, front: FrontEnd) -> None:
         self.seconds = seconds
         self.feed_config = feed_config
         self.setup, self.front = setup, front
@@ -114,7 +114,7 @@ class CoarseWindow:
         return level(window, self.feed_config, self.setup, self.front), window
 
 
-def feed_summary(front: CanFeedFront, levelled: Levelled | None) -> dict[str, Any]:
+def feed_summary(front: FrontEnd, levelled: Levelled | None) -> dict[str, Any]:
     """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
     out = front.summary()
     c = None if levelled is None else levelled.coarse

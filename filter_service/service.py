@@ -3,7 +3,7 @@
 The pipeline, one way (``docs/architecture.md`` draws it):
 
 1. a frame is classified once: control (the configured ID), a feed profile's (its front end,
-   :class:`~.front_feed.CanFeedFront`), or the contract's (:class:`~sdins.protocol.receive.ReceiveClassifier`:
+   :func:`~.fronts.front_end` by its link), or the contract's (:class:`~sdins.protocol.receive.ReceiveClassifier`:
    E2E, then the IMU's frames to :class:`~.front_native.NativeFront`, the emulator's truth to the
    :class:`~.scoring.TruthScorer`);
 2. a front end turns frames into :class:`~.pairing.Sample` s (body axes, losses imputed);
@@ -36,8 +36,8 @@ from .epochs import Carrier, CountedEpochs, TimedEpochs, samples_per_epoch
 from .faults import Fault
 from .feed_setup import FeedSetup, with_wire_noise
 from .filters import OneRunFilter, erection_filter, sway_in_use
-from .front_feed import CanFeedFront
 from .front_native import IMU_MESSAGES, NativeFront
+from .fronts import FrontEnd, front_end
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
 from .pairing import Sample
@@ -77,12 +77,12 @@ class ErectionService:
         self.codec = codec if codec is not None else Codec.load()
         self.feed = feed
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
-        self.front: CanFeedFront | None = None  # a feed profile's front end (None: the contract's own frames)
+        self.front: FrontEnd | None = None  # a feed profile's front end (None: the contract's own frames)
         self._tilt_floor = 0.0  # rad: the level's floor of accelerometers standing on a count (a feed's)
         if feed is not None:
             self._feed_config = self.config  # the user's (the profile's grade), before the wire's noise
             self.config, self._tilt_floor = with_wire_noise(self.config, feed.profile)
-            self.front = CanFeedFront(feed, set(self._ids.values()))
+            self.front = front_end(feed, set(self._ids.values()))
         self.rx = ReceiveClassifier(self.codec)
         self.closer = EpochCloser(self.settings)
         self.scorer = TruthScorer(self._ids)

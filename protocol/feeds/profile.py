@@ -42,6 +42,7 @@ UNITS: dict[str, dict[str, float]] = {
 QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
 TOP_KEYS = {
     "description",
+    "link",
     "dbc",
     "ids",
     "period_s",
@@ -146,6 +147,7 @@ class FeedProfile:
     max_rate_rad_s: float = DEFAULT_LIMITS["rate_deg_s"] * DEG_TO_RAD  # [limits] rate_deg_s, per axis
     max_accel_mps2: float = DEFAULT_LIMITS["accel_mps2"]  # [limits] accel_mps2, per axis
     invalid: dict[SignalRef, frozenset[int]] = field(default_factory=dict)  # [invalid]: raw values that mean none
+    link: str = "can"  # what the IMU speaks: the service reads it with the front end registered for it
 
     @property
     def messages(self) -> tuple[str, ...]:
@@ -288,6 +290,9 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
             f"feed profile {name!r}: unknown key(s) {', '.join(unknown)}; expected some of "
             f"{', '.join(sorted(TOP_KEYS))}"
         )
+    link = data.get("link", "can")
+    if not isinstance(link, str) or not link or not link.replace("-", "").isalnum() or link != link.lower():
+        raise ValueError(f"{_where(name, 'link')} must be a lowercase name (letters, digits, '-'), got {link!r}")
     db = _load_dbc(name, path.parent, data.get("dbc"))
     ids = _choice(name, "ids", data.get("ids", "standard"), ("standard", "extended", "j1939"))
     for m in db.messages:
@@ -400,6 +405,7 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         mount=mount,
         gyro=gyro,
         accel=accel,
+        link=link,
         **kw,
     )
 

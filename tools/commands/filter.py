@@ -253,7 +253,7 @@ def _frames_text(service: ErectionService) -> str:
     text = format_counts(service.rx.summary())
     if service.front is not None:
         text += (
-            f"; feed {service.front.profile.name}: {format_counts(dict(service.front.decoder.counts))}, "
+            f"; feed {service.front.profile.name}: {format_counts(service.front.summary()['frames'])}, "
             f"other nodes' frames {service.front.other_frames}"
         )
         if service.feed_problem is not None:

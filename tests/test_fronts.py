@@ -1,0 +1,94 @@
+"""filter_service.fronts: a feed profile's front end found by the link it names; a new front end is a
+class meeting ``FrontEnd`` and one registry entry, and the service needs no change to read it."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import numpy as np
+import pytest
+from acme_imu import USER_DBC, USER_PROFILE
+
+from sdins.emulator.scenario import load_scenario
+from sdins.filter_service import fronts
+from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
+from sdins.filter_service.front_feed import CanFeedFront
+from sdins.filter_service.service import ErectionService
+from sdins.protocol.feeds import Reading, load_profile
+from sdins.protocol.units import RAD_TO_ARCSEC
+from sdins.tools.harness import run_scenario
+
+
+class TappedFront(CanFeedFront):
+    """A front end of the test's own: the CAN profile's, keeping every frame it was given."""
+
+    def __init__(self, setup: FeedSetup, native_ids: set[int]) -> None:
+        super().__init__(setup, native_ids)
+        self.tapped: list[can.Message] = []
+
+    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
+        self.tapped.append(msg)
+        return super().frame(msg)
+
+
+@pytest.fixture
+def tap_link() -> Iterator[str]:
+    """The link 'can-tap' registered for the test (and removed after it)."""
+    fronts.register_front_end("can-tap", TappedFront)
+    try:
+        yield "can-tap"
+    finally:
+        del fronts.FRONT_ENDS["can-tap"]
+
+
+def _acme(tmp_path: Path, link: str | None) -> Path:
+    (tmp_path / "acme.dbc").write_text(USER_DBC)
+    text = USER_PROFILE if link is None else f'link = "{link}"\n' + USER_PROFILE
+    (tmp_path / "acme.toml").write_text(text)
+    return tmp_path / "acme.toml"
+
+
+def test_a_profile_names_the_can_link_by_default(tmp_path: Path) -> None:
+    p = load_profile(_acme(tmp_path, None))
+    assert p.link == "can"
+    assert type(ErectionService(feed_filter_config(p), feed=FeedSetup(p)).front) is CanFeedFront
+
+
+def test_a_link_with_no_front_end_is_refused_naming_both(tmp_path: Path) -> None:
+    p = load_profile(_acme(tmp_path, "rs-485"))
+    with pytest.raises(ValueError, match=r"'acme': no front end reads link 'rs-485' \(registered: can\)"):
+        ErectionService(feed_filter_config(p), feed=FeedSetup(p))
+
+
+@pytest.mark.parametrize("link", ["CAN", "", "can bus"])
+def test_a_link_that_is_no_name_is_refused_with_the_key(tmp_path: Path, link: str) -> None:
+    with pytest.raises(ValueError, match=r"acme.*link.*lowercase name"):
+        load_profile(_acme(tmp_path, link))
+
+
+def test_registering_a_link_twice_or_a_bad_name_is_refused() -> None:
+    with pytest.raises(ValueError, match="has a front end already"):
+        fronts.register_front_end("can", CanFeedFront)
+    with pytest.raises(ValueError, match="lowercase name"):
+        fronts.register_front_end("Serial", CanFeedFront)
+
+
+def test_a_front_end_registered_for_a_new_link_carries_a_whole_run(tmp_path: Path, tap_link: str) -> None:
+    """The made-up ACME-1 on the link 'can-tap': the service builds the registered front end, every
+    frame of the IMU's goes through it, and the pad levels as on the shipped CAN front end."""
+    p = load_profile(_acme(tmp_path, tap_link))
+    sc = dataclasses.replace(load_scenario("baseline"), rate_hz=1.0 / p.period_s)
+    r = run_scenario(sc, 1, 61, config=feed_filter_config(p), feed=FeedSetup(p), jitter_s=0.002)
+    front = r.service.front
+    assert isinstance(front, TappedFront)
+    ids = {m.frame_id for m in p.db.messages}
+    own = sum(1 for m in front.tapped if m.arbitration_id in ids)
+    assert own == 2 * 61 * 50  # two frames a sample, 50 Hz, 61 s: all of them through the new front end
+    assert r.epochs[-1].feed is not None and r.epochs[-1].feed["frames"]["samples"] == 61 * 50
+    e, s = r.errors()[59, 1:], r.sigmas()[59, 1:]
+    # the same bound as the CAN front end's end-to-end test (tests/test_feeds.py): 3.5 sigma, 30 arcsec
+    assert np.all(np.abs(e) < 3.5 * s), f"beta, gamma error {e * RAD_TO_ARCSEC} vs sigma {s * RAD_TO_ARCSEC}"
+    assert np.all(s * RAD_TO_ARCSEC < 30.0) and not r.epochs[-1].faults
