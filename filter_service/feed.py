@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.feeds import FeedProfile, Reading
+from sdins.protocol.feeds.arrival import MeanStep
 
 from .arrival_clock import PERIOD_RANGE, ArrivalClock
 from .pairing import Sample
@@ -56,8 +57,7 @@ GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
 LOSS_WINDOW_MIN_S = 0.5  # the arrival clock's window: a delay that lasts this long (at least) is a loss
 LOSS_WINDOW_JITTERS = 10.0  # ... and this many times the profile's arrival jitter
 DUPLICATE_PERIODS = 0.1  # an incomplete reading this soon after one with its instrument: a duplicate
-NEXT_STEPS = 8.0  # ... unless it is late (a stall's burst) and within this many mean steps of the last
-STEP_READINGS = 20  # ... once the mean step between readings is over this many
+STEP_READINGS = 20  # a burst's reading near the last is the next sample once the mean step is over this many
 GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow by this many samples
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
@@ -89,8 +89,7 @@ class FeedSampler:
         self.clock = ArrivalClock(p.period_s, window, late)  # the IMU's clock on the host's, from arrivals
         self._last_arrival: float | None = None  # device: the last placed sample's arrival
         self._last_reading: Reading | None = None  # arrival: the last reading taken
-        self._step: dict[str, float] = {"gyro": 0.0, "accel": 0.0}  # mean |change| between readings, SI
-        self._steps: Counter[str] = Counter()
+        self._steps = MeanStep(STEP_READINGS)  # each instrument's mean |change| between readings, SI
         self._base = -1  # arrival: the last reading's index as if nothing were lost (counted: the counter's steps)
         self._jumped: Reading | None = None  # device: a reading whose time jumped, until the next confirms it
         self._counter: int | None = None  # arrival: the last placed sample's rolling counter
@@ -208,17 +207,11 @@ class FeedSampler:
         }
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
             late = self.clock.ready and self.clock.delay(self.next_index, r.arrival_s) > 0.5 * self.clock.period_s
-            if not (
-                late
-                and all(
-                    self._steps[k] >= STEP_READINGS and 0.0 < d <= NEXT_STEPS * self._step[k] for k, d in steps.items()
-                )
-            ):
+            if not (late and all(0.0 < d and self._steps.near(k, d) for k, d in steps.items())):
                 self._last_reading = last
                 return True  # (in a burst a reading near the last is the next sample, the rest of it lost)
         for k, d in steps.items():  # the mean step between readings, per instrument
-            n = self._steps[k] = min(self._steps[k] + 1, 10 * STEP_READINGS)
-            self._step[k] += (d - self._step[k]) / n
+            self._steps.add(k, d)
         return False
 
     def flush(self) -> list[Sample]:

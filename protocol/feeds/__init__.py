@@ -7,7 +7,7 @@ are grouped (on arrival, by a counter, after a timestamp frame), the time base (
 time, or arrival with its jitter), the E2E it has (counters, CRC), the sensor axes and the default
 mounting (``body = mount . sensor``), and the IMU's error figures (``[grade]``).
 
-- :mod:`.profile`: the data model and the TOML/DBC loading, validated;
+- :mod:`.profile`: the data model; :mod:`.profile_toml`: the TOML/DBC loading, validated;
 - :mod:`.decode`: frames to :class:`~.decode.Reading` (sensor axes, SI), every frame counted;
 - :mod:`.encode`: samples to frames, for the emulator.
 
@@ -22,17 +22,19 @@ from .names import NATIVE, SHIPPED
 # the rest loads on first use (PEP 562): the command line's help needs only the names
 _EXPORTS = {
     "FeedDecoder": "decode",
-    "Reading": "decode",
+    "Reading": "reading",
     "FeedEncoder": "encode",
     "FeedProfile": "profile",
-    "load_profile": "profile",
-    "parse_mount": "profile",
+    "load_profile": "profile_toml",
+    "parse_mount": "profile_toml",
 }
 
 if TYPE_CHECKING:
-    from .decode import FeedDecoder, Reading
+    from .decode import FeedDecoder
     from .encode import FeedEncoder
-    from .profile import FeedProfile, load_profile, parse_mount
+    from .profile import FeedProfile
+    from .profile_toml import load_profile, parse_mount
+    from .reading import Reading
 
 
 def __getattr__(name: str) -> Any:

@@ -12,7 +12,7 @@ profile's ``[invalid]`` raw values (``invalid_value``), a reading beyond the pro
 of what an IMU on a pad can read (``beyond_limits``). Nothing here raises on a frame.
 
 >>> import can
->>> from .profile import load_profile
+>>> from .profile_toml import load_profile
 >>> dec = FeedDecoder(load_profile("j1939"))
 >>> dec.feed(can.Message(arbitration_id=0x0CF02A80, data=bytes.fromhex("007D007D007D0005"), is_extended_id=True))
 []
@@ -25,8 +25,7 @@ of what an IMU on a pad can read (``beyond_limits``). Nothing here raises on a f
 from __future__ import annotations
 
 import math
-from collections import Counter, deque
-from dataclasses import dataclass
+from collections import Counter
 from typing import Any
 
 import can
@@ -35,8 +34,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..crc import crc8
+from .arrival import LeaderLearner, MeanStep
 from .judge import FrameJudge
 from .profile import FeedProfile, Instrument
+from .reading import Reading, quaternion_to_rotvec
 
 FloatArray = NDArray[np.floating[Any]]
 #: The classes every frame the decoder is given falls in, one each (:attr:`FeedDecoder.counts` has also
@@ -58,14 +59,7 @@ FRAME_CLASSES = (
     "no_time",
 )
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
-LEADER_SAMPLES = 20  # group = "arrival": long gaps before a message's frames before it is the one samples start with
-LEADER_MARGIN = 3.0  # ... and this many times as many as before any other message's
-LEADER_WINDOW = 400  # ... over the newest this many frames (a burst after a start or a stall has no long gap)
-NEXT_STEPS = 8.0  # group = "arrival", in a burst: a frame again within this many of its message's mean step
-# between samples from the one the sample has (and not the same bits) is the next sample's, not a duplicate
-STEP_SAMPLES = 20  # ... once the mean step is over this many samples
-FASTEST_PACE = 64.0  # a stream at most this many times the profile's rate (an emulator's --speed): a long gap
-# is also longer than the mean frame spacing at that pace (a burst's gaps, read at once, are shorter)
+STEP_SAMPLES = 20  # group = "arrival", in a burst: a message's mean step is trusted once over this many samples
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -87,52 +81,6 @@ def j1939_pgn(can_id: int) -> int:
 def _off(v: dict[str, Any], ref: dict[str, Any]) -> float:
     """How far a frame's values ``v`` are from ``ref``'s: their |differences| summed (physical units)."""
     return sum(abs(float(v[k]) - float(ref[k])) for k in ref)
-
-
-def quaternion_to_rotvec(q: FloatArray) -> FloatArray:
-    """The rotation vector (rad) of a quaternion (w, x, y, z), normalised first.
-
-    >>> [round(v, 12) for v in quaternion_to_rotvec(np.array([math.cos(0.05), 0.0, 0.0, math.sin(0.05)])).tolist()]
-    [0.0, 0.0, 0.1]
-    """
-    q = q / np.linalg.norm(q)
-    if q[0] < 0:
-        q = -q
-    v = q[1:]
-    s = float(np.linalg.norm(v))
-    if s < 1e-12:
-        return 2.0 * v
-    return (2.0 * math.atan2(s, float(q[0])) / s) * v
-
-
-@dataclass(slots=True)
-class Reading:
-    """One sample as the feed sent it, sensor axes, SI.
-
-    Attributes
-    ----------
-    arrival_s : float, s
-        Receive time of the frame that completed (or ended) the sample.
-    device_s : float or None, s
-        The device's sample time (unwrapped), where the feed carries one.
-    gyro : ndarray, shape (3,), or None
-        Rate (rad/s) or increment (rad; a delta quaternion as its rotation vector); None when its
-        frames did not come.
-    accel : ndarray, shape (3,), or None
-        Specific force (m/s^2) or velocity increment (m/s); None when its frames did not come.
-    counter : int or None
-        The sample's rolling counter (``group = "counter"``: ``0 .. modulo - 1``), else None.
-    """
-
-    arrival_s: float
-    device_s: float | None
-    gyro: FloatArray | None
-    accel: FloatArray | None
-    counter: int | None = None
-
-    @property
-    def complete(self) -> bool:
-        return self.gyro is not None and self.accel is not None
 
 
 class FeedDecoder:
@@ -161,14 +109,10 @@ class FeedDecoder:
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
-        self._leader: str | None = None  # group = "arrival": the frame a sample starts with, once learnt
-        self._learnt = False
-        self._gaps: deque[tuple[str, float]] = deque(maxlen=LEADER_WINDOW)  # ... (message, gap before it)
-        self._last_frame_s: float | None = None
+        self._leaders = LeaderLearner(profile.period_s, len(self._needed))  # group = "arrival"
         self._prev_frame_s = -math.inf  # group = "arrival": when the frame before this one came
         self._gap_in: dict[str, float] = {}  # ... the gap before each frame of the sample being assembled
-        self._step: dict[str, float] = {}  # ... each message's mean step between samples (values' |change| summed)
-        self._steps: Counter[str] = Counter()
+        self._steps = MeanStep(STEP_SAMPLES)  # ... each message's mean step between samples
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
         self._device_s = 0.0
@@ -256,7 +200,7 @@ class FeedDecoder:
         if p.group == "arrival":
             gap, self._prev_frame_s = t - self._prev_frame_s, t
             if len(self._needed) > 1:
-                self._learn_leader(name, t)
+                self._leaders.frame(name, t)
         if (
             p.group == "arrival"
             and name in self._group
@@ -268,7 +212,7 @@ class FeedDecoder:
             if self._nearer_last(name, values, self._group[name]):
                 self._group[name] = values
             return out
-        if p.group == "arrival" and self._group and name == self._leader and name not in self._group:
+        if p.group == "arrival" and self._group and name == self.leader and name not in self._group:
             out += self._emit()  # the frame a sample starts with: the one before it ended without its own
         if name in self._group:  # the same frame again before the sample completed: it ended
             out += self._emit()
@@ -286,15 +230,13 @@ class FeedDecoder:
         """group = "arrival": True when frame ``new`` of message ``name``, come again at once, is the next
         sample's (the rest of this one lost) and not a duplicate. Only in a burst (frames queued by a
         stall, read together: this frame and the sample's own came at once after others) does time not
-        tell; there the data does: not the same bits, and within :data:`NEXT_STEPS` of the message's
-        mean step between samples (an IMU's next reading is near; a stray frame's random data is not)."""
+        tell; there the data does: not the same bits, and near the message's mean step between samples
+        (:class:`~.arrival.MeanStep`: an IMU's next reading is near; a stray frame's random data is not)."""
         quick = DUPLICATE_PERIODS * self.profile.period_s
         old = self._group[name]
         if gap >= quick or self._gap_in.get(name, math.inf) >= quick or new == old:
             return False
-        if self._steps[name] < STEP_SAMPLES:
-            return False
-        return _off(new, old) <= NEXT_STEPS * self._step[name]
+        return self._steps.near(name, _off(new, old))
 
     def _nearer_last(self, name: str, new: dict[str, Any], old: dict[str, Any]) -> bool:
         """True when the frame ``new`` of message ``name`` reads nearer the last sample's than ``old``
@@ -320,36 +262,10 @@ class FeedDecoder:
 
         return off(new) < off(old)
 
-    def _learn_leader(self, name: str, t: float) -> None:
-        """group = "arrival": which frame a sample starts with (an IMU sends a sample's frames in one
-        order, together): the message whose frames follow a long gap (longer than the mean frame
-        spacing, the period over the frames per sample, and than that at :data:`FASTEST_PACE`: at any
-        pace the gap before a sample's first frame is about the period, the others' about a frame's time
-        on the bus) :data:`LEADER_SAMPLES` times and :data:`LEADER_MARGIN` times as often
-        as any other message's, over the newest :data:`LEADER_WINDOW` frames. A burst (frames queued
-        while the service started or stalled, read at once) has no long gap: it says nothing, where a
-        median of its gaps picks a message at random. Until then a sample ends when a frame comes again."""
-        last, self._last_frame_s = self._last_frame_s, t
-        if self._learnt or last is None:
-            return
-        gaps = self._gaps
-        gaps.append((name, t - last))
-        if len(gaps) < LEADER_SAMPLES * len(self._needed):
-            return
-        n_frames = len(self._needed)
-        floor = self.profile.period_s / (FASTEST_PACE * n_frames)
-        mean = max(sum(g for _, g in gaps) / len(gaps), floor)
-        long = Counter(n for n, g in gaps if g > mean)
-        ranked = [*long.most_common(2), ("", 0), ("", 0)]
-        (top, n_top), (_, n_next) = ranked[0], ranked[1]
-        if n_top >= LEADER_SAMPLES and n_top >= LEADER_MARGIN * n_next:
-            self._leader, self._learnt = top, True
-            gaps.clear()
-
     @property
     def leader(self) -> str | None:
-        """group = "arrival": the message a sample starts with, once learnt (:meth:`_learn_leader`)."""
-        return self._leader
+        """group = "arrival": the message a sample starts with, once learnt (:class:`~.arrival.LeaderLearner`)."""
+        return self._leaders.leader
 
     def _assemble_counted(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         """``group = "counter"``: a sample per counter value, :data:`PENDING_SAMPLES` of them open at
@@ -400,9 +316,7 @@ class FeedDecoder:
             for name, values in group.items():  # each message's mean step between samples
                 last = self._last_values.get(name)
                 if last is not None:
-                    n = self._steps[name] = min(self._steps[name] + 1, 10 * STEP_SAMPLES)
-                    prev = self._step.get(name, 0.0)
-                    self._step[name] = prev + (_off(values, last) - prev) / n
+                    self._steps.add(name, _off(values, last))
         self._last_values.update(group)
         return self._reading(group, self._last_arrival, None)
 

@@ -5,7 +5,7 @@ at the signal's range and counted); increments (``quantity = "increment"`` and d
 carry the rounding remainder to the next sample, so that their sum stays within one count of the
 truth, as an IMU that integrates internally does. Rates are rounded per sample.
 
->>> from .profile import load_profile
+>>> from .profile_toml import load_profile
 >>> enc = FeedEncoder(load_profile("j1939"))
 >>> [(hex(i), d.hex()) for i, d, ext in enc.frames(0, 0.01, np.zeros(3), np.array([0.0, 0.0, 9.81]))]
 [('0x8f02d80', '007d007dd5800000'), ('0xcf02a80', '007d007d007d0000')]
