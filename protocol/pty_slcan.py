@@ -42,7 +42,7 @@ from typing import Any
 import can
 from can import BusABC, CanOperationError, Message
 
-from .slcan import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
+from .slcan_lines import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
 
 _BITRATE_BY_CODE = {code: rate for rate, code in BITRATE_CODES.items()}
 
