@@ -29,8 +29,9 @@ from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Reason
 from sdins.protocol.feeds import FeedProfile
 
-from .frames import FaultLog, Frame, FrameSource
+from .frames import FrameSource
 from .scenario import Scenario
+from .wire import FaultLog, Frame
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C

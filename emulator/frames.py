@@ -11,7 +11,6 @@ can be scored.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,46 +29,9 @@ from sdins.protocol.units import RAD_S_TO_MERU, RAD_TO_ARCSEC
 
 from .imu import ImuEmulator, ImuSamples
 from .scenario import STUCK_AXES, Faults, Scenario
+from .wire import FaultLog, Frame, WireFaults
 
 RESTART_FLAG_SAMPLES = 10  # samples that carry Restarted after an IMU restart
-
-
-@dataclass(slots=True)
-class Frame:
-    """One frame to send: the emulator's sample number, the ID, the payload, and whether it is IMU."""
-
-    k: int
-    arbitration_id: int
-    data: bytes
-    imu: bool = True
-    extended: bool = False  # a 29-bit ID (a feed profile's J1939 or extended frames)
-
-
-@dataclass
-class FaultLog:
-    """What the injector did, counted per kind (frames unless said otherwise)."""
-
-    dropped: int = 0
-    burst_lost: int = 0
-    silenced: int = 0
-    bad_crc: int = 0
-    duplicated: int = 0
-    reordered: int = 0  # swapped pairs
-    stuck_samples: int = 0
-    restarts: int = 0
-    lost_samples: set[int] = field(default_factory=set)  # samples whose every IMU frame was removed
-
-    def as_dict(self) -> dict[str, int]:
-        return {
-            "dropped": self.dropped,
-            "burst_lost": self.burst_lost,
-            "silenced": self.silenced,
-            "bad_crc": self.bad_crc,
-            "duplicated": self.duplicated,
-            "reordered": self.reordered,
-            "stuck_samples": self.stuck_samples,
-            "restarts": self.restarts,
-        }
 
 
 class FrameBuilder:
@@ -302,74 +264,6 @@ class FeedFrameBuilder:
             for fid, data, ext in self.encoder.frames(k, float(s.t_end_s[j]), gyro[j], accel[j]):
                 frames.append(Frame(k, fid, data, True, ext))
         return frames
-
-
-class WireFaults:
-    """Random and windowed faults on the IMU frames, seeded.
-
-    Parameters
-    ----------
-    faults : Faults
-    period_s : float, s
-    rng : numpy Generator
-    log : FaultLog
-    """
-
-    def __init__(self, faults: Faults, period_s: float, rng: np.random.Generator, log: FaultLog) -> None:
-        self.f = faults
-        # loss, bad CRC and duplicates draw per frame in order from one generator; the reordering pass,
-        # which runs over each chunk, from one of its own: the same frames whatever the chunks (but a
-        # pair is never swapped across two chunks)
-        self.rng, self.reorder_rng = rng, rng.spawn(1)[0]
-        self.log = log
-        to_k = lambda w: (round(w.at_s / period_s), round((w.at_s + w.duration_s) / period_s))  # noqa: E731
-        self.bursts = [to_k(w) for w in faults.burst]
-        self.silences = [to_k(w) for w in faults.silence]
-
-    @staticmethod
-    def _inside(k: int, windows: list[tuple[int, int]]) -> bool:
-        return any(a <= k < b for a, b in windows)
-
-    def apply(self, frames: list[Frame]) -> list[Frame]:
-        f, rng, log = self.f, self.rng, self.log
-        if not (f.drop_rate or f.duplicate_rate or f.reorder_rate or f.bad_crc_rate or f.burst or f.silence):
-            return frames  # nothing on the wire to inject: no per-frame work
-        out: list[Frame] = []
-        for fr in frames:
-            if not fr.imu:
-                out.append(fr)
-                continue
-            if self._inside(fr.k, self.silences):
-                log.silenced += 1
-                log.lost_samples.add(fr.k)
-                continue
-            if self._inside(fr.k, self.bursts):
-                log.burst_lost += 1
-                log.lost_samples.add(fr.k)
-                continue
-            if f.drop_rate and rng.random() < f.drop_rate:
-                log.dropped += 1
-                continue
-            if f.bad_crc_rate and rng.random() < f.bad_crc_rate:
-                data = bytearray(fr.data)
-                data[0] ^= int(rng.integers(1, 256))
-                fr = Frame(fr.k, fr.arbitration_id, bytes(data), True, fr.extended)
-                log.bad_crc += 1
-            out.append(fr)
-            if f.duplicate_rate and rng.random() < f.duplicate_rate:
-                out.append(Frame(fr.k, fr.arbitration_id, fr.data, True, fr.extended))
-                log.duplicated += 1
-        if f.reorder_rate:
-            j = 0
-            while j < len(out) - 1:
-                a, b = out[j], out[j + 1]
-                if a.imu and b.imu and self.reorder_rng.random() < f.reorder_rate:
-                    out[j], out[j + 1] = b, a
-                    log.reordered += 1
-                    j += 2
-                else:
-                    j += 1
-        return out
 
 
 class FrameSource:
