@@ -341,12 +341,7 @@ class ErectionService:
             heading_known=heading_known,
             link_down=self.link_down is not None,
             frames=self.rx.summary(),
-            rx_counts=(
-                self.rx.rejected + self.control_rejected,
-                self.rx.counts[FrameClass.WRONG_CRC],
-                self.rx.counts[FrameClass.WRONG_SEQUENCE],
-                self.rx.e2e.lost,
-            ),
+            rx_counts=self.rx.counters(self.control_rejected),
             feed=None if self.front is None else feed_summary(self.front, self.levelled),
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)

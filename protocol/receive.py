@@ -129,6 +129,12 @@ class ReceiveClassifier:
         """Counts by class name, every class present (zeros included)."""
         return {c.name: self.counts[c] for c in FrameClass}
 
+    def counters(self, also_rejected: int = 0) -> tuple[int, int, int, int]:
+        """What ``ERECT_Status`` and ``ERECT_Counters`` report: (rejected, plus ``also_rejected`` that
+        the receiver refused before classifying; wrong CRC; wrong sequence; lost by the alive counters)."""
+        c = self.counts
+        return self.rejected + also_rejected, c[FrameClass.WRONG_CRC], c[FrameClass.WRONG_SEQUENCE], self.e2e.lost
+
 
 def format_counts(counts: dict[str, int]) -> str:
     """Non-zero counts as ``OK 9601, UNPROTECTED 900`` (or ``none``).

@@ -4,7 +4,7 @@ innovations, pruned where it falls far behind."""
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +28,47 @@ from .kernels import (
 
 FloatArray = NDArray[np.floating[Any]]
 BoolArray = NDArray[np.bool_]
+
+
+class Covariances(NamedTuple):
+    """One epoch's covariances and gains, per model (the same for every run: they do not depend on the
+    readings)."""
+
+    P: FloatArray  # (K, 12, 12): after the epoch
+    K: FloatArray  # (K, 12, 2): the gains
+    Si: FloatArray  # (K, 2, 2): S^-1
+    logdet: FloatArray  # (K,): log det S
+
+
+class Prepared(NamedTuple):
+    """The next epoch's covariances, computed between epochs (:meth:`SwayBank.prepare`)."""
+
+    epoch: int
+    cov: Covariances
+
+
+class Ahead(NamedTuple):
+    """One run's next epoch predicted between epochs: the states, the weights before the reading, the
+    predicted reading, its covariance's spread part, the whole of it with the prepared S_k, and the
+    prepared S^-1 it was made with."""
+
+    epoch: int
+    x: FloatArray
+    w: FloatArray
+    pred: FloatArray
+    spread: FloatArray
+    S_full: FloatArray
+    Si_used: FloatArray
+
+
+class Phases(NamedTuple):
+    """cos and sin of wn t_i and of wn t_(i-1) for every model, kept for the epoch i they were made for."""
+
+    epoch: int
+    c: FloatArray
+    s: FloatArray
+    cp: FloatArray
+    sp: FloatArray
 
 
 class SwayBank:
@@ -92,20 +133,20 @@ class SwayBank:
         self.epoch = 0
         self._mix: tuple[FloatArray, FloatArray] | None = None
         self._mix_full = False
-        self._prepared: tuple[int, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
+        self._prepared: Prepared | None = None
         # one run: the next epoch's predicted states (:meth:`prepare`), written in a second buffer
         self._x_spare: FloatArray | None = np.zeros_like(self.x_models) if self.n_runs == 1 else None
-        # (epoch, x, weights, predicted reading, its covariance's spread part, the whole covariance with
-        # the prepared S_k, the prepared Si it was made with)
-        self._ahead: tuple[int, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
-        self._cs: tuple[int, tuple[FloatArray, FloatArray, FloatArray, FloatArray]] = (-1, ())  # type: ignore[assignment]
+        self._ahead: Ahead | None = None
+        self._phases: Phases | None = None
 
     def _cs_of(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """cos, sin of wn t_i and of wn t_(i-1) for every model (kept for the epoch they were made for)."""
-        if self._cs[0] != i:
+        ph = self._phases
+        if ph is None or ph.epoch != i:
             t, tp = i * self.dt, (i - 1) * self.dt
-            self._cs = (i, (np.cos(self._wn * t), np.sin(self._wn * t), np.cos(self._wn * tp), np.sin(self._wn * tp)))
-        return self._cs[1]
+            wn = self._wn
+            ph = self._phases = Phases(i, np.cos(wn * t), np.sin(wn * t), np.cos(wn * tp), np.sin(wn * tp))
+        return ph.c, ph.s, ph.cp, ph.sp
 
     def models_in_use(self) -> NDArray[np.intp]:
         """Indices of the models alive in any run."""
@@ -113,7 +154,7 @@ class SwayBank:
 
     def _covariances(
         self, i: int, update: bool, q_extra: FloatArray | None, r_extra: tuple[float, float]
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    ) -> Covariances:
         k = self.n_models
         c, s, cp, sp = self._cs_of(i)
         qx = np.zeros(N_STATES) if q_extra is None else q_extra
@@ -140,21 +181,22 @@ class SwayBank:
             update,
             qx,
         )
-        return out, Kg, Si, logdet
+        return Covariances(out, Kg, Si, logdet)
 
     def prepare(self) -> None:
         """Compute the next epoch's covariances and gains now (they do not depend on the readings) and,
         for one run, its predicted states ``x = Phi x`` and predicted reading: :meth:`advance` with a
         reading and no extras then only corrects the states. A service calls this between epochs, off
         the latency path."""
-        if self._prepared is None or self._prepared[0] != self.epoch + 1:
-            self._prepared = (self.epoch + 1, *self._covariances(self.epoch + 1, True, None, (0.0, 0.0)))
-        if self.n_runs == 1 and (self._ahead is None or self._ahead[0] != self.epoch + 1):
-            x, wk, pred, spread = self._predict_one(self.epoch + 1)
-            Si = self._prepared[2]
+        nxt = self.epoch + 1
+        if self._prepared is None or self._prepared.epoch != nxt:
+            self._prepared = Prepared(nxt, self._covariances(nxt, True, None, (0.0, 0.0)))
+        if self.n_runs == 1 and (self._ahead is None or self._ahead.epoch != nxt):
+            x, wk, pred, spread = self._predict_one(nxt)
+            Si = self._prepared.cov.Si
             Spred = spread.copy()
             _add_model_s(self.alive, 0, Si, wk, Spred)  # with the covariances prepared
-            self._ahead = (self.epoch + 1, x, wk, pred, spread, Spred, Si)
+            self._ahead = Ahead(nxt, x, wk, pred, spread, Spred, Si)
 
     def _predict_one(self, i: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """One run's epoch ``i`` predicted into the spare buffer: (x, weights, reading, its covariance's
@@ -192,8 +234,8 @@ class SwayBank:
         i = self.epoch + 1
         update = z is not None
         prep, self._prepared = self._prepared, None
-        if prep is not None and prep[0] == i and update and q_extra is None and r_extra == (0.0, 0.0):
-            P_new, Kg, Si, logdet = prep[1:]
+        if prep is not None and prep.epoch == i and update and q_extra is None and r_extra == (0.0, 0.0):
+            P_new, Kg, Si, logdet = prep.cov
         else:
             P_new, Kg, Si, logdet = self._covariances(i, update, q_extra, r_extra)
         n = self.n_runs
@@ -205,10 +247,10 @@ class SwayBank:
             # one run: predicted into the spare buffer (ahead, by prepare, or now), corrected there with
             # the weights on copies, all kept only when finite (the states need no copy)
             ahead, self._ahead = self._ahead, None
-            if ahead is not None and ahead[0] == i:
-                x_new, wk, pred, Spred, S_full, S_of = ahead[1:]
-                if update and Si is S_of:  # the covariances prepared with it were used
-                    Spred = S_full
+            if ahead is not None and ahead.epoch == i:
+                x_new, wk, pred, Spred = ahead.x, ahead.w, ahead.pred, ahead.spread
+                if update and Si is ahead.Si_used:  # the covariances prepared with it were used
+                    Spred = ahead.S_full
                 elif update:
                     Spred = Spred.copy()
                     _add_model_s(self.alive, 0, Si, wk, Spred)

@@ -79,17 +79,33 @@ def _riccati_py(  # pragma: no cover
 
 
 @njit(cache=True)
+def _weights(ll, alive, r, w):  # pragma: no cover
+    """Run ``r``'s model weights from their log-likelihoods, not normalised: ``w_k = exp(ll_k - max ll)``
+    over the alive models (0 for the rest, so that the largest is 1 and none overflows); returns their
+    sum. Every weighted sum of the bank starts here."""
+    n_models = ll.shape[1]
+    lmax = -np.inf
+    for k in range(n_models):
+        if alive[r, k] and ll[r, k] > lmax:
+            lmax = ll[r, k]
+    wsum = 0.0
+    for k in range(n_models):
+        if alive[r, k]:
+            w[k] = math.exp(ll[r, k] - lmax)
+            wsum += w[k]
+        else:
+            w[k] = 0.0
+    return wsum
+
+
+@njit(cache=True)
 def _predict_run(x, xp, ll, alive, r, phi8, a, c, s, cp, sp, wk, pred, Spred):  # pragma: no cover
     """Run ``r``'s alive models: ``xp = Phi x`` (eq. 48; ``xp`` may be ``x``), their weights before the
     reading (``wk``, normalised) and the mixture's predicted reading ``pred[r]`` with the models'
     spread part of its covariance ``Spred[r]`` (:func:`_update_run` adds the models' own S_k)."""
     n_models = ll.shape[1]
     # the predictive mixture of the reading, with the weights before this reading
-    lmax = -np.inf
-    for k in range(n_models):
-        if alive[r, k] and ll[r, k] > lmax:
-            lmax = ll[r, k]
-    wsum = 0.0
+    wsum = _weights(ll, alive, r, wk)
     yh0 = 0.0
     yh1 = 0.0
     e00 = 0.0
@@ -112,9 +128,7 @@ def _predict_run(x, xp, ll, alive, r, phi8, a, c, s, cp, sp, wk, pred, Spred):  
         xo[M2] += (a[k] * c[k] - cp[k]) * old[10] + (a[k] * s[k] - sp[k]) * old[11]
         for i in range(8, 12):
             xo[i] = a[k] * old[i]
-        w = math.exp(ll[r, k] - lmax)
-        wk[k] = w
-        wsum += w
+        w = wk[k]
         yh0 += w * xo[M1]
         yh1 += w * xo[M2]
         e00 += w * xo[M1] * xo[M1]
@@ -197,22 +211,19 @@ def _mixture_py(x, ll, alive, P, xm, Pm, full):  # pragma: no cover
     n_runs, n_models = ll.shape
     nb = 12 if full else 3
     for r in prange(n_runs):
-        lmax = -np.inf
+        wk = np.empty(n_models)
+        wsum = _weights(ll, alive, r, wk)
         n_alive = 0
         for k in range(n_models):
             if alive[r, k]:
                 n_alive += 1
-                if ll[r, k] > lmax:
-                    lmax = ll[r, k]
         idx = np.empty(n_alive, dtype=np.int64)
         w = np.empty(n_alive)
-        wsum = 0.0
         m = 0
         for k in range(n_models):
             if alive[r, k]:
                 idx[m] = k
-                w[m] = math.exp(ll[r, k] - lmax)
-                wsum += w[m]
+                w[m] = wk[k]
                 m += 1
         mean = np.zeros(12)
         for m in range(n_alive):
@@ -275,19 +286,13 @@ def _mean(x, ll, alive, r, out):  # pragma: no cover
     """Run ``r``'s mixture mean ``x = sum w_k x_k`` alone (what an estimate needs before its covariance;
     the same sums in the same order as :func:`_mixture_py`'s mean)."""
     n_models = ll.shape[1]
-    lmax = -np.inf
-    for k in range(n_models):
-        if alive[r, k] and ll[r, k] > lmax:
-            lmax = ll[r, k]
-    wsum = 0.0
-    for k in range(n_models):
-        if alive[r, k]:
-            wsum += math.exp(ll[r, k] - lmax)
+    wk = np.empty(n_models)
+    wsum = _weights(ll, alive, r, wk)
     for i in range(12):
         out[i] = 0.0
     for k in range(n_models):
         if alive[r, k]:
-            w = math.exp(ll[r, k] - lmax) / wsum
+            w = wk[k] / wsum
             for i in range(12):
                 out[i] += w * x[r, k, i]
 
@@ -297,19 +302,15 @@ def _identify(ll, alive, r, fn, log_tau, log_sig, edges, out):  # pragma: no cov
     """Posterior mean and variance of fn, log tau, log sigma_v over run ``r``'s alive models, and the
     largest posterior share on one edge of a range (``edges[k, j]``: model k on edge j)."""
     n_models = ll.shape[1]
-    lmax = -np.inf
-    for k in range(n_models):
-        if alive[r, k] and ll[r, k] > lmax:
-            lmax = ll[r, k]
-    wsum = 0.0
+    wk = np.empty(n_models)
+    wsum = _weights(ll, alive, r, wk)
     m = np.zeros(3)
     m2 = np.zeros(3)
     edge = np.zeros(edges.shape[1])
     for k in range(n_models):
         if not alive[r, k]:
             continue
-        w = math.exp(ll[r, k] - lmax)
-        wsum += w
+        w = wk[k]
         v0, v1, v2 = fn[k], log_tau[k], log_sig[k]
         m[0] += w * v0
         m[1] += w * v1
