@@ -32,6 +32,27 @@ def test_every_module_is_in_the_layout_and_every_named_one_exists() -> None:
         assert (ROOT / path).exists(), path
 
 
+def test_the_frames_path_names_what_its_modules_define() -> None:
+    """The path in docs/architecture.md is drawn from the code: each ``Name (module)`` or
+    ``Name.method (module)`` it gives is a class, function or method defined in that module."""
+    layout = (ROOT / "docs" / "architecture.md").read_text(encoding="utf-8")
+    flow = layout[layout.index("How a frame becomes an estimate") :]
+    flow = flow[flow.index("```") : flow.index("```", flow.index("```") + 3)]
+    pairs = re.findall(
+        r"\b([A-Za-z_][A-Za-z0-9_]*(?:\.[a-z_][a-z0-9_]*)?)[\s,(]+((?:[a-z0-9_]+/)+[a-z0-9_]+\.py)", flow
+    )
+    assert len(pairs) >= 20, pairs  # (the path names some twenty steps)
+    for name, path in pairs:
+        source = (ROOT / path).read_text(encoding="utf-8")
+        owner, _, method = name.partition(".")
+        assert re.search(rf"^(class|def) {owner}\b", source, re.M), f"{path} defines no {owner} (docs/architecture.md)"
+        if method:
+            body = source[re.search(rf"^class {owner}\b", source, re.M).start() :]  # type: ignore[union-attr]
+            nxt = re.search(r"^class ", body[1:], re.M)
+            body = body if nxt is None else body[: nxt.start() + 1]
+            assert re.search(rf"^    def {method}\b", body, re.M), f"{owner} in {path} has no {method}"
+
+
 def _worked_example() -> list[list[str]]:
     """The README's worked example: the commands of the fenced block after its marker, in order."""
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
