@@ -57,7 +57,7 @@ def _run_side(tree: Path | None, bench_args: list[str], out: Path) -> dict[str, 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_ab", description=__doc__.split("\n\n")[0])
     p.add_argument("rev", help="the revision measured as 'before' (a commit, tag or branch)")
-    p.add_argument("--parts", default="step,service,adaptive", help="sdins bench --only parts (%(default)s)")
+    p.add_argument("--parts", default="step,adaptive", help="sdins bench --only parts both sides have (%(default)s)")
     p.add_argument("--rounds", type=int, default=2, help="runs of each side, alternated (%(default)s)")
     p.add_argument("--runs", default="1000", help="sdins bench --runs (%(default)s)")
     p.add_argument("--latency-seconds", default="60", help="sdins bench --latency-seconds (%(default)s)")
@@ -86,13 +86,17 @@ def main(argv: list[str] | None = None) -> int:
                 for side in order:
                     print(f"== round {r + 1}/{a.rounds}: {side} ({a.rev if side == 'before' else 'working tree'})")
                     tree = pkg_root if side == "before" else None
-                    runs[side].append(_run_side(tree, bench_args, Path(tmp) / f"{side}{r}.json"))
+                    try:
+                        runs[side].append(_run_side(tree, bench_args, Path(tmp) / f"{side}{r}.json"))
+                    except subprocess.CalledProcessError as exc:
+                        print(f"bench_ab: sdins bench failed on the {side} side (status {exc.returncode})")
+                        return 1
         finally:
             subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(wt)], check=False)
     rows = []
     print(f"\nbefore = {a.rev}, after = the working tree; medians over {a.rounds} run(s) each\n")
-    print(f"| {'figure':34} | {'before':>12} | {'after':>12} | after/before |")
-    print(f"|{'-' * 36}|{'-' * 14}|{'-' * 14}|--------------|")
+    print(f"| {'figure':34} | {'before':>12} | {'after':>12} | after/before | {'better':6} |")
+    print(f"|{'-' * 36}|{'-' * 14}|{'-' * 14}|--------------|--------|")
     for label, path, unit, lower in FIGURES:
         b = [v for v in (_get(x, path) for x in runs["before"]) if v is not None]
         f = [v for v in (_get(x, path) for x in runs["after"]) if v is not None]
@@ -100,8 +104,8 @@ def main(argv: list[str] | None = None) -> int:
             continue
         mb, mf = statistics.median(b), statistics.median(f)
         ratio = mf / mb if mb else float("nan")
-        better = "lower is better" if lower else "higher is better"
-        print(f"| {label:34} | {mb:9.3g} {unit:>2} | {mf:9.3g} {unit:>2} | {ratio:8.3f} ({better})")
+        better = "lower" if lower else "higher"
+        print(f"| {label:34} | {mb:9.3g} {unit:>2} | {mf:9.3g} {unit:>2} | {ratio:12.3f} | {better:6} |")
         rows.append({"figure": label, "unit": unit, "before": b, "after": f, "ratio_of_medians": ratio})
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)
