@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .config import ErectionConfig
 from .fast_step import StepKernel, epoch_kernel
-from .kalman import correct_selected, predict
+from .kalman import check_extra, correct_selected, predict
 from .model import ALPHA, BETA, GAMMA, MEAS, N_STATES, ErectionModel
 
 FloatArray = NDArray[np.floating[Any]]
@@ -176,12 +176,7 @@ class ErectionFilter:
 
     @staticmethod
     def _q_extra(q_extra: ArrayLike | None) -> FloatArray | None:
-        if q_extra is None:
-            return None
-        extra = np.array(q_extra, dtype=float)
-        if extra.shape != (N_STATES,) or not np.all(np.isfinite(extra)) or np.any(extra < 0):
-            raise ValueError(f"q_extra must be 12 finite variances >= 0 (SI), got {q_extra!r}; filter state unchanged")
-        return extra
+        return check_extra(q_extra, N_STATES, "q_extra")
 
     def predict(self, q_extra: ArrayLike | None = None) -> Estimate:
         """Advance one epoch with no reading (a missing epoch).
@@ -227,14 +222,8 @@ class ErectionFilter:
             z1, z2 = _reading(y, (2,)).tolist()
         if z1 - z1 != 0.0 or z2 - z2 != 0.0:  # NaN or inf (math.isfinite, without two calls)
             raise ValueError(f"reading y must be finite, got [{z1!r}, {z2!r}] m/s; filter state unchanged")
-        r1 = r2 = 0.0
-        if r_extra is not None:
-            r = np.asarray(r_extra, dtype=float)
-            if r.shape != (2,) or not np.all(np.isfinite(r)) or np.any(r < 0):
-                raise ValueError(
-                    f"r_extra must be 2 finite variances >= 0 (m/s)^2, got {r_extra!r}; filter state unchanged"
-                )
-            r1, r2 = r.tolist()
+        r = check_extra(r_extra, 2, "r_extra")
+        r1, r2 = (0.0, 0.0) if r is None else r.tolist()
         i = self._epoch + 1
         x: FloatArray
         P: FloatArray

@@ -15,9 +15,24 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.floating[Any]]
+
+
+def check_extra(extra: ArrayLike | None, n: int, what: str) -> FloatArray | None:
+    """A filter's extra variances (``q_extra``: ``n = 12`` on the process noise's diagonal; ``r_extra``:
+    ``n = 2`` on R's), checked: None, or ``n`` finite variances >= 0 (SI); ValueError naming ``what``.
+
+    >>> check_extra([0.0, 1e-6], 2, "r_extra").tolist()
+    [0.0, 1e-06]
+    """
+    if extra is None:
+        return None
+    v = np.array(extra, dtype=float)
+    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
+        raise ValueError(f"{what} must be {n} finite variances >= 0 (SI), got {extra!r}; filter state unchanged")
+    return v
 
 
 def _matvec(a: FloatArray, v: FloatArray) -> FloatArray:

@@ -11,21 +11,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..config import ErectionConfig
 from ..erection import Estimate, _reading
+from ..kalman import check_extra
 from ..model import N_STATES
 from .bank import SwayBank
 from .grid import SwayIdentified
 
 FloatArray = NDArray[np.floating[Any]]
 BoolArray = NDArray[np.bool_]
-
-
-def _check_extra(extra: ArrayLike | None, n: int, what: str) -> FloatArray | None:
-    if extra is None:
-        return None
-    v = np.array(extra, dtype=float)
-    if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v < 0):
-        raise ValueError(f"{what} must be {n} finite variances >= 0 (SI), got {extra!r}; filter state unchanged")
-    return v
 
 
 _warm = False
@@ -134,7 +126,7 @@ class AdaptiveErectionFilter:
 
     def predict(self, q_extra: ArrayLike | None = None) -> Estimate:
         """Advance one epoch with no reading (the models' weights unchanged)."""
-        return self._advance(None, _check_extra(q_extra, N_STATES, "q_extra"), (0.0, 0.0))
+        return self._advance(None, check_extra(q_extra, N_STATES, "q_extra"), (0.0, 0.0))
 
     def step(
         self,
@@ -152,8 +144,8 @@ class AdaptiveErectionFilter:
         z = _reading(y, (2,))
         if not np.all(np.isfinite(z)):
             raise ValueError(f"reading y must be finite, got {z.tolist()} m/s; filter state unchanged")
-        qx = _check_extra(q_extra, N_STATES, "q_extra")
-        rx = _check_extra(r_extra, 2, "r_extra")
+        qx = check_extra(q_extra, N_STATES, "q_extra")
+        rx = check_extra(r_extra, 2, "r_extra")
         r = (0.0, 0.0) if rx is None else (float(rx[0]), float(rx[1]))
         return self._advance(z, qx, r, on_mean)
 
