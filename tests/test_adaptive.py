@@ -226,6 +226,7 @@ def test_small_monte_carlo_on_a_pad_the_baseline_gets_wrong(pad: PaperTruthParam
         assert beyond <= 0.03, f"{beyond:.1%} of runs beyond 3 sigma at {epoch} s"
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_service_reports_the_sway_it_found_and_converges_only_inside_the_ranges(tmp_path) -> None:
     sc = load_scenario("tau-20")
     run = run_scenario(sc, seed=2, duration_s=150.0, via="virtual", config=ADAPTIVE, out=str(tmp_path / "a.jsonl"))

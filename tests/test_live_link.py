@@ -298,6 +298,7 @@ def test_ctrl_c_ends_within_a_second_with_complete_files(tmp_path: Path, command
         assert verify.returncode == 0, verify.stderr
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_ctrl_c_on_the_demo_leaves_complete_files_for_what_ran(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     # 600 s of pad time (100 s at the demo's 6x): still running when a loaded host's test gets to the

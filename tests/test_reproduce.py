@@ -35,6 +35,7 @@ def test_reproduce_writes_figures_and_results(tmp_path: Path) -> None:
     assert "| baseline |" in md and "Time to 10 arcsec" in md
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_reproduce_is_deterministic(tmp_path: Path) -> None:
     args = ["--runs", "20", "--duration", "30", "--quiet", "--no-figures", "--case", "baseline"]
     main(["reproduce", "--out", str(tmp_path / "a"), *args])

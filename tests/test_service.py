@@ -206,6 +206,7 @@ def test_stale_input_is_a_fault_by_time() -> None:
     assert svc.tick(100.7) and svc.state is State.FAULT
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_an_accelerometer_bias_shows_as_tilt_plus_b_over_g_and_the_summary_says_so() -> None:
     # Each seed with and without a 100 micro-g bias on z: the same sway, drift and quantization draws,
     # so the difference of the errors is the bias's effect alone: b/g = 1e-4 rad = 20.6 arcsec on beta,
@@ -323,6 +324,7 @@ def _listeners(port: int) -> set[str]:
     return out
 
 
+@pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None:
     # A recorded run replayed with --rerun FILE.rrd: the file holds every timeline and a blueprint
     # (read back with the rerun CLI, no viewer); --rerun serve listens on 127.0.0.1 only.
