@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from acme_imu import USER_DBC, USER_PROFILE
+from timing import wait_until
 
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
@@ -106,9 +107,8 @@ def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str,
             text=True,
         )
         try:
-            deadline = time.monotonic() + 30.0
-            while not (out.exists() and '"epoch"' in out.read_text()) and time.monotonic() < deadline:
-                time.sleep(0.01)  # the first epoch is out: the stream is running
+            # the first epoch is out: the stream is running
+            wait_until(lambda: out.exists() and '"epoch"' in out.read_text(), f"the first epoch in {out}", 30.0)
             filt.send_signal(signal.SIGSTOP)
             time.sleep(STALL_S)
             filt.send_signal(signal.SIGCONT)
