@@ -17,6 +17,7 @@ from typing import Any, Protocol
 import can
 
 from sdins.protocol.feeds import FeedProfile, Reading
+from sdins.protocol.feeds.names import is_link_name
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -73,7 +74,7 @@ FRONT_ENDS: dict[str, FrontFactory] = {"can": CanFeedFront}
 
 def register_front_end(link: str, factory: FrontFactory) -> None:
     """Add the front end of the profiles that name ``link`` (ValueError if one is registered)."""
-    if not link or not link.replace("-", "").isalnum() or link != link.lower():
+    if not is_link_name(link):
         raise ValueError(f"a link is a lowercase name (letters, digits, '-'), got {link!r}")
     if link in FRONT_ENDS:
         raise ValueError(f"link {link!r} has a front end already ({FRONT_ENDS[link]!r})")

@@ -2,3 +2,12 @@
 
 SHIPPED = ("bosch-mm7", "j1939", "xsens-mti", "xsens-mti-rates")
 NATIVE = "native"  # sdins.dbc's own pulse-count frames (the default; not a profile file)
+
+
+def is_link_name(text: object) -> bool:
+    """True for a link a profile may name: lowercase letters, digits and '-' (``"can"``, ``"rs-422"``).
+
+    >>> is_link_name("can"), is_link_name("CAN"), is_link_name("can bus")
+    (True, False, False)
+    """
+    return isinstance(text, str) and bool(text) and text.replace("-", "").isalnum() and text == text.lower()

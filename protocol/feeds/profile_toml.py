@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from ..fields import read_toml
 from ..units import DEG_TO_RAD
-from .names import NATIVE, SHIPPED
+from .names import NATIVE, SHIPPED, is_link_name
 from .profile import DEFAULT_LIMITS, QUANTITIES, UNITS, Crc, FeedProfile, Instrument, SignalRef
 
 FloatArray = NDArray[np.floating[Any]]
@@ -187,7 +187,7 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
             f"{', '.join(sorted(TOP_KEYS))}"
         )
     link = data.get("link", "can")
-    if not isinstance(link, str) or not link or not link.replace("-", "").isalnum() or link != link.lower():
+    if not is_link_name(link):
         raise ValueError(f"{_where(name, 'link')} must be a lowercase name (letters, digits, '-'), got {link!r}")
     db = _load_dbc(name, path.parent, data.get("dbc"))
     ids = _choice(name, "ids", data.get("ids", "standard"), ("standard", "extended", "j1939"))
