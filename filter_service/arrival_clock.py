@@ -10,6 +10,10 @@ arrival up, so the line under the points ``(j, a_j)`` is the clock, whatever the
   D. Towsley, "Estimation and removal of clock skew from network delay measurements", IEEE INFOCOM
   1999): below every point and closest to them on average, i.e. the edge of their lower convex hull
   across the mean ``j``. A stall, the burst after it and a loaded host only add points above it.
+  A reading followed sooner than the IMU can send the next (a burst's, a late start's queue, a clump
+  a loaded host reads at once) is provably late: only the last of such a run is a point. While the
+  slope is bounded (the pace held), the line is the LP's under that bound: the supporting line of
+  the hull at the bounded slope.
 - **a loss** is a step: every reading after it is one period (for a counted feed, one counter cycle)
   later than the line says, for good; a stall is a spike: the readings queued behind it come
   together and their delay falls back as the queue drains. So a reading's losses are final only once
@@ -94,7 +98,8 @@ class ArrivalClock:
         self._hull: list[tuple[int, float]] = []  # lower convex hull of (j, a - a_ref), j increasing
         self._n = 0
         self._sum_j = 0.0
-        self._j_first = 0
+        self._j_first = 0  # the line's first point's index (its span says when it is ready)
+        self._j_start = 0  # the first reading's
         self._slope = period_s
         self._offset = 0.0  # the line: a - a_ref = offset + slope j
         self._paced: float | None = None  # the period the pace says, once the line was first ready
@@ -144,7 +149,7 @@ class ArrivalClock:
         """A reading whose index ``j`` is known (a device's time) arrived at ``a``: a point of the line."""
         if self._a_ref is None:
             self._a_ref = a
-            self._j_first = j
+            self._j_start = j
         if self._hull and j <= self._hull[-1][0]:
             raise ValueError(f"sample indices must increase: {j} after {self._hull[-1][0]}")
         self._add_point(j, a - self._a_ref)
@@ -171,6 +176,8 @@ class ArrivalClock:
             self._j_first = j
         self._out_since = None
         self._out.clear()
+        if not h:
+            self._j_first = j
         while len(h) >= 2:  # Andrew's monotone chain, the lower half: drop the vertices the new point is under
             (x1, y1), (x2, y2) = h[-2], h[-1]
             if (x2 - x1) * (y - y1) - (y2 - y1) * (j - x1) > 0:
@@ -264,18 +271,38 @@ class ArrivalClock:
             else:
                 i1 = mid
         (x1, y1), (x2, y2) = h[i0], h[i1]
-        if self._paced is None:
-            lo, hi = PERIOD_RANGE[0] * self.nominal_s, PERIOD_RANGE[1] * self.nominal_s
-        else:  # losses not found yet tilt the hull's newest edges: the period only drifts as a clock does
-            lo, hi = self._paced * (1.0 - MAX_DRIFT), self._paced * (1.0 + MAX_DRIFT)
-        self._slope = min(max((y2 - y1) / (x2 - x1), lo), hi)
-        self._offset = y1 - self._slope * x1
         if self._paced is None and not self._paced_tried and self.ready and len(self._firsts) >= PACE_READINGS:
             self._paced_tried = True
             self._paced = self._pace()
-            if self._paced is not None:
-                self._slope = min(max(self._slope, self._paced * (1.0 - MAX_DRIFT)), self._paced * (1.0 + MAX_DRIFT))
-                self._offset = y1 - self._slope * x1
+        lo, hi = self._slope_range()  # paced: losses not found yet tilt the newest edges; a clock only drifts
+        slope = (y2 - y1) / (x2 - x1)
+        if lo <= slope <= hi:
+            self._slope, self._offset = slope, y1 - slope * x1
+        else:  # the LP with its slope bounded: the line at the bound under the hull (through the vertex it touches)
+            self._slope = min(max(slope, lo), hi)
+            xs, ys = self._support(self._slope)
+            self._offset = ys - self._slope * xs
+
+    def _slope_range(self) -> tuple[float, float]:
+        """The slopes the line may take, s per sample: the profile's period range, or once the pace is
+        held the paced period within :data:`MAX_DRIFT`."""
+        if self._paced is None:
+            return PERIOD_RANGE[0] * self.nominal_s, PERIOD_RANGE[1] * self.nominal_s
+        return self._paced * (1.0 - MAX_DRIFT), self._paced * (1.0 + MAX_DRIFT)
+
+    def _support(self, slope: float) -> tuple[int, float]:
+        """The hull's vertex that a line of ``slope`` under every point touches: the first whose next
+        edge is at least as steep (the lower hull's edges steepen from left to right)."""
+        h = self._hull
+        lo, hi = 0, len(h) - 1
+        while lo < hi:
+            mid = (lo + hi) // 2
+            (x1, y1), (x2, y2) = h[mid], h[mid + 1]
+            if (y2 - y1) >= slope * (x2 - x1):
+                hi = mid
+            else:
+                lo = mid + 1
+        return h[lo]
 
     # -- losses -------------------------------------------------------------------------------------
     def place(self, base: int, a: float, unit: int = 1) -> int:
@@ -292,7 +319,7 @@ class ArrivalClock:
         :data:`MAX_WAIT_WINDOWS` windows at most."""
         if self._a_ref is None:
             self._a_ref = a
-            self._j_first = base
+            self._j_start = base
         self._unit = unit
         y = a - self._a_ref
         last = self._last
@@ -342,10 +369,10 @@ class ArrivalClock:
             counts[min(3, int((now - y) / (QUARTER * W)))] += 1
         return min(counts) >= lo * QUARTER * expected
 
-    def _confirm(self, now: float, force: bool = False) -> None:
+    def _confirm(self, now: float, end: float | None = None) -> None:
         pend, mins = self._pending, self._mins
         W = self.window_s
-        full = force or len(pend) * self._slope > MAX_WAIT_WINDOWS * W
+        full = end is not None or len(pend) * self._slope > MAX_WAIT_WINDOWS * W
         steady = None
         while pend and now - pend[0][1] >= W:
             base, y = pend[0]
@@ -360,10 +387,14 @@ class ArrivalClock:
                 found = max(0, math.floor(late / unit_s + LINE_SLACK))  # whole periods late: the rest is delay
                 if found > 0 and y_min >= now - NEWEST_SHARE * W and not full:
                     return  # among the newest: perhaps a queue still draining
+                if end is not None and y_min >= end - NEWEST_SHARE * W:
+                    found = 0  # the stream's last readings: nothing after them tells a delay from a loss
                 self.losses += found
             pend.popleft()
             if mins[0][2] == base:
                 mins.popleft()
+            if pend and pend[0][1] - y < self._slope_range()[0] * (pend[0][0] - base):
+                continue  # the next came sooner than the IMU can send it: this one was late (a burst's)
             self._add_point(base + self._unit * self.losses, y)
 
     def flush(self) -> int:
@@ -374,7 +405,7 @@ class ArrivalClock:
             return self.losses
         now = self._pending[-1][1]
         if self.ready and self._steady(now):
-            self._confirm(now + self.window_s, force=True)
+            self._confirm(now + self.window_s, end=now)
         return self.losses
 
     def state(self) -> dict[str, Any]:
@@ -382,7 +413,7 @@ class ArrivalClock:
         the period and its difference from the nominal one, the largest and the last delay seen (s), the
         losses it found (in units) and the readings whose losses are not final yet."""
         return {
-            "offset_s": round((self._a_ref or 0.0) + self._offset + self._slope * self._j_first, 6)
+            "offset_s": round((self._a_ref or 0.0) + self._offset + self._slope * self._j_start, 6)
             if self._a_ref is not None
             else None,
             "period_s": round(self._slope, 9),

@@ -131,6 +131,24 @@ def test_a_slow_adapter_batches_without_losses(rng: np.random.Generator) -> None
     assert slots == list(range(2000)) and s.stats["lost"] == 0, s.stats
 
 
+@pytest.mark.parametrize("clump_s", [0.0, 0.024])
+def test_a_late_start_read_at_once_then_in_clumps_invents_nothing(clump_s: float, rng: np.random.Generator) -> None:
+    """A service that starts 3 s late reads 300 samples' queue at once (the line's first points are a
+    flat run, not the clock), then reads as it comes or in 24 ms clumps (a loaded host), with a 1 s stall:
+    only the last reading of a run that came faster than the IMU can send is a point of the line, the
+    line is ready once its own points span enough, and the stream's last readings (late in the last
+    clump) are not taken for losses at the end."""
+    arr = _arrivals(3000, rng, jitter=0.001, stalls={2000: 1.0})
+    arr = [max(a, 3.0) for a in arr]
+    if clump_s:
+        arr = [float(np.ceil(a / clump_s) * clump_s) for a in arr]
+    for k in range(1, len(arr)):
+        arr[k] = max(arr[k], arr[k - 1] + 2e-5)  # read one after another
+    slots, s = _run("j1939", arr)
+    assert slots == list(range(3000)) and s.stats["lost"] == 0 and s.stats["early"] == 0, s.stats
+    assert [x.gap for x in s.flush()] == [] and s.next_index == 3000, s.clock_state()
+
+
 def test_bad_arguments_are_refused() -> None:
     with pytest.raises(ValueError, match="period_s"):
         ArrivalClock(0.0, 1.0)
