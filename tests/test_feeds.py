@@ -32,6 +32,9 @@ ARI_ZERO = bytes.fromhex("007D007D007D0005")  # the issue's known frame: 0 deg/s
 ACCS_1G = bytes.fromhex("007D007DD5800000")  # vertical raw 0x80D5 = +9.81 m/s^2
 
 
+FRAME_S = 2.5e-4  # one extended 8-byte frame's time on a 500 kbit/s bus: a sample's frames come this far apart
+
+
 def _msg(can_id: int, data: bytes, ext: bool = True, t: float = 0.0) -> can.Message:
     return can.Message(arbitration_id=can_id, data=data, is_extended_id=ext, timestamp=t)
 
@@ -39,17 +42,43 @@ def _msg(can_id: int, data: bytes, ext: bool = True, t: float = 0.0) -> can.Mess
 def test_j1939_known_frames_decode_at_any_priority_and_lock_the_first_source() -> None:
     dec = FeedDecoder(load_profile("j1939"))
     assert dec.feed(_msg(0x0CF02A80, ARI_ZERO)) == []  # ARI, priority 3, SA 0x80
-    (r,) = dec.feed(_msg(0x08F02D80, ACCS_1G))  # ACCS, priority 2
+    (r,) = dec.feed(_msg(0x08F02D80, ACCS_1G, t=FRAME_S))  # ACCS, priority 2
     assert r.gyro is not None and r.accel is not None
     assert r.gyro.tolist() == [0.0, 0.0, 0.0]
     assert r.accel[2] == pytest.approx(9.81, abs=1e-12) and abs(r.accel[0]) < 1e-12
-    (r,) = dec.feed(_msg(0x0CF02A80, ARI_ZERO)) + dec.feed(_msg(0x0CF02D80, ACCS_1G))  # ACCS at priority 3
+    T = load_profile("j1939").period_s
+    # ACCS at priority 3
+    (r,) = dec.feed(_msg(0x0CF02A80, ARI_ZERO, t=T)) + dec.feed(_msg(0x0CF02D80, ACCS_1G, t=T + FRAME_S))
     assert dec.source == 0x80
     dec.feed(_msg(0x0CF02AE2, ARI_ZERO))  # another source: counted, ignored
     dec.feed(_msg(0x18FEF100, bytes(8)))  # an unknown PGN: counted
     dec.feed(_msg(0x100, bytes(8), ext=False))  # a standard ID: not this feed's
     assert (dec.counts["other_source"], dec.counts["unknown_id"], dec.counts["samples"]) == (1, 2, 2)
     assert j1939_pgn(0x0CF02A80) == 61482 and j1939_pgn(0x08F02D80) == 61485
+
+
+def test_a_start_burst_with_a_lost_frame_is_cut_where_the_samples_begin() -> None:
+    """A service that starts late reads the queue at once: 100 samples' frames 20 us apart, the
+    accelerometer frame (the first of a sample's two) of sample 30 lost, then 60 samples on time.
+    Before the first frame of a sample is known the burst cannot be cut by time; it is held until the
+    on-time stream says which frame leads, and then gives 160 readings (one incomplete), where cutting
+    it without the leader joined sample 30's gyros with sample 31's accelerometers, and every sample
+    after that half a sample apart."""
+    p = load_profile("j1939")
+    enc, dec = FeedEncoder(p), FeedDecoder(p)
+    rng = np.random.default_rng(5)
+    T, t, out = p.period_s, 0.0, []
+    for k in range(160):
+        w, f = rng.normal(0.0, 0.01, 3), np.array([0.3, -0.2, 9.8]) + rng.normal(0.0, 0.05, 3)  # rad/s, m/s^2
+        for i, (fid, data, ext) in enumerate(enc.frames(k, (k + 1) * T, w, f)):
+            t = max(t + 2e-5, 1.0) if k < 100 else (k + 1) * T + i * FRAME_S  # read at 1 s, then on time
+            if not (k == 30 and dec.message_for(_msg(fid, data, ext)).name == "ACCS"):
+                out += dec.feed(_msg(fid, data, ext, t))
+    out += dec.flush()
+    assert dec.leader is not None
+    assert len(out) == 160, dec.counts
+    assert [k for k, r in enumerate(out) if r.accel is None] == [30]
+    assert all(r.gyro is not None and r.accel is not None for r in out[31:])
 
 
 def test_j1939_pgn_agrees_with_cantools_over_every_pdu_format() -> None:
@@ -82,8 +111,8 @@ def test_every_profile_encodes_and_decodes_its_own_frames(name: str) -> None:
         gyro = w if p.gyro.quantity == "rate" else w * T
         accel = f if p.accel.quantity == "rate" else f * T
         out = []
-        for fid, data, ext in enc.frames(k, (k + 1) * T, gyro, accel):
-            out += dec.feed(_msg(fid, data, ext, (k + 1) * T))
+        for i, (fid, data, ext) in enumerate(enc.frames(k, (k + 1) * T, gyro, accel)):
+            out += dec.feed(_msg(fid, data, ext, (k + 1) * T + i * FRAME_S))
         (r,) = out
         assert r.gyro is not None and r.accel is not None
         # within one count (increments carry their remainder, so two counts bound one sample)

@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..crc import crc8
-from .arrival import LeaderLearner, MeanStep
+from .arrival import FASTEST_PACE, LeaderLearner, MeanStep
 from .judge import FrameJudge
 from .profile import FeedProfile, Instrument
 from .reading import Reading, quaternion_to_rotvec
@@ -60,6 +60,8 @@ FRAME_CLASSES = (
 )
 DUPLICATE_PERIODS = 0.1  # group = "arrival": a frame again within this many periods of its first: a duplicate
 STEP_SAMPLES = 20  # group = "arrival", in a burst: a message's mean step is trusted once over this many samples
+HOLD_FRAMES = 8192  # group = "arrival": a burst's frames held until the leader is known (a late start's queue) ...
+HOLD_S = 1.0  # ... for at most this long after its first (learning takes 20 samples of a steady stream)
 PENDING_SAMPLES = 2  # group = "counter": samples assembled at once (a frame may come after the next sample's)
 J1939_PDU2_MIN_PF = 240  # PF >= 240: PDU2, the PS byte is part of the PGN (a group extension)
 
@@ -110,8 +112,8 @@ class FeedDecoder:
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
         self._last_arrival = 0.0
         self._leaders = LeaderLearner(profile.period_s, len(self._needed))  # group = "arrival"
-        self._prev_frame_s = -math.inf  # group = "arrival": when the frame before this one came
-        self._gap_in: dict[str, float] = {}  # ... the gap before each frame of the sample being assembled
+        self._held: list[tuple[str, dict[str, Any], float]] = []  # ... a burst's frames, until the leader is known
+        self._seen_s = -math.inf  # ... when the last frame came, while the leader is not known
         self._steps = MeanStep(STEP_SAMPLES)  # ... each message's mean step between samples
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
@@ -172,6 +174,28 @@ class FeedDecoder:
     # -- grouping ------------------------------------------------------------------------------------
     def _assemble(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         p = self.profile
+        if p.group == "arrival" and len(self._needed) > 1 and self.leader is None:
+            self._leaders.frame(name, t)
+            gap, self._seen_s = t - self._seen_s, t
+            if self._held or gap < p.period_s / (FASTEST_PACE * len(self._needed)):  # a burst
+                self._held.append((name, values, t))
+                if self.leader is None and len(self._held) < HOLD_FRAMES and t - self._held[0][2] < HOLD_S:
+                    return []
+                return self._release()  # (a stream whose leader is never clear: as it comes, after HOLD_S)
+        return self._assemble_frame(name, values, t)
+
+    def _release(self) -> list[Reading]:
+        """group = "arrival": the frames of a burst held while the leader was learnt, assembled now.
+        Until a sample's first frame is known, a burst (a service that starts late reads the queue at
+        once) cannot be cut into samples by time: a frame lost in it would join two samples' halves."""
+        held, self._held = self._held, []
+        out: list[Reading] = []
+        for name, values, t in held:
+            out += self._assemble_frame(name, values, t)
+        return out
+
+    def _assemble_frame(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
+        p = self.profile
         if p.group == "counter":
             return self._assemble_counted(name, values, t)
         out: list[Reading] = []
@@ -196,16 +220,11 @@ class FeedDecoder:
                 if self._nearer_last(name, values, self._group[name]):
                     self._group[name] = values
                 return out
-        gap = math.inf
-        if p.group == "arrival":
-            gap, self._prev_frame_s = t - self._prev_frame_s, t
-            if len(self._needed) > 1:
-                self._leaders.frame(name, t)
         if (
             p.group == "arrival"
             and name in self._group
             and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s
-            and not self._next_in_burst(name, values, gap)
+            and not self._next_in_burst(name, values)
         ):
             self.counts["frames"] -= 1  # the same frame again at once: a duplicate, not the next sample's
             self.counts["repeated_frame"] += 1
@@ -220,21 +239,20 @@ class FeedDecoder:
                 return out
         self._group[name] = values
         self._arrivals[name] = t
-        self._gap_in[name] = gap
         self._last_arrival = t
         if self._needed <= self._group.keys():
             out += self._emit()
         return out
 
-    def _next_in_burst(self, name: str, new: dict[str, Any], gap: float) -> bool:
+    def _next_in_burst(self, name: str, new: dict[str, Any]) -> bool:
         """group = "arrival": True when frame ``new`` of message ``name``, come again at once, is the next
-        sample's (the rest of this one lost) and not a duplicate. Only in a burst (frames queued by a
-        stall, read together: this frame and the sample's own came at once after others) does time not
-        tell; there the data does: not the same bits, and near the message's mean step between samples
-        (:class:`~.arrival.MeanStep`: an IMU's next reading is near; a stray frame's random data is not)."""
-        quick = DUPLICATE_PERIODS * self.profile.period_s
+        sample's (the rest of this one lost) and not a duplicate. Time cannot tell: in a burst (frames
+        queued by a stall or a late start, read together) and on a loaded host that reads in clumps a
+        sample's frames and the next one's come together. The data does: not the same bits, and near
+        the message's mean step between samples (:class:`~.arrival.MeanStep`: an IMU's next reading is
+        near; a stray frame's random data is not)."""
         old = self._group[name]
-        if gap >= quick or self._gap_in.get(name, math.inf) >= quick or new == old:
+        if new == old:
             return False
         return self._steps.near(name, _off(new, old))
 
@@ -305,7 +323,7 @@ class FeedDecoder:
 
     def flush(self) -> list[Reading]:
         """The end of the stream: the samples being assembled, as far as they came."""
-        out = []
+        out = self._release() if self._held else []
         while self._open:
             out += self._emit_open(next(iter(self._open)))
         return out + (self._emit() if self._group else [])
