@@ -1,8 +1,8 @@
 """A loaded host's reading of an arrival-timed feed, replayed deterministically: the frames of a 40 s
 J1939 recording (1 % dropped) stamped as a service that starts late, reads in clumps and stalls would
-stamp them. The two known failures of issue #21 that the loaded stall grid (tests/test_stall.py) shows
-now and then, reproduced without a loaded host; strict xfails: fixing the arrival clock turns them into
-failures that say so, and they then become plain tests."""
+stamp them. The two failures of issue #21 that the loaded stall grid (tests/test_stall.py) showed now
+and then, reproduced without a loaded host (before the fix: a 3 s late start gave 4386 samples of
+4000, 787 lost, 399 early; 24 ms clumps gave 4001)."""
 
 from __future__ import annotations
 
@@ -48,22 +48,20 @@ def j1939_frames(tmp_path_factory: pytest.TempPathFactory) -> list[can.Message]:
     return list(replay(blf))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="#21: the line fitted before the pace is held lies on the start burst's flat hull edge "
-    "(measured: 4386 samples processed of 4000, 787 lost, 399 early)",
-)
 def test_a_service_that_starts_3_s_late_invents_no_sample(j1939_frames: list[can.Message], tmp_path: Path) -> None:
     epochs, service = replay_feed(_read_as(j1939_frames, 3.0, 0.0), "j1939", tmp_path / "late.jsonl")
     assert service.n_samples == 4000, epochs[-1]["feed"]
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="#21: reading in 24 ms clumps through the stalls, one sample too many (measured: 4001 of 4000)",
-)
 def test_a_service_reading_in_clumps_invents_no_sample(j1939_frames: list[can.Message], tmp_path: Path) -> None:
     epochs, service = replay_feed(_read_as(j1939_frames, 0.0, 0.024), "j1939", tmp_path / "clumps.jsonl")
+    assert service.n_samples == 4000, epochs[-1]["feed"]
+
+
+def test_a_late_start_read_in_clumps_invents_no_sample(j1939_frames: list[can.Message], tmp_path: Path) -> None:
+    """Both at once: the start's queue read at once, then clumps (the first points of the line are a
+    clump's, its pace not held yet)."""
+    epochs, service = replay_feed(_read_as(j1939_frames, 3.0, 0.024), "j1939", tmp_path / "both.jsonl")
     assert service.n_samples == 4000, epochs[-1]["feed"]
 
 
