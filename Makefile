@@ -38,7 +38,7 @@ docs: link  # (not --quiet: it would hide the warnings that --strict turns into 
 	@echo "docs built into build/site (mkdocs --strict)"
 
 test: link lint docs
-	$(PY) -m pytest
+	$(PY) -m pytest --durations=15
 
 reproduce: link
 	$(VENV)/bin/sdins reproduce --out results/paper
