@@ -215,6 +215,7 @@ def _consistency(config: ErectionConfig, pad: PaperTruthParams, n_runs: int, see
 ISSUE_PADS = [PaperTruthParams(sway_tau_s=20.0), PaperTruthParams(sway_freq_hz=0.15, sigma_sway_mps=1.0)]
 
 
+@pytest.mark.slow  # 20 s: make test-slow (make test stays under its 5 min)
 @pytest.mark.parametrize("pad", ISSUE_PADS, ids=["tau-20", "fn-0.15-sigma-1"])
 def test_small_monte_carlo_on_a_pad_the_baseline_gets_wrong(pad: PaperTruthParams) -> None:
     """300 seeded runs on the issue's pads: as good as the filter told the sway, and honest about it."""
