@@ -39,3 +39,90 @@ def crc8(data: bytes | bytearray | memoryview, poly: int, init: int, xorout: int
     for b in data:
         crc = table[crc ^ b]
     return crc ^ (xorout & 0xFF)
+
+
+def _reflect(value: int, width: int) -> int:
+    out = 0
+    for _ in range(width):
+        out = (out << 1) | (value & 1)
+        value >>= 1
+    return out
+
+
+@lru_cache(maxsize=32)
+def _table(width: int, poly: int, refin: bool) -> tuple[int, ...]:
+    """The 256 entries of a table-driven CRC of ``width`` bits: MSB first, or for a reflected input
+    the reflected algorithm's (poly reflected, shifting right)."""
+    mask = (1 << width) - 1
+    table = []
+    if refin:
+        rpoly = _reflect(poly, width)
+        for byte in range(256):
+            crc = byte
+            for _ in range(8):
+                crc = (crc >> 1) ^ rpoly if crc & 1 else crc >> 1
+            table.append(crc & mask)
+    else:
+        top = 1 << (width - 1)
+        for byte in range(256):
+            crc = byte << (width - 8)
+            for _ in range(8):
+                crc = ((crc << 1) ^ poly) & mask if crc & top else (crc << 1) & mask
+            table.append(crc)
+    return tuple(table)
+
+
+class Crc:
+    """A CRC of 8, 16 or 32 bits by the catalogue's parameters (Williams' model, as RevEng names them).
+
+    Parameters
+    ----------
+    width : int
+        8, 16 or 32.
+    poly : int
+        The polynomial without its top term.
+    init, xorout : int
+        The register's initial value and the final XOR.
+    refin, refout : bool
+        Bytes taken LSB first; the register reflected before the final XOR.
+
+    >>> hex(Crc(32, 0x04C11DB7, 0xFFFFFFFF, 0).compute(b"123456789"))  # CRC-32/MPEG-2
+    '0x376e6e7'
+    >>> hex(Crc(32, 0x04C11DB7, 0xFFFFFFFF, 0xFFFFFFFF, True, True).compute(b"123456789"))  # CRC-32/ISO-HDLC
+    '0xcbf43926'
+    >>> hex(Crc(16, 0x1021, 0xFFFF, 0).compute(b"123456789"))  # CRC-16/IBM-3740 (CCITT-FALSE)
+    '0x29b1'
+    """
+
+    def __init__(
+        self, width: int, poly: int, init: int, xorout: int, refin: bool = False, refout: bool = False
+    ) -> None:
+        if width not in (8, 16, 32):
+            raise ValueError(f"a CRC's width is 8, 16 or 32 bits, got {width!r}")
+        mask = (1 << width) - 1
+        for name, v in (("poly", poly), ("init", init), ("xorout", xorout)):
+            if not 0 <= v <= mask:
+                raise ValueError(f"CRC-{width} {name} must be 0..{mask:#x}, got {v!r}")
+        if poly & 1 == 0:
+            raise ValueError(f"a CRC polynomial has its x^0 term (an odd value), got {poly:#x}")
+        self.width, self.poly, self.init, self.xorout = width, poly, init, xorout
+        self.refin, self.refout = refin, refout
+        self._table = _table(width, poly, refin)
+
+    def compute(self, data: bytes | bytearray | memoryview) -> int:
+        """The CRC of ``data``."""
+        table, w = self._table, self.width
+        mask = (1 << w) - 1
+        if self.refin:
+            crc = _reflect(self.init, w)
+            for b in data:
+                crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8)
+            if not self.refout:
+                crc = _reflect(crc, w)
+        else:
+            crc, shift = self.init, w - 8
+            for b in data:
+                crc = table[((crc >> shift) ^ b) & 0xFF] ^ ((crc << 8) & mask)
+            if self.refout:
+                crc = _reflect(crc, w)
+        return crc ^ self.xorout
