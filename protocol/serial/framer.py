@@ -1,0 +1,94 @@
+"""Datagrams found in a byte stream: by their header, whole, with a right checksum.
+
+A serial line has no frame boundaries: the reader gets whatever bytes the port has, power-up noise,
+bytes flipped, dropped or inserted by the line. :class:`DatagramFramer` keeps the bytes that might
+still start a datagram and tries every position where the header appears, so a false header inside a
+payload or inside noise costs one checksum, and the first whole datagram after noise is found (it
+resynchronises within one datagram). Every byte is accounted for in :attr:`DatagramFramer.counts`:
+
+- ``datagrams``: good ones given out;
+- ``bad_checksum``: a header where the last good datagram said the next begins, but the checksum (or
+  the terminator) is wrong: a datagram the line corrupted (or one cut short);
+- ``false_sync``: a header elsewhere that is no datagram;
+- ``noise_bytes``: bytes that are in no good datagram.
+
+Memory is bounded: at most one datagram's bytes are kept between reads.
+
+>>> from sdins.protocol.serial import Checksum, Field, Layout
+>>> lay = Layout(b"\\xfa", (Field("v", "uint16"),), Checksum("sum8", start=1))
+>>> fr = DatagramFramer(lay)
+>>> good = lay.pack({"v": 0x0102})
+>>> [d.hex() for d, _ in fr.feed(b"\\x00\\xfa\\x07" + good + good[:2], 1.0)]
+['fa0102fd']
+>>> [d.hex() for d, _ in fr.feed(good[2:], 2.0)]
+['fa0102fd']
+>>> sorted(fr.counts.items())
+[('datagrams', 2), ('false_sync', 1), ('noise_bytes', 3)]
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+from .layout import Layout
+
+
+class DatagramFramer:
+    """Finds ``layout``'s datagrams in the bytes it is fed (module docstring).
+
+    Parameters
+    ----------
+    layout : Layout
+        The datagram: its header, length, checksum and terminator.
+    """
+
+    def __init__(self, layout: Layout) -> None:
+        self.layout = layout
+        self.counts: Counter[str] = Counter()
+        self._buf = bytearray()
+        self._base = 0  # the stream offset of _buf[0]
+        self._next: int | None = None  # the stream offset where the last good datagram says the next begins
+
+    def feed(self, data: bytes | bytearray | memoryview, t: float) -> list[tuple[bytes, float]]:
+        """Bytes read at ``t`` (s); returns the whole, checked datagrams they completed, each with ``t``."""
+        buf = self._buf
+        buf += data
+        lay = self.layout
+        hdr, L = lay.header, lay.length
+        out: list[tuple[bytes, float]] = []
+        pos, n = 0, len(buf)
+        counts = self.counts
+        while True:
+            i = buf.find(hdr, pos)
+            if i < 0:
+                keep = max(pos, n - (len(hdr) - 1))  # a header's first bytes may end this read
+                counts["noise_bytes"] += keep - pos
+                pos = keep
+                break
+            counts["noise_bytes"] += i - pos
+            if n - i < L:
+                pos = i  # the rest of it has not come yet
+                break
+            dg = bytes(buf[i : i + L])
+            if lay.checks(dg):
+                out.append((dg, t))
+                counts["datagrams"] += 1
+                pos = i + L
+                self._next = self._base + pos
+            else:
+                counts["bad_checksum" if self._base + i == self._next else "false_sync"] += 1
+                counts["noise_bytes"] += 1
+                pos = i + 1
+        del buf[:pos]
+        self._base += pos
+        return out
+
+    def flush(self) -> int:
+        """The end of the stream: the bytes still held are noise (a datagram cut short). Returns them."""
+        n = len(self._buf)
+        self.counts["noise_bytes"] += n
+        if n:
+            self.counts["cut_short"] += 1
+        self._base += n
+        self._buf.clear()
+        return n

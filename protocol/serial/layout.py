@@ -1,0 +1,212 @@
+"""A serial datagram's layout: its header, fields in order, checksum and terminator (the bit packing
+only; what a field means and its scale are the profile's).
+
+>>> lay = Layout(
+...     header=b"\\x93",
+...     fields=(Field("x", "int24"), Field("status", "uint8")),
+...     checksum=Checksum("crc32", poly=0x04C11DB7, init=0xFFFFFFFF, pad_to=4),
+... )
+>>> raw = lay.pack({"x": -2, "status": 0})
+>>> raw.hex(), lay.length
+('93fffffe001657224f', 9)
+>>> lay.unpack(raw)
+{'x': -2, 'status': 0}
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ..crc import Crc
+from ..errors import DecodeError
+
+#: type name: (size in bytes, struct code or None for 24-bit integers, signed)
+FIELD_TYPES: dict[str, tuple[int, str | None, bool]] = {
+    "int8": (1, "b", True),
+    "uint8": (1, "B", False),
+    "int16": (2, "h", True),
+    "uint16": (2, "H", False),
+    "int24": (3, None, True),
+    "uint24": (3, None, False),
+    "int32": (4, "i", True),
+    "uint32": (4, "I", False),
+    "float32": (4, "f", True),
+    "float64": (8, "d", True),
+}
+CHECKSUM_KINDS = ("crc32", "crc16", "sum8", "xor8")
+ByteOrder = Literal["big", "little"]
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field of a datagram: its name, type (:data:`FIELD_TYPES`) and byte order."""
+
+    name: str
+    type: str
+    order: ByteOrder = "big"
+
+    def __post_init__(self) -> None:
+        if self.type not in FIELD_TYPES:
+            raise ValueError(f"field {self.name!r}: type must be one of {sorted(FIELD_TYPES)}, got {self.type!r}")
+        if self.order not in ("big", "little"):
+            raise ValueError(f"field {self.name!r}: order must be 'big' or 'little', got {self.order!r}")
+
+    @property
+    def size(self) -> int:
+        return FIELD_TYPES[self.type][0]
+
+
+@dataclass(frozen=True)
+class Checksum:
+    """A datagram's check: ``kind`` (:data:`CHECKSUM_KINDS`), over the header and the fields (from byte
+    ``start``), padded with zero bytes to a multiple of ``pad_to`` (a STIM300's dummy bytes), and
+    stored after the fields in ``order``. ``sum8``: the byte that makes the sum of the covered bytes
+    and itself zero modulo 256 (Xbus); ``xor8``: their XOR."""
+
+    kind: str
+    poly: int = 0
+    init: int = 0
+    xorout: int = 0
+    reflect: bool = False
+    start: int = 0
+    pad_to: int = 1
+    order: ByteOrder = "big"
+
+    def __post_init__(self) -> None:
+        if self.kind not in CHECKSUM_KINDS:
+            raise ValueError(f"checksum kind must be one of {list(CHECKSUM_KINDS)}, got {self.kind!r}")
+        if self.pad_to < 1 or self.start < 0:
+            raise ValueError(f"checksum pad_to must be >= 1 and start >= 0, got {self.pad_to!r}, {self.start!r}")
+        if self.order not in ("big", "little"):
+            raise ValueError(f"checksum order must be 'big' or 'little', got {self.order!r}")
+
+    @property
+    def size(self) -> int:
+        return {"crc32": 4, "crc16": 2}.get(self.kind, 1)
+
+    def crc(self) -> Crc | None:
+        if self.kind in ("crc32", "crc16"):
+            return Crc(self.size * 8, self.poly, self.init, self.xorout, self.reflect, self.reflect)
+        return None
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A fixed-length datagram: ``header`` bytes, ``fields`` in order, the ``checksum``, then the
+    ``terminator`` (b"" for none).
+
+    ``unpack`` checks the header and the checksum (:class:`~sdins.protocol.errors.DecodeError` with
+    what was expected and what came) and gives each field's raw value (an int, or a float for a float
+    type); ``pack`` is its inverse."""
+
+    header: bytes
+    fields: tuple[Field, ...]
+    checksum: Checksum | None = None
+    terminator: bytes = b""
+    _offsets: tuple[int, ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not self.header:
+            raise ValueError("a datagram layout needs header bytes to find datagrams by")
+        names = [f.name for f in self.fields]
+        if len(set(names)) != len(names):
+            raise ValueError(f"field names must be unique, got {names}")
+        offsets, at = [], len(self.header)
+        for f in self.fields:
+            offsets.append(at)
+            at += f.size
+        object.__setattr__(self, "_offsets", tuple(offsets))
+        if self.checksum is not None and self.checksum.start >= at:
+            raise ValueError(f"checksum start {self.checksum.start} is past the fields (they end at byte {at})")
+        crc = self.checksum.crc() if self.checksum is not None else None
+        object.__setattr__(self, "_crc", crc)
+
+    @property
+    def body_length(self) -> int:
+        """Bytes the checksum follows: the header and the fields."""
+        return len(self.header) + sum(f.size for f in self.fields)
+
+    @property
+    def length(self) -> int:
+        """The whole datagram's bytes, its terminator included."""
+        return self.body_length + (self.checksum.size if self.checksum else 0) + len(self.terminator)
+
+    def check_value(self, body: bytes | bytearray | memoryview) -> int:
+        """The checksum of ``body`` (the header and the fields)."""
+        c = self.checksum
+        if c is None:
+            raise ValueError("this layout has no checksum")
+        covered = bytes(body[c.start :])
+        if c.pad_to > 1:
+            covered += bytes(-len(covered) % c.pad_to)
+        crc: Crc | None = self._crc  # type: ignore[attr-defined]
+        if crc is not None:
+            return crc.compute(covered)
+        if c.kind == "sum8":
+            return -sum(covered) & 0xFF
+        x = 0
+        for b in covered:
+            x ^= b
+        return x
+
+    def checks(self, datagram: bytes | bytearray | memoryview) -> bool:
+        """True when ``datagram`` (:attr:`length` bytes) has the header, a right checksum and the terminator."""
+        n = self.body_length
+        if len(datagram) != self.length or bytes(datagram[: len(self.header)]) != self.header:
+            return False
+        c = self.checksum
+        if c is not None and int.from_bytes(datagram[n : n + c.size], c.order) != self.check_value(datagram[:n]):
+            return False
+        return not self.terminator or bytes(datagram[self.length - len(self.terminator) :]) == self.terminator
+
+    def unpack(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+        """The fields' raw values of one whole datagram."""
+        if len(datagram) != self.length:
+            raise DecodeError(f"expected a datagram of {self.length} bytes, got {len(datagram)}")
+        head = bytes(datagram[: len(self.header)])
+        if head != self.header:
+            raise DecodeError(f"expected header {self.header.hex()}, got {head.hex()}")
+        c = self.checksum
+        if c is not None:
+            n = self.body_length
+            got, want = int.from_bytes(datagram[n : n + c.size], c.order), self.check_value(datagram[:n])
+            if got != want:
+                raise DecodeError(f"expected {c.kind} {want:#0{2 + 2 * c.size}x}, got {got:#0{2 + 2 * c.size}x}")
+        return self.unpack_unchecked(datagram)
+
+    def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+        """The fields' raw values of a datagram already checked (a framer's): no header or checksum check."""
+        return {f.name: _get(f, datagram, at) for f, at in zip(self.fields, self._offsets, strict=True)}
+
+    def pack(self, values: dict[str, Any]) -> bytes:
+        """A whole datagram of the fields' raw ``values`` (every field named; integers in range)."""
+        missing = [f.name for f in self.fields if f.name not in values]
+        if missing:
+            raise ValueError(f"no value for field(s) {missing}")
+        body = bytearray(self.header)
+        for f in self.fields:
+            body += _put(f, values[f.name])
+        if self.checksum is not None:
+            body += self.check_value(body).to_bytes(self.checksum.size, self.checksum.order)
+        return bytes(body + self.terminator)
+
+
+def _get(f: Field, data: bytes | bytearray | memoryview, at: int) -> int | float:
+    size, code, signed = FIELD_TYPES[f.type]
+    if code is None:
+        return int.from_bytes(data[at : at + size], f.order, signed=signed)
+    value: int | float = struct.unpack_from((">" if f.order == "big" else "<") + code, data, at)[0]
+    return value
+
+
+def _put(f: Field, value: Any) -> bytes:
+    size, code, signed = FIELD_TYPES[f.type]
+    if code in ("f", "d"):
+        return struct.pack((">" if f.order == "big" else "<") + code, float(value))
+    v = int(value)
+    lo, hi = (-(1 << (8 * size - 1)), (1 << (8 * size - 1)) - 1) if signed else (0, (1 << (8 * size)) - 1)
+    if not lo <= v <= hi:
+        raise ValueError(f"field {f.name!r} ({f.type}): {v} is outside {lo}..{hi}")
+    return v.to_bytes(size, f.order, signed=signed)
