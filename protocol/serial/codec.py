@@ -1,0 +1,154 @@
+"""A serial profile's datagrams to readings and back: the scaling and the meaning of the fields (the
+bytes are the :class:`~.layout.Layout`'s, the framing the :class:`~.framer.DatagramFramer`'s).
+
+:class:`SerialDecoder` takes the bytes a port gives and returns :class:`~sdins.protocol.feeds.Reading`
+objects in sensor axes and SI (rad or rad/s, m/s or m/s^2, as the instrument's quantity says), with
+the sample counter. An instrument whose status byte has an invalid bit is left out of the reading
+(counted ``invalid_status``; the reading keeps the other one), a reading beyond the profile's
+``[limits]`` is refused (``beyond_limits``). :class:`SerialEncoder` is the emulator's side: it rounds
+to counts, carries an increment's remainder to the next sample (as an IMU that integrates inside does)
+and saturates at the field's range (counted).
+
+>>> import numpy as np
+>>> from .profile import load_serial_profile
+>>> p = load_serial_profile("stim300")
+>>> enc, dec = SerialEncoder(p), SerialDecoder(p)
+>>> raw = enc.datagram(np.array([1e-6, 0.0, -2e-6]), np.array([0.0, 0.0, 9.80665 * p.period_s]))
+>>> len(raw), raw[0] == 0x93
+(38, True)
+>>> (r,) = dec.feed(raw, 0.5)
+>>> np.round(r.gyro / p.gyro.to_si).astype(int).tolist(), r.counter
+([120, 0, -240], 0)
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any
+
+import numpy as np
+
+from ..feeds.profile import FloatArray, Instrument
+from ..feeds.reading import Reading
+from .framer import DatagramFramer
+from .layout import FIELD_TYPES
+from .profile import SerialProfile
+
+
+class SerialDecoder:
+    """Bytes of a serial IMU in, readings out (module docstring).
+
+    Attributes
+    ----------
+    counts : Counter
+        The framer's (``datagrams``, ``bad_checksum``, ``false_sync``, ``noise_bytes``, ``cut_short``)
+        and the decoder's (``invalid_status``, ``status_warning``, ``beyond_limits``, ``samples``).
+    """
+
+    def __init__(self, profile: SerialProfile) -> None:
+        self.profile = profile
+        self.framer = DatagramFramer(profile.layout)
+        self.counts: Counter[str] = self.framer.counts
+
+    def feed(self, data: bytes | bytearray | memoryview, t: float) -> list[Reading]:
+        """Bytes read at ``t`` (s); returns the readings of the datagrams they completed."""
+        out = []
+        for dg, at in self.framer.feed(data, t):
+            r = self.reading(dg, at)
+            if r is not None:
+                out.append(r)
+        return out
+
+    def flush(self) -> list[Reading]:
+        """The end of the stream (what is held is a datagram cut short: counted, no reading)."""
+        self.framer.flush()
+        return []
+
+    def reading(self, datagram: bytes, t: float) -> Reading | None:
+        """One checked datagram's reading (None when neither instrument is valid or it is beyond limits)."""
+        p = self.profile
+        v = p.layout.unpack_unchecked(datagram)
+        gyro = self._vector(p.gyro, p.gyro_status, v)
+        accel = self._vector(p.accel, p.accel_status, v)
+        if gyro is None and accel is None:
+            return None
+        limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
+        limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
+        if (gyro is not None and np.max(np.abs(gyro)) > limit_g) or (
+            accel is not None and np.max(np.abs(accel)) > limit_a
+        ):
+            self.counts["beyond_limits"] += 1
+            return None
+        counter = p.sample_counter(int(v[p.counter_field])) if p.counter_field else None
+        self.counts["samples"] += 1
+        return Reading(t, None, gyro, accel, counter)
+
+    def _vector(self, inst: Instrument, status: str | None, v: dict[str, Any]) -> FloatArray | None:
+        p = self.profile
+        if status is not None:
+            s = int(v[status])
+            if s & p.warning_bits:
+                self.counts["status_warning"] += 1
+            if s & p.invalid_bits:
+                self.counts["invalid_status"] += 1
+                return None
+        return np.array([v[ref.signal] for ref in inst.signals], dtype=float) * inst.to_si
+
+
+class SerialEncoder:
+    """Samples in sensor axes and SI in, a serial profile's datagrams out (module docstring).
+
+    Attributes
+    ----------
+    saturated : int
+        Values clipped to their field's range.
+    """
+
+    def __init__(self, profile: SerialProfile) -> None:
+        self.profile = profile
+        self.saturated = 0
+        self._carry = {"gyro": np.zeros(3), "accel": np.zeros(3)}
+        self._raw_counter = 0
+        self._fields = {f.name: f for f in profile.layout.fields}
+
+    def _counts(self, kind: str, inst: Instrument, value: FloatArray) -> list[int]:
+        want = np.asarray(value, dtype=float) / inst.to_si
+        if inst.quantity == "increment":
+            want = want + self._carry[kind]
+        counts = np.round(want)
+        out = []
+        for ref, c in zip(inst.signals, counts, strict=True):
+            size, _, signed = FIELD_TYPES[self._fields[ref.signal].type]
+            lo, hi = (-(1 << (8 * size - 1)), (1 << (8 * size - 1)) - 1) if signed else (0, (1 << (8 * size)) - 1)
+            if not lo <= c <= hi:
+                self.saturated += 1
+            out.append(int(min(max(c, lo), hi)))
+        if inst.quantity == "increment":
+            self._carry[kind] = want - np.array(out, dtype=float)
+        return out
+
+    def datagram(
+        self, gyro: FloatArray, accel: FloatArray, *, status: int = 0, latency_us: int = 0, **extra: int
+    ) -> bytes:
+        """The next datagram: ``gyro`` and ``accel`` (sensor axes, SI in the instruments' quantities),
+        every status field set to ``status``, the counter advanced by its step; ``extra``: any other
+        field's raw value (0 by default)."""
+        p = self.profile
+        values: dict[str, Any] = {f.name: 0 for f in p.layout.fields}
+        for ref, c in zip(p.gyro.signals, self._counts("gyro", p.gyro, gyro), strict=True):
+            values[ref.signal] = c
+        for ref, c in zip(p.accel.signals, self._counts("accel", p.accel, accel), strict=True):
+            values[ref.signal] = c
+        for s in (p.gyro_status, p.accel_status):
+            if s is not None:
+                values[s] = status
+        for f in p.layout.fields:
+            if f.name.endswith("_status") and f.name not in (p.gyro_status, p.accel_status):
+                values[f.name] = status
+        if "latency_us" in values:
+            values["latency_us"] = latency_us
+        if p.counter_field is not None:
+            values[p.counter_field] = self._raw_counter
+            self._raw_counter = (self._raw_counter + p.counter_step) % (p.counter_modulo * p.counter_step)
+        values.update(extra)
+        return p.layout.pack(values)
