@@ -1,0 +1,265 @@
+"""Serial IMUs: the parametrised CRC, the datagram layout, the framer in a noisy byte stream and the
+STIM300 profile, checked byte by byte against its datasheet (Safran Sensonor TS1524 rev. 31)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sdins.protocol.crc import Crc, crc8
+from sdins.protocol.serial import Checksum, DatagramFramer, Field, Layout
+from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
+from sdins.protocol.serial.profile import load_serial_profile, serial_profile_from_mapping, with_rate
+from sdins.protocol.units import DEG_TO_RAD
+
+
+def _crc32_bitwise(data: bytes) -> int:
+    """TS1524 section 5.5.7 written out bit by bit (MSB first, seed 0xFFFFFFFF, no final XOR), apart
+    from the table-driven :class:`Crc` it checks."""
+    crc = 0xFFFFFFFF
+    for b in data:
+        crc ^= b << 24
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x04C11DB7) & 0xFFFFFFFF if crc & 0x80000000 else (crc << 1) & 0xFFFFFFFF
+    return crc
+
+
+@pytest.mark.parametrize(
+    ("params", "check"),
+    [  # the catalogue's check values (CRC of b"123456789"), R. Williams' model as RevEng lists it
+        ((32, 0x04C11DB7, 0xFFFFFFFF, 0, False, False), 0x0376E6E7),  # CRC-32/MPEG-2 (STIM300, KVH)
+        ((32, 0x04C11DB7, 0xFFFFFFFF, 0xFFFFFFFF, True, True), 0xCBF43926),  # CRC-32/ISO-HDLC
+        ((32, 0x04C11DB7, 0xFFFFFFFF, 0xFFFFFFFF, False, False), 0xFC891918),  # CRC-32/BZIP2
+        ((16, 0x8005, 0, 0, True, True), 0xBB3D),  # CRC-16/ARC
+        ((16, 0x1021, 0xFFFF, 0, False, False), 0x29B1),  # CRC-16/IBM-3740
+        ((8, 0x1D, 0xFF, 0xFF, False, False), 0x4B),  # CRC-8/SAE-J1850
+    ],
+)
+def test_the_crc_gives_the_catalogue_check_values(params: tuple[int, int, int, int, bool, bool], check: int) -> None:
+    assert Crc(*params).compute(b"123456789") == check
+
+
+def test_the_crc_agrees_with_the_bitwise_one_and_the_crc8() -> None:
+    rng = np.random.default_rng(3)
+    mpeg2 = Crc(32, 0x04C11DB7, 0xFFFFFFFF, 0)
+    j1850 = Crc(8, 0x1D, 0xFF, 0xFF)
+    for n in (0, 1, 4, 34, 57, 200):
+        data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+        assert mpeg2.compute(data) == _crc32_bitwise(data), n
+        assert j1850.compute(data) == crc8(data, 0x1D, 0xFF, 0xFF), n
+    with pytest.raises(ValueError, match="width"):
+        Crc(12, 0x80F, 0, 0)
+    with pytest.raises(ValueError, match="x\\^0"):
+        Crc(16, 0x1020, 0, 0)
+
+
+def _stim300_0x93(
+    gyro: list[int], acc: list[int], incl: list[int], status: tuple[int, int, int], n: int, lat: int
+) -> bytes:
+    """A 0x93 datagram built from TS1524 Table 5-20 byte by byte: the identifier (Table 5-21), three
+    24-bit two's complement values MSB first and a STATUS byte per group (gyro, accelerometer,
+    inclinometer), the counter, the latency MSB first, then the CRC-32 (section 5.5.7) over the 34
+    bytes and the 2 dummy zero bytes of Table 5-22, MSB first."""
+    b = bytearray([0x93])
+    for values, s in zip((gyro, acc, incl), status, strict=True):
+        for v in values:
+            b += (v & 0xFFFFFF).to_bytes(3, "big")
+        b.append(s)
+    b.append(n)
+    b += lat.to_bytes(2, "big")
+    assert len(b) == 34
+    return bytes(b) + _crc32_bitwise(bytes(b) + b"\x00\x00").to_bytes(4, "big")
+
+
+def test_a_stim300_datagram_from_the_datasheet_decodes_to_its_documented_values() -> None:
+    p = load_serial_profile("stim300")
+    assert (p.layout.length, p.layout.body_length) == (38, 34)
+    # Equation 2: 2^-21 deg per count of incremental angle; the 24-bit range is [-4 deg, 4 deg)
+    # Equation 4 (10 g): 2^-22 m/s per count of incremental velocity; range [-2 m/s, 2 m/s)
+    raw = _stim300_0x93([1, -1, -(1 << 23)], [(1 << 23) - 1, 0, 41943], [0, 0, 0], (0, 0, 0), 217, 506)
+    (r,) = SerialDecoder(dataclasses.replace(p, max_rate_rad_s=1e9, max_accel_mps2=1e9)).feed(raw, 1.0)
+    assert r.gyro is not None and r.accel is not None
+    np.testing.assert_array_equal(r.gyro, np.array([2.0**-21, -(2.0**-21), -4.0]) * DEG_TO_RAD)
+    np.testing.assert_array_equal(r.accel, [((1 << 23) - 1) * 2.0**-22, 0.0, 41943 * 2.0**-22])
+    assert r.counter == 217 and r.arrival_s == 1.0
+
+
+def test_a_status_bit_invalidates_its_group_and_a_warning_is_only_counted() -> None:
+    """Table 5-23: bit 6 (start-up) in the gyro STATUS byte: the gyros are not believed, the
+    accelerometers are; bit 5 (outside operating conditions): counted, believed."""
+    p = load_serial_profile("stim300")
+    dec = SerialDecoder(p)
+    (r,) = dec.feed(_stim300_0x93([5, 5, 5], [7, 7, 7], [0, 0, 0], (0x40, 0, 0), 0, 0), 0.0)
+    assert r.gyro is None and r.accel is not None
+    (r,) = dec.feed(_stim300_0x93([5, 5, 5], [7, 7, 7], [0, 0, 0], (0x20, 0, 0), 1, 0), 0.0)
+    assert r.gyro is not None
+    assert dec.counts["invalid_status"] == 1 and dec.counts["status_warning"] == 1
+    assert dec.feed(_stim300_0x93([5, 5, 5], [7, 7, 7], [0, 0, 0], (0x80, 0x08, 0), 2, 0), 0.0) == []
+
+
+def test_the_counter_counts_internal_samples() -> None:
+    """Section 7.5.2.2.18: the counter counts the 2000 samples/s internal samples; at 125 Hz it steps
+    by 16 a datagram, so the sample counter runs modulo 16."""
+    p = with_rate(load_serial_profile("stim300"), 125.0)
+    assert (p.counter_step, p.counter_modulo, p.period_s) == (16, 16, 0.008)
+    enc, dec = SerialEncoder(p), SerialDecoder(p)
+    counters = [r.counter for k in range(40) for r in dec.feed(enc.datagram(np.zeros(3), np.zeros(3)), k * p.period_s)]
+    assert counters == [k % 16 for k in range(40)]
+    with pytest.raises(ValueError, match="125, 250, 500, 1000, 2000"):
+        with_rate(p, 300.0)
+
+
+def test_the_emulator_datagrams_decode_to_what_it_meant_to_send() -> None:
+    """Increments carry their rounding remainder: over 2000 samples the decoded sums stay within one
+    count of the sums sent (rates would be within half a count each)."""
+    p = load_serial_profile("stim300")
+    enc, dec = SerialEncoder(p), SerialDecoder(p)
+    rng = np.random.default_rng(11)
+    T = p.period_s
+    sent_g, sent_a, got_g, got_a = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
+    for k in range(2000):
+        w = rng.normal(0.0, 0.01, 3) * T  # rad a sample (a pad's rates)
+        f = (np.array([0.1, -0.2, 9.8]) + rng.normal(0.0, 0.05, 3)) * T  # m/s a sample
+        sent_g, sent_a = sent_g + w, sent_a + f
+        (r,) = dec.feed(enc.datagram(w, f), k * T)
+        got_g, got_a = got_g + r.gyro, got_a + r.accel
+    assert np.abs(got_g - sent_g).max() <= p.gyro.to_si
+    assert np.abs(got_a - sent_a).max() <= p.accel.to_si
+    assert enc.saturated == 0 and dec.counts["datagrams"] == 2000
+
+
+def _noisy_stream(n_datagrams: int, seed: int) -> tuple[bytes, list[bytes], int]:
+    """Good STIM300 datagrams with, between them, random noise, corrupted copies (a byte flipped), cut
+    ones (the first part only) and runs of false headers; returns the stream, the good datagrams in
+    order and how many bytes of noise were put in."""
+    p = load_serial_profile("stim300")
+    enc = SerialEncoder(p)
+    rng = np.random.default_rng(seed)
+    out, good, noise = bytearray(), [], 0
+    for _ in range(n_datagrams):
+        dg = enc.datagram(rng.normal(0, 1e-6, 3), rng.normal(0, 1e-4, 3), latency_us=int(rng.integers(0, 1000)))
+        kind = rng.integers(0, 6)
+        junk = b""
+        if kind == 1:
+            junk = rng.integers(0, 256, int(rng.integers(1, 80)), dtype=np.uint8).tobytes()
+        elif kind == 2:
+            bad = bytearray(dg)
+            bad[int(rng.integers(1, len(bad)))] ^= 1 << int(rng.integers(0, 8))
+            junk = bytes(bad)
+        elif kind == 3:
+            junk = dg[: int(rng.integers(1, len(dg)))]
+        elif kind == 4:
+            junk = b"\x93" * int(rng.integers(1, 40))
+        out += junk
+        noise += len(junk)
+        out += dg
+        good.append(dg)
+    return bytes(out), good, noise
+
+
+def _frame_in_reads(stream: bytes, seed: int) -> tuple[list[bytes], DatagramFramer]:
+    fr = DatagramFramer(load_serial_profile("stim300").layout)
+    rng = np.random.default_rng(seed)
+    got: list[bytes] = []
+    i, biggest = 0, 0
+    while i < len(stream):
+        n = int(rng.integers(1, 200))  # what a port's read returns: any number of bytes
+        got += [d for d, _ in fr.feed(stream[i : i + n], 0.0)]
+        biggest = max(biggest, len(fr._buf))
+        i += n
+    fr.flush()
+    assert biggest < fr.layout.length + 200, "memory bounded: at most a datagram and a read held"
+    return got, fr
+
+
+def test_every_good_datagram_around_noise_is_found_and_every_byte_counted() -> None:
+    """10^5 bytes of datagrams and noise (random bytes, flipped bits, cut datagrams, runs of the header
+    byte) read in random pieces: every good datagram is found, in order, none invented; the noise
+    bytes are all counted (a flipped datagram is noise unless its flip left it valid, which CRC-32
+    makes near impossible)."""
+    stream, good, noise = _noisy_stream(2000, seed=5)
+    got, fr = _frame_in_reads(stream, seed=6)
+    assert got == good
+    assert fr.counts["noise_bytes"] == noise and fr.counts["datagrams"] == len(good)
+    assert fr.counts["bad_checksum"] + fr.counts["false_sync"] > 0
+
+
+@pytest.mark.slow
+def test_a_million_noisy_bytes_into_the_framer() -> None:
+    stream, good, noise = _noisy_stream(20_000, seed=7)
+    assert len(stream) > 1_000_000
+    got, fr = _frame_in_reads(stream, seed=8)
+    assert got == good and fr.counts["noise_bytes"] == noise
+
+
+def test_the_framer_resynchronises_within_one_datagram_after_noise() -> None:
+    """After noise that ends anywhere (also inside what looks like a header), the first datagram that
+    begins after it is the first one found."""
+    p = load_serial_profile("stim300")
+    enc = SerialEncoder(p)
+    rng = np.random.default_rng(9)
+    for trial in range(200):
+        noise = rng.integers(0, 256, int(rng.integers(1, 120)), dtype=np.uint8).tobytes()
+        dgs = [enc.datagram(np.zeros(3), np.zeros(3)) for _ in range(3)]
+        fr = DatagramFramer(p.layout)
+        got = [d for d, _ in fr.feed(noise + b"".join(dgs), 0.0)]
+        assert got == dgs, trial
+
+
+def test_a_layout_checks_its_arguments_and_says_what_came() -> None:
+    lay = Layout(b"\xfa\xff", (Field("a", "uint16", "little"), Field("b", "float32")), Checksum("sum8", start=1))
+    raw = lay.pack({"a": 513, "b": 1.5})
+    assert raw[2:4] == b"\x01\x02" and sum(raw[1:]) % 256 == 0
+    assert lay.unpack(raw) == {"a": 513, "b": 1.5}
+    from sdins.protocol.errors import DecodeError
+
+    with pytest.raises(DecodeError, match="expected sum8 0x"):
+        lay.unpack(raw[:-1] + bytes([raw[-1] ^ 1]))
+    with pytest.raises(DecodeError, match="expected a datagram of 9 bytes, got 8"):
+        lay.unpack(raw[:-1])
+    with pytest.raises(ValueError, match=r"outside 0\.\.65535"):
+        lay.pack({"a": -1, "b": 0.0})
+    with pytest.raises(ValueError, match="type must be one of"):
+        Field("x", "int12")
+
+
+def test_a_bad_serial_profile_is_refused_naming_the_key(tmp_path: Path) -> None:
+    import tomllib
+
+    text = load_serial_profile("stim300").path.read_text()
+    good = tomllib.loads(text)
+    with pytest.raises(ValueError, match="unknown key\\(s\\) bauds; expected some of"):
+        serial_profile_from_mapping({**good, "bauds": 1}, name="x", path=tmp_path / "x.toml")
+    with pytest.raises(ValueError, match="carries 11520 bytes/s, but 38-byte datagrams at 2000 Hz need 76000"):
+        serial_profile_from_mapping({**good, "baud": 115200}, name="x", path=tmp_path / "x.toml")
+    bad = {**good, "datagram": {**good["datagram"], "fields": [["gyro_x", "int12"]]}}
+    with pytest.raises(ValueError, match="fields\\[0\\] must be \\[name, type"):
+        serial_profile_from_mapping(bad, name="x", path=tmp_path / "x.toml")
+    bad = {**good, "gyro": {**good["gyro"], "fields": ["gyro_x", "gyro_y", "nope"]}}
+    with pytest.raises(ValueError, match="\\[gyro\\] fields must name three"):
+        serial_profile_from_mapping(bad, name="x", path=tmp_path / "x.toml")
+
+
+def test_stim300_readings_take_the_feed_samplers_path_and_drops_are_counted_exactly() -> None:
+    """A serial profile carries what the feed sampler reads: 5000 datagrams at 500 Hz (counter step 4),
+    1 % dropped, read 0..1 ms late: every slot is filled, exactly the dropped samples are lost and
+    imputed, nothing invented."""
+    from sdins.filter_service.feed import FeedSampler
+
+    p = with_rate(load_serial_profile("stim300"), 500.0)
+    enc, dec, sampler = SerialEncoder(p), SerialDecoder(p), FeedSampler(p)
+    rng = np.random.default_rng(1)
+    T, dropped, samples = p.period_s, 0, []
+    for k in range(5000):
+        dg = enc.datagram(np.array([1e-5, 0.0, 0.0]) * T, np.array([0.0, 0.0, 9.8]) * T)
+        if 10 < k < 4990 and rng.uniform() < 0.01:
+            dropped += 1
+            continue
+        for r in dec.feed(dg, (k + 1) * T + rng.uniform(0.0, 1e-3)):
+            samples += sampler.add(r)
+    samples += sampler.flush()
+    assert sampler.next_index == 5000 and sum(s.span for s in samples) == 5000
+    assert sampler.stats["lost"] == dropped > 20, sampler.stats
