@@ -12,6 +12,7 @@ E2E profile 1 is CRC-8/SAE-J1850 (poly 0x1D, init 0xFF, xorout 0xFF); a feed pro
 
 from __future__ import annotations
 
+import zlib
 from functools import lru_cache
 
 SAE_J1850 = (0x1D, 0xFF, 0xFF)  # (poly, init, xorout): the contract's E2E CRC
@@ -39,6 +40,14 @@ def crc8(data: bytes | bytearray | memoryview, poly: int, init: int, xorout: int
     for b in data:
         crc = table[crc ^ b]
     return crc ^ (xorout & 0xFF)
+
+
+ZLIB_POLY = 0x04C11DB7  # the polynomial zlib's crc32 (CRC-32/ISO-HDLC) computes in C, reflected
+_REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))  # each byte's bits reversed
+
+
+def _reflect32(value: int) -> int:
+    return int.from_bytes(value.to_bytes(4, "big").translate(_REV8), "little")
 
 
 def _reflect(value: int, width: int) -> int:
@@ -110,7 +119,18 @@ class Crc:
         self._table = _table(width, poly, refin)
 
     def compute(self, data: bytes | bytearray | memoryview) -> int:
-        """The CRC of ``data``."""
+        """The CRC of ``data``. A 32-bit CRC of zlib's polynomial is zlib's, in C: reflected input is
+        its own, an MSB-first one is the reflected CRC of the bytes bit-reversed, read back reversed."""
+        if self.width == 32 and self.poly == ZLIB_POLY:
+            if self.refin:
+                reg = zlib.crc32(data, _reflect32(self.init) ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+                return (reg if self.refout else _reflect32(reg)) ^ self.xorout
+            reg = zlib.crc32(bytes(data).translate(_REV8), _reflect32(self.init) ^ 0xFFFFFFFF) ^ 0xFFFFFFFF
+            return (_reflect32(reg) if not self.refout else reg) ^ self.xorout
+        return self._compute_table(data)
+
+    def _compute_table(self, data: bytes | bytearray | memoryview) -> int:
+        """The CRC of ``data`` by the table, byte by byte (any width and polynomial)."""
         table, w = self._table, self.width
         mask = (1 << w) - 1
         if self.refin:

@@ -56,6 +56,21 @@ def test_the_crc_agrees_with_the_bitwise_one_and_the_crc8() -> None:
         Crc(16, 0x1020, 0, 0)
 
 
+def test_the_zlib_path_of_a_32_bit_crc_is_the_tables() -> None:
+    """zlib's polynomial in C, every way of taking it (init, final XOR, reflected in or out), is the
+    table's byte by byte."""
+    import itertools
+
+    rng = np.random.default_rng(4)
+    for init, xorout, refin, refout in itertools.product(
+        (0, 0xFFFFFFFF, 0x12345678), (0, 0xFFFFFFFF, 0x0F0F0F0F), (False, True), (False, True)
+    ):
+        c = Crc(32, 0x04C11DB7, init, xorout, refin, refout)
+        for n in (0, 1, 3, 36, 101):
+            data = rng.integers(0, 256, n, dtype=np.uint8).tobytes()
+            assert c.compute(data) == c._compute_table(data), (hex(init), hex(xorout), refin, refout, n)
+
+
 def _stim300_0x93(
     gyro: list[int], acc: list[int], incl: list[int], status: tuple[int, int, int], n: int, lat: int
 ) -> bytes:

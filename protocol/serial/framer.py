@@ -12,7 +12,8 @@ resynchronises within one datagram). Every byte is accounted for in :attr:`Datag
 - ``false_sync``: a header elsewhere that is no datagram;
 - ``noise_bytes``: bytes that are in no good datagram.
 
-Memory is bounded: at most one datagram's bytes are kept between reads.
+Memory is bounded: at most one datagram's bytes (of the longest the format allows) are kept between
+reads.
 
 >>> from sdins.protocol.serial import Checksum, Field, Layout
 >>> lay = Layout(b"\\xfa", (Field("v", "uint16"),), Checksum("sum8", start=1))
@@ -29,8 +30,26 @@ Memory is bounded: at most one datagram's bytes are kept between reads.
 from __future__ import annotations
 
 from collections import Counter
+from typing import Protocol
 
-from .layout import Layout
+
+class Framing(Protocol):
+    """What a framer needs of a datagram format: a fixed :class:`~.layout.Layout`, or one whose length
+    is in the datagram (:class:`~.xbus.XbusFraming`)."""
+
+    @property
+    def header(self) -> bytes:
+        """The bytes every datagram begins with."""
+        ...
+
+    def length_at(self, buf: bytes | bytearray, i: int) -> int | None:
+        """The length of a datagram whose header is at ``buf[i]``; None until enough bytes came to
+        tell, 0 when no datagram of this format can start there (a length beyond the format's)."""
+        ...
+
+    def checks(self, datagram: bytes | bytearray | memoryview) -> bool:
+        """True for a whole datagram with a right checksum."""
+        ...
 
 
 class DatagramFramer:
@@ -38,11 +57,12 @@ class DatagramFramer:
 
     Parameters
     ----------
-    layout : Layout
-        The datagram: its header, length, checksum and terminator.
+    layout : Framing
+        The datagram format: a fixed :class:`~.layout.Layout` (its header, length, checksum and
+        terminator) or one with a length field.
     """
 
-    def __init__(self, layout: Layout) -> None:
+    def __init__(self, layout: Framing) -> None:
         self.layout = layout
         self.counts: Counter[str] = Counter()
         self._buf = bytearray()
@@ -54,7 +74,7 @@ class DatagramFramer:
         buf = self._buf
         buf += data
         lay = self.layout
-        hdr, L = lay.header, lay.length
+        hdr = lay.header
         out: list[tuple[bytes, float]] = []
         pos, n = 0, len(buf)
         counts = self.counts
@@ -66,11 +86,12 @@ class DatagramFramer:
                 pos = keep
                 break
             counts["noise_bytes"] += i - pos
-            if n - i < L:
+            L = lay.length_at(buf, i)
+            if L is None or (L and n - i < L):
                 pos = i  # the rest of it has not come yet
                 break
             dg = bytes(buf[i : i + L])
-            if lay.checks(dg):
+            if L and lay.checks(dg):
                 out.append((dg, t))
                 counts["datagrams"] += 1
                 pos = i + L

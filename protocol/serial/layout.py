@@ -106,6 +106,12 @@ class Layout:
     checksum: Checksum | None = None
     terminator: bytes = b""
     _offsets: tuple[int, ...] = field(init=False, repr=False, compare=False)
+    body_length: int = field(init=False, compare=False)  # bytes the checksum follows: the header and the fields
+    length: int = field(init=False, compare=False)  # the whole datagram's bytes, its terminator included
+    _crc: Crc | None = field(init=False, repr=False, compare=False)
+    _plan: tuple[tuple[str, int, int, struct.Struct | None, bool, ByteOrder], ...] = field(
+        init=False, repr=False, compare=False
+    )
 
     def __post_init__(self) -> None:
         if not self.header:
@@ -122,16 +128,19 @@ class Layout:
             raise ValueError(f"checksum start {self.checksum.start} is past the fields (they end at byte {at})")
         crc = self.checksum.crc() if self.checksum is not None else None
         object.__setattr__(self, "_crc", crc)
+        object.__setattr__(self, "body_length", at)
+        object.__setattr__(self, "length", at + (self.checksum.size if self.checksum else 0) + len(self.terminator))
+        # per field: (name, offset, size, struct format or None for a 24-bit integer, signed, order)
+        plan: list[tuple[str, int, int, struct.Struct | None, bool, ByteOrder]] = []
+        for f, o in zip(self.fields, offsets, strict=True):
+            size, code, signed = FIELD_TYPES[f.type]
+            fmt = None if code is None else struct.Struct((">" if f.order == "big" else "<") + code)
+            plan.append((f.name, o, size, fmt, signed, f.order))
+        object.__setattr__(self, "_plan", tuple(plan))
 
-    @property
-    def body_length(self) -> int:
-        """Bytes the checksum follows: the header and the fields."""
-        return len(self.header) + sum(f.size for f in self.fields)
-
-    @property
-    def length(self) -> int:
-        """The whole datagram's bytes, its terminator included."""
-        return self.body_length + (self.checksum.size if self.checksum else 0) + len(self.terminator)
+    def length_at(self, buf: bytes | bytearray, i: int) -> int:
+        """A fixed layout's datagram is :attr:`length` bytes wherever it starts (a framer's question)."""
+        return self.length
 
     def check_value(self, body: bytes | bytearray | memoryview) -> int:
         """The checksum of ``body`` (the header and the fields)."""
@@ -141,7 +150,7 @@ class Layout:
         covered = bytes(body[c.start :])
         if c.pad_to > 1:
             covered += bytes(-len(covered) % c.pad_to)
-        crc: Crc | None = self._crc  # type: ignore[attr-defined]
+        crc = self._crc
         if crc is not None:
             return crc.compute(covered)
         if c.kind == "sum8":
@@ -178,7 +187,13 @@ class Layout:
 
     def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
         """The fields' raw values of a datagram already checked (a framer's): no header or checksum check."""
-        return {f.name: _get(f, datagram, at) for f, at in zip(self.fields, self._offsets, strict=True)}
+        out: dict[str, Any] = {}
+        for name, at, size, fmt, signed, order in self._plan:
+            if fmt is None:
+                out[name] = int.from_bytes(datagram[at : at + size], order, signed=signed)
+            else:
+                out[name] = fmt.unpack_from(datagram, at)[0]
+        return out
 
     def pack(self, values: dict[str, Any]) -> bytes:
         """A whole datagram of the fields' raw ``values`` (every field named; integers in range)."""
@@ -191,14 +206,6 @@ class Layout:
         if self.checksum is not None:
             body += self.check_value(body).to_bytes(self.checksum.size, self.checksum.order)
         return bytes(body + self.terminator)
-
-
-def _get(f: Field, data: bytes | bytearray | memoryview, at: int) -> int | float:
-    size, code, signed = FIELD_TYPES[f.type]
-    if code is None:
-        return int.from_bytes(data[at : at + size], f.order, signed=signed)
-    value: int | float = struct.unpack_from((">" if f.order == "big" else "<") + code, data, at)[0]
-    return value
 
 
 def _put(f: Field, value: Any) -> bytes:
