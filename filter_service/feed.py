@@ -193,10 +193,11 @@ class FeedSampler:
         """An uncounted feed's reading that is part of one that came just before: incomplete, within
         :data:`DUPLICATE_PERIODS` of the last reading, with an instrument that one already had (a frame
         sent again or by a node on the feed's address, after its sample was whole). Known without the
-        clock, so also in the first second, before the clock knows the stream. Time does not tell it
-        from the next sample with the rest of it lost where readings come together (a stall's burst, a
-        late start's queue, a loaded host's clumps): the data does. A reading whose shared instrument is
-        within :data:`NEXT_STEPS` mean steps of the last one's (and not the same) is the next sample."""
+        clock, so also in the first second, before the clock knows the stream. In a stall's burst
+        (the clock says the reading is late) and before the clock knows the stream (a late start's
+        queue, read at once) time does not tell: a reading whose shared instrument is within
+        :data:`NEXT_STEPS` mean steps of the last one's (and not the same) is the next sample, the rest
+        of it lost."""
         last, self._last_reading = self._last_reading, r
         if last is None or self.profile.counter_modulo > 1:
             return False
@@ -206,7 +207,9 @@ class FeedSampler:
             if getattr(r, k) is not None and getattr(last, k) is not None
         }
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
-            if not all(0.0 < d and self._steps.near(k, d) for k, d in steps.items()):
+            # late: in a burst (and before the clock knows the stream: a late start's queue may be one)
+            late = not self.clock.ready or self.clock.delay(self.next_index, r.arrival_s) > 0.5 * self.clock.period_s
+            if not (late and all(0.0 < d and self._steps.near(k, d) for k, d in steps.items())):
                 self._last_reading = last
                 return True  # (in a burst a reading near the last is the next sample, the rest of it lost)
         for k, d in steps.items():  # the mean step between readings, per instrument

@@ -114,6 +114,8 @@ class FeedDecoder:
         self._leaders = LeaderLearner(profile.period_s, len(self._needed))  # group = "arrival"
         self._held: list[tuple[str, dict[str, Any], float]] = []  # ... a burst's frames, until the leader is known
         self._seen_s = -math.inf  # ... when the last frame came, while the leader is not known
+        self._prev_frame_s = -math.inf  # ... when the frame before this one came (in assembly order)
+        self._gap_in: dict[str, float] = {}  # ... the gap before each frame of the sample being assembled
         self._steps = MeanStep(STEP_SAMPLES)  # ... each message's mean step between samples
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._ticks: int | None = None  # last raw device time
@@ -220,11 +222,14 @@ class FeedDecoder:
                 if self._nearer_last(name, values, self._group[name]):
                     self._group[name] = values
                 return out
+        gap = math.inf
+        if p.group == "arrival":
+            gap, self._prev_frame_s = t - self._prev_frame_s, t
         if (
             p.group == "arrival"
             and name in self._group
             and t - self._arrivals[name] < DUPLICATE_PERIODS * p.period_s
-            and not self._next_in_burst(name, values)
+            and not self._next_in_burst(name, values, gap)
         ):
             self.counts["frames"] -= 1  # the same frame again at once: a duplicate, not the next sample's
             self.counts["repeated_frame"] += 1
@@ -239,20 +244,24 @@ class FeedDecoder:
                 return out
         self._group[name] = values
         self._arrivals[name] = t
+        self._gap_in[name] = gap
         self._last_arrival = t
         if self._needed <= self._group.keys():
             out += self._emit()
         return out
 
-    def _next_in_burst(self, name: str, new: dict[str, Any]) -> bool:
+    def _next_in_burst(self, name: str, new: dict[str, Any], gap: float) -> bool:
         """group = "arrival": True when frame ``new`` of message ``name``, come again at once, is the next
-        sample's (the rest of this one lost) and not a duplicate. Time cannot tell: in a burst (frames
-        queued by a stall or a late start, read together) and on a loaded host that reads in clumps a
-        sample's frames and the next one's come together. The data does: not the same bits, and near
-        the message's mean step between samples (:class:`~.arrival.MeanStep`: an IMU's next reading is
-        near; a stray frame's random data is not)."""
+        sample's (the rest of this one lost) and not a duplicate. Only in a burst (frames queued by a
+        stall, read together: this frame and the sample's own came at once after others) does time not
+        tell; there the data does: not the same bits, and near the message's mean step between samples
+        (:class:`~.arrival.MeanStep`: an IMU's next reading is near; a stray frame's random data is not).
+        A loaded host's clump (a sample's frames after a long gap, the next sample's at once) looks like
+        a frame sent again: its repeat is taken for one, the two samples join, and the clock finds the
+        sample lost (imputed, never invented)."""
+        quick = DUPLICATE_PERIODS * self.profile.period_s
         old = self._group[name]
-        if new == old:
+        if gap >= quick or self._gap_in.get(name, math.inf) >= quick or new == old:
             return False
         return self._steps.near(name, _off(new, old))
 
