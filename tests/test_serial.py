@@ -278,3 +278,27 @@ def test_stim300_readings_take_the_feed_samplers_path_and_drops_are_counted_exac
     samples += sampler.flush()
     assert sampler.next_index == 5000 and sum(s.span for s in samples) == 5000
     assert sampler.stats["lost"] == dropped > 20, sampler.stats
+
+
+def test_xbus_messages_frame_and_check_as_the_protocol_document_writes_them() -> None:
+    """MT0101P's examples: GoToConfig is FA FF 30 00 D1 and GoToMeasurement FA FF 10 00 F1 (the
+    checksum makes the sum after the preamble zero); an MTData2 with a PacketCounter (XDI 0x1020, 2
+    bytes) and an extended-length message round-trip through the framer, between noise."""
+    from sdins.protocol.serial import xbus
+
+    assert xbus.message(xbus.MID_GOTO_CONFIG, b"") == bytes.fromhex("faff3000d1")
+    assert xbus.message(xbus.MID_GOTO_MEASUREMENT, b"") == bytes.fromhex("faff1000f1")
+    counter = xbus.message(xbus.MID_MTDATA2, xbus.mtdata2([(xbus.XDI["PacketCounter"], (513).to_bytes(2, "big"))]))
+    assert counter == bytes(
+        [0xFA, 0xFF, 0x36, 5, 0x10, 0x20, 2, 0x02, 0x01, (-(0xFF + 0x36 + 5 + 0x30 + 2 + 3)) & 0xFF]
+    )
+    long = xbus.message(xbus.MID_MTDATA2, xbus.mtdata2([(0x4010, bytes(255))] * 2))
+    assert long[3] == 0xFF and int.from_bytes(long[4:6], "big") == 2 * 258
+    fr = DatagramFramer(xbus.XbusFraming())
+    stream = b"\xfa\xff\xff\xff\xff" + counter + b"\xfa\x00" + long + counter[:-1] + b"\x00" + counter
+    got = [d for d, _ in fr.feed(stream, 0.0)]
+    assert got == [counter, long, counter]
+    mid, data = xbus.data_of(long)
+    assert mid == 0x36 and [x for x, _ in xbus.items(data)] == [0x4010, 0x4010]
+    with pytest.raises(ValueError, match="runs past"):
+        xbus.items(b"\x10\x20\x05\x00")
