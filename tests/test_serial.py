@@ -302,3 +302,18 @@ def test_xbus_messages_frame_and_check_as_the_protocol_document_writes_them() ->
     assert mid == 0x36 and [x for x, _ in xbus.items(data)] == [0x4010, 0x4010]
     with pytest.raises(ValueError, match="runs past"):
         xbus.items(b"\x10\x20\x05\x00")
+
+
+def test_the_docs_serial_example_runs_as_written() -> None:
+    """docs/feeds.md's Python example of the serial decoder, run as written: 1 g over 0.5 ms reads
+    4.9 mm/s on z, to one count (2^-22 m/s), with the sample counter 0."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "feeds.md").read_text(encoding="utf-8")
+    section = text[text.index("## Serial IMUs") :]
+    code = section[section.index("```python\n") + len("```python\n") :]
+    ns: dict[str, object] = {}
+    exec(compile(code[: code.index("```")], "docs/feeds.md", "exec"), ns)
+    from sdins.protocol.feeds import Reading
+
+    reading = ns["reading"]
+    assert isinstance(reading, Reading) and reading.counter == 0 and reading.accel is not None
+    assert abs(reading.accel[2] - 9.80665 * 5e-4) <= 2.0**-22
