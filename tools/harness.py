@@ -27,6 +27,8 @@ from sdins.filter_service.results import EpochResult
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.transport import open_bus
 
+IDLE_FALLBACK_S = 5.0  # via="virtual": no frame this long and no EMU_EndOfStream yet: the run is over
+
 _channel_ids = itertools.count()
 
 
@@ -99,7 +101,9 @@ def run_scenario(
     try:
         emu = Emulator(scenario, tx, seed=seed, speed=None, feed=profile, mount=mount)
         emu.run(duration_s)  # every frame is queued at the service's bus
-        run_live(service, rx, outputs, stop=threading.Event(), idle_exit_s=0.15)
+        # it ends at the emulator's EMU_EndOfStream, queued after every frame; the idle exit is only
+        # a fallback (0.15 s of a starved Notifier thread once ended runs with frames still queued)
+        run_live(service, rx, outputs, stop=threading.Event(), idle_exit_s=IDLE_FALLBACK_S)
     finally:
         outputs.close()
         tx.shutdown()
