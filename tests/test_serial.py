@@ -317,3 +317,26 @@ def test_the_docs_serial_example_runs_as_written() -> None:
     reading = ns["reading"]
     assert isinstance(reading, Reading) and reading.counter == 0 and reading.accel is not None
     assert abs(reading.accel[2] - 9.80665 * 5e-4) <= 2.0**-22
+
+
+def test_a_nan_is_refused_both_ways(tmp_path: Path) -> None:
+    """A user's profile with float32 fields: a datagram carrying a NaN is counted beyond limits and
+    gives no reading (the good one after it does); the encoder refuses a NaN with a clear error."""
+    import struct
+    import tomllib
+
+    good = tomllib.loads(load_serial_profile("stim300").path.read_text())
+    floats = [[n, "float32"] if t == "int24" else [n, t] for n, t in good["datagram"]["fields"]]
+    data = {**good, "datagram": {**good["datagram"], "fields": floats}, "rate_hz": 125}
+    data["gyro"] = {**good["gyro"], "unit": "rad", "per_count": 1.0}
+    data["accel"] = {**good["accel"], "per_count": 1.0}
+    p = serial_profile_from_mapping(data, name="floaty", path=tmp_path / "floaty.toml")
+    enc, dec = SerialEncoder(p), SerialDecoder(p)
+    with pytest.raises(ValueError, match="gyro must be three finite numbers"):
+        enc.datagram(np.array([np.nan, 0.0, 0.0]), np.zeros(3))
+    values = {f.name: 0 for f in p.layout.fields} | {"gyro_x": float("nan"), "acc_z": 0.08}
+    nan_dg = p.layout.pack(values)
+    assert struct.unpack(">f", nan_dg[1:5])[0] != struct.unpack(">f", nan_dg[1:5])[0]  # the NaN went out
+    got = dec.feed(nan_dg + enc.datagram(np.zeros(3), np.array([0.0, 0.0, 0.08])), 0.0)
+    assert len(got) == 1 and got[0].gyro is not None and np.all(np.isfinite(got[0].gyro))
+    assert dec.counts["beyond_limits"] == 1 and dec.counts["datagrams"] == 2

@@ -74,9 +74,9 @@ class SerialDecoder:
             return None
         limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
         limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
-        if (gyro is not None and np.max(np.abs(gyro)) > limit_g) or (
-            accel is not None and np.max(np.abs(accel)) > limit_a
-        ):
+        if (gyro is not None and not np.all(np.abs(gyro) <= limit_g)) or (
+            accel is not None and not np.all(np.abs(accel) <= limit_a)
+        ):  # (a NaN is beyond every limit)
             self.counts["beyond_limits"] += 1
             return None
         counter = p.sample_counter(int(v[p.counter_field])) if p.counter_field else None
@@ -112,7 +112,10 @@ class SerialEncoder:
         self._fields = {f.name: f for f in profile.layout.fields}
 
     def _counts(self, kind: str, inst: Instrument, value: FloatArray) -> list[int]:
-        want = np.asarray(value, dtype=float) / inst.to_si
+        v = np.asarray(value, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{kind} must be three finite numbers (sensor axes, SI), got {value!r}")
+        want = v / inst.to_si
         if inst.quantity == "increment":
             want = want + self._carry[kind]
         counts = np.round(want)
