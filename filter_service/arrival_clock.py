@@ -23,6 +23,16 @@ arrival up, so the line under the points ``(j, a_j)`` is the clock, whatever the
   once its index is final, so losses not yet found cannot tilt the line.
 - **a duplicate** is a reading that arrives earlier than the line allows for the next sample
   (:meth:`ArrivalClock.is_early`): no IMU sent it.
+- **the pace** (an emulator's ``--speed``; a real IMU's is 1) is the LP slope of the newest
+  :data:`PACE_READINGS` readings once their newer half and newest quarter agree, snapped to a whole
+  :data:`PACE_STEP`. Until then a service that starts late may still be draining its queue at its
+  own speed (a steeper stream for seconds, on a loaded host), so the line is provisional: every
+  reading but a queue's is a point as it comes, it judges early readings, and no loss is judged; the
+  readings wait and are judged in order once the pace is held, against a line also under the
+  readings the pace came from. A young line whose losses were believed fed on itself: 4,440 samples
+  of 4,000 from a loaded host (tests/test_loaded_host.py).
+- **a queue still draining** is not a loss: a least delay among the newest readings, one under the
+  least delay a window before, or one at the end of a fall (:meth:`ArrivalClock._fell_into`) waits.
 
 >>> clock = ArrivalClock(0.01, window_s=0.5)
 >>> arrivals = [0.01 * j + 0.001 * (j % 4) + (0.3 if j == 100 else 0.0) for j in range(300)]
@@ -37,9 +47,8 @@ from __future__ import annotations
 import logging
 import math
 from collections import deque
+from itertools import pairwise
 from typing import Any
-
-import numpy as np
 
 log = logging.getLogger(__name__)
 
@@ -47,16 +56,24 @@ LINE_SLACK = 0.1  # of a period: how far the line may sit above the floor when l
 EARLY_PERIODS = 0.5  # a reading this many periods before the line's next slot was never sent: a duplicate
 MIN_SPAN_SAMPLES = 50  # the line judges (early readings, losses) once its points span this many samples
 MIN_SPAN_S = 0.5  # ... and this long
-PERIOD_RANGE = (1.0 / 64.0, 4.0)  # the period on the host's clock, as a multiple of the nominal one
+PERIOD_RANGE = (1.0 / 8.0, 4.0)  # the period on the host's clock, as a multiple of the nominal one (a
+# reading sooner than the least after the one before is a queue's: a late start's, a drain's)
 PACE_STEP = 0.25  # the stream's pace (nominal / host period: an emulator's --speed) is a multiple of this ...
-PACE_SNAP = 0.03  # ... when the first readings say within this of one (else the line's own, not held)
-PACE_READINGS = 1024  # the first readings whose spacing says the pace (once this many came) ...
-PACE_SKIP = 0.5  # ... leaving out this share of them (the frames queued while the service started) ...
-PACE_WINDOW = 64  # ... over windows of this many readings (a loaded host reads in clumps)
+PACE_SNAP = 0.03  # ... when the readings say within this of one (else the line's own, not held) ...
+PACE_LOSS = 0.1  # ... or this much under the next one (the readings' losses, not found yet, slow them)
+PACE_READINGS = 1024  # the newest readings whose spacing says the pace (tried every PACE_RECHECK readings) ...
+PACE_RECHECK = 64
+YOUNG_AGREE = 0.1  # until the pace is tried, the line judges while the newest readings' slope is its own within this
+YOUNG_RECHECK = 16  # (asked again every this many readings) ...
+YOUNG_SPAN_S = 1.0  # ... over the newest readings of this long
+PACE_GIVE_UP = 8  # ... and after this many times as many readings, what they say (a stream that never settles)
 FIT_SPAN_S = 30.0  # the line is the LP's over about this much of the newest arrivals
 MAX_DRIFT = 5e-4  # then the period stays within this of the paced one (a crystal is within 1e-4)
 MAX_HULL = 4096  # hull vertices kept (the oldest half dropped beyond: the line then follows a drifting clock)
 NEWEST_SHARE = 0.25  # a least delay in this newest share of the window may be a queue still draining
+DRAIN_UNITS = 0.5  # ... and so is a least delay this many units under the one a window before
+DRAIN_RECHECK = 1.0 / 16.0  # (judged again after this share of a window)
+FELL_SPAN = (0.5, 0.125)  # ... and so is one the readings from this to this share of a window before were over
 MAX_WAIT_WINDOWS = 16.0  # ... for at most this many windows' worth of readings (a bound on what is kept)
 REBUILD_PERIODS = 0.01  # the pending readings' order is made again when the slope moved this much over them
 QUARTER = 0.25
@@ -98,13 +115,18 @@ class ArrivalClock:
         self._hull: list[tuple[int, float]] = []  # lower convex hull of (j, a - a_ref), j increasing
         self._n = 0
         self._sum_j = 0.0
-        self._j_first = 0  # the line's first point's index (its span says when it is ready)
+        self._j_first = 0  # the line's first point's index and arrival (their span says when it is ready:
+        self._y_first = 0.0  # in arrival time, which a burst read at once does not fill)
         self._j_start = 0  # the first reading's
         self._slope = period_s
         self._offset = 0.0  # the line: a - a_ref = offset + slope j
         self._paced: float | None = None  # the period the pace says, once the line was first ready
         self._paced_tried = False
-        self._firsts: list[tuple[int, float]] = []  # the first readings' (base, y): the pace
+        self._pace_seen = 0  # readings seen while the pace was not tried
+        self._young_ok = False  # until then: the newest readings agree with the line's slope
+        self._indexed = False  # the points' indices are known (add(): a device's time)
+        self._seed: tuple[int, float] | None = None  # (base, y): the pace's least-delayed reading
+        self._firsts: deque[tuple[int, float]] = deque(maxlen=PACE_READINGS)  # the newest readings' (base, y): the pace
         self._last: tuple[int, float] | None = None
         self.max_delay_s = 0.0
         self.last_delay_s = 0.0
@@ -114,6 +136,9 @@ class ArrivalClock:
         self._mins: deque[tuple[float, float, int]] = deque()  # (y - p_used base, y, base): increasing
         self._p_used = period_s
         self._recent: deque[float] = deque()  # arrivals of the newest window
+        self._history: deque[tuple[int, float]] = deque()  # (base, y) of the newest two windows (or YOUNG_SPAN_S)
+        self._drain_cache: tuple[float, bool] | None = None
+        self._fell_cache: tuple[int, bool] | None = None
 
     # -- the line -----------------------------------------------------------------------------------
     @property
@@ -123,11 +148,22 @@ class ArrivalClock:
 
     @property
     def ready(self) -> bool:
-        """True once the line's points span enough samples and time to judge a reading by it."""
+        """True once the line can judge a reading: its points span enough samples and arrival time, and
+        its slope is the stream's: the pace was tried (:data:`PACE_READINGS`), or until then the
+        newest readings agree with it (:func:`_young_agrees`); or its points' indices are known
+        (:meth:`add`: a device's time). A queue read at once after a late start
+        (a loaded host drains it at its own speed) is a steeper stream for all a young line can tell,
+        and losses found by it would feed on themselves."""
+        if self._paced_tried and self._seed is not None:
+            return True  # the line is under the readings the pace came from
+        return self._spans() and (self._indexed or self._paced_tried or self._young_ok)
+
+    def _spans(self) -> bool:
+        """True when the line's points span :data:`MIN_SPAN_SAMPLES` and :data:`MIN_SPAN_S` of arrivals."""
         if len(self._hull) < 2:
             return False
         span_j = self._hull[-1][0] - self._j_first
-        return span_j >= MIN_SPAN_SAMPLES and span_j * self._slope >= MIN_SPAN_S
+        return span_j >= MIN_SPAN_SAMPLES and self._hull[-1][1] - self._y_first >= MIN_SPAN_S
 
     def delay(self, j: float, a: float) -> float:
         """How late an arrival ``a`` is for sample ``j``, s (negative: earlier than the line allows)."""
@@ -147,6 +183,7 @@ class ArrivalClock:
 
     def add(self, j: int, a: float) -> None:
         """A reading whose index ``j`` is known (a device's time) arrived at ``a``: a point of the line."""
+        self._indexed = True
         if self._a_ref is None:
             self._a_ref = a
             self._j_start = j
@@ -162,22 +199,24 @@ class ArrivalClock:
         self.last_delay_s = d
         self.max_delay_s = max(self.max_delay_s, d)
         if self.ready and d > self.late_s:  # a stalled point: above the line, it can only tilt its end
-            if not self._kept_out(y):
-                return  # a stall's burst (or too short to tell)
+            if not self._kept_out(y) or not self._paced_tried:
+                return  # a stall's burst (or too short to tell; or a provisional line's loss, judged later)
             self.restarts += 1  # a steady stream all above the line: the line is wrong (made in a stall)
             run_s = y - (self._out_since or y)
             log.warning("arrival clock: %.1f s of steady readings above the line: it starts again", run_s)
             self._paced = None
             self._paced_tried = False
+            self._seed = None
+            self._pace_seen = 0
             self._firsts.clear()
             h.clear()
             self._n = 0
             self._sum_j = 0.0
-            self._j_first = j
+            self._j_first, self._y_first = j, y
         self._out_since = None
         self._out.clear()
         if not h:
-            self._j_first = j
+            self._j_first, self._y_first = j, y
         while len(h) >= 2:  # Andrew's monotone chain, the lower half: drop the vertices the new point is under
             (x1, y1), (x2, y2) = h[-2], h[-1]
             if (x2 - x1) * (y - y1) - (y2 - y1) * (j - x1) > 0:
@@ -186,7 +225,7 @@ class ArrivalClock:
         h.append((j, y))
         if len(h) > MAX_HULL:
             del h[: MAX_HULL // 2]
-            self._j_first = h[0][0]
+            self._j_first, self._y_first = h[0]
             self._n = 0
             self._sum_j = 0.0
         self._n += 1
@@ -214,35 +253,38 @@ class ArrivalClock:
         expected = W / self._slope
         return all(lo * expected <= c <= hi * expected for c in counts)
 
-    def _pace(self) -> float | None:
-        """The paced period, snapped to a pace of a whole :data:`PACE_STEP` (None when no such pace is
-        near): from the first readings' median spacing per sample, which a loss, a stall's burst or a
-        duplicate 10 us after a reading hardly moves; else from the line (losses and duplicates not
-        found yet in it make it a few per cent off)."""
-        for spacing in (self._first_spacing(), self._slope):
-            snapped = self._snap(spacing)
-            if snapped is not None:
-                return snapped
-        log.warning(
-            "arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: its period is not held",
-            self.nominal_s / self._slope,
-            PACE_STEP,
-        )
-        return None
-
-    def _first_spacing(self) -> float:
-        """The first readings' spacing per sample, s: the median over windows of :data:`PACE_WINDOW`
-        readings of their time per sample, past the first :data:`PACE_SKIP` of them (a service that
-        starts late reads a queue at once). A loaded host reads in clumps (a reading's own gap is then
-        0 or several periods, and their median anything between: 6.75x for a 4x stream was seen); over
-        a window the clumps average out, and the few windows with a loss, a burst or a duplicate are
-        outvoted."""
-        pts = self._firsts[int(PACE_SKIP * len(self._firsts)) :]
-        k = min(PACE_WINDOW, len(pts) // 4)
-        if k < 1:
-            return 0.0
-        rates = [(pts[i + k][1] - pts[i][1]) / (pts[i + k][0] - pts[i][0]) for i in range(len(pts) - k)]
-        return float(np.median(rates))
+    def _try_pace(self, final: bool = False) -> None:
+        """The stream's pace from the newest :data:`PACE_READINGS` readings, once they agree with
+        themselves: the LP line's slope (module docstring) over their newer half and over their
+        newest quarter within :data:`PACE_SNAP`. Until then a queue is still draining (a service that
+        starts late reads one at once, and a loaded host drains it at its own speed: a steeper stream
+        for seconds), and the line does not judge. Under the points, not through them: a loaded host's
+        clumps and stalls only add points above it (a median of windows' spacings was 4-6 % off with
+        100 ms clumps at 400 readings/s); a loss or a duplicate moves it by one part in the readings'
+        count. Held when it is near a whole :data:`PACE_STEP`, else the line's slope stays free;
+        ``final``: what the newer half says, agreeing or not."""
+        pts = list(self._firsts)
+        half, quarter = _lp_slope(pts[len(pts) // 2 :]), _lp_slope(pts[3 * len(pts) // 4 :])
+        if not (half > 0 and quarter > 0) or (abs(quarter / half - 1.0) > PACE_SNAP and not final):
+            return
+        self._paced_tried = True
+        self._firsts.clear()
+        self._hull.clear()  # the provisional line: made again of the readings as they are judged
+        self._n, self._sum_j = 0, 0.0
+        self._paced = self._snap(half)
+        # until the judged readings reach them, the line is also under the readings the pace came from
+        # (the oldest waiting ones may be a queue drained: alone, they would make the line late)
+        self._slope = self._paced or half
+        newer = pts[len(pts) // 2 :]
+        self._seed = min(newer, key=lambda p: p[1] - self._slope * p[0])
+        self._offset = self._seed[1] - self._slope * self._seed[0]
+        if self._paced is None:
+            log.warning(
+                "arrival clock: the stream runs at %.3fx the profile's rate, not a multiple of %g: "
+                "its period is not held",
+                self.nominal_s / half,
+                PACE_STEP,
+            )
 
     def _snap(self, spacing: float) -> float | None:
         if not spacing > 0:
@@ -251,14 +293,20 @@ class ArrivalClock:
         snapped = round(pace / PACE_STEP) * PACE_STEP
         if snapped > 0 and abs(pace / snapped - 1.0) < PACE_SNAP:
             return self.nominal_s / snapped
+        above = math.ceil(pace / PACE_STEP) * PACE_STEP  # losses only slow the readings down
+        if pace / above > 1.0 - PACE_LOSS:
+            return self.nominal_s / above
         return None
 
     def _fit(self) -> None:
         """The LP's line: the hull edge across the mean index (one point: the nominal slope through it)."""
         h = self._hull
+        if self._seed is not None and h[-1][0] >= self._seed[0] + self._unit * self.losses:
+            self._seed = None  # the judged readings reached the pace's: they are in the line
         if len(h) == 1:
-            self._slope = self.nominal_s
+            self._slope = self._paced or self.nominal_s
             self._offset = h[0][1] - self._slope * h[0][0]
+            self._under_seed()
             return
         mean_j = self._sum_j / self._n if self._n else h[-1][0]
         # the LP's edge across the mean, over the last FIT_SPAN_S at most (a line that follows a drifting clock)
@@ -271,9 +319,6 @@ class ArrivalClock:
             else:
                 i1 = mid
         (x1, y1), (x2, y2) = h[i0], h[i1]
-        if self._paced is None and not self._paced_tried and self.ready and len(self._firsts) >= PACE_READINGS:
-            self._paced_tried = True
-            self._paced = self._pace()
         lo, hi = self._slope_range()  # paced: losses not found yet tilt the newest edges; a clock only drifts
         slope = (y2 - y1) / (x2 - x1)
         if lo <= slope <= hi:
@@ -282,6 +327,15 @@ class ArrivalClock:
             self._slope = min(max(slope, lo), hi)
             xs, ys = self._support(self._slope)
             self._offset = ys - self._slope * xs
+        self._under_seed()
+
+    def _under_seed(self) -> None:
+        """The line under the pace's least-delayed reading too, while the judged readings have not
+        reached it (its index with the losses found so far: if more were lost before it, the line is
+        later than the clock, and judges fewer losses, not more)."""
+        if self._seed is not None:
+            b, y = self._seed
+            self._offset = min(self._offset, y - self._slope * (b + self._unit * self.losses))
 
     def _slope_range(self) -> tuple[float, float]:
         """The slopes the line may take, s per sample: the profile's period range, or once the pace is
@@ -323,14 +377,30 @@ class ArrivalClock:
         self._unit = unit
         y = a - self._a_ref
         last = self._last
-        if self._paced is None and (last is None or base > last[0]) and len(self._firsts) < PACE_READINGS:
+        if not self._paced_tried and (last is None or base > last[0]):
             self._firsts.append((base, y))
+            self._pace_seen += 1
+            if len(self._firsts) == PACE_READINGS and self._pace_seen % PACE_RECHECK == 0:
+                self._try_pace(final=self._pace_seen >= PACE_GIVE_UP * PACE_READINGS)
+            if not self._paced_tried and self._pace_seen % YOUNG_RECHECK == 0:
+                newest = list(self._history)
+                long = newest and newest[-1][1] - newest[0][1] >= YOUNG_SPAN_S
+                self._young_ok = bool(long) and self._spans() and _young_agrees(self._slope, newest)
+        if not self._paced_tried:
+            self._provisional(base, y, last)
         self._last = (base, y)
         self._push(base, y)
         r = self._recent
         r.append(y)
         while r[0] < y - self.window_s:
             r.popleft()
+        hist = self._history
+        hist.append((base, y))
+        keep = y - 1.25 * max(2.0 * self.window_s, YOUNG_SPAN_S)
+        if self._pending:  # (and what came just before the oldest pending reading: a least delay's fall)
+            keep = min(keep, self._pending[0][1] - FELL_SPAN[0] * self.window_s)
+        while hist[0][1] < keep:
+            hist.popleft()
         self._confirm(y)
         j = base + unit * self.losses
         d = y - (self._offset + self._slope * j)
@@ -338,15 +408,32 @@ class ArrivalClock:
         self.max_delay_s = max(self.max_delay_s, d)
         return j
 
+    def _provisional(self, base: int, y: float, last: tuple[int, float] | None) -> None:
+        """Until the pace is tried the line is provisional: every reading is a point as it comes (the
+        one before once this one says it was not a queue's), nothing is judged lost. The line judges
+        early readings (each point under it, the newest too), and the readings wait for the pace."""
+        if last is None or base <= last[0]:
+            return
+        if y - last[1] >= PERIOD_RANGE[0] * self.nominal_s * (base - last[0]):
+            if not self._hull or last[0] > self._hull[-1][0]:
+                self._add_point(*last)
+
     def _push(self, base: int, y: float) -> None:
-        P = self._slope
-        if self._pending and abs(P - self._p_used) * (base - self._pending[0][0]) > REBUILD_PERIODS * P:
-            self._p_used = P  # the slope moved: the pending readings' order again
-            self._mins.clear()
-            for b, yy in self._pending:
-                self._push_min(b, yy)
         self._pending.append((base, y))
-        self._push_min(base, y)
+        if not self._reorder():
+            self._push_min(base, y)
+
+    def _reorder(self) -> bool:
+        """The pending readings' order by delay made again when the slope moved by more than
+        :data:`REBUILD_PERIODS` over them (True then): a least delay by a stale slope is not the least."""
+        P, pend = self._slope, self._pending
+        if not pend or abs(P - self._p_used) * (pend[-1][0] - pend[0][0]) <= REBUILD_PERIODS * P:
+            return False
+        self._p_used = P
+        self._mins.clear()
+        for b, yy in pend:
+            self._push_min(b, yy)
+        return True
 
     def _push_min(self, base: int, y: float) -> None:
         v = y - self._p_used * base
@@ -361,7 +448,9 @@ class ArrivalClock:
         lo, hi = STEADY
         W = self.window_s
         r = self._recent
-        expected = W / self._slope
+        # what the clock says, once the pace was tried (before, the line's slope may be a burst's: the
+        # window is judged by its own mean, or a wrong slope would keep every window unsteady)
+        expected = W / self._slope if self._paced_tried else float(len(r))
         if not lo * expected <= len(r) <= hi * expected or r[0] > now - (1.0 - QUARTER) * W:
             return False
         counts = [0, 0, 0, 0]
@@ -372,10 +461,15 @@ class ArrivalClock:
     def _confirm(self, now: float, end: float | None = None) -> None:
         pend, mins = self._pending, self._mins
         W = self.window_s
-        full = end is not None or len(pend) * self._slope > MAX_WAIT_WINDOWS * W
+        if not self._paced_tried:
+            return  # the readings wait for the pace (the line is provisional: a queue drained may be in it)
+        full = end is not None or (bool(pend) and now - pend[0][1] > MAX_WAIT_WINDOWS * W)
         steady = None
+        draining, drain_for = False, -1
+        ref = now if end is None else end  # the newest arrival the readings after it are judged by
         while pend and now - pend[0][1] >= W:
             base, y = pend[0]
+            self._reorder()  # (a point added below may have moved the slope)
             if steady is None:
                 steady = self._steady(now)
             if self.ready and not steady and not full:
@@ -385,10 +479,21 @@ class ArrivalClock:
                 unit_s = self._unit * self._slope
                 late = y_min - (self._offset + self._slope * (b_min + self._unit * self.losses))
                 found = max(0, math.floor(late / unit_s + LINE_SLACK))  # whole periods late: the rest is delay
-                if found > 0 and y_min >= now - NEWEST_SHARE * W and not full:
-                    return  # among the newest: perhaps a queue still draining
-                if end is not None and y_min >= end - NEWEST_SHARE * W:
-                    found = 0  # the stream's last readings: nothing after them tells a delay from a loss
+                if found > 0 and drain_for != b_min:  # (judged again for another least delay)
+                    drain_for = b_min
+                    draining = y_min >= ref - NEWEST_SHARE * W or self._draining(ref) or self._fell_into(b_min, y_min)
+                if found > 0 and draining:
+                    if not full:
+                        return  # perhaps a queue still draining: what comes next tells
+                    found = 0  # made final while a queue drains: late, not lost (a loss shows in later readings)
+                if found:
+                    log.debug(
+                        "arrival clock: %d lost before the reading at %.3f s (least delay %.4f s at %.3f s)",
+                        found * self._unit,
+                        y,
+                        late,
+                        y_min,
+                    )
                 self.losses += found
             pend.popleft()
             if mins[0][2] == base:
@@ -397,14 +502,74 @@ class ArrivalClock:
                 continue  # the next came sooner than the IMU can send it: this one was late (a burst's)
             self._add_point(base + self._unit * self.losses, y)
 
+    def _draining(self, ref: float) -> bool:
+        """True when the least delay still falls: over the newest :data:`NEWEST_SHARE` of a window
+        before ``ref`` it is under the least delay a window earlier (over the window before the last)
+        by :data:`DRAIN_UNITS` of a unit. A queue that a loaded host drains at little more than the
+        stream's rate keeps the least delay up for seconds, falling slowly under its clumps' noise; a
+        loss is a step, after which the least delay stays up. Judged again every
+        :data:`DRAIN_RECHECK` of a window at most (it costs the readings of two windows)."""
+        W = self.window_s
+        cached = self._drain_cache
+        if cached is not None and 0.0 <= ref - cached[0] < DRAIN_RECHECK * W:
+            return cached[1]
+        newest = older = math.inf
+        c0, P, L = self._offset, self._slope, self._unit * self.losses
+        for b, y in reversed(self._history):
+            if y > ref:
+                continue
+            if y < ref - 2.0 * W:
+                break
+            d = y - (c0 + P * (b + L))
+            if y >= ref - NEWEST_SHARE * W:
+                newest = min(newest, d)
+            elif y < ref - W:
+                older = min(older, d)
+        falling = older < math.inf and newest < older - DRAIN_UNITS * self._unit * P
+        self._drain_cache = (ref, falling)
+        return falling
+
+    def _fell_into(self, b_min: int, y_min: float) -> bool:
+        """True when the least delay (at ``y_min``, of reading ``b_min``) is the end of a fall: the
+        readings :data:`FELL_SPAN` of a window before it were all later by :data:`DRAIN_UNITS` of a unit
+        or more.
+        A loaded host's slow drain cut by a stall leaves its least delay just before the stall; a loss
+        is a step, and the readings before the least delay were at its level or under it."""
+        cached = self._fell_cache
+        if cached is not None and cached[0] == b_min:
+            return cached[1]
+        c0, P, L = self._offset, self._slope, self._unit * self.losses
+        since, until = y_min - FELL_SPAN[0] * self.window_s, y_min - FELL_SPAN[1] * self.window_s
+        before = math.inf
+        pend = self._pending
+        if pend and since < pend[0][1]:  # (the readings before the oldest pending one are in the history)
+            for b, y in self._history:
+                if y >= pend[0][1]:
+                    break
+                if since <= y < until:
+                    before = min(before, y - (c0 + P * (b + L)))
+        for b, y in pend:
+            if y >= until or b >= b_min:
+                break
+            if y >= since:
+                before = min(before, y - (c0 + P * (b + L)))
+        d_min = y_min - (c0 + P * (b_min + L))
+        fell = before < math.inf and before > d_min + DRAIN_UNITS * self._unit * P
+        self._fell_cache = (b_min, fell)
+        return fell
+
     def flush(self) -> int:
         """The end of the stream: the readings still pending are made final now, when the newest
         window is a steady stream (a burst at the end says nothing of what was lost in it). Returns
         the losses found, in units."""
         if not self._pending:
             return self.losses
+        paced_now = False
+        if not self._paced_tried and len(self._firsts) >= 2 * MIN_SPAN_SAMPLES:
+            self._try_pace(final=True)  # a stream shorter than the pace's readings: what they say
+            paced_now = self._paced_tried
         now = self._pending[-1][1]
-        if self.ready and self._steady(now):
+        if (self.ready or paced_now) and self._steady(now):
             self._confirm(now + self.window_s, end=now)
         return self.losses
 
@@ -424,3 +589,31 @@ class ArrivalClock:
             "pending": len(self._pending),
             "restarts": self.restarts,
         }
+
+
+def _lp_slope(pts: list[tuple[int, float]]) -> float:
+    """The slope of the LP line (module docstring) under ``pts`` ``(j, y)``, j increasing, s per sample:
+    the edge of their lower convex hull across their mean ``j``."""
+    h: list[tuple[int, float]] = []
+    for j, y in pts:
+        while len(h) >= 2 and (h[-1][0] - h[-2][0]) * (y - h[-2][1]) - (h[-1][1] - h[-2][1]) * (j - h[-2][0]) <= 0:
+            h.pop()
+        h.append((j, y))
+    mean_j = sum(j for j, _ in pts) / len(pts)
+    for (x1, y1), (x2, y2) in pairwise(h):
+        if x2 > mean_j:
+            return (y2 - y1) / (x2 - x1)
+    (x1, y1), (x2, y2) = h[-2], h[-1]
+    return (y2 - y1) / (x2 - x1)
+
+
+def _young_agrees(slope: float, newest: list[tuple[int, float]]) -> bool:
+    """True when a young line's ``slope`` (s per sample) is the one of the ``newest`` readings'
+    ``(base, y)`` and of their newer half, each within :data:`YOUNG_AGREE` (their LP lines'; at
+    least :data:`MIN_SPAN_SAMPLES` of them): a queue drained in them (a late start's) makes the two
+    differ, and a line made of it differs from both once it is gone."""
+    half = [p for p in newest if p[1] >= 0.5 * (newest[0][1] + newest[-1][1])]
+    if len(half) < MIN_SPAN_SAMPLES or half[-1][0] - half[0][0] < MIN_SPAN_SAMPLES:
+        return False
+    slopes = (slope, _lp_slope(newest), _lp_slope(half))
+    return max(slopes) < (1.0 + YOUNG_AGREE) * min(slopes)

@@ -277,7 +277,7 @@ class FeedSampler:
         if self._last_arrival is None:
             return math.inf
         T = self.period_s
-        per = self.clock.period_s if self.clock.ready else T * PERIOD_RANGE[0]  # at most 64x real time
+        per = self.clock.period_s if self.clock.ready else T * PERIOD_RANGE[0]  # at most 8x real time
         went_by = (a - self._last_arrival + self.profile.arrival_jitter_s) / per
         return T * (max(0.0, went_by) + GAP_SLACK_SAMPLES)
 
