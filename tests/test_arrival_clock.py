@@ -104,11 +104,12 @@ def test_drops_are_found_exactly_and_the_slots_come_right(profile: str, rng: np.
 
 
 def test_an_outage_longer_than_the_counter_is_found_in_whole_cycles(rng: np.random.Generator) -> None:
-    # bosch-mm7's counter (modulo 16) sees 3 of 23 lost at once; the other 16 (a cycle) once they last
-    arr = _arrivals(600, rng)
-    keep = [k for k in range(600) if k not in (210, 211, 212) and not 300 <= k < 320]
+    # bosch-mm7's counter (modulo 16) sees 3 of 23 lost at once; the other 16 (a cycle) once they last and
+    # the pace is held (the first 1024 readings: the outage at 3 s is judged then)
+    arr = _arrivals(1500, rng)
+    keep = [k for k in range(1500) if k not in (210, 211, 212) and not 300 <= k < 320]
     slots, s = _run("bosch-mm7", arr, keep)
-    assert s.stats["lost"] == 23 and s.next_index == 600, s.stats
+    assert s.stats["lost"] == 23 and s.next_index == 1500, s.stats
     assert slots[-100:] == keep[-100:]
 
 

@@ -60,9 +60,9 @@ def test_a_service_reading_in_clumps_invents_no_sample(j1939_frames: list[can.Me
 
 @pytest.mark.xfail(
     strict=True,
-    reason="#21: a frame lost in a clump before the pace is held joins two samples (a repeat by time "
-    "and data), the loss is not yet found, and the step tilts the young line: 5 readings taken as "
-    "early (measured: 3999 of 4000)",
+    reason="#21: a frame lost in a clump joins two samples (a repeat by time and data); read late and in "
+    "clumps, the line runs 225 ppm off the held pace and takes 9 readings for early, 20 for lost "
+    "(measured: 3999 of 4000)",
 )
 def test_a_late_start_read_in_clumps_invents_no_sample(j1939_frames: list[can.Message], tmp_path: Path) -> None:
     """Both at once: the start's queue read at once, then clumps (the first points of the line are a
