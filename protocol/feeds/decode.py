@@ -299,15 +299,16 @@ class FeedDecoder:
         once, so that a frame swapped with the next sample's still joins its own. A sample is given out
         when it is whole (the open ones before it first, as far as they came) or when too many are open;
         a frame that its sample has already is a repeat (``repeated_frame``), and a counter value last
-        seen more than half a counter cycle ago starts a new sample (the counter wrapped)."""
+        seen more than half a counter cycle ago starts a new sample (the counter wrapped) with a frame that
+        sample has already; one it lacks is its own, late (a stall of the host between a sample's frames)."""
         p = self.profile
         assert p.counter_signal is not None
         key = int(values[p.counter_signal])
         out: list[Reading] = []
         g = self._open.get(key)
-        if g is not None and t - g[1] > 0.5 * p.counter_modulo * p.period_s:
+        if g is not None and t - g[1] > 0.5 * p.counter_modulo * p.period_s and name in g[0]:
             out += self._emit_open(key)  # an old sample of the same counter value: a cycle ago
-            g = None
+            g = None  # (a frame it lacks, late by a host's stall, is its own: it joins it)
         if g is None:
             while len(self._open) >= PENDING_SAMPLES:
                 out += self._emit_open(next(iter(self._open)))
