@@ -74,6 +74,7 @@ NEWEST_SHARE = 0.25  # a least delay in this newest share of the window may be a
 DRAIN_UNITS = 0.5  # ... and so is a least delay this many units under the one a window before
 DRAIN_RECHECK = 1.0 / 16.0  # (judged again after this share of a window)
 FELL_SPAN = (0.5, 0.125)  # ... and so is one the readings from this to this share of a window before were over
+FELL_UNITS = 0.25  # ... by this many units
 MAX_WAIT_WINDOWS = 16.0  # ... for at most this many windows' worth of readings (a bound on what is kept)
 REBUILD_PERIODS = 0.01  # the pending readings' order is made again when the slope moved this much over them
 QUARTER = 0.25
@@ -531,7 +532,7 @@ class ArrivalClock:
 
     def _fell_into(self, b_min: int, y_min: float) -> bool:
         """True when the least delay (at ``y_min``, of reading ``b_min``) is the end of a fall: the
-        readings :data:`FELL_SPAN` of a window before it were all later by :data:`DRAIN_UNITS` of a unit
+        readings :data:`FELL_SPAN` of a window before it were all later by :data:`FELL_UNITS` of a unit
         or more.
         A loaded host's slow drain cut by a stall leaves its least delay just before the stall; a loss
         is a step, and the readings before the least delay were at its level or under it."""
@@ -554,7 +555,7 @@ class ArrivalClock:
             if y >= since:
                 before = min(before, y - (c0 + P * (b + L)))
         d_min = y_min - (c0 + P * (b_min + L))
-        fell = before < math.inf and before > d_min + DRAIN_UNITS * self._unit * P
+        fell = before < math.inf and before > d_min + FELL_UNITS * self._unit * P
         self._fell_cache = (b_min, fell)
         return fell
 

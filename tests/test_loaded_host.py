@@ -97,27 +97,10 @@ def test_a_loaded_host_invents_no_sample(
     _samples(recordings, profile, speed, seed, tmp_path / "e.jsonl")
 
 
-KNOWN = {  # (profile, speed, seed) still wrong, measured: strict xfail (a fix shows as XPASS)
-    ("bosch-mm7", 4.0, 12): "#21: 4,880 of 4,000: at 4x a queue drained at little more than the stream's "
-    "rate after a stall, for longer than the clock's window, is taken for a loss of counter cycles",
-    ("bosch-mm7", 2.0, 14): "#21: 3,999 of 4,000: a sample's frames split in a drain (10 incomplete, "
-    "5 lost and imputed), one loss not found",
-}
-
-
-def _slow_cases() -> list[object]:
-    cases: list[object] = []
-    for profile in ("j1939", "bosch-mm7"):
-        for speed in (1.0, 2.0, 4.0):
-            for seed in range(10, 26):
-                why = KNOWN.get((profile, speed, seed))
-                marks = [pytest.mark.xfail(strict=True, reason=why)] if why else []
-                cases.append(pytest.param(profile, speed, seed, marks=marks, id=f"{profile}-{speed:g}x-{seed}"))
-    return cases
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(("profile", "speed", "seed"), _slow_cases())
+@pytest.mark.parametrize("seed", range(10, 26))
+@pytest.mark.parametrize("speed", [1.0, 2.0, 4.0])
+@pytest.mark.parametrize("profile", ["j1939", "bosch-mm7"])
 def test_a_loaded_host_invents_no_sample_over_16_hosts(
     recordings: dict[str, list[can.Message]], profile: str, speed: float, seed: int, tmp_path: Path
 ) -> None:
