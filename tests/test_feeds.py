@@ -561,7 +561,7 @@ def test_a_bus_busy_with_other_frames_says_no_feed_frames_live(tmp_path: Path) -
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
             tx.send(can.Message(arbitration_id=0x174, data=bytes(8), is_extended_id=False))
-            time.sleep(0.001)
+            time.sleep(0.001)  # the other node's pace (the stimulus, not a synchronisation)
         done.set()
 
     t = threading.Thread(target=talk)

@@ -110,7 +110,7 @@ def test_every_other_profile_across_processes_over_the_pty_slcan_link(name: str,
             # the first epoch is out: the stream is running
             wait_until(lambda: out.exists() and '"epoch"' in out.read_text(), f"the first epoch in {out}", 30.0)
             filt.send_signal(signal.SIGSTOP)
-            time.sleep(STALL_S)
+            time.sleep(STALL_S)  # the stall itself (the stimulus, not a synchronisation)
             filt.send_signal(signal.SIGCONT)
             filt_out, filt_err = filt.communicate(timeout=90)
         finally:
