@@ -460,8 +460,7 @@ class ArrivalClock:
             return False
         q = QUARTER * W
         if self._recent_sorted:  # each quarter's count where its readings begin (as the loop below counts)
-            key = lambda y: -min(3, int((now - y) / q))  # noqa: E731 (non-decreasing along sorted arrivals)
-            ends = [bisect.bisect_left(r, -k, key=key) for k in (2, 1, 0)]
+            ends = [_first_within(r, now, q, k) for k in (2, 1, 0)]
             counts = [len(r) - ends[2], ends[2] - ends[1], ends[1] - ends[0], ends[0]]
         else:  # (an arrival earlier than the one before: the host's clock stepped back)
             counts = [0, 0, 0, 0]
@@ -628,3 +627,15 @@ def _young_agrees(slope: float, newest: list[tuple[int, float]]) -> bool:
         return False
     slopes = (slope, _lp_slope(newest), _lp_slope(half))
     return max(slopes) < (1.0 + YOUNG_AGREE) * min(slopes)
+
+
+def _first_within(r: deque[float], now: float, q: float, k: int) -> int:
+    """The first index of sorted arrivals ``r`` whose quarter ``int((now - y) / q)`` is ``k`` or less
+    (the loop's count in :meth:`ArrivalClock._steady`): bisected on ``y > now - (k + 1) q``, then moved
+    to where that quarter's own test says (the two round differently at the boundary)."""
+    i = bisect.bisect_right(r, now - (k + 1) * q)
+    while i > 0 and int((now - r[i - 1]) / q) <= k:
+        i -= 1
+    while i < len(r) and int((now - r[i]) / q) > k:
+        i += 1
+    return i

@@ -97,19 +97,26 @@ class FeedSampler:
         self.start_s: float | None = None  # device time of sample 0's start
         # the last received, per second, sensor axes
         self._rate: dict[str, FloatArray] = {"gyro": np.zeros(3), "accel": np.zeros(3)}
+        self._rate_from: dict[str, tuple[FloatArray, float]] = {}  # an increment, its duration: the rate, when asked
+        self._mounting = True  # False while :meth:`add_many` mounts its samples at once
         self._first: dict[str, list[FloatArray]] = {"gyro": [], "accel": []}  # the first readings (sensor axes)
 
     def _increment(self, kind: str, value: FloatArray | None, duration: float) -> tuple[FloatArray, bool]:
         """(increment in sensor axes over ``duration``, imputed?)"""
-        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
         if value is None:
+            held = self._rate_from.pop(kind, None)
+            if held is not None:  # (the rate of the last increment, found when it is needed: rarely)
+                self._rate[kind] = held[0] / held[1]
             return self._rate[kind] * duration, True
-        if len(self._first[kind]) < DITHER_WINDOW:
-            self._first[kind].append(value)
+        first = self._first[kind]
+        if len(first) < DITHER_WINDOW:
+            first.append(value)
+        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
         if inst.quantity == "rate":
             self._rate[kind] = value
             return value * duration, False
-        self._rate[kind] = value / duration if duration > 0 else self._rate[kind]
+        if duration > 0:
+            self._rate_from[kind] = (value, duration)
         return value, False
 
     def _sample(
@@ -119,10 +126,12 @@ class FeedSampler:
         dv, imp_v = self._increment("accel", accel, duration)
         if imp_th or imp_v:
             self.stats["imputed"] += 1
-        m = self.mount
+        if self._mounting:
+            m = self.mount
+            dth, dv = m @ dth, m @ dv
         g = gap if gap else int(imp_th or imp_v)
         span = max(1, g) if imp_th and imp_v else 1  # a hole's imputed sample stands for the hole
-        return Sample(index, m @ dth, m @ dv, imp_th, imp_v, g, duration_s=duration, span=span)
+        return Sample(index, dth, dv, imp_th, imp_v, g, duration_s=duration, span=span)
 
     def rounding(self, kind: str, up_b: FloatArray | None = None) -> str:
         """How an instrument's first readings round, on every axis that matters:
@@ -188,6 +197,24 @@ class FeedSampler:
             self.stats["early"] += 1
             return []
         return self._add_arrival(r)
+
+    def add_many(self, readings: list[Reading]) -> list[Sample]:
+        """:meth:`add` of each reading of ``readings`` (one read's), in order: the same samples, the mount
+        turning them into body axes at once (a matrix product per read, not two per sample)."""
+        if len(readings) < 2:
+            return [s for r in readings for s in self.add(r)]
+        self._mounting = False
+        try:
+            out = [s for r in readings for s in self.add(r)]
+        finally:
+            self._mounting = True
+        if out:
+            mat_T = self.mount.T
+            dth = np.array([s.dtheta for s in out]) @ mat_T  # (body = mount @ sensor, a row per sample)
+            dv = np.array([s.dv for s in out]) @ mat_T
+            for s, a, b in zip(out, dth, dv, strict=True):
+                s.dtheta, s.dv = a, b
+        return out
 
     def _duplicate(self, r: Reading) -> bool:
         """An uncounted feed's reading that is part of one that came just before: incomplete, within

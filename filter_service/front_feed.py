@@ -63,7 +63,7 @@ class CanFeedFront:
 
     def samples(self, readings: list[Reading]) -> list[Sample]:
         """The readings on the IMU's time base (an imputed sample first where some were lost)."""
-        return [s for r in readings for s in self.sampler.add(r)]
+        return self.sampler.add_many(readings)
 
     def flush_readings(self) -> list[Sample]:
         """The end of the stream: the readings still being assembled, as far as they came."""

@@ -588,3 +588,55 @@ def test_a_feeds_long_gap_is_charged_the_sway_over_its_own_duration() -> None:
     expected = 2.0 * sigma**2 * (1.0 - math.exp(-d / tau) * math.cos(2.0 * math.pi * fn * d))
     extra = svc._gap_noise(100)
     assert extra[M1] == pytest.approx(expected, rel=1e-12) and extra[M2] == pytest.approx(expected, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["stim300", "kvh-1750", "xsens-xbus", "bosch-mm7", "j1939", "xsens-mti-rates"])
+@pytest.mark.parametrize("mounted", ["profile", "turned"])
+def test_a_read_of_readings_at_once_gives_the_samples_one_by_one_does(name: str, mounted: str) -> None:
+    """``add_many`` (one read's readings, the mount as one product) against ``add`` per reading, over a
+    jittered stream with 2 % lost, an outage of 40 samples and reads of 1 to 9 readings."""
+    from sdins.protocol.feeds.load import load_feed_profile
+
+    p = load_feed_profile(name)
+    rng = np.random.default_rng(23)
+    T = p.period_s
+    mount = None
+    if mounted == "turned":  # (not a permutation: the products round, so the two may differ in the last bit)
+        a, b = 0.3, -1.1
+        ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        mount = np.array([[ca, -sa, 0.0], [sa, ca, 0.0], [0.0, 0.0, 1.0]]) @ np.array(
+            [[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]]
+        )
+    one, many = FeedSampler(p, mount), FeedSampler(p, mount)
+    n = 3000
+    keep = rng.random(n) > 0.02
+    keep[1200:1240] = False
+    M = p.counter_modulo
+    readings = []
+    for k in np.flatnonzero(keep).tolist():
+        t = 1.0 + k * T + abs(rng.normal(0.0, 0.2 * T))
+        gyro = rng.normal(0.0, 1e-5, 3)
+        accel = np.array([0.0, 0.0, 9.8]) * (T if p.accel.quantity == "increment" else 1.0) + rng.normal(0.0, 1e-4, 3)
+        device = 1.0 + k * T if p.time == "device" else None
+        readings.append(Reading(t, device, gyro, accel, k % M if M > 1 else None))
+    got_one, got_many = [], []
+    i = 0
+    while i < len(readings):
+        read = readings[i : i + int(rng.integers(1, 10))]
+        for r in read:
+            got_one += one.add(r)
+        got_many += many.add_many(read)
+        i += len(read)
+    got_one += one.flush()
+    got_many += many.flush()
+    assert len(got_many) == len(got_one) and one.stats == many.stats, (one.stats, many.stats)
+    assert one.stats["lost"] >= 40, one.stats  # (the outage, at least, was found)
+    for s1, s2 in zip(got_one, got_many, strict=True):
+        assert (s1.index, s1.gap, s1.span, s1.imputed_dtheta, s1.imputed_dv) == (
+            s2.index, s2.gap, s2.span, s2.imputed_dtheta, s2.imputed_dv,
+        ), (s1, s2)  # fmt: skip
+        assert s1.duration_s == s2.duration_s
+        # the profiles' mounts are permutations (exact either way); a turned one rounds within 4 ulp
+        tol = 0.0 if mount is None else 4 * np.finfo(float).eps
+        for v1, v2 in ((s1.dtheta, s2.dtheta), (s1.dv, s2.dv)):
+            assert np.all(np.abs(v1 - v2) <= tol * np.max(np.abs(v1))), (s1.index, v1, v2)

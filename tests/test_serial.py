@@ -354,6 +354,11 @@ def test_a_layout_checks_its_arguments_and_says_what_came() -> None:
         lay.pack({"a": -1, "b": 0.0})
     with pytest.raises(ValueError, match="type must be one of"):
         Field("x", "int12")
+    only_b = lay.reader(["b"])  # (a decoder's: the fields it uses, no other read)
+    assert only_b.names == ("b",) and only_b.one(raw) == {"b": 1.5}
+    np.testing.assert_array_equal(only_b.many(np.frombuffer(raw * 2, np.uint8).reshape(2, -1))["b"], [1.5, 1.5])
+    with pytest.raises(ValueError, match=r"no field \['c'\] in this layout; expected one of \['a', 'b'\]"):
+        lay.reader(["a", "c"])
 
 
 def test_a_bad_serial_profile_is_refused_naming_the_key(tmp_path: Path) -> None:

@@ -24,7 +24,7 @@ and saturates at the field's range (counted).
 from __future__ import annotations
 
 from collections import Counter
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -32,13 +32,14 @@ from ..feeds.encode import rotvec_to_quaternion
 from ..feeds.profile import FloatArray, Instrument
 from ..feeds.reading import Reading, quaternion_to_rotvec
 from .framer import DatagramFramer
-from .layout import FIELD_TYPES, Layout
+from .layout import FIELD_TYPES, FieldReader, Layout
 from .profile import FLOAT_TYPES, SerialProfile
 from .xbus import UnreadableMessageError
 
 QUATERNION_NORM_TOLERANCE = 1e-3  # a delta quaternion further from unit norm is no rotation (a corrupted value)
 SAMPLE_TIME_FIELD = "sample_time_fine"  # an Xbus message's sample time, in SAMPLE_TIME_TICK_S
 SAMPLE_TIME_TICK_S = 1e-4
+BATCH_MIN = 16  # datagrams in one read from which numpy decodes them at once (fewer: one by one is cheaper)
 
 
 class SerialDecoder:
@@ -55,12 +56,20 @@ class SerialDecoder:
         self.profile = profile
         self.framer = DatagramFramer(profile.layout)
         self.counts: Counter[str] = self.framer.counts
+        p = profile
+        self._reader: FieldReader | None = None  # a fixed layout's: only the fields a reading uses
+        if isinstance(p.layout, Layout):
+            used = [ref.signal for ref in (*p.gyro.signals, *p.accel.signals)]
+            used += [f for f in (p.gyro_status, p.accel_status, p.counter_field) if f is not None]
+            self._reader = p.layout.reader(used)
+        self._batch = self._reader is not None and p.gyro.quantity != "delta_quaternion"
+        self._limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
+        self._limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
 
     def feed(self, data: bytes | bytearray | memoryview, t: float) -> list[Reading]:
         """Bytes read at ``t`` (s); returns the readings of the datagrams they completed."""
         found = self.framer.feed(data, t)
-        p = self.profile
-        if len(found) > 1 and isinstance(p.layout, Layout) and p.gyro.quantity != "delta_quaternion":
+        if self._batch and len(found) >= BATCH_MIN:
             return self.readings(found)
         out = []
         for dg, at in found:
@@ -73,18 +82,16 @@ class SerialDecoder:
         """:meth:`reading` of checked datagrams of a fixed layout at once (the same readings and counts)."""
         p = self.profile
         lay = p.layout
-        if not isinstance(lay, Layout):
+        if not isinstance(lay, Layout) or self._reader is None:
             raise ValueError(f"readings() decodes a fixed layout's datagrams; {p.name}'s are {type(lay).__name__}")
         m = len(found)
         rows = np.frombuffer(b"".join(d for d, _ in found), dtype=np.uint8).reshape(m, lay.length)
-        v = lay.unpack_many(rows)
+        v = self._reader.many(rows)
         gyro, g_ok = self._vectors(p.gyro, p.gyro_status, p.gyro_valid_bits, v, m)
         accel, a_ok = self._vectors(p.accel, p.accel_status, p.accel_valid_bits, v, m)
-        limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
-        limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
         with np.errstate(invalid="ignore"):  # (a NaN is beyond every limit)
-            beyond = (g_ok & ~np.all(np.abs(gyro) <= limit_g, axis=1)) | (
-                a_ok & ~np.all(np.abs(accel) <= limit_a, axis=1)
+            beyond = (g_ok & ~np.all(np.abs(gyro) <= self._limit_g, axis=1)) | (
+                a_ok & ~np.all(np.abs(accel) <= self._limit_a, axis=1)
             )
         some = g_ok | a_ok
         self.counts["beyond_limits"] += int(np.count_nonzero(some & beyond))
@@ -125,26 +132,26 @@ class SerialDecoder:
         """One checked datagram's reading (None when neither instrument is valid or it is beyond limits)."""
         p = self.profile
         try:
-            v = p.layout.unpack_unchecked(datagram)
+            v = p.layout.unpack_unchecked(datagram) if self._reader is None else self._reader.one(datagram)
         except UnreadableMessageError as e:  # (an Xbus message of another kind, or not configured as the profile says)
             self.counts[e.kind] += 1
             return None
-        gyro = self._vector(p.gyro, p.gyro_status, p.gyro_valid_bits, v)
-        accel = self._vector(p.accel, p.accel_status, p.accel_valid_bits, v)
+        gyro = self._vector(p.gyro, p.gyro_status, p.gyro_valid_bits, v, self._limit_g)
+        accel = self._vector(p.accel, p.accel_status, p.accel_valid_bits, v, self._limit_a)
         if gyro is None and accel is None:
             return None
-        limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
-        limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
-        if (gyro is not None and not np.all(np.abs(gyro) <= limit_g)) or (
-            accel is not None and not np.all(np.abs(accel) <= limit_a)
-        ):  # (a NaN is beyond every limit)
+        if gyro is False or accel is False:
             self.counts["beyond_limits"] += 1
             return None
         counter = p.sample_counter(int(v[p.counter_field])) if p.counter_field else None
         self.counts["samples"] += 1
         return Reading(t, None, gyro, accel, counter)
 
-    def _vector(self, inst: Instrument, status: str | None, valid: int, v: dict[str, Any]) -> FloatArray | None:
+    def _vector(
+        self, inst: Instrument, status: str | None, valid: int, v: dict[str, Any], limit: float
+    ) -> FloatArray | Literal[False] | None:
+        """One instrument's value in SI (sensor axes); None when its status says invalid, False when it is
+        beyond ``limit`` (SI; a NaN is beyond every limit)."""
         p = self.profile
         if status is not None:
             s = int(v[status])
@@ -153,14 +160,17 @@ class SerialDecoder:
             if s & p.invalid_bits or s & valid != valid:
                 self.counts["invalid_status"] += 1
                 return None
-        raw = np.array([v[ref.signal] for ref in inst.signals], dtype=float)
         if inst.quantity == "delta_quaternion":
+            raw = np.array([v[ref.signal] for ref in inst.signals], dtype=float)
             norm = float(np.linalg.norm(raw * inst.to_si))
             if not abs(norm - 1.0) < QUATERNION_NORM_TOLERANCE:  # (a NaN is not a unit quaternion either)
                 self.counts["bad_value"] += 1
                 return None
-            return quaternion_to_rotvec(raw)
-        return raw * inst.to_si
+            out = quaternion_to_rotvec(raw)
+            return out if bool(np.all(np.abs(out) <= limit)) else False
+        k = inst.to_si  # (products and the limit in floats: numpy's per value would cost more than the rest)
+        values = [float(v[ref.signal]) * k for ref in inst.signals]
+        return np.array(values) if all(abs(x) <= limit for x in values) else False
 
 
 class SerialEncoder:

@@ -16,6 +16,7 @@ only; what a field means and its scale are the profile's).
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -94,6 +95,63 @@ class Checksum:
         return None
 
 
+#: a field's reading plan: (name, offset, size, struct or None for a 24-bit integer, signed, byte order)
+FieldPlan = tuple[str, int, int, struct.Struct | None, bool, ByteOrder]
+_DTYPES = {"b": "i1", "B": "u1", "h": "i2", "H": "u2", "i": "i4", "I": "u4", "f": "f4", "d": "f8"}
+
+
+class FieldReader:
+    """Fields of a fixed layout's checked datagrams, read one datagram at a time or many at once:
+    :meth:`Layout.reader` gives one for the fields a decoder uses (the others are not read).
+
+    Parameters
+    ----------
+    plan : tuple of FieldPlan
+        The fields, each with its offset, size, struct and byte order (:class:`Layout`'s).
+    """
+
+    def __init__(self, plan: tuple[FieldPlan, ...]) -> None:
+        self._plan = plan
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The fields read, in the datagram's order."""
+        return tuple(x[0] for x in self._plan)
+
+    def one(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+        """The fields' raw values of one datagram (an int, or a float for a float type)."""
+        out: dict[str, Any] = {}
+        for name, at, size, fmt, signed, order in self._plan:
+            if fmt is None:
+                out[name] = int.from_bytes(datagram[at : at + size], order, signed=signed)
+            else:
+                out[name] = fmt.unpack_from(datagram, at)[0]
+        return out
+
+    def many(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """The fields' raw values of datagrams at once: ``rows`` (m, length) uint8, one datagram a row;
+        each field's (m,) int64 (float64 for a float type), as :meth:`one` gives them."""
+        m = rows.shape[0]
+        out: dict[str, np.ndarray] = {}
+        for name, at, size, fmt, signed, order in self._plan:
+            part = np.ascontiguousarray(rows[:, at : at + size])
+            end = ">" if order == "big" else "<"
+            if fmt is not None:
+                code = fmt.format[-1]
+                v = part.view(end + _DTYPES[code]).reshape(m)
+                out[name] = v.astype(np.float64 if code in "fd" else np.int64)
+            else:  # a 24-bit integer: widened to 32 bits, sign-extended
+                wide = np.zeros((m, 4), dtype=np.uint8)
+                if order == "big":
+                    wide[:, 1:] = part
+                    v = wide.view(">i4").reshape(m).astype(np.int64)
+                else:
+                    wide[:, :3] = part
+                    v = wide.view("<i4").reshape(m).astype(np.int64)
+                out[name] = np.where(v >= 1 << 23, v - (1 << 24), v) if signed else v
+        return out
+
+
 @dataclass(frozen=True)
 class Layout:
     """A fixed-length datagram: ``header`` bytes, ``fields`` in order, the ``checksum``, then the
@@ -111,9 +169,8 @@ class Layout:
     body_length: int = field(init=False, compare=False)  # bytes the checksum follows: the header and the fields
     length: int = field(init=False, compare=False)  # the whole datagram's bytes, its terminator included
     _crc: Crc | None = field(init=False, repr=False, compare=False)
-    _plan: tuple[tuple[str, int, int, struct.Struct | None, bool, ByteOrder], ...] = field(
-        init=False, repr=False, compare=False
-    )
+    _plan: tuple[FieldPlan, ...] = field(init=False, repr=False, compare=False)
+    _all: FieldReader = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not self.header:
@@ -133,12 +190,28 @@ class Layout:
         object.__setattr__(self, "body_length", at)
         object.__setattr__(self, "length", at + (self.checksum.size if self.checksum else 0) + len(self.terminator))
         # per field: (name, offset, size, struct format or None for a 24-bit integer, signed, order)
-        plan: list[tuple[str, int, int, struct.Struct | None, bool, ByteOrder]] = []
+        plan: list[FieldPlan] = []
         for f, o in zip(self.fields, offsets, strict=True):
             size, code, signed = FIELD_TYPES[f.type]
             fmt = None if code is None else struct.Struct((">" if f.order == "big" else "<") + code)
             plan.append((f.name, o, size, fmt, signed, f.order))
         object.__setattr__(self, "_plan", tuple(plan))
+        object.__setattr__(self, "_all", FieldReader(self._plan))
+
+    def reader(self, names: Iterable[str]) -> FieldReader:
+        """A reader of the fields ``names`` only (a decoder's: what it does not use is not read).
+
+        Raises
+        ------
+        ValueError
+            For a name that is no field of the layout.
+        """
+        wanted = set(names)
+        unknown = wanted - {f.name for f in self.fields}
+        if unknown:
+            known = [f.name for f in self.fields]
+            raise ValueError(f"no field {sorted(unknown)} in this layout; expected one of {known}")
+        return FieldReader(tuple(x for x in self._plan if x[0] in wanted))
 
     def length_at(self, buf: bytes | bytearray, i: int) -> int:
         """A fixed layout's datagram is :attr:`length` bytes wherever it starts (a framer's question)."""
@@ -189,37 +262,12 @@ class Layout:
 
     def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
         """The fields' raw values of a datagram already checked (a framer's): no header or checksum check."""
-        out: dict[str, Any] = {}
-        for name, at, size, fmt, signed, order in self._plan:
-            if fmt is None:
-                out[name] = int.from_bytes(datagram[at : at + size], order, signed=signed)
-            else:
-                out[name] = fmt.unpack_from(datagram, at)[0]
-        return out
+        return self._all.one(datagram)
 
     def unpack_many(self, rows: np.ndarray) -> dict[str, np.ndarray]:
         """The fields' raw values of checked datagrams at once: ``rows`` (m, :attr:`length`) uint8, one
         datagram a row; each field's (m,) int64 (float64 for a float type), as :meth:`unpack_unchecked`."""
-        m = rows.shape[0]
-        out: dict[str, np.ndarray] = {}
-        for name, at, size, fmt, signed, order in self._plan:
-            part = np.ascontiguousarray(rows[:, at : at + size])
-            end = ">" if order == "big" else "<"
-            if fmt is not None:
-                code = fmt.format[-1]
-                dtype = {"b": "i1", "B": "u1", "h": "i2", "H": "u2", "i": "i4", "I": "u4", "f": "f4", "d": "f8"}[code]
-                v = part.view(end + dtype).reshape(m)
-                out[name] = v.astype(np.float64 if code in "fd" else np.int64)
-            else:  # a 24-bit integer: widened to 32 bits, sign-extended
-                wide = np.zeros((m, 4), dtype=np.uint8)
-                if order == "big":
-                    wide[:, 1:] = part
-                    v = wide.view(">i4").reshape(m).astype(np.int64)
-                else:
-                    wide[:, :3] = part
-                    v = wide.view("<i4").reshape(m).astype(np.int64)
-                out[name] = np.where(v >= 1 << 23, v - (1 << 24), v) if signed else v
-        return out
+        return self._all.many(rows)
 
     def pack(self, values: dict[str, Any]) -> bytes:
         """A whole datagram of the fields' raw ``values`` (every field named; integers in range)."""
