@@ -11,6 +11,7 @@ shut down.
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import sys
@@ -31,9 +32,12 @@ from sdins.protocol.feeds import FeedProfile
 from sdins.protocol.serial.profile import BITS_PER_BYTE_ON_THE_LINE, SerialProfile
 
 from .frames import FrameSource
+from .intruder import Intruder
 from .recorded import RecordedImu, RecordedSamples
 from .scenario import Scenario
 from .wire import FaultLog, Frame
+
+log = logging.getLogger(__name__)
 
 SEND_RETRY_S = 1.0  # how long a refused send (a full transmit queue) is retried before it counts as failed
 DRAIN_S = (5.0, 0.3)  # how long the pty waits for the peer to read everything: after a run, after Ctrl-C
@@ -91,6 +95,7 @@ class EmulatorStats:
     truth_frames: int = 0
     frames_heard: int = 0  # frames others sent on the bus (the service's outputs), read and dropped
     send_failed: int = 0
+    injected: int = 0  # the intruder's control frames (--inject-control, --replay-control)
     elapsed_s: float = 0.0
     lateness: LatenessHistogram = field(default_factory=LatenessHistogram)  # paced: send start minus due
     faults: FaultLog = field(default_factory=FaultLog)
@@ -104,6 +109,7 @@ class EmulatorStats:
             "truth_frames": self.truth_frames,
             "frames_heard": self.frames_heard,
             "send_failed": self.send_failed,
+            "injected": self.injected,
             "elapsed_s": round(self.elapsed_s, 3),
             "late_p50_us": late.percentile(50),
             "late_p99_us": late.percentile(99),
@@ -149,6 +155,8 @@ class Emulator:
         ``body = mount @ sensor`` (the profile's by default).
     samples : RecordedSamples, optional
         A recording played in place of the emulated pad (:mod:`.recorded`; a feed is needed).
+    intruder : Intruder, optional
+        Control frames of a node without the key, sent with the samples they are due by (a CAN bus).
     """
 
     def __init__(
@@ -164,6 +172,7 @@ class Emulator:
         feed: FeedProfile | SerialProfile | None = None,
         mount: NDArray[np.floating[Any]] | None = None,
         samples: RecordedSamples | None = None,
+        intruder: Intruder | None = None,
     ) -> None:
         if speed is not None and not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be > 0 (a real-time factor), got {speed!r}")
@@ -193,6 +202,9 @@ class Emulator:
         elif record is not None:
             self._writer = can.Logger(str(record))
         self.on_sample: Callable[[int], None] | None = None
+        if intruder is not None and self.serial:
+            raise ValueError("the intruder's control frames go on a CAN bus, not a serial IMU's line")
+        self.intruder = intruder
         self._wall_start: float | None = None
         self.duration_s: float | None = None
 
@@ -247,6 +259,21 @@ class Emulator:
             msg.timestamp = self._record_time(fr.k)
             self._writer.on_message_received(msg)
         return True
+
+    def _inject(self, k: int) -> None:
+        """The intruder's frames due by sample ``k``'s end."""
+        assert self.intruder is not None
+        for what, msg in self.intruder.frames(k):
+            try:
+                self.bus.send(msg, timeout=SEND_RETRY_S)
+            except can.CanOperationError:
+                self.stats.send_failed += 1
+                continue
+            self.stats.injected += 1
+            log.info("intruder: %s at sample %d", what, k)
+            if self._writer is not None:
+                msg.timestamp = self._record_time(k)
+                self._writer.on_message_received(msg)
 
     def _write_datagram(self, fr: Frame) -> bool:
         """A serial datagram: on the line when its last byte would have left the wire (paced runs), then
@@ -313,6 +340,8 @@ class Emulator:
                             st.lateness.add((time.perf_counter_ns() - due) / 1e3)
                         if self.on_sample is not None:
                             self.on_sample(fr.k)
+                        if self.intruder is not None:
+                            self._inject(fr.k)
                     if self._send(fr):
                         st.frames_sent += 1
                         if not fr.imu:

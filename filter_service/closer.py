@@ -65,6 +65,8 @@ class Context:
         For ERECT_Status and ERECT_Counters (:attr:`~.results.EpochResult.rx_counts`).
     feed : dict or None
         A feed's summary (the JSON's ``feed``).
+    control : dict or None
+        The control frames' counts (the JSON's ``control``).
     """
 
     latitude_deg: float
@@ -77,6 +79,7 @@ class Context:
     frames: dict[str, int]
     rx_counts: tuple[int, int, int, int]
     feed: dict[str, Any] | None
+    control: dict[str, Any] | None = None
 
 
 class EpochCloser:
@@ -170,6 +173,7 @@ class EpochCloser:
             frames=ctx.frames,
             faults=sorted(f.value for f in faults),
             feed=ctx.feed,
+            control=ctx.control,
             sway=sway,
             azimuth_floor_rad=az_floor,
             azimuth_converged=az_converged,

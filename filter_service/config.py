@@ -154,6 +154,7 @@ class ErectionConfig:
         """
         path = Path(path)
         data = read_toml(path, "the config")
+        data.pop("service", None)  # (the service's own table: its control key, read by sdins filter)
         if "erection" in data:
             extra = sorted(set(data) - {"erection"})
             if extra:

@@ -50,6 +50,7 @@ class EpochResult:
     truth_drift_rad_s: FloatArray | None = None
     truth_lag_samples: int = 0  # the truth seen is this many samples older than the epoch (a held body: exact)
     feed: dict[str, Any] | None = None  # a feed profile's stream: the profile, heading source, frame counts
+    control: dict[str, Any] | None = None  # the control frames: authenticated or not, obeyed, refused by verdict
     sway: dict[str, Any] | None = None  # the adaptive filter: the sway identified (fn, tau, sigma_v, 1-sigma)
     azimuth_floor_rad: float = float("inf")  # the sigma the azimuth is heading to (gyrocompassing)
     azimuth_converged: bool = False
@@ -91,6 +92,8 @@ class EpochResult:
         }
         if self.feed is not None:
             out["feed"] = self.feed
+        if self.control is not None:
+            out["control"] = self.control
         out["azimuth"] = {
             "converged": self.azimuth_converged,
             "heading_known": self.heading_known,

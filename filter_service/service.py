@@ -25,8 +25,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.codec import Codec
-from sdins.protocol.contract import Command, Reason, State
+from sdins.protocol.contract import ERECT_CONTROL_SECURED_ID, Command, Reason, State
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
+from sdins.protocol.secoc import FreshnessVerifier
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2
 
 from .closer import Context, EpochCloser
@@ -71,6 +72,7 @@ class ErectionService:
         service: ServiceConfig | None = None,
         codec: Codec | None = None,
         feed: FeedSetup | None = None,
+        control_verifier: FreshnessVerifier | None = None,
     ) -> None:
         self.config = config if config is not None else ErectionConfig()
         self.settings = service if service is not None else ServiceConfig()
@@ -88,7 +90,7 @@ class ErectionService:
         self.scorer = TruthScorer(self._ids)
         quantum = self.config.quantum_mps if feed is None else None  # (a feed's readings have their own)
         self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
-        self.control = ControlReader(self.codec)
+        self.control = ControlReader(self.codec, control_verifier)
         self._control_elsewhere = 0  # E2E-valid control frames from an ID other than the configured one
         self.bytes_received = 0  # a serial feed's bytes (its datagrams are counted as frames)
         self.first_byte_time: float | None = None  # when its first byte came (s, the reads' time)
@@ -155,8 +157,11 @@ class ErectionService:
         if self._prepare_next:  # the frame after an epoch's: its covariances ahead, off the latency path
             self._prepare_next = False
             self.filter.prepare()
-        if msg.arbitration_id == self.settings.control_id and not msg.is_extended_id:
-            return self._handle_control(msg)
+        if not msg.is_extended_id:
+            if msg.arbitration_id == self.settings.control_id:
+                return self._handle_control(msg)
+            if msg.arbitration_id == ERECT_CONTROL_SECURED_ID and self.control.authenticated:
+                return self._handle_control(msg, secured=True)
         if self.front is not None and self.front.takes(msg):
             return self._handle_feed(msg)
         if self.scorer.is_truth(msg) and self._closing_sample_next():
@@ -268,8 +273,18 @@ class ErectionService:
             self._start_counted()
         return self._run(samples) if samples else []
 
-    def _handle_control(self, msg: can.Message) -> list[EpochResult]:
-        cmd = self.control.command(msg)
+    def _handle_control(self, msg: can.Message, secured: bool = False) -> list[EpochResult]:
+        control = self.control
+        cmd = control.secured(msg) if secured else control.command(msg)
+        verdict = control.last_verdict
+        if cmd is None and control.authenticated and verdict is not None and verdict.value in control.auth:
+            n = control.auth[verdict.value]
+            if n == 10 ** (len(str(n)) - 1):  # the 1st, 10th, 100th, ...: a flood is told, not copied out
+                data = bytes(msg.data or b"").hex().upper()
+                self._event(
+                    "control_refused",
+                    f"{verdict.value}: {msg.arbitration_id:03X}#{data} not obeyed ({n} {verdict.value} so far)",
+                )
         if cmd == Command.START and not self.running:
             self.running = True
             self._reset_stream()
@@ -280,6 +295,15 @@ class ErectionService:
             self.running = False
             self.state = State.WAITING
         return []
+
+    def control_summary(self) -> dict[str, Any]:
+        """The JSON's ``control``: whether control is authenticated, the frames on the control IDs, and
+        with a key what was obeyed and what refused, by verdict."""
+        c = self.control
+        out: dict[str, Any] = {"authenticated": c.authenticated, "frames": c.frames, "rejected": self.control_rejected}
+        if c.authenticated:
+            out |= {k: c.auth[k] for k in ("obeyed", "auth_failed", "replayed", "stale")}
+        return out
 
     @property
     def control_frames(self) -> int:
@@ -372,6 +396,7 @@ class ErectionService:
             frames=self.rx.summary(),
             rx_counts=self.rx.counters(self.control_rejected),
             feed=None if self.front is None else feed_summary(self.front, self.levelled),
+            control=self.control_summary(),
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)
         self.state = result.state

@@ -32,6 +32,7 @@ class Reason(IntEnum):
 
 # message IDs (11-bit)
 ERECT_CONTROL_ID = 0x080
+ERECT_CONTROL_SECURED_ID = 0x081
 IMU_DELTA_VELOCITY_ID = 0x100
 IMU_DELTA_ANGLE_ID = 0x101
 IMU_STATUS_ID = 0x102
@@ -43,6 +44,7 @@ ERECT_AZIMUTH_ID = 0x202
 ERECT_STATUS_ID = 0x203
 ERECT_COUNTERS_ID = 0x204
 ERECT_AZIMUTH_STATE_ID = 0x205
+ERECT_AUTHENTICATOR_ID = 0x206
 EMU_TRUTH_ID = 0x300
 EMU_TRUTH_AZIMUTH_ID = 0x301
 EMU_TRUTH_DRIFT_ID = 0x302
@@ -64,6 +66,8 @@ EPOCH_MODULO = 16777216
 RX_COUNTER_MODULO = 65536
 #: SampleIndex mod this pairs the truth with a sample (EMU_Truth.TruthSample, 16 bits)
 TRUTH_SAMPLE_MODULO = 65536
+#: a freshness value's low bits on the wire wrap here (ERECT_ControlSecured.Freshness, 16 bits)
+FRESHNESS_MODULO = 65536
 #: the rejected-frame count saturates here (ERECT_Status.Rejected)
 REJECTED_MAX = 4095
 #: one count of IMU_DeltaVelocity.DV_X, m/s

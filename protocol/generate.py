@@ -30,6 +30,7 @@ MODULI = {
     "EPOCH_MODULO": ("ERECT_Status", "Epoch", "the epoch on the wire wraps here"),
     "RX_COUNTER_MODULO": ("ERECT_Counters", "WrongCrc", "the receive-path counters wrap here"),
     "TRUTH_SAMPLE_MODULO": ("EMU_Truth", "TruthSample", "SampleIndex mod this pairs the truth with a sample"),
+    "FRESHNESS_MODULO": ("ERECT_ControlSecured", "Freshness", "a freshness value's low bits on the wire wrap here"),
 }
 # name -> (message, signal, what): the raw maximum, where a sender saturates
 LIMITS = {

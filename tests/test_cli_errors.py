@@ -146,9 +146,29 @@ CASES: list[tuple[str, str]] = [
     ("bench --json {d}/b.txt", "--json {d}/b.txt: expected a .json file"),
     # demo
     ("demo --out /proc/nope", "--out /proc/nope: cannot create it"),
+    # authenticated control (docs/security.md)
+    (
+        "filter --bus virtual:e --control-key {d}/open.key",
+        "key file {d}/open.key is open to group or others (mode 0644)",
+    ),
+    ("filter --bus virtual:e --control-key {d}/short.key", "expected 32 hex digits (an AES-128 key), got 8 characters"),
+    ("filter --bus virtual:e --control-key {d}/none.key", "key file {d}/none.key: No such file or directory"),
+    ("filter --bus virtual:e --config {d}/svc.toml", "[service] takes control_freshness, control_key; got ['bogus']"),
+    ("control reset --dry-run --key {d}/open.key", "make it readable by its owner alone (chmod 600 {d}/open.key)"),
+    ("control reset --dry-run --key {d}/good.key --control-id 0x90", "--control-id applies to ERECT_Control"),
+    ("keygen {d}/good.key", "key file {d}/good.key exists: a key is never overwritten"),
+    ("emulate --bus virtual:e --inject-control jump@5", "--inject-control 'jump@5': expected COMMAND@AT[:EVERY]"),
+    ("emulate --bus virtual:e --inject-control reset@x", "expected a time AT[:EVERY] in s after '@', got 'x'"),
+    ("emulate --bus virtual:e --replay-control 081#ZZ@1", "--replay-control '081#ZZ@1': expected ID#HEX@AT[:EVERY]"),
+    ("emulate --bus serial-pty --feed stim300 --inject-control reset@1", "send CAN frames: give a CAN bus"),
 ]
 
+KEY_MODES = {"open.key": 0o644, "short.key": 0o600, "good.key": 0o600}  # (set, whatever the umask)
 FILES = {
+    "open.key": "00112233445566778899aabbccddeeff\n",
+    "short.key": "00112233\n",
+    "good.key": "00112233445566778899aabbccddeeff\n",
+    "svc.toml": "[service]\nbogus = 1\n",
     "syntax.toml": "this is [not toml\n",
     "key.toml": "bogus = 1\n",
     "range.toml": "latitude_deg = 200\n",
@@ -168,6 +188,8 @@ def inputs(tmp_path: Path) -> Path:
     d.mkdir()
     for name, text in FILES.items():
         (d / name).write_text(text, encoding="utf-8")
+    for name, mode in KEY_MODES.items():
+        (d / name).chmod(mode)
     return d
 
 

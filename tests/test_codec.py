@@ -19,6 +19,8 @@ CANTOOLS_DB = cantools.database.load_file(str(dbc_path()))
 NAMES = sorted(CODEC.messages)
 EXPECTED = {
     "ERECT_Control",
+    "ERECT_ControlSecured",
+    "ERECT_Authenticator",
     "IMU_DeltaVelocity",
     "IMU_DeltaAngle",
     "IMU_Status",
@@ -63,7 +65,8 @@ def test_contract_has_every_message_and_unit() -> None:
         assert units[name] == "meru"
     for m in contract.messages:
         assert m.length == 8 and m.frame_id < 0x800
-        assert m.e2e == (m.name.startswith(("IMU_", "ERECT_")) or m.name == "EMU_EndOfStream")
+        secured = m.name in ("ERECT_ControlSecured", "ERECT_Authenticator")  # (the MAC covers the bits)
+        assert m.e2e == ((m.name.startswith(("IMU_", "ERECT_")) and not secured) or m.name == "EMU_EndOfStream")
 
 
 def test_resolution_and_range_of_the_interface() -> None:

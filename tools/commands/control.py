@@ -1,5 +1,7 @@
 """``sdins control {start,reset,stop} --bus SPEC [--control-id ID] [--counter N] [--dry-run]``: send one
-``ERECT_Control`` (:func:`sdins.protocol.control.command_frame`) to the erection service.
+``ERECT_Control`` (:func:`sdins.protocol.control.command_frame`) to the erection service; with
+``--key FILE`` an ``ERECT_ControlSecured`` signed at the next freshness value
+(:func:`sdins.protocol.secoc.control_frame`; ``--dry-run`` prints it, and its value is used up).
 """
 
 from __future__ import annotations
@@ -7,6 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import can
 
 from ..cliutil import add_bus_arguments, control_id
 
@@ -17,7 +23,11 @@ def run(args: argparse.Namespace) -> int:
     from sdins.protocol.control import command_frame
     from sdins.protocol.transport import BusSpec, open_bus
 
-    msg = command_frame(args.action, counter=args.counter, control_id=args.control_id)
+    msg = (
+        _signed(args)
+        if args.key is not None
+        else command_frame(args.action, counter=args.counter, control_id=args.control_id)
+    )
     if args.dry_run:
         print(f"{msg.arbitration_id:03X}#{bytes(msg.data).hex().upper()}")
         return 0
@@ -44,6 +54,33 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _signed(args: argparse.Namespace) -> can.Message:
+    """The secured frame of ``args.action``, signed at the sender's next freshness value (kept in
+    ``--freshness``, by default the key's ``control-tx`` file)."""
+    from pathlib import Path
+
+    import can
+
+    from sdins.protocol.control import commands
+    from sdins.protocol.secoc import (
+        ERECT_CONTROL_SECURED_ID,
+        FreshnessCounter,
+        control_frame,
+        freshness_path,
+        load_key,
+    )
+
+    if args.control_id != CONTROL_ID:
+        raise ValueError(
+            f"--control-id applies to ERECT_Control; a signed command goes on 0x{ERECT_CONTROL_SECURED_ID:03X}"
+        )
+    key = load_key(args.key)
+    path = Path(args.freshness) if args.freshness is not None else freshness_path(key, "control-tx")
+    fv = FreshnessCounter(path).take()
+    data = control_frame(key, commands()[args.action], fv)
+    return can.Message(arbitration_id=ERECT_CONTROL_SECURED_ID, data=data, is_extended_id=False)
+
+
 def _counter(text: str) -> int:
     try:
         v = int(text)
@@ -61,5 +98,14 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--control-id", type=control_id, default=CONTROL_ID, help="the service's control ID (0x080)")
     p.add_argument("--counter", type=_counter, default=0, help="E2E alive counter 0..14 (default: 0)")
     p.add_argument("--dry-run", action="store_true", help="print the frame (ID#DATA, for cansend) and send nothing")
+    p.add_argument(
+        "--key", default=None, metavar="FILE", help="sign it (ERECT_ControlSecured): the service's control key"
+    )
+    p.add_argument(
+        "--freshness",
+        default=None,
+        metavar="FILE",
+        help="with --key: the sender's freshness file (default: ~/.local/state/sdins/<key check>-control-tx.fv)",
+    )
     p.add_argument("--wait", type=float, default=10.0, help="with --bus pty: seconds to wait for a peer (default: 10)")
     p.set_defaults(func=run)

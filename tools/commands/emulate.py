@@ -129,7 +129,10 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--duration {duration:g} s: the recording {args.samples} holds {samples.duration_s:.3f} s")
     if args.record is not None:
         check_output_path(args.record, "--record", suffixes=(".sdser",) if spec.is_serial else SUFFIXES)
+    intruder = _intruder(args, sc.period_s)
     if spec.is_serial:
+        if intruder is not None:
+            raise ValueError("--inject-control and --replay-control send CAN frames: give a CAN bus, not a serial line")
         return _run_serial(args, sc, profile, mount, duration, spec, samples)
     if args.taps and not spec.is_pty:
         raise ValueError("--taps needs --bus pty (a real bus has room for every node already)")
@@ -154,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
             feed=profile,
             mount=mount,
             samples=samples,
+            intruder=intruder,
         )
         for sig in (signal.SIGINT, signal.SIGTERM):
             previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
@@ -280,6 +284,17 @@ def format_summary(summary: dict[str, Any]) -> str:
     return ", ".join(parts)
 
 
+def _intruder(args: argparse.Namespace, period_s: float) -> Any:
+    """The intruder of ``--inject-control`` and ``--replay-control`` (None without either)."""
+    if not args.inject_control and not args.replay_control:
+        return None
+    from sdins.emulator.intruder import Intruder, parse_injection, parse_replay
+
+    injections = [parse_injection(t) for t in args.inject_control or []]
+    injections += [parse_replay(t) for t in args.replay_control or []]
+    return Intruder(injections, period_s)
+
+
 EXIT_PEER_GONE = 3  # the pty's peer closed the link and did not come back within --peer-timeout
 
 
@@ -326,6 +341,21 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "restarted on the same path within it carries on; default: %(default)s)",
     )
     add_feed_arguments(p, receiver=False)
+    i = p.add_argument_group("the intruder: control frames of a node without the key (docs/security.md)")
+    i.add_argument(
+        "--inject-control",
+        action="append",
+        default=None,
+        metavar="CMD@AT[:EVERY]",
+        help="an unauthenticated ERECT_Control (reset@5:1: RESET at 5 s, then every second)",
+    )
+    i.add_argument(
+        "--replay-control",
+        action="append",
+        default=None,
+        metavar="ID#HEX@AT[:EVERY]",
+        help="a recorded frame sent again (081#020100CC871716F3@5:1, as sdins control --dry-run prints it)",
+    )
     g = p.add_argument_group("faults (added to the scenario's)")
     g.add_argument("--drop", dest="drop_rate", type=_rate, default=None, help="random frame loss, fraction")
     g.add_argument("--duplicate", dest="duplicate_rate", type=_rate, default=None, help="duplicated frames, fraction")

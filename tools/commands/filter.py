@@ -22,6 +22,7 @@ import shutil
 import signal
 import sys
 import threading
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sdins.filter_service.config import PRESETS, ErectionConfig, preset
@@ -57,7 +58,61 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
         control_id=args.control_id,
         autostart=not args.wait_start,
     )
-    return ErectionService(config, settings, feed=feed)
+    return ErectionService(config, settings, feed=feed, control_verifier=_control_verifier(args))
+
+
+def _control_verifier(args: argparse.Namespace) -> Any:
+    """The control key's verifier (``--control-key``, or ``control_key`` in the config's ``[service]``),
+    or None: control unauthenticated."""
+    from sdins.protocol.secoc import FreshnessVerifier, freshness_path, load_key
+
+    key_path, fv_path = args.control_key, args.control_freshness
+    if key_path is None and args.config is not None:
+        table = service_table(args.config)
+        key_path = table.get("control_key")
+        fv_path = fv_path if fv_path is not None else table.get("control_freshness")
+    if key_path is None:
+        return None
+    key = load_key(key_path)
+    return FreshnessVerifier(key, Path(fv_path) if fv_path is not None else freshness_path(key, "control-rx"))
+
+
+def control_notice(service: ErectionService) -> str:
+    """What the service obeys, said at the start (stderr)."""
+    v = service.control.verifier
+    if v is None:
+        return (
+            "[filter] control is unauthenticated: any node on the bus can START, RESET or STOP this "
+            "service (give --control-key FILE: docs/security.md)"
+        )
+    return (
+        f"[filter] control authenticated: only ERECT_ControlSecured (0x081) frames signed by key "
+        f"{v.key_check} are obeyed; freshness in {v.path}"
+    )
+
+
+def service_table(path: str | Path) -> dict[str, str]:
+    """The ``[service]`` table of a filter config TOML (``control_key``, ``control_freshness``: paths,
+    relative to the file's folder), empty when it has none.
+
+    Raises
+    ------
+    ValueError
+        An unknown key in it, or a value that is not a string.
+    """
+    from sdins.protocol.fields import read_toml
+
+    data = read_toml(Path(path), "the config").get("service", {})
+    known = {"control_key", "control_freshness"}
+    if not isinstance(data, dict) or set(data) - known:
+        extra = sorted(set(data) - known) if isinstance(data, dict) else data
+        raise ValueError(f"{path}: [service] takes {', '.join(sorted(known))}; got {extra!r}")
+    out = {}
+    for k, v in data.items():
+        if not isinstance(v, str):
+            raise ValueError(f"{path}: [service] {k} must be a path (a string), got {v!r}")
+        out[k] = str(Path(path).parent / Path(v).expanduser())
+    return out
 
 
 def _preset_keys(name: str) -> dict[str, Any]:
@@ -206,9 +261,11 @@ def run(args: argparse.Namespace) -> int:
     if args.record_input is not None:
         check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
     if args.replay is not None and (serial or is_serial_capture(args.replay)):
+        capture = serial_capture(service, args.replay)
+        print(control_notice(service), file=sys.stderr, flush=True)
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
-            n = run_replay(service, serial_capture(service, args.replay), replay_out, max_epochs=args.epochs)
+            n = run_replay(service, capture, replay_out, max_epochs=args.epochs)
         finally:
             replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
@@ -216,6 +273,7 @@ def run(args: argparse.Namespace) -> int:
     if args.replay is not None:
         frames = replay(args.replay)
         first = next(frames, None)  # a recording that is not one is refused before any output is made
+        print(control_notice(service), file=sys.stderr, flush=True)
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
             n = run_replay(
@@ -245,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     bus = open_link()
+    print(control_notice(service), file=sys.stderr, flush=True)
     if args.wait_start:
         print(
             f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
@@ -387,6 +446,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     p.add_argument("--converged-arcsec", type=positive_float, default=10.0, help="CONVERGED threshold (default: 10)")
     p.add_argument("--control-id", type=control_id, default=CONTROL_ID, help="ID obeyed for ERECT_Control (0x080)")
     p.add_argument("--wait-start", action="store_true", help="wait for a START command (sdins control start)")
+    p.add_argument(
+        "--control-key",
+        default=None,
+        metavar="FILE",
+        help="obey only control frames signed with this key (ERECT_ControlSecured; sdins keygen makes one)",
+    )
+    p.add_argument(
+        "--control-freshness",
+        default=None,
+        metavar="FILE",
+        help="where the last obeyed freshness value is kept (default: ~/.local/state/sdins/<key check>-control-rx.fv)",
+    )
     p.add_argument(
         "--reconnect",
         action="store_true",

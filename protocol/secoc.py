@@ -1,0 +1,314 @@
+"""Authenticated frames, after AUTOSAR SecOC: a truncated AES-128-CMAC and a freshness value.
+
+The E2E CRC and alive counter catch a bit error, not a node that sends a well-formed frame. A secured
+frame carries, beside what it says (the *authentic* payload), the low bits of a **freshness value**
+(a counter the sender increases with every frame it signs; both sides keep its full 64 bits) and an
+**authenticator**: the first bits of the AES-128-CMAC (NIST SP 800-38B, RFC 4493; the ``cryptography``
+package's) of the data SecOC authenticates,
+
+    data ID (the frame's 11-bit ID, 2 bytes big-endian) || authentic payload || freshness (8 bytes big-endian)
+
+The contract's two secured frames (``sdins.dbc``):
+
+- ``ERECT_ControlSecured`` (0x081): byte 0 the command (low nibble, as ``ERECT_Control.Command``; the
+  high nibble 0), bytes 1-2 the freshness value's low :data:`FRESHNESS_BITS` bits (little-endian), bytes
+  3-7 the first :data:`CONTROL_MAC_BITS` bits of the CMAC. The authentic payload is byte 0.
+- ``ERECT_Authenticator`` (0x206), sent by the service right after each frame it signs (the frame
+  is left as it is, so a consumer without the key reads it as before): bytes 0-1 the signed frame's ID,
+  bytes 2-3 the freshness value's low bits, bytes 4-7 the first :data:`OUTPUT_MAC_BITS` bits of the
+  CMAC. The authentic payload is the signed frame's 8 data bytes.
+
+A receiver rebuilds a frame's full freshness value from its low bits and the last one it accepted
+(SecOC's freshness verification): the first value after the last with those low bits, or one of the
+next :data:`RESYNC_WINDOWS` - 1 cycles of the low bits after it (a sender that signed frames the
+receiver never heard). A frame is obeyed only when its authenticator is the CMAC at a freshness value
+above the last accepted one; one whose authenticator is right at an older value is *replayed* (a
+value accepted before) or *stale* (older than the last, never accepted: a frame held back).
+
+>>> key = bytes.fromhex("2b7e151628aed2a6abf7158809cf4f3c")  # RFC 4493's example key
+>>> cmac(key, b"").hex()  # RFC 4493, Example 1
+'bb1d6929e95937287fa37d129b756746'
+>>> frame = control_frame(key, 2, 1)  # RESET, the first freshness value
+>>> frame.hex()[:6]
+'020100'
+>>> v = FreshnessVerifier(key)
+>>> v.check_control(0x081, frame), v.check_control(0x081, frame)
+(<Verdict.OK: 'ok'>, <Verdict.REPLAYED: 'replayed'>)
+"""
+
+from __future__ import annotations
+
+import enum
+import hmac
+import logging
+import os
+import secrets
+import stat
+from collections import deque
+from pathlib import Path
+
+from cryptography.hazmat.primitives.ciphers import algorithms
+from cryptography.hazmat.primitives.cmac import CMAC
+
+from .contract import ERECT_CONTROL_SECURED_ID, FRESHNESS_MODULO
+
+log = logging.getLogger(__name__)
+
+KEY_BYTES = 16  # AES-128
+FRESHNESS_BITS = FRESHNESS_MODULO.bit_length() - 1  # the freshness value's low bits on the wire
+FULL_FRESHNESS_BYTES = 8  # the full value both sides keep, in the authenticated data (64 bits: never wraps)
+CONTROL_MAC_BITS = 40  # ERECT_ControlSecured.Authenticator
+OUTPUT_MAC_BITS = 32  # ERECT_Authenticator.Authenticator
+RESYNC_WINDOWS = 4  # cycles of the low bits a receiver looks ahead (a sender's frames it never heard)
+RECENT_ACCEPTED = 64  # accepted values a receiver keeps to tell a replayed frame from a stale one
+COMMAND_MASK = 0x0F  # byte 0's low nibble: the command (the high one is 0)
+
+
+class KeyFileError(ValueError):
+    """A key file that cannot be used: missing, readable by others, or not a key (one line, why)."""
+
+
+class Verdict(enum.Enum):
+    """What a receiver made of a secured frame."""
+
+    OK = "ok"  # authenticated at a new freshness value: obey it
+    AUTH_FAILED = "auth_failed"  # no authenticator matches (forged, corrupted, or not a secured frame)
+    REPLAYED = "replayed"  # authentic, at a value accepted before
+    STALE = "stale"  # authentic, at a value older than the last accepted, never accepted itself
+
+
+def cmac(key: bytes, data: bytes) -> bytes:
+    """AES-128-CMAC of ``data`` under ``key`` (16 bytes)."""
+    c = CMAC(algorithms.AES(key))
+    c.update(data)
+    return c.finalize()
+
+
+def authenticator(key: bytes, data_id: int, payload: bytes, freshness: int, bits: int) -> bytes:
+    """The first ``bits`` bits (a whole number of bytes) of the CMAC of SecOC's authenticated data:
+    ``data_id`` (2 bytes big-endian), ``payload``, ``freshness`` (8 bytes big-endian)."""
+    if not 0 <= data_id <= 0x7FF:
+        raise ValueError(f"a data ID is an 11-bit CAN ID 0..0x7FF, got {data_id!r}")
+    if not 0 <= freshness < 1 << (8 * FULL_FRESHNESS_BYTES):
+        raise ValueError(f"a freshness value is 0..2**64 - 1, got {freshness!r}")
+    if bits % 8 or not 8 <= bits <= 128:
+        raise ValueError(f"an authenticator is 8..128 bits in whole bytes, got {bits!r}")
+    data = data_id.to_bytes(2, "big") + bytes(payload) + freshness.to_bytes(FULL_FRESHNESS_BYTES, "big")
+    return cmac(key, data)[: bits // 8]
+
+
+def key_check_value(key: bytes) -> str:
+    """Six hex digits that name a key without telling it (the CMAC of nothing, its first 3 bytes): the
+    freshness files' name, and what two hosts compare to know they hold the same key."""
+    return cmac(key, b"")[:3].hex()
+
+
+# -- key files --------------------------------------------------------------------------------------
+def load_key(path: str | Path) -> bytes:
+    """The AES-128 key in ``path``: 32 hex digits (spaces and ``#`` comment lines allowed).
+
+    Raises
+    ------
+    KeyFileError
+        The file is missing, not a regular file, readable or writable by group or others, or holds
+        no 128-bit key in hex.
+    """
+    p = Path(path)
+    try:
+        st = p.stat()
+    except OSError as exc:
+        raise KeyFileError(f"key file {p}: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise KeyFileError(f"key file {p}: not a regular file")
+    if st.st_mode & 0o077:
+        raise KeyFileError(
+            f"key file {p} is open to group or others (mode {stat.S_IMODE(st.st_mode):04o}): "
+            f"make it readable by its owner alone (chmod 600 {p})"
+        )
+    try:
+        text = p.read_text(encoding="ascii")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise KeyFileError(f"key file {p}: cannot read it ({exc})") from None
+    digits = "".join(line.split("#", 1)[0].strip().replace(" ", "") for line in text.splitlines())
+    try:
+        key = bytes.fromhex(digits)
+    except ValueError:
+        key = b""
+    if len(key) != KEY_BYTES:
+        raise KeyFileError(
+            f"key file {p}: expected {2 * KEY_BYTES} hex digits (an AES-128 key), got {len(digits)} characters"
+        )
+    return key
+
+
+def write_key(path: str | Path, key: bytes | None = None) -> bytes:
+    """Write a new key (``secrets``' random 16 bytes, or ``key``) to ``path``, created readable by its
+    owner alone; an existing file is never overwritten.
+
+    Raises
+    ------
+    KeyFileError
+        ``path`` exists or cannot be created.
+    """
+    key = secrets.token_bytes(KEY_BYTES) if key is None else key
+    if len(key) != KEY_BYTES:
+        raise ValueError(f"an AES-128 key is {KEY_BYTES} bytes, got {len(key)}")
+    p = Path(path)
+    try:
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    except FileExistsError:
+        raise KeyFileError(f"key file {p} exists: a key is never overwritten (remove it first)") from None
+    except OSError as exc:
+        raise KeyFileError(f"key file {p}: {exc.strerror or exc}") from None
+    with os.fdopen(fd, "w", encoding="ascii") as f:
+        f.write(f"# sdins AES-128 key, check value {key_check_value(key)}\n{key.hex()}\n")
+    return key
+
+
+# -- freshness --------------------------------------------------------------------------------------
+def state_dir() -> Path:
+    """Where the freshness values are kept: ``$SDINS_STATE_DIR``, else ``$XDG_STATE_HOME/sdins``, else
+    ``~/.local/state/sdins``."""
+    if os.environ.get("SDINS_STATE_DIR"):
+        return Path(os.environ["SDINS_STATE_DIR"])
+    base = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(base) / "sdins"
+
+
+def freshness_path(key: bytes, role: str) -> Path:
+    """The default file of one side's freshness value under a key: ``role`` is ``control-tx``,
+    ``control-rx``, ``output-tx`` or ``output-rx``."""
+    if role not in ("control-tx", "control-rx", "output-tx", "output-rx"):
+        raise ValueError(f"a freshness role is control-tx, control-rx, output-tx or output-rx, got {role!r}")
+    return state_dir() / f"{key_check_value(key)}-{role}.fv"
+
+
+def _read_value(path: Path) -> int:
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except FileNotFoundError:
+        return 0
+    except OSError as exc:
+        raise ValueError(f"freshness file {path}: {exc.strerror or exc}") from None
+    if not text.isdigit() or int(text) >= 1 << (8 * FULL_FRESHNESS_BYTES):
+        raise ValueError(f"freshness file {path}: expected a whole number 0..2**64 - 1, got {text[:40]!r}")
+    return int(text)
+
+
+def _write_value(path: Path, value: int) -> None:
+    """``value`` into ``path`` at once (a new file renamed over the old, synced: a crash leaves one or
+    the other)."""
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    tmp = path.with_name(path.name + ".new")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as f:
+        f.write(f"{value}\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+class FreshnessCounter:
+    """A sender's freshness value, kept in a file so that no value is used twice across runs.
+
+    The file holds the value the next run starts from; it is moved ``reserve`` values ahead before any
+    of them is used (one write per ``reserve`` frames; a crash skips what was reserved, which the
+    receiver's look-ahead allows).
+
+    Parameters
+    ----------
+    path : Path or None
+        The file (None: kept in memory only, for a test).
+    reserve : int
+        Values taken per write (1 for a command line that signs one frame).
+    start : int
+        The first value when the file does not exist yet (> 0: 0 is "nothing accepted").
+    """
+
+    def __init__(self, path: Path | None, reserve: int = 1, start: int = 1) -> None:
+        if reserve < 1 or start < 1:
+            raise ValueError(f"reserve and start must be >= 1, got {reserve} and {start}")
+        self.path, self.reserve = path, reserve
+        self._next = max(start, _read_value(path)) if path is not None else start
+        self._reserved = self._next  # values below this are reserved in the file
+
+    def take(self) -> int:
+        """The next freshness value (the file moved ahead first when the reserve is used up)."""
+        v = self._next
+        if v >= self._reserved:
+            self._reserved = v + self.reserve
+            if self.path is not None:
+                _write_value(self.path, self._reserved)
+        self._next = v + 1
+        return v
+
+
+class FreshnessVerifier:
+    """A receiver's side: secured frames in, :class:`Verdict` out; the last accepted freshness value
+    kept (in ``path`` when given, written at each accepted frame, read at the start: a restart refuses
+    what was accepted before it).
+
+    Parameters
+    ----------
+    key : bytes
+    path : Path or None
+        The receiver's freshness file (None: in memory only).
+    """
+
+    def __init__(self, key: bytes, path: Path | None = None) -> None:
+        if len(key) != KEY_BYTES:
+            raise ValueError(f"an AES-128 key is {KEY_BYTES} bytes, got {len(key)}")
+        self._key = key
+        self.key_check = key_check_value(key)
+        self.path = path
+        self.last: dict[int, int] = {}  # data ID -> the last accepted full freshness value
+        self._persisted = _read_value(path) if path is not None else 0  # (one value for all IDs)
+        self._recent: dict[int, deque[int]] = {}
+
+    def _last(self, data_id: int) -> int:
+        return self.last.get(data_id, self._persisted)
+
+    def check(self, data_id: int, payload: bytes, low: int, tag: bytes, bits: int) -> Verdict:
+        """The verdict on a frame of ``data_id`` with ``payload``, freshness low bits ``low`` and
+        authenticator ``tag`` (``bits`` long); an accepted one's value becomes the last."""
+        if len(tag) * 8 != bits or not 0 <= low < FRESHNESS_MODULO:
+            return Verdict.AUTH_FAILED
+        last = self._last(data_id)
+        cand = (last - last % FRESHNESS_MODULO) + low
+        if cand <= last:
+            cand += FRESHNESS_MODULO  # the first value after the last with these low bits
+        for k in range(RESYNC_WINDOWS):
+            fv = cand + k * FRESHNESS_MODULO
+            if hmac.compare_digest(authenticator(self._key, data_id, payload, fv, bits), tag):
+                self._accept(data_id, fv)
+                return Verdict.OK
+        older = cand - FRESHNESS_MODULO  # (at most the last: an authentic frame there is not fresh)
+        if older > 0 and hmac.compare_digest(authenticator(self._key, data_id, payload, older, bits), tag):
+            seen = older == last or older in self._recent.get(data_id, ())
+            return Verdict.REPLAYED if seen else Verdict.STALE
+        return Verdict.AUTH_FAILED
+
+    def _accept(self, data_id: int, fv: int) -> None:
+        self.last[data_id] = fv
+        self._recent.setdefault(data_id, deque(maxlen=RECENT_ACCEPTED)).append(fv)
+        if self.path is not None and fv > self._persisted:
+            _write_value(self.path, fv)
+            self._persisted = fv
+
+    def check_control(self, frame_id: int, data: bytes) -> Verdict:
+        """The verdict on an ``ERECT_ControlSecured`` frame's 8 ``data`` bytes received on ``frame_id``."""
+        if len(data) != 8 or data[0] & ~COMMAND_MASK:
+            return Verdict.AUTH_FAILED
+        low = int.from_bytes(data[1:3], "little")
+        return self.check(frame_id, data[:1], low, bytes(data[3:8]), CONTROL_MAC_BITS)
+
+
+def control_frame(key: bytes, command: int, freshness: int, frame_id: int = ERECT_CONTROL_SECURED_ID) -> bytes:
+    """The 8 data bytes of an ``ERECT_ControlSecured`` frame: ``command`` (0..15) signed at ``freshness``."""
+    if not 0 <= command <= COMMAND_MASK:
+        raise ValueError(f"a command is 0..15, got {command!r}")
+    if freshness < 1:
+        raise ValueError(f"a freshness value is >= 1 (0 is 'nothing accepted'), got {freshness!r}")
+    payload = bytes([command])
+    tag = authenticator(key, frame_id, payload, freshness, CONTROL_MAC_BITS)
+    return payload + (freshness % FRESHNESS_MODULO).to_bytes(2, "little") + tag
