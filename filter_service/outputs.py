@@ -42,7 +42,7 @@ class Outputs:
         self.total_s = total_s
         self.send_failed = 0
         self.estimate_sent_at = 0.0
-        self.frames = ErectFrames(service.codec)
+        self.frames = ErectFrames(service.codec, signer=service.output_signer)
         service.sink = self
         self.epochs = 0
         self.last: EpochResult | None = None
@@ -72,7 +72,8 @@ class Outputs:
         """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the sink's estimate)."""
         if self.bus is None:
             return
-        self._send(self.frames.estimate(epoch, est_body_rad))
+        for msg in self.frames.signed([self.frames.estimate(epoch, est_body_rad)]):
+            self._send(msg)
         self.estimate_sent_at = time.time()
 
     def emit(self, results: Iterable[EpochResult]) -> None:
@@ -81,7 +82,7 @@ class Outputs:
                 # the estimate went out already (estimate_sent: to this sink, which has had a bus since it
                 # was made); a result closed before these outputs were attached is sent whole
                 sent = r.estimate_sent
-                for msg in self.frames.frames(r, estimate=not sent):
+                for msg in self.frames.signed(self.frames.frames(r, estimate=not sent)):
                     self._send(msg)
                 if not sent:
                     self.estimate_sent_at = time.time()

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import EPOCH_MODULO, EPOCH_TAG_MODULO, REJECTED_MAX, RX_COUNTER_MODULO, State
 from sdins.protocol.e2e import E2ESender
+from sdins.protocol.secoc import OutputSigner
 from sdins.protocol.units import MERU_TO_RAD_S, RAD_TO_ARCSEC
 
 from .model import ALPHA, GAMMA, STATE_NAMES
@@ -160,12 +161,29 @@ class ErectFrames:
     Parameters
     ----------
     codec : Codec
+    signer : OutputSigner, optional
+        The output key's: :meth:`signed` puts an ``ERECT_Authenticator`` after each frame it signs.
     """
 
-    def __init__(self, codec: Codec) -> None:
+    def __init__(self, codec: Codec, signer: OutputSigner | None = None) -> None:
         self.codec = codec
         self.sender = E2ESender()
+        self.signer = signer
         self._ids = {n: codec[n].frame_id for n in codec.messages}
+        self._auth_id = codec["ERECT_Authenticator"].frame_id
+
+    def signed(self, msgs: list[can.Message]) -> list[can.Message]:
+        """``msgs`` in order, each frame the signer signs followed by its ``ERECT_Authenticator`` (no
+        signer: ``msgs`` as they are)."""
+        if self.signer is None:
+            return msgs
+        out = []
+        for m in msgs:
+            out.append(m)
+            data = self.signer.companion(m.arbitration_id, bytes(m.data))
+            if data is not None:
+                out.append(can.Message(arbitration_id=self._auth_id, data=data, is_extended_id=False))
+        return out
 
     def estimate(self, epoch: int, est_body_rad: FloatArray) -> can.Message:
         """An epoch's ERECT_Estimate (the body's angles, rad), with its alive counter."""

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import ERECT_CONTROL_SECURED_ID, Command, Reason, State
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
-from sdins.protocol.secoc import FreshnessVerifier
+from sdins.protocol.secoc import FreshnessVerifier, OutputSigner
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2
 
 from .closer import Context, EpochCloser
@@ -64,6 +64,11 @@ class ErectionService:
         the profile's frames are decoded into samples on its time base, levelled coarsely, and
         epochs close on time. ``config`` is then the filter's for the feed's grade
         (:func:`~filter_service.feed_setup.feed_filter_config`); the feed's resolution is added to it.
+    control_verifier : FreshnessVerifier, optional
+        The control key's: only authenticated ``ERECT_ControlSecured`` frames are obeyed
+        (:mod:`sdins.protocol.secoc`). None: ``ERECT_Control`` on ``control_id``, unauthenticated.
+    output_signer : OutputSigner, optional
+        The output key's: the outputs put an ``ERECT_Authenticator`` after each frame it signs.
     """
 
     def __init__(
@@ -73,6 +78,7 @@ class ErectionService:
         codec: Codec | None = None,
         feed: FeedSetup | None = None,
         control_verifier: FreshnessVerifier | None = None,
+        output_signer: OutputSigner | None = None,
     ) -> None:
         self.config = config if config is not None else ErectionConfig()
         self.settings = service if service is not None else ServiceConfig()
@@ -91,6 +97,7 @@ class ErectionService:
         quantum = self.config.quantum_mps if feed is None else None  # (a feed's readings have their own)
         self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
         self.control = ControlReader(self.codec, control_verifier)
+        self.output_signer = output_signer  # the outputs' (:class:`~.results.ErectFrames` signs with it)
         self._control_elsewhere = 0  # E2E-valid control frames from an ID other than the configured one
         self.bytes_received = 0  # a serial feed's bytes (its datagrams are counted as frames)
         self.first_byte_time: float | None = None  # when its first byte came (s, the reads' time)

@@ -50,7 +50,13 @@ from pathlib import Path
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.cmac import CMAC
 
-from .contract import ERECT_CONTROL_SECURED_ID, FRESHNESS_MODULO
+from .contract import (
+    ERECT_AUTHENTICATOR_ID,
+    ERECT_CONTROL_SECURED_ID,
+    ERECT_ESTIMATE_ID,
+    ERECT_STATUS_ID,
+    FRESHNESS_MODULO,
+)
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +67,8 @@ CONTROL_MAC_BITS = 40  # ERECT_ControlSecured.Authenticator
 OUTPUT_MAC_BITS = 32  # ERECT_Authenticator.Authenticator
 RESYNC_WINDOWS = 4  # cycles of the low bits a receiver looks ahead (a sender's frames it never heard)
 RECENT_ACCEPTED = 64  # accepted values a receiver keeps to tell a replayed frame from a stale one
+AUTHENTICATED_OUTPUTS = (ERECT_ESTIMATE_ID, ERECT_STATUS_ID)  # the service's frames an output key signs
+OUTPUT_RESERVE = 4096  # output freshness values reserved per write of the service's file
 COMMAND_MASK = 0x0F  # byte 0's low nibble: the command (the high one is 0)
 
 
@@ -312,3 +320,101 @@ def control_frame(key: bytes, command: int, freshness: int, frame_id: int = EREC
     payload = bytes([command])
     tag = authenticator(key, frame_id, payload, freshness, CONTROL_MAC_BITS)
     return payload + (freshness % FRESHNESS_MODULO).to_bytes(2, "little") + tag
+
+
+# -- the service's outputs ----------------------------------------------------------------------------
+def authenticator_frame(key: bytes, frame_id: int, data: bytes, freshness: int) -> bytes:
+    """The 8 data bytes of the ``ERECT_Authenticator`` of a frame ``frame_id`` whose data are ``data``
+    (8 bytes), signed at ``freshness``."""
+    if len(data) != 8:
+        raise ValueError(f"an authenticated frame has 8 data bytes, got {len(data)}")
+    if freshness < 1:
+        raise ValueError(f"a freshness value is >= 1 (0 is 'nothing accepted'), got {freshness!r}")
+    tag = authenticator(key, frame_id, bytes(data), freshness, OUTPUT_MAC_BITS)
+    return frame_id.to_bytes(2, "little") + (freshness % FRESHNESS_MODULO).to_bytes(2, "little") + tag
+
+
+class OutputSigner:
+    """The service's side of its authenticated outputs: an ``ERECT_Authenticator`` for each frame of
+    :attr:`ids` it sends.
+
+    Parameters
+    ----------
+    key : bytes
+    counter : FreshnessCounter
+        The output freshness (kept in a file, reserved ahead: one write per ``reserve`` frames).
+    ids : tuple of int
+        The frames signed (``ERECT_Estimate`` and ``ERECT_Status`` by default).
+    """
+
+    def __init__(self, key: bytes, counter: FreshnessCounter, ids: tuple[int, ...] = ()) -> None:
+        self._key = key
+        self.key_check = key_check_value(key)
+        self.counter = counter
+        self.ids = ids or AUTHENTICATED_OUTPUTS
+        self.signed = 0
+
+    def companion(self, frame_id: int, data: bytes) -> bytes | None:
+        """The authenticator frame's data for a frame just sent, or None for a frame not signed."""
+        if frame_id not in self.ids:
+            return None
+        self.signed += 1
+        return authenticator_frame(self._key, frame_id, data, self.counter.take())
+
+
+class OutputVerifier:
+    """A consumer's side: the bus's frames in, what passes and fails counted (:attr:`counts`).
+
+    A frame of :attr:`ids` is held until its ``ERECT_Authenticator`` comes; the authenticator is checked
+    against the held frame's bytes (a frame replaced by another node's, or an authenticator for a frame
+    that did not come, fails). Counts: ``passed``; ``auth_failed``, ``replayed``, ``stale`` (as for
+    control); ``unauthenticated``: a frame of :attr:`ids` whose authenticator never came (the next
+    frame of its ID came first).
+
+    Parameters
+    ----------
+    key : bytes
+    path : Path or None
+        The consumer's freshness file (None: in memory only; a restart then accepts what it has seen).
+    ids : tuple of int
+    """
+
+    def __init__(self, key: bytes, path: Path | None = None, ids: tuple[int, ...] = ()) -> None:
+        self._fresh = FreshnessVerifier(key, path)
+        self.ids = ids or AUTHENTICATED_OUTPUTS
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("passed", "auth_failed", "replayed", "stale", "unauthenticated"), 0
+        )
+        self._held: dict[int, bytes] = {}
+
+    def feed(self, frame_id: int, data: bytes) -> Verdict | None:
+        """One received frame (11-bit ID, data); the verdict when it was an authenticator, else None."""
+        if frame_id in self.ids:
+            if frame_id in self._held:
+                self.counts["unauthenticated"] += 1
+            self._held[frame_id] = bytes(data)
+            return None
+        if frame_id != ERECT_AUTHENTICATOR_ID:
+            return None
+        if len(data) != 8:
+            self.counts["auth_failed"] += 1
+            return Verdict.AUTH_FAILED
+        auth_id = int.from_bytes(data[0:2], "little") & 0x7FF
+        held = self._held.pop(auth_id, None)
+        if held is None or len(held) != 8:
+            self.counts["auth_failed"] += 1
+            return Verdict.AUTH_FAILED
+        low = int.from_bytes(data[2:4], "little")
+        verdict = self._fresh.check(auth_id, held, low, bytes(data[4:8]), OUTPUT_MAC_BITS)
+        self.counts["passed" if verdict is Verdict.OK else verdict.value] += 1
+        return verdict
+
+    def finish(self) -> None:
+        """The end of the stream: frames still waiting for their authenticator are unauthenticated."""
+        self.counts["unauthenticated"] += len(self._held)
+        self._held.clear()
+
+    @property
+    def failed(self) -> int:
+        """Frames that did not pass (any verdict but OK, and those never authenticated)."""
+        return sum(v for k, v in self.counts.items() if k != "passed")

@@ -153,7 +153,10 @@ CASES: list[tuple[str, str]] = [
     ),
     ("filter --bus virtual:e --control-key {d}/short.key", "expected 32 hex digits (an AES-128 key), got 8 characters"),
     ("filter --bus virtual:e --control-key {d}/none.key", "key file {d}/none.key: No such file or directory"),
-    ("filter --bus virtual:e --config {d}/svc.toml", "[service] takes control_freshness, control_key; got ['bogus']"),
+    (
+        "filter --bus virtual:e --config {d}/svc.toml",
+        "[service] takes control_freshness, control_key, output_freshness, output_key; got ['bogus']",
+    ),
     ("control reset --dry-run --key {d}/open.key", "make it readable by its owner alone (chmod 600 {d}/open.key)"),
     ("control reset --dry-run --key {d}/good.key --control-id 0x90", "--control-id applies to ERECT_Control"),
     ("keygen {d}/good.key", "key file {d}/good.key exists: a key is never overwritten"),
@@ -161,6 +164,9 @@ CASES: list[tuple[str, str]] = [
     ("emulate --bus virtual:e --inject-control reset@x", "expected a time AT[:EVERY] in s after '@', got 'x'"),
     ("emulate --bus virtual:e --replay-control 081#ZZ@1", "--replay-control '081#ZZ@1': expected ID#HEX@AT[:EVERY]"),
     ("emulate --bus serial-pty --feed stim300 --inject-control reset@1", "send CAN frames: give a CAN bus"),
+    ("filter --bus virtual:e --output-key {d}/open.key", "key file {d}/open.key is open to group or others"),
+    ("verify --bus virtual:e --key {d}/none.key", "key file {d}/none.key: No such file or directory"),
+    ("verify --bus virtual:e", "the following arguments are required: --key"),
 ]
 
 KEY_MODES = {"open.key": 0o644, "short.key": 0o600, "good.key": 0o600}  # (set, whatever the umask)

@@ -187,29 +187,42 @@ def test_a_verifier_checks_its_arguments() -> None:
     assert v.check_control(ERECT_CONTROL_SECURED_ID, bytes(5)) is Verdict.AUTH_FAILED
 
 
-def _live(tmp: Path, name: str, key: Path | None) -> list[dict]:
-    """``sdins emulate --bus pty --inject-control reset@5:1`` (baseline, 50 s at 8x) into ``sdins filter
-    --bus slcan:PTY`` with or without ``--control-key``; the filter's JSON lines."""
+def _live(tmp: Path, name: str, key: Path | None) -> tuple[list[dict], str]:
+    """``sdins emulate --bus pty --taps 1 --inject-control reset@5:1`` (baseline, 50 s at 8x) into ``sdins
+    filter --bus slcan:PTY``, with or without ``--control-key`` (and then ``--output-key`` too, with
+    ``sdins verify`` on the tap); the filter's JSON lines, and what verify printed."""
     env = {**os.environ, "SDINS_STATE_DIR": str(tmp / "state")}
     emu = subprocess.Popen(
-        [*CLI, "emulate", "--bus", "pty", "--scenario", "baseline", "--duration", "50", "--speed", "8",
-         "--seed", "3", "--quiet", "--inject-control", "reset@5:1"],
+        [*CLI, "emulate", "--bus", "pty", "--taps", "1", "--scenario", "baseline", "--duration", "50",
+         "--speed", "8", "--seed", "3", "--quiet", "--inject-control", "reset@5:1"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )  # fmt: skip
     out = tmp / f"{name}.jsonl"
-    filt = None
+    filt = verify = None
+    v_out = ""
     try:
         line = emu.stdout.readline() if emu.stdout else ""
-        assert line.startswith("pty: "), line
-        extra = [] if key is None else ["--control-key", str(key)]
+        tap = emu.stdout.readline() if emu.stdout else ""
+        assert line.startswith("pty: ") and tap.startswith("tap: "), (line, tap)
+        extra = [] if key is None else ["--control-key", str(key), "--output-key", str(key)]
+        if key is not None:  # the consumer, on the tap before the service starts (it sees every output)
+            verify = subprocess.Popen(
+                [*CLI, "verify", "--bus", f"slcan:{tap.split()[1]}", "--key", str(key), "--idle-exit", "3"],
+                cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+            )  # fmt: skip
+            said = verify.stderr.readline() if verify.stderr else ""
+            assert said.startswith("[verify] key "), said
         filt = subprocess.Popen(
             [*CLI, "filter", "--bus", f"slcan:{line.split()[1]}", "--out", str(out), "--quiet", *extra],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
         )  # fmt: skip
         f_out, f_err = filt.communicate(timeout=wall_s(120.0))
         e_out, _ = emu.communicate(timeout=wall_s(30.0))
+        if verify is not None:
+            v_out, v_err = verify.communicate(timeout=wall_s(30.0))
+            assert verify.returncode == 0, (v_out, v_err)
     finally:
-        for p in (filt, emu):
+        for p in (filt, emu, verify):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait()
@@ -217,7 +230,7 @@ def _live(tmp: Path, name: str, key: Path | None) -> list[dict]:
     assert "injected 46" in e_out, e_out  # RESET at 5, 6, ..., 50 s
     said = "control authenticated" if key is not None else "control is unauthenticated"
     assert said in f_err, f_err
-    return [json.loads(x) for x in out.read_text().splitlines()]
+    return [json.loads(x) for x in out.read_text().splitlines()], v_out
 
 
 def test_an_intruder_sending_reset_every_second_is_refused_with_a_key_and_obeyed_without(tmp_path: Path) -> None:
@@ -226,7 +239,7 @@ def test_an_intruder_sending_reset_every_second_is_refused_with_a_key_and_obeyed
     counted); without, the RESETs are obeyed (the filter back at its prior: the sigma jumps up again)."""
     key = tmp_path / "k.key"
     write_key(key)
-    keyed = _live(tmp_path, "keyed", key)
+    keyed, verified = _live(tmp_path, "keyed", key)
     epochs = [e for e in keyed if "epoch" in e]
     sig = [e["sigma_arcsec"]["beta"] for e in epochs]
     assert [e["epoch"] for e in epochs] == list(range(1, 51)), [e["epoch"] for e in epochs]
@@ -235,10 +248,60 @@ def test_an_intruder_sending_reset_every_second_is_refused_with_a_key_and_obeyed
     assert epochs[-1]["control"]["auth_failed"] >= 45 and epochs[-1]["control"]["obeyed"] == 0, epochs[-1]["control"]
     refused = [e for e in keyed if e.get("event") == "control_refused"]
     assert len(refused) == 2 and "080#" in refused[0]["detail"], refused  # the 1st and the 10th
-    open_ = [e for e in _live(tmp_path, "open", None) if "epoch" in e]
+    # the consumer on the tap: the ERECT_Estimate and ERECT_Status of the 50 epochs passed, none failed (the
+    # emulator's hub closes the tap once the service has read the stream: the last epoch's may come after)
+    counts = dict(kv.split(" ") for kv in verified.split(": ", 1)[1].strip().split(", "))
+    assert 2 * 48 <= int(counts.pop("passed")) <= 2 * 50 and set(counts.values()) == {"0"}, verified
+    open_ = [e for e in _live(tmp_path, "open", None)[0] if "epoch" in e]
     restarts = [e for e in open_ if e["epoch"] == 1]  # a RESET: the filter at its prior, the epochs from 1
     # (the first epoch, and one after each RESET but the last, at the run's end, after the last epoch)
     assert len(restarts) == 1 + 45 and open_[-1]["control"] == {"authenticated": False, "frames": 45, "rejected": 0}
     assert all(e["state"] != "CONVERGED" for e in open_)
     # each a first epoch from the prior (the same to 1e-6: only the epoch's data differ, not the filter's start)
     assert restarts[-1]["sigma_arcsec"] == pytest.approx(open_[0]["sigma_arcsec"], rel=1e-6)
+
+
+def test_signed_outputs_pass_a_consumers_check_and_another_nodes_frames_fail(tmp_path: Path) -> None:
+    """A service with an output key over 12 s of the baseline: each ERECT_Estimate and ERECT_Status is
+    followed by its ERECT_Authenticator and passes the consumer's check; a changed estimate, an estimate
+    with no authenticator and a recorded pair sent again fail, each counted as what it is."""
+    from sdins.emulator.frames import FrameSource
+    from sdins.emulator.scenario import load_scenario
+    from sdins.filter_service.outputs import Outputs
+    from sdins.protocol.secoc import OUTPUT_RESERVE, OutputSigner, OutputVerifier
+    from sdins.protocol.transport import open_bus
+
+    key = write_key(tmp_path / "k.key")
+    counter = FreshnessCounter(tmp_path / "out-tx.fv", reserve=OUTPUT_RESERVE)
+    codec = Codec.load()
+    svc = ErectionService(codec=codec, output_signer=OutputSigner(key, counter))
+    tx, rx = open_bus("virtual:signed_out"), open_bus("virtual:signed_out")
+    outputs = Outputs(svc, bus=tx)
+    try:
+        for f in FrameSource(load_scenario("baseline"), codec, seed=5).next(1200):
+            outputs.emit(svc.handle(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)))
+        got = []
+        while (m := rx.recv(timeout=0)) is not None:
+            got.append(m)
+    finally:
+        outputs.close()
+        tx.shutdown()
+        rx.shutdown()
+    assert outputs.epochs == 12 and svc.output_signer is not None and svc.output_signer.signed == 24
+    assert int((tmp_path / "out-tx.fv").read_text()) == 1 + OUTPUT_RESERVE  # (one write for 4096 values)
+    ids = [m.arbitration_id for m in got]
+    assert ids.count(0x206) == 24 and all(ids[i + 1] == 0x206 for i, x in enumerate(ids) if x in (0x200, 0x203))
+    consumer = OutputVerifier(key, tmp_path / "out-rx.fv")
+    for m in got:
+        consumer.feed(m.arbitration_id, bytes(m.data))
+    assert consumer.counts["passed"] == 24 and consumer.failed == 0, consumer.counts
+    est, auth = next((m, got[i + 1]) for i, m in enumerate(got) if m.arbitration_id == 0x200)
+    changed = bytearray(est.data)
+    changed[3] ^= 0x01
+    consumer.feed(0x200, bytes(changed))  # another node's estimate, the service's authenticator after it
+    consumer.feed(0x206, bytes(auth.data))
+    consumer.feed(0x200, bytes(est.data))  # an estimate with no authenticator ...
+    consumer.feed(0x200, bytes(est.data))  # ... the next one came first
+    consumer.feed(0x206, bytes(auth.data))  # (and this pair, recorded, sent again)
+    c = consumer.counts
+    assert (c["auth_failed"], c["unauthenticated"], c["replayed"] + c["stale"], c["passed"]) == (1, 1, 1, 24), c

@@ -3,4 +3,4 @@ the arguments and help, ``run(args)`` imports what the command needs and calls i
 lives in a module of its own (importable without argparse). Only argparse and light modules are
 imported here, so that ``sdins CMD --help`` answers at once."""
 
-COMMANDS = ("demo", "emulate", "filter", "record", "control", "keygen", "reproduce", "campaign", "bench")
+COMMANDS = ("demo", "emulate", "filter", "record", "control", "keygen", "verify", "reproduce", "campaign", "bench")

@@ -58,7 +58,26 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
         control_id=args.control_id,
         autostart=not args.wait_start,
     )
-    return ErectionService(config, settings, feed=feed, control_verifier=_control_verifier(args))
+    return ErectionService(
+        config, settings, feed=feed, control_verifier=_control_verifier(args), output_signer=_output_signer(args)
+    )
+
+
+def _output_signer(args: argparse.Namespace) -> Any:
+    """The output key's signer (``--output-key``, or ``output_key`` in the config's ``[service]``), or
+    None: the outputs unauthenticated (as they always were)."""
+    from sdins.protocol.secoc import OUTPUT_RESERVE, FreshnessCounter, OutputSigner, freshness_path, load_key
+
+    key_path, fv_path = args.output_key, args.output_freshness
+    if key_path is None and args.config is not None:
+        table = service_table(args.config)
+        key_path = table.get("output_key")
+        fv_path = fv_path if fv_path is not None else table.get("output_freshness")
+    if key_path is None:
+        return None
+    key = load_key(key_path)
+    path = Path(fv_path) if fv_path is not None else freshness_path(key, "output-tx")
+    return OutputSigner(key, FreshnessCounter(path, reserve=OUTPUT_RESERVE))
 
 
 def _control_verifier(args: argparse.Namespace) -> Any:
@@ -78,22 +97,26 @@ def _control_verifier(args: argparse.Namespace) -> Any:
 
 
 def control_notice(service: ErectionService) -> str:
-    """What the service obeys, said at the start (stderr)."""
-    v = service.control.verifier
-    if v is None:
-        return (
-            "[filter] control is unauthenticated: any node on the bus can START, RESET or STOP this "
-            "service (give --control-key FILE: docs/security.md)"
-        )
-    return (
-        f"[filter] control authenticated: only ERECT_ControlSecured (0x081) frames signed by key "
+    """What the service obeys and signs, said at the start (stderr)."""
+    v, signer = service.control.verifier, service.output_signer
+    lines = [
+        "[filter] control is unauthenticated: any node on the bus can START, RESET or STOP this "
+        "service (give --control-key FILE: docs/security.md)"
+        if v is None
+        else f"[filter] control authenticated: only ERECT_ControlSecured (0x081) frames signed by key "
         f"{v.key_check} are obeyed; freshness in {v.path}"
-    )
+    ]
+    if signer is not None:
+        lines.append(
+            f"[filter] outputs signed by key {signer.key_check}: an ERECT_Authenticator (0x206) after each "
+            f"ERECT_Estimate and ERECT_Status; freshness in {signer.counter.path}"
+        )
+    return "\n".join(lines)
 
 
 def service_table(path: str | Path) -> dict[str, str]:
-    """The ``[service]`` table of a filter config TOML (``control_key``, ``control_freshness``: paths,
-    relative to the file's folder), empty when it has none.
+    """The ``[service]`` table of a filter config TOML (``control_key``, ``control_freshness``,
+    ``output_key``, ``output_freshness``: paths, relative to the file's folder), empty when it has none.
 
     Raises
     ------
@@ -103,7 +126,7 @@ def service_table(path: str | Path) -> dict[str, str]:
     from sdins.protocol.fields import read_toml
 
     data = read_toml(Path(path), "the config").get("service", {})
-    known = {"control_key", "control_freshness"}
+    known = {"control_key", "control_freshness", "output_key", "output_freshness"}
     if not isinstance(data, dict) or set(data) - known:
         extra = sorted(set(data) - known) if isinstance(data, dict) else data
         raise ValueError(f"{path}: [service] takes {', '.join(sorted(known))}; got {extra!r}")
@@ -451,6 +474,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         default=None,
         metavar="FILE",
         help="obey only control frames signed with this key (ERECT_ControlSecured; sdins keygen makes one)",
+    )
+    p.add_argument(
+        "--output-key",
+        default=None,
+        metavar="FILE",
+        help="sign ERECT_Estimate and ERECT_Status with this key (an ERECT_Authenticator after each; sdins verify)",
+    )
+    p.add_argument(
+        "--output-freshness",
+        default=None,
+        metavar="FILE",
+        help="the outputs' freshness file (default: ~/.local/state/sdins/<key check>-output-tx.fv)",
     )
     p.add_argument(
         "--control-freshness",
