@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import can
 
+from sdins.protocol.codec import Codec
 from sdins.protocol.contract import COUNTER_MODULO
 from sdins.protocol.control import CONTROL_ID, command_frame, commands
 
@@ -91,6 +92,7 @@ class Intruder:
         self.period_s = period_s
         self._next: list[tuple[Injection, float | None]] = [(inj, inj.at_s) for inj in injections]
         self._counter = 0
+        self._codec = Codec.load() if any(i.command is not None for i in injections) else None
         self.sent = 0
 
     def due(self, k: int) -> list[tuple[str, int]]:
@@ -111,7 +113,7 @@ class Intruder:
 
     def _message(self, inj: Injection) -> can.Message:
         if inj.command is not None:
-            msg = command_frame(inj.command, counter=self._counter)
+            msg = command_frame(inj.command, counter=self._counter, codec=self._codec)
             self._counter = (self._counter + 1) % COUNTER_MODULO
             return msg
         return can.Message(arbitration_id=inj.frame_id, data=inj.data, is_extended_id=False)

@@ -202,6 +202,25 @@ def render_markdown(r: dict[str, Any]) -> str:
                 f"{se['decoder_alone_per_s']:,.0f}/s",
             )
         )
+    if "auth_checks" in r:
+        a, lat = r["auth_checks"], r.get("auth_epoch_latency")
+        when = f" (measured {a['measured']})" if "measured" in a and a["measured"] != m["date"] else ""
+        text = (
+            f"E2E CRC {a['e2e_crc_us']:.2f} us; secured, authentic {a['secured_ok_us']:.1f} us "
+            f"({_ratio(a['secured_ok_us'], a['e2e_crc_us'])} the CRC), forged {a['secured_forged_us']:.1f} us; "
+            f"an output signed {a['output_sign_us']:.1f} us, checked {a['output_verify_us']:.1f} us"
+        )
+        if lat is not None:
+            text += (
+                f"; epoch latency keys off / on: p50 {lat['off']['p50_ms']:.3f} / {lat['on']['p50_ms']:.3f} ms, "
+                f"p99 {lat['off']['p99_ms']:.3f} / {lat['on']['p99_ms']:.3f} ms"
+            )
+        rows.append(
+            (
+                f"authenticated control and outputs (AES-128-CMAC, `cryptography`), per frame, in this process{when}",
+                text,
+            )
+        )
     if "cli_help" in r:
         c = r["cli_help"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
