@@ -16,6 +16,7 @@ nav:
   - Architecture: architecture.md
   - The model: model.md
   - Performance: performance.md
+  - Authenticated control: security.md
   - Command line: cli.md
   - Fault matrix: fault_matrix.md
   - Soak: soak.md
