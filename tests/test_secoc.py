@@ -305,3 +305,30 @@ def test_signed_outputs_pass_a_consumers_check_and_another_nodes_frames_fail(tmp
     consumer.feed(0x206, bytes(auth.data))  # (and this pair, recorded, sent again)
     c = consumer.counts
     assert (c["auth_failed"], c["unauthenticated"], c["replayed"] + c["stale"], c["passed"]) == (1, 1, 1, 24), c
+
+
+def test_the_intruder_replays_a_recorded_frame_on_time_and_a_keyed_service_refuses_it(tmp_path: Path) -> None:
+    """``--replay-control ID#HEX@AT:EVERY``: the frame sent again at AT and every EVERY s of scenario time
+    (sample k's end); the first copy of a fresh signed START is obeyed, every later one is replayed. A
+    service restarted on the same freshness file refuses it too."""
+    from sdins.emulator.intruder import Intruder, parse_replay
+
+    key = write_key(tmp_path / "k.key")
+    frame = control_frame(key, int(Command.START), 7)
+    inj = parse_replay(f"081#{frame.hex().upper()}@0.5:0.25")
+    intruder = Intruder([inj], period_s=0.01)
+    sent = [(k, msg) for k in range(200) for _, msg in intruder.frames(k)]
+    assert [k for k, _ in sent] == [49, 74, 99, 124, 149, 174, 199], [k for k, _ in sent]  # 0.5, 0.75, ... 2.0 s
+    assert all(bytes(m.data) == frame and m.arbitration_id == 0x081 for _, m in sent)
+    svc = _service(FreshnessVerifier(key, tmp_path / "rx.fv"))
+    svc.handle(sent[0][1])
+    assert svc.running
+    svc.handle(command_frame("stop", counter=0))  # (unauthenticated: refused, the service keeps running)
+    for _, m in sent[1:]:
+        svc.handle(m)
+    assert svc.running and svc.control.auth["replayed"] == 6 and svc.control.auth["auth_failed"] == 1
+    restarted = _service(FreshnessVerifier(key, tmp_path / "rx.fv"))
+    restarted.handle(sent[0][1])
+    assert not restarted.running and restarted.control.auth["replayed"] == 1  # (the last one obeyed before)
+    restarted.handle(_secured(control_frame(key, int(Command.START), 8)))  # the sender's next
+    assert restarted.running and restarted.control.auth["obeyed"] == 1
