@@ -403,7 +403,7 @@ class ErectionService:
             frames=self.rx.summary(),
             rx_counts=self.rx.counters(self.control_rejected),
             feed=None if self.front is None else feed_summary(self.front, self.levelled),
-            control=self.control_summary(),
+            control=self.control_summary() if self.control.authenticated or self.control.frames else None,
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)
         self.state = result.state

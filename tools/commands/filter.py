@@ -284,8 +284,7 @@ def run(args: argparse.Namespace) -> int:
     if args.record_input is not None:
         check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
     if args.replay is not None and (serial or is_serial_capture(args.replay)):
-        capture = serial_capture(service, args.replay)
-        print(control_notice(service), file=sys.stderr, flush=True)
+        capture = serial_capture(service, args.replay)  # (a serial line carries no control frame: no notice)
         replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
         try:
             n = run_replay(service, capture, replay_out, max_epochs=args.epochs)
@@ -326,7 +325,8 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     bus = open_link()
-    print(control_notice(service), file=sys.stderr, flush=True)
+    if not spec.is_serial:  # (a serial IMU's line carries no control frame)
+        print(control_notice(service), file=sys.stderr, flush=True)
     if args.wait_start:
         print(
             f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
