@@ -369,7 +369,8 @@ class OutputVerifier:
     against the held frame's bytes (a frame replaced by another node's, or an authenticator for a frame
     that did not come, fails). Counts: ``passed``; ``auth_failed``, ``replayed``, ``stale`` (as for
     control); ``unauthenticated``: a frame of :attr:`ids` whose authenticator never came (the next
-    frame of its ID came first).
+    frame of its ID came first); ``unfinished``: one still waiting for it when the stream ended
+    (:meth:`finish`; not a failure: the link closed between the two).
 
     Parameters
     ----------
@@ -383,7 +384,7 @@ class OutputVerifier:
         self._fresh = FreshnessVerifier(key, path)
         self.ids = ids or AUTHENTICATED_OUTPUTS
         self.counts: dict[str, int] = dict.fromkeys(
-            ("passed", "auth_failed", "replayed", "stale", "unauthenticated"), 0
+            ("passed", "auth_failed", "replayed", "stale", "unauthenticated", "unfinished"), 0
         )
         self._held: dict[int, bytes] = {}
 
@@ -410,11 +411,12 @@ class OutputVerifier:
         return verdict
 
     def finish(self) -> None:
-        """The end of the stream: frames still waiting for their authenticator are unauthenticated."""
-        self.counts["unauthenticated"] += len(self._held)
+        """The end of the stream: frames still waiting for their authenticator are ``unfinished``."""
+        self.counts["unfinished"] += len(self._held)
         self._held.clear()
 
     @property
     def failed(self) -> int:
-        """Frames that did not pass (any verdict but OK, and those never authenticated)."""
-        return sum(v for k, v in self.counts.items() if k != "passed")
+        """Frames that did not pass (any verdict but OK, and those never authenticated; not those the
+        stream's end cut from their authenticator)."""
+        return sum(v for k, v in self.counts.items() if k not in ("passed", "unfinished"))

@@ -19,6 +19,12 @@ def arcsec(x: float | np.ndarray) -> float | np.ndarray:
 
 
 @pytest.fixture(autouse=True)
+def own_state_dir(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Freshness files (protocol/secoc.py) in a folder of the test's, never the user's ~/.local/state."""
+    monkeypatch.setenv("SDINS_STATE_DIR", str(tmp_path_factory.mktemp("state")))
+
+
+@pytest.fixture(autouse=True)
 def no_leaked_virtual_buses():  # type: ignore[no-untyped-def]
     """Fail a test that leaves a python-can virtual bus open (every bus must be shut down)."""
     from can.interfaces import virtual

@@ -251,7 +251,8 @@ def test_an_intruder_sending_reset_every_second_is_refused_with_a_key_and_obeyed
     # the consumer on the tap: the ERECT_Estimate and ERECT_Status of the 50 epochs passed, none failed (the
     # emulator's hub closes the tap once the service has read the stream: the last epoch's may come after)
     counts = dict(kv.split(" ") for kv in verified.split(": ", 1)[1].strip().split(", "))
-    assert 2 * 48 <= int(counts.pop("passed")) <= 2 * 50 and set(counts.values()) == {"0"}, verified
+    assert 2 * 48 <= int(counts.pop("passed")) <= 2 * 50 and int(counts.pop("unfinished")) <= 1, verified
+    assert set(counts.values()) == {"0"}, verified  # (unfinished: the tap closed between a frame and its MAC)
     open_ = [e for e in _live(tmp_path, "open", None)[0] if "epoch" in e]
     restarts = [e for e in open_ if e["epoch"] == 1]  # a RESET: the filter at its prior, the epochs from 1
     # (the first epoch, and one after each RESET but the last, at the run's end, after the last epoch)
@@ -332,3 +333,23 @@ def test_the_intruder_replays_a_recorded_frame_on_time_and_a_keyed_service_refus
     assert not restarted.running and restarted.control.auth["replayed"] == 1  # (the last one obeyed before)
     restarted.handle(_secured(control_frame(key, int(Command.START), 8)))  # the sender's next
     assert restarted.running and restarted.control.auth["obeyed"] == 1
+
+
+def test_the_config_files_service_table_gives_the_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``[service] control_key`` and ``output_key`` in the filter's config TOML (paths relative to it) do
+    what ``--control-key`` and ``--output-key`` do: a replay of the committed recording says so at the
+    start, and its epochs carry the control counts."""
+    from sdins.tools.cli import main
+
+    write_key(tmp_path / "c.key")
+    write_key(tmp_path / "o.key")
+    cfg = tmp_path / "f.toml"
+    cfg.write_text('[service]\ncontrol_key = "c.key"\noutput_key = "o.key"\ncontrol_freshness = "rx.fv"\n')
+    out = tmp_path / "f.jsonl"
+    blf = ROOT / "tests" / "data" / "golden_pad_20s.blf"
+    assert main(["filter", "--replay", str(blf), "--config", str(cfg), "--out", str(out), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert f"freshness in {tmp_path / 'rx.fv'}" in err and "outputs signed by key" in err, err
+    last = [json.loads(x) for x in out.read_text().splitlines()][-1]
+    assert last["control"] == {"authenticated": True, "frames": 0, "rejected": 0, "obeyed": 0, "auth_failed": 0,
+                               "replayed": 0, "stale": 0}  # fmt: skip
