@@ -100,7 +100,8 @@ def _secured(data: bytes) -> can.Message:
     return can.Message(arbitration_id=ERECT_CONTROL_SECURED_ID, data=data, is_extended_id=False)
 
 
-def test_forged_frames_are_never_obeyed_and_every_valid_one_replayed_is_refused(tmp_path: Path) -> None:
+@pytest.mark.parametrize("n", [10_000, pytest.param(100_000, marks=pytest.mark.slow)])  # (10^5: 7 s, test-slow)
+def test_forged_frames_are_never_obeyed_and_every_valid_one_replayed_is_refused(n: int, tmp_path: Path) -> None:
     """10^5 forged frames (random authenticators and freshness bits, every command, the secured ID) to a
     service waiting for START: none obeyed, each counted ``auth_failed``; then 50 signed commands obeyed
     in order; then each of them sent again: 0 obeyed, each counted (replayed, or stale when older than
@@ -108,7 +109,6 @@ def test_forged_frames_are_never_obeyed_and_every_valid_one_replayed_is_refused(
     key = write_key(tmp_path / "k.key")
     svc = _service(FreshnessVerifier(key, tmp_path / "rx.fv"))
     rng = np.random.default_rng(24)
-    n = 100_000
     commands = rng.integers(0, 16, n)
     lows = rng.integers(0, FRESHNESS_MODULO, n)
     macs = rng.integers(0, 256, (n, 5), dtype=np.uint8)
@@ -118,7 +118,7 @@ def test_forged_frames_are_never_obeyed_and_every_valid_one_replayed_is_refused(
     assert svc.state is State.WAITING and not svc.running and a["obeyed"] == 0, a
     assert a["auth_failed"] == n and svc.control_rejected == n, a  # (2^-40 per try: a forgery would be news)
     events = [d for k, d in svc.events if k == "control_refused"]
-    assert len(events) == 6 and "(100000 auth_failed so far)" in events[-1], events  # 1, 10, ..., 10^5: told
+    assert len(events) == len(str(n)) and f"({n} auth_failed so far)" in events[-1], events  # 1, 10, ..., n: told
     sender = FreshnessCounter(tmp_path / "tx.fv")
     order = [Command.START, Command.STOP, Command.START, Command.RESET] * 12 + [Command.STOP, Command.START]
     valid = [control_frame(key, int(c), sender.take()) for c in order]
@@ -233,6 +233,7 @@ def _live(tmp: Path, name: str, key: Path | None) -> tuple[list[dict], str]:
     return [json.loads(x) for x in out.read_text().splitlines()], v_out
 
 
+@pytest.mark.slow  # (two live runs over the pty, 20 s: make test-slow; make test stays under its 5 min)
 def test_an_intruder_sending_reset_every_second_is_refused_with_a_key_and_obeyed_without(tmp_path: Path) -> None:
     """The same run twice over the pty SLCAN link, the intruder's RESET every second from 5 s: with a key
     the erection runs to its end untouched (every epoch, sigma shrinking to CONVERGED, 46 refusals

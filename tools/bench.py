@@ -198,20 +198,22 @@ def _serial(args: BenchOptions) -> dict[str, Any]:
 def _auth(args: BenchOptions) -> dict[str, Any]:
     from .bench_auth import bench_checks, bench_epoch_latency
 
-    c = bench_checks()
+    c = bench_checks(args.codec_frames)
     print(
         f"  authenticated control, per frame: E2E CRC check {c['e2e_crc_us']:.2f} us; a secured frame's check "
         f"{c['secured_ok_us']:.1f} us authentic, {c['secured_forged_us']:.1f} us forged (every candidate "
         f"freshness); an output signed {c['output_sign_us']:.1f} us, checked by a consumer "
         f"{c['output_verify_us']:.1f} us"
     )
-    lat = bench_epoch_latency()
-    print(
-        f"  epoch latency, closing frame -> outputs sent, keys off / on: p50 {lat['off']['p50_ms']:.3f} / "
-        f"{lat['on']['p50_ms']:.3f} ms, p99 {lat['off']['p99_ms']:.3f} / {lat['on']['p99_ms']:.3f} ms "
-        f"over {lat['on']['epochs']} epochs"
-    )
-    return {"auth_checks": c, "auth_epoch_latency": lat}
+    out: dict[str, Any] = {"auth_checks": c}
+    if not args.skip_service:  # (a service run: the parts that run the service are left out with it)
+        lat = out["auth_epoch_latency"] = bench_epoch_latency()
+        print(
+            f"  epoch latency, closing frame -> outputs sent, keys off / on: p50 {lat['off']['p50_ms']:.3f} / "
+            f"{lat['on']['p50_ms']:.3f} ms, p99 {lat['off']['p99_ms']:.3f} / {lat['on']['p99_ms']:.3f} ms "
+            f"over {lat['on']['epochs']} epochs"
+        )
+    return out
 
 
 def _adaptive(args: BenchOptions) -> dict[str, Any]:
