@@ -162,6 +162,7 @@ def test_demo_on_a_bus_this_machine_cannot_open_is_refused_before_any_file(
     assert not out.exists()
 
 
+@pytest.mark.slow  # (6 s of pty runs: make test-slow, for make test's 5 min)
 def test_the_emulator_ends_when_its_pty_peer_is_gone_and_says_so() -> None:
     emu = subprocess.Popen(
         [*CLI, "emulate", "--bus", "pty", "--duration", "600", "--quiet", "--peer-timeout", "1"],

@@ -590,8 +590,11 @@ def test_a_feeds_long_gap_is_charged_the_sway_over_its_own_duration() -> None:
     assert extra[M1] == pytest.approx(expected, rel=1e-12) and extra[M2] == pytest.approx(expected, rel=1e-12)
 
 
-@pytest.mark.parametrize("name", ["stim300", "kvh-1750", "xsens-xbus", "bosch-mm7", "j1939", "xsens-mti-rates"])
-@pytest.mark.parametrize("mounted", ["profile", "turned"])
+@pytest.mark.parametrize(
+    ("name", "mounted"),
+    [(n, "profile") for n in ("stim300", "kvh-1750", "xsens-xbus", "bosch-mm7", "j1939", "xsens-mti-rates")]
+    + [("stim300", "turned"), ("j1939", "turned")],  # (a turned mount: one serial, one CAN arrival feed)
+)
 def test_a_read_of_readings_at_once_gives_the_samples_one_by_one_does(name: str, mounted: str) -> None:
     """``add_many`` (one read's readings, the mount as one product) against ``add`` per reading, over a
     jittered stream with 2 % lost, an outage of 40 samples and reads of 1 to 9 readings."""

@@ -201,6 +201,7 @@ def test_a_line_of_noise_ends_without_a_level_and_says_why(tmp_path: Path, capsy
     assert len(events) == 1 and "noise_bytes" in events[0]["detail"], events
 
 
+@pytest.mark.slow  # (6 s of pty runs: make test-slow, for make test's 5 min)
 def test_the_emulator_gone_is_a_lost_link_status_3(tmp_path: Path) -> None:
     """The emulator stopped (SIGTERM) under a reading service: the port's end is FAULT link_lost, an
     event in the JSON lines, and status 3; the epochs before it are kept."""
