@@ -41,9 +41,11 @@ from __future__ import annotations
 import enum
 import hmac
 import logging
+import math
 import os
 import secrets
 import stat
+import time
 from collections import deque
 from pathlib import Path
 
@@ -69,6 +71,7 @@ RESYNC_WINDOWS = 4  # cycles of the low bits a receiver looks ahead (a sender's 
 RECENT_ACCEPTED = 64  # accepted values a receiver keeps to tell a replayed frame from a stale one
 AUTHENTICATED_OUTPUTS = (ERECT_ESTIMATE_ID, ERECT_STATUS_ID)  # the service's frames an output key signs
 OUTPUT_RESERVE = 4096  # output freshness values reserved per write of the service's file
+OUTPUT_PERSIST_S = 1.0  # a consumer writes its freshness file at most this often (and at its end)
 COMMAND_MASK = 0x0F  # byte 0's low nibble: the command (the high one is 0)
 
 
@@ -261,9 +264,12 @@ class FreshnessVerifier:
     key : bytes
     path : Path or None
         The receiver's freshness file (None: in memory only).
+    persist_s : float, s
+        At most one write of the file per this long (0: at every accepted frame, as commands are; a
+        consumer of the outputs writes once a second, and at :meth:`flush`).
     """
 
-    def __init__(self, key: bytes, path: Path | None = None) -> None:
+    def __init__(self, key: bytes, path: Path | None = None, persist_s: float = 0.0) -> None:
         if len(key) != KEY_BYTES:
             raise ValueError(f"an AES-128 key is {KEY_BYTES} bytes, got {len(key)}")
         self._key = key
@@ -271,6 +277,9 @@ class FreshnessVerifier:
         self.path = path
         self.last: dict[int, int] = {}  # data ID -> the last accepted full freshness value
         self._persisted = _read_value(path) if path is not None else 0  # (one value for all IDs)
+        self.persist_s = persist_s
+        self._written_at = -math.inf  # (time.monotonic() of the last write)
+        self._newest = self._persisted  # the newest value accepted, written or not
         self._recent: dict[int, deque[int]] = {}
 
     def _last(self, data_id: int) -> int:
@@ -299,9 +308,16 @@ class FreshnessVerifier:
     def _accept(self, data_id: int, fv: int) -> None:
         self.last[data_id] = fv
         self._recent.setdefault(data_id, deque(maxlen=RECENT_ACCEPTED)).append(fv)
-        if self.path is not None and fv > self._persisted:
-            _write_value(self.path, fv)
-            self._persisted = fv
+        self._newest = max(self._newest, fv)
+        if self.persist_s <= 0.0 or time.monotonic() - self._written_at >= self.persist_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the newest accepted value to the file now (when it is newer than the file's)."""
+        if self.path is not None and self._newest > self._persisted:
+            _write_value(self.path, self._newest)
+            self._persisted = self._newest
+            self._written_at = time.monotonic()
 
     def check_control(self, frame_id: int, data: bytes) -> Verdict:
         """The verdict on an ``ERECT_ControlSecured`` frame's 8 ``data`` bytes received on ``frame_id``."""
@@ -377,11 +393,17 @@ class OutputVerifier:
     key : bytes
     path : Path or None
         The consumer's freshness file (None: in memory only; a restart then accepts what it has seen).
+        Written at most once per ``persist_s`` (a second) and at :meth:`finish`: a consumer that
+        crashed may take the last second's frames once more after its restart.
     ids : tuple of int
+    persist_s : float, s
+        At most one write of ``path`` per this long.
     """
 
-    def __init__(self, key: bytes, path: Path | None = None, ids: tuple[int, ...] = ()) -> None:
-        self._fresh = FreshnessVerifier(key, path)
+    def __init__(
+        self, key: bytes, path: Path | None = None, ids: tuple[int, ...] = (), persist_s: float = OUTPUT_PERSIST_S
+    ) -> None:
+        self._fresh = FreshnessVerifier(key, path, persist_s=persist_s)
         self.ids = ids or AUTHENTICATED_OUTPUTS
         self.counts: dict[str, int] = dict.fromkeys(
             ("passed", "auth_failed", "replayed", "stale", "unauthenticated", "unfinished"), 0
@@ -411,9 +433,11 @@ class OutputVerifier:
         return verdict
 
     def finish(self) -> None:
-        """The end of the stream: frames still waiting for their authenticator are ``unfinished``."""
+        """The end of the stream: frames still waiting for their authenticator are ``unfinished``; the
+        newest accepted value goes to the file."""
         self.counts["unfinished"] += len(self._held)
         self._held.clear()
+        self._fresh.flush()
 
     @property
     def failed(self) -> int:

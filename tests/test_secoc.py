@@ -293,10 +293,14 @@ def test_signed_outputs_pass_a_consumers_check_and_another_nodes_frames_fail(tmp
     assert int((tmp_path / "out-tx.fv").read_text()) == 1 + OUTPUT_RESERVE  # (one write for 4096 values)
     ids = [m.arbitration_id for m in got]
     assert ids.count(0x206) == 24 and all(ids[i + 1] == 0x206 for i, x in enumerate(ids) if x in (0x200, 0x203))
-    consumer = OutputVerifier(key, tmp_path / "out-rx.fv")
+    consumer = OutputVerifier(key, tmp_path / "out-rx.fv", persist_s=3600.0)  # (no stall is that long)
     for m in got:
         consumer.feed(m.arbitration_id, bytes(m.data))
     assert consumer.counts["passed"] == 24 and consumer.failed == 0, consumer.counts
+    # its file: written at the first value, then at most once per persist_s, and at the end
+    assert int((tmp_path / "out-rx.fv").read_text()) == 1
+    consumer.finish()
+    assert int((tmp_path / "out-rx.fv").read_text()) == 24
     est, auth = next((m, got[i + 1]) for i, m in enumerate(got) if m.arbitration_id == 0x200)
     changed = bytearray(est.data)
     changed[3] ^= 0x01
