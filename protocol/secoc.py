@@ -206,6 +206,20 @@ def _read_value(path: Path) -> int:
     return int(text)
 
 
+def check_writable(path: Path) -> None:
+    """Refuse a freshness file that cannot be written, before anything starts (its value written back).
+
+    Raises
+    ------
+    ValueError
+        One line: the file and why.
+    """
+    try:
+        _write_value(path, _read_value(path))
+    except OSError as exc:
+        raise ValueError(f"freshness file {path}: cannot write it ({exc.strerror or exc})") from None
+
+
 def _write_value(path: Path, value: int) -> None:
     """``value`` into ``path`` at once (a new file renamed over the old, synced: a crash leaves one or
     the other)."""
@@ -242,14 +256,20 @@ class FreshnessCounter:
         self.path, self.reserve = path, reserve
         self._next = max(start, _read_value(path)) if path is not None else start
         self._reserved = self._next  # values below this are reserved in the file
+        self.write_failed = 0  # writes of the file that failed (logged)
 
     def take(self) -> int:
-        """The next freshness value (the file moved ahead first when the reserve is used up)."""
+        """The next freshness value (the file moved ahead first when the reserve is used up; a write that
+        fails is logged and the count goes on in memory: a value is never taken twice in this run)."""
         v = self._next
         if v >= self._reserved:
             self._reserved = v + self.reserve
             if self.path is not None:
-                _write_value(self.path, self._reserved)
+                try:
+                    _write_value(self.path, self._reserved)
+                except OSError as exc:
+                    self.write_failed += 1
+                    log.error("freshness file %s: %s (a restart may sign these values again)", self.path, exc)
         self._next = v + 1
         return v
 
@@ -280,6 +300,7 @@ class FreshnessVerifier:
         self.persist_s = persist_s
         self._written_at = -math.inf  # (time.monotonic() of the last write)
         self._newest = self._persisted  # the newest value accepted, written or not
+        self.write_failed = 0  # writes of the file that failed (logged)
         self._recent: dict[int, deque[int]] = {}
 
     def _last(self, data_id: int) -> int:
@@ -315,9 +336,14 @@ class FreshnessVerifier:
     def flush(self) -> None:
         """Write the newest accepted value to the file now (when it is newer than the file's)."""
         if self.path is not None and self._newest > self._persisted:
-            _write_value(self.path, self._newest)
-            self._persisted = self._newest
             self._written_at = time.monotonic()
+            try:
+                _write_value(self.path, self._newest)
+            except OSError as exc:  # (the frame was checked: it stands; only a restart's memory of it is lost)
+                self.write_failed += 1
+                log.error("freshness file %s: %s (a restart would take these frames again)", self.path, exc)
+                return
+            self._persisted = self._newest
 
     def check_control(self, frame_id: int, data: bytes) -> Verdict:
         """The verdict on an ``ERECT_ControlSecured`` frame's 8 ``data`` bytes received on ``frame_id``."""

@@ -167,6 +167,10 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --output-key {d}/open.key", "key file {d}/open.key is open to group or others"),
     ("verify --bus virtual:e --key {d}/none.key", "key file {d}/none.key: No such file or directory"),
     ("verify --bus virtual:e", "the following arguments are required: --key"),
+    (
+        "filter --bus virtual:e --control-key {d}/good.key --control-freshness /proc/nope/rx.fv",
+        "freshness file /proc/nope/rx.fv: cannot write it",
+    ),
 ]
 
 KEY_MODES = {"open.key": 0o644, "short.key": 0o600, "good.key": 0o600}  # (set, whatever the umask)

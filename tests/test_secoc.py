@@ -358,3 +358,16 @@ def test_the_config_files_service_table_gives_the_keys(tmp_path: Path, capsys: p
     last = [json.loads(x) for x in out.read_text().splitlines()][-1]
     assert last["control"] == {"authenticated": True, "frames": 0, "rejected": 0, "obeyed": 0, "auth_failed": 0,
                                "replayed": 0, "stale": 0}  # fmt: skip
+
+
+def test_a_freshness_file_that_cannot_be_written_is_logged_and_the_frames_still_checked(tmp_path: Path) -> None:
+    """A disk gone read-only (or full) mid-run: the receiver's write fails, is counted and logged, and the
+    checks go on in memory (a replay in this run is still refused); the sender never signs a value twice."""
+    key = write_key(tmp_path / "k.key")
+    gone = Path("/proc/sdins-no-such-folder")  # (procfs: read finds nothing, every write fails, root or not)
+    v = FreshnessVerifier(key, gone / "rx.fv")
+    frame = control_frame(key, 1, 5)
+    assert v.check_control(ERECT_CONTROL_SECURED_ID, frame) is Verdict.OK and v.write_failed == 1
+    assert v.check_control(ERECT_CONTROL_SECURED_ID, frame) is Verdict.REPLAYED
+    sender = FreshnessCounter(gone / "tx.fv")
+    assert [sender.take() for _ in range(3)] == [1, 2, 3] and sender.write_failed == 3

@@ -66,7 +66,14 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
 def _output_signer(args: argparse.Namespace) -> Any:
     """The output key's signer (``--output-key``, or ``output_key`` in the config's ``[service]``), or
     None: the outputs unauthenticated (as they always were)."""
-    from sdins.protocol.secoc import OUTPUT_RESERVE, FreshnessCounter, OutputSigner, freshness_path, load_key
+    from sdins.protocol.secoc import (
+        OUTPUT_RESERVE,
+        FreshnessCounter,
+        OutputSigner,
+        check_writable,
+        freshness_path,
+        load_key,
+    )
 
     key_path, fv_path = args.output_key, args.output_freshness
     if key_path is None and args.config is not None:
@@ -77,13 +84,14 @@ def _output_signer(args: argparse.Namespace) -> Any:
         return None
     key = load_key(key_path)
     path = Path(fv_path) if fv_path is not None else freshness_path(key, "output-tx")
+    check_writable(path)
     return OutputSigner(key, FreshnessCounter(path, reserve=OUTPUT_RESERVE))
 
 
 def _control_verifier(args: argparse.Namespace) -> Any:
     """The control key's verifier (``--control-key``, or ``control_key`` in the config's ``[service]``),
     or None: control unauthenticated."""
-    from sdins.protocol.secoc import FreshnessVerifier, freshness_path, load_key
+    from sdins.protocol.secoc import FreshnessVerifier, check_writable, freshness_path, load_key
 
     key_path, fv_path = args.control_key, args.control_freshness
     if key_path is None and args.config is not None:
@@ -93,7 +101,9 @@ def _control_verifier(args: argparse.Namespace) -> Any:
     if key_path is None:
         return None
     key = load_key(key_path)
-    return FreshnessVerifier(key, Path(fv_path) if fv_path is not None else freshness_path(key, "control-rx"))
+    path = Path(fv_path) if fv_path is not None else freshness_path(key, "control-rx")
+    check_writable(path)
+    return FreshnessVerifier(key, path)
 
 
 def control_notice(service: ErectionService) -> str:
