@@ -9,14 +9,18 @@ import json
 import logging
 import sys
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import can
 
 from .results import EpochResult, ErectFrames
 from .service import ErectionService
+
+if TYPE_CHECKING:
+    from .monitor import Listen, ServiceMonitor
+    from .rerun_log import RerunLogger
 
 log = logging.getLogger(__name__)
 
@@ -32,9 +36,13 @@ class Outputs:
         *,
         bus: can.BusABC | None = None,
         out: str | Path | None = None,
-        rerun: str | None = None,
+        rerun: str | Sequence[str] | None = None,
         status: bool = False,
         total_s: float | None = None,
+        metrics: Listen | None = None,
+        allow_remote: bool = False,
+        rerun_memory_limit: str | None = None,
+        live: bool = False,
     ) -> None:
         self.service = service
         self.bus = bus
@@ -49,17 +57,27 @@ class Outputs:
         self.link: Callable[[], dict[str, Any] | None] = lambda: None
         self._file: IO[str] | None = None
         self._status_shown = False
-        if out is not None:
-            path = Path(out)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = path.open("w", encoding="utf-8")
-        self.rerun = None
-        if rerun is not None:
-            from .rerun_log import RerunLogger
+        self.live = live
+        self.rerun: RerunLogger | None = None
+        self.monitor: ServiceMonitor | None = None
+        try:  # (the servers first: a port in use is refused before any file is made)
+            if metrics is not None:
+                from .monitor import ServiceMonitor
 
-            self.rerun = RerunLogger(rerun)
-            if rerun.startswith("serve"):
-                log.warning("rerun: connect a viewer to %s", self.rerun.url)
+                self.monitor = ServiceMonitor(metrics)
+            if rerun is not None:
+                from .rerun_log import DEFAULT_SERVER_MEMORY_LIMIT, RerunLogger
+
+                self.rerun = RerunLogger(
+                    rerun, allow_remote=allow_remote, memory_limit=rerun_memory_limit or DEFAULT_SERVER_MEMORY_LIMIT
+                )
+            if out is not None:
+                path = Path(out)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = path.open("w", encoding="utf-8")
+        except BaseException:
+            self.close()
+            raise
 
     def _send(self, msg: can.Message) -> None:
         assert self.bus is not None
@@ -75,6 +93,9 @@ class Outputs:
         for msg in self.frames.signed([self.frames.estimate(epoch, est_body_rad)]):
             self._send(msg)
         self.estimate_sent_at = time.time()
+        arrived = self.service.last_sample_time
+        if self.monitor is not None and self.live and arrived is not None:  # from the closing sample's arrival
+            self.monitor.latency(max(0.0, self.estimate_sent_at - arrived))
 
     def emit(self, results: Iterable[EpochResult]) -> None:
         for r in results:
@@ -86,13 +107,16 @@ class Outputs:
                     self._send(msg)
                 if not sent:
                     self.estimate_sent_at = time.time()
-            if self._file is not None:
+            if self._file is not None or self.monitor is not None:
                 record = r.to_json()
                 link = self.link()
                 if link is not None:
                     record["link"] = link
-                self._file.write(json.dumps(record) + "\n")
-                self._file.flush()
+                if self._file is not None:
+                    self._file.write(json.dumps(record) + "\n")
+                    self._file.flush()
+                if self.monitor is not None:
+                    self.monitor.epoch(record)
             if self.rerun is not None:
                 self.rerun.log(r)
             self.epochs += 1
@@ -140,9 +164,18 @@ class Outputs:
         self._status_shown = True
 
     def close(self) -> None:
+        """End every output (idempotent): the file closed, rerun flushed and its server ended, the
+        monitor's port freed."""
         if self._status_shown:
             print(file=sys.stderr)
+            self._status_shown = False
         if self._file is not None:
             self._file.close()
-        if self.rerun is not None:
-            self.rerun.close()
+        try:
+            if self.rerun is not None:
+                self.rerun.close()
+                self.rerun = None
+        finally:
+            if self.monitor is not None:
+                self.monitor.close()
+                self.monitor = None

@@ -128,6 +128,12 @@ class ErectionService:
         self.closer.sink = sink
 
     @property
+    def last_sample_time(self) -> float | None:
+        """When the last sample used arrived (its frame's or read's time stamp, s, the host's clock;
+        None before the first)."""
+        return self._last_sample_time
+
+    @property
     def samples_per_epoch(self) -> int | None:
         """The stream's samples in an epoch (None before the stream started)."""
         return None if self.carrier is None else self.carrier.clock.samples_per_epoch
