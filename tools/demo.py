@@ -140,9 +140,29 @@ def run_demo(
     speed: float,
     preset: str = "baseline",
     rate_hz: float | None = None,
+    web: str | None = None,
+    metrics: str | None = None,
+    allow_remote: bool = False,
 ) -> int:
-    """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran)."""
+    """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran).
+
+    ``web`` (``[HOST:]PORT``) also streams the service's timelines to rerun's web viewer, and
+    ``metrics`` serves its ``/metrics`` and ``/status``; their URLs are printed as the service has them.
+    """
     out = check_output_path(out, "--out", directory=True)
+    watch: list[str] = []
+    if web is not None:  # (checked here too: a port in use is refused before the emulator starts)
+        from sdins.filter_service.rerun_log import plan_targets
+
+        plan_targets([f"web:{web}"], allow_remote=allow_remote)
+        watch += ["--rerun", f"web:{web}"]
+    if metrics is not None:
+        from sdins.filter_service.monitor import check_port_free, parse_listen
+
+        check_port_free(parse_listen(metrics, "--metrics", allow_remote=allow_remote), "--metrics")
+        watch += ["--metrics", metrics]
+    if watch and allow_remote:
+        watch.append("--allow-remote")
     spec = parse_bus_spec(bus)
     if not spec.is_pty:  # a bus this machine cannot open is refused before any file or folder is made
         open_bus(spec).shutdown()
@@ -197,12 +217,14 @@ def run_demo(
                 "--preset",
                 preset,
                 "--quiet",
+                *watch,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
         )
         procs.append(filt)
+        relay = _Relay(filt)
         if not spec.is_pty:  # the service listens before the IMU starts talking: its first event says so
             listening = time.monotonic() + 30.0
             while not (jsonl.exists() and "stale_input" in jsonl.read_text()) and filt.poll() is None:
@@ -228,7 +250,8 @@ def run_demo(
             _stop(procs)
         print()
         emu_out, emu_err = emu.communicate(timeout=30)
-        _, f_err = filt.communicate(timeout=30)
+        filt.wait(timeout=30)
+        f_err = relay.text()
         if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
             raise ValueError(
                 f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
@@ -257,6 +280,29 @@ def run_demo(
         f"in {time.monotonic() - start:.0f} s"
     )
     return 130 if interrupted else 0
+
+
+class _Relay:
+    """Reads the service's stderr as it comes: the URLs to open printed at once (``[demo] ...``),
+    the rest kept for the error text."""
+
+    SHOWN = ("[filter] rerun web viewer:", "[filter] metrics:")
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        self._lines: list[str] = []
+        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+        self._thread.start()
+
+    def _read(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            self._lines.append(line)
+            if line.startswith(self.SHOWN):
+                print(f"\n[demo] {line.removeprefix('[filter] ').strip()}", flush=True)
+
+    def text(self, timeout_s: float = 10.0) -> str:
+        self._thread.join(timeout_s)
+        return "".join(self._lines)
 
 
 def _import_plotting() -> None:

@@ -131,8 +131,12 @@ def run_campaign(
     workers: int | None = None,
     connect_timeout_s: float = 10.0,
     progress: bool = True,
+    monitor: Any = None,
 ) -> tuple[list[CellStats], RunInfo]:
     """Plan, compute (what is not in ``out`` yet), aggregate and write the campaign's results.
+
+    ``monitor`` (a :class:`~sdins.filter_service.monitor.CampaignMonitor`) is told the plan and each
+    chunk done, for its ``/metrics`` and ``/status``.
 
     Returns
     -------
@@ -150,6 +154,8 @@ def run_campaign(
     for t in todo:
         left_by_truth[t.truth_digest] = left_by_truth.get(t.truth_digest, 0) + 1
     done_cells = {i for t in tasks if t.truth_digest not in left_by_truth for i, _ in t.cells}
+    if monitor is not None:
+        monitor.start(len(tasks), len(tasks) - len(todo), sum(t.run_epochs for t in todo))
     bar = None
     engine = Engine(scheduler, workers, connect_timeout_s)
     seconds = 0.0
@@ -176,6 +182,8 @@ def run_campaign(
                 left_by_truth[task.truth_digest] -= 1
                 if left_by_truth[task.truth_digest] == 0:
                     done_cells.update(i for i, _ in task.cells)
+                if monitor is not None:
+                    monitor.chunk_done(task.run_epochs)
                 if bar is not None:
                     bar.update(1)
                     bar.set_postfix_str(f"cells {len(done_cells)}/{len(cells)}")

@@ -15,6 +15,13 @@ def run(args: argparse.Namespace) -> int:
 
     spec = Spec.from_toml(args.spec)  # a bad spec is one line (exit 2) before anything starts
     out = check_output_path(args.out, "--out", directory=True)
+    monitor = None
+    if args.metrics is not None:
+        from sdins.filter_service.monitor import CampaignMonitor, parse_listen
+
+        monitor = CampaignMonitor(parse_listen(args.metrics, "--metrics", allow_remote=args.allow_remote))
+        u = monitor.url
+        print(f"[campaign] metrics: {u}/metrics  status: {u}/status", file=sys.stderr, flush=True)
     try:
         stats, info = run_campaign(
             spec,
@@ -23,10 +30,14 @@ def run(args: argparse.Namespace) -> int:
             workers=args.workers,
             connect_timeout_s=args.connect_timeout,
             progress=not args.quiet,
+            monitor=monitor,
         )
     except ChunkFailedError as exc:
         print(f"sdins campaign: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if monitor is not None:
+            monitor.close()
     rate = f", {info.run_epochs_per_s:,.0f} run-epochs/s" if info.run_epochs else ""
     print(
         f"{len(stats)} cell(s) on {info.engine}: {info.tasks - info.resumed} chunk(s) computed, "
@@ -71,4 +82,11 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="seconds to wait for --scheduler to answer (default: %(default)s)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--metrics",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve the progress (chunks done, run-epochs/s, ETA) as /metrics (Prometheus) and /status on 127.0.0.1",
+    )
+    p.add_argument("--allow-remote", action="store_true", help="let --metrics HOST:PORT name a non-loopback host")
     p.set_defaults(func=run)

@@ -18,6 +18,9 @@ def run(args: argparse.Namespace) -> int:
         speed=args.speed,
         preset=args.preset,
         rate_hz=args.rate,
+        web=args.web,
+        metrics=args.metrics,
+        allow_remote=args.allow_remote,
     )
 
 
@@ -38,4 +41,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "--preset", default="baseline", help="the service's filter preset, e.g. adaptive (default: %(default)s)"
     )
     p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
+    p.add_argument(
+        "--web",
+        nargs="?",
+        const="9090",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="also stream to rerun's web viewer for a browser (127.0.0.1:9090 unless given); the URL is printed",
+    )
+    p.add_argument(
+        "--metrics", default=None, metavar="[HOST:]PORT", help="the service's /metrics and /status (sdins filter)"
+    )
+    p.add_argument("--allow-remote", action="store_true", help="let --web and --metrics name a non-loopback host")
     p.set_defaults(func=run)

@@ -1,6 +1,7 @@
 """``sdins filter``: the real-time erection service on a bus, or a replay of a recording.
 
-``sdins filter --bus SPEC [--preset NAME | --config FILE.toml] [--out FILE.jsonl] [--rerun FILE.rrd|serve|spawn]
+``sdins filter --bus SPEC [--preset NAME | --config FILE.toml] [--out FILE.jsonl] [--rerun FILE.rrd|web|serve|spawn]
+[--metrics [HOST:]PORT]
 [--reconnect]``; ``sdins filter --replay FILE.{log,asc,blf} --out FILE.jsonl`` (as fast as possible,
 deterministic). The run loops are :mod:`sdins.filter_service.live`; this module is the command line
 only (heavy imports inside :func:`run`, so that ``--help`` answers at once).
@@ -277,10 +278,8 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.bus is None) == (args.replay is None):
         raise ValueError("give either --bus SPEC (live) or --replay FILE")
-    r = args.rerun
-    if r is not None and r != "spawn" and not r.endswith(".rrd") and not (r == "serve" or r.startswith("serve:")):
-        raise ValueError(f"--rerun {r}: expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'")
-    if r == "spawn" and shutil.which("rerun") is None:
+    watch = watch_options(args)  # (addresses and ports checked before anything starts)
+    if "spawn" in (args.rerun or ()) and shutil.which("rerun") is None:
         raise ValueError(
             "--rerun spawn: no rerun viewer on PATH (the project's is .venv/bin/rerun: activate the "
             "venv, or write --rerun FILE.rrd and open it with rerun later)"
@@ -288,14 +287,16 @@ def run(args: argparse.Namespace) -> int:
     service = _service_from_args(args)  # config errors before anything starts
     if args.out is not None:
         check_output_path(args.out, "--out")
-    if r is not None and r.endswith(".rrd"):
-        check_output_path(r, "--rerun", suffixes=(".rrd",))
+    for r in args.rerun or ():
+        if r.endswith(".rrd"):
+            check_output_path(r, "--rerun", suffixes=(".rrd",))
     serial = service.feed is not None and service.feed.profile.link == "serial"
     if args.record_input is not None:
         check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
     if args.replay is not None and (serial or is_serial_capture(args.replay)):
         capture = serial_capture(service, args.replay)  # (a serial line carries no control frame: no notice)
-        replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
+        replay_out = Outputs(service, out=args.out, status=not args.quiet, **watch)
+        announce_watch(replay_out)
         try:
             n = run_replay(service, capture, replay_out, max_epochs=args.epochs)
         finally:
@@ -306,7 +307,8 @@ def run(args: argparse.Namespace) -> int:
         frames = replay(args.replay)
         first = next(frames, None)  # a recording that is not one is refused before any output is made
         print(control_notice(service), file=sys.stderr, flush=True)
-        replay_out = Outputs(service, out=args.out, rerun=args.rerun, status=not args.quiet)
+        replay_out = Outputs(service, out=args.out, status=not args.quiet, **watch)
+        announce_watch(replay_out)
         try:
             n = run_replay(
                 service, itertools.chain([] if first is None else [first], frames), replay_out, max_epochs=args.epochs
@@ -355,10 +357,12 @@ def run(args: argparse.Namespace) -> int:
             service,
             bus=None if spec.is_serial else bus,
             out=args.out,
-            rerun=args.rerun,
             status=not args.quiet,
             total_s=total_s,
+            live=True,
+            **watch,
         )
+        announce_watch(outputs)
 
         def on_bus(new: can.BusABC) -> None:
             holder["bus"] = new
@@ -456,6 +460,69 @@ def _end_text(service: ErectionService, result: LiveResult | None) -> str:
     return text
 
 
+def add_watch_arguments(p: argparse.ArgumentParser) -> None:
+    """``--rerun``, ``--metrics``, ``--allow-remote``: where a person or a machine watches the run."""
+    g = p.add_argument_group("watch it (rerun, Prometheus, status)")
+    g.add_argument(
+        "--rerun",
+        action="append",
+        default=None,
+        metavar="TARGET",
+        help="FILE.rrd (headless), web[:[HOST:]PORT] (rerun's web viewer for a browser, default port 9090), "
+        "serve[:PORT] (a native viewer's gRPC), or spawn; a file and one server may both be given",
+    )
+    g.add_argument(
+        "--rerun-memory-limit",
+        default=None,
+        metavar="SIZE",
+        help="what the rerun server keeps for viewers that connect late (default: 256MB; the oldest goes first)",
+    )
+    g.add_argument(
+        "--metrics",
+        default=None,
+        metavar="[HOST:]PORT",
+        help="serve /metrics (Prometheus) and /status (the last epoch's JSON line) on 127.0.0.1:PORT",
+    )
+    g.add_argument(
+        "--allow-remote",
+        action="store_true",
+        help="let --rerun web:HOST:PORT and --metrics HOST:PORT name an address other machines reach",
+    )
+
+
+def watch_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The :class:`~sdins.filter_service.outputs.Outputs` keywords of ``--rerun``/``--metrics``, checked
+    (a host that is not loopback without ``--allow-remote``, a port in use: ``ValueError``, status 2)."""
+    from sdins.filter_service.monitor import check_port_free, parse_listen
+    from sdins.filter_service.rerun_log import plan_targets
+
+    metrics = None
+    if args.metrics is not None:
+        metrics = parse_listen(args.metrics, "--metrics", allow_remote=args.allow_remote)
+        check_port_free(metrics, "--metrics")
+    if args.rerun:
+        plan_targets(args.rerun, allow_remote=args.allow_remote)
+    return {
+        "rerun": args.rerun,
+        "metrics": metrics,
+        "allow_remote": args.allow_remote,
+        "rerun_memory_limit": args.rerun_memory_limit,
+    }
+
+
+def announce_watch(outputs: Any) -> None:
+    """The URLs to open (one line each, on stderr, at once: a script waits for them)."""
+    if outputs.rerun is not None and outputs.rerun.viewer_url:
+        print(f"[filter] rerun web viewer: {outputs.rerun.viewer_url}", file=sys.stderr, flush=True)
+    elif outputs.rerun is not None and outputs.rerun.url.startswith("rerun+"):
+        print(
+            f"[filter] rerun: connect a viewer with: rerun --connect {outputs.rerun.url}", file=sys.stderr, flush=True
+        )
+    if outputs.monitor is not None:
+        u = outputs.monitor.url
+        print(f"[filter] metrics: {u}/metrics  status: {u}/status", file=sys.stderr, flush=True)
+
+
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("filter", help="the erection service: live on a bus, or a replay")
     src = p.add_argument_group("source (one of)")
@@ -470,7 +537,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     cfg.add_argument("--config", default=None, help="filter configuration TOML")
     p.add_argument("--dt", type=positive_float, default=None, help="epoch, s (default: the config's, 1 s)")
     p.add_argument("--out", default=None, help="JSON lines, one object per epoch")
-    p.add_argument("--rerun", default=None, help="FILE.rrd (headless), serve[:PORT] (127.0.0.1 only), or spawn")
+    add_watch_arguments(p)
     p.add_argument(
         "--record-input", default=None, help="also record every received frame (.log/.asc/.blf; a serial line: .sdser)"
     )
