@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo reproduce test test-slow test-loaded lint docs bench soak clean link
+.PHONY: demo reproduce test test-slow test-loaded lint docs bench soak clean link browser
 
 # The package is installed editable in strict mode (a tree of links to the files, which mypy reads too);
 # `link` links it again when a module was added or removed (a find and a cmp when nothing changed).
@@ -37,8 +37,23 @@ docs: link  # (not --quiet: it would hide the warnings that --strict turns into 
 	@$(VENV)/bin/mkdocs build --strict > build/mkdocs.log 2>&1 || { cat build/mkdocs.log; exit 1; }
 	@echo "docs built into build/site (mkdocs --strict)"
 
-test: link lint docs
+test: link lint docs browser
 	$(PY) -m pytest --durations=15
+
+# the browser the rerun web viewer's test drives (tests/test_watch.py): Debian's headless shell, through
+# Playwright's Python package; where it cannot be installed (not root, no apt) the test says why it skips
+BROWSER := /usr/bin/chromium-headless-shell
+browser:
+	@if [ -x $(BROWSER) ]; then :; \
+	elif ! command -v apt-get > /dev/null; then echo "browser: no apt-get here: tests/test_watch.py's browser test will skip"; \
+	else SUDO=""; [ "$$(id -u)" = 0 ] || SUDO="sudo -n"; \
+	  if [ -n "$$SUDO" ] && ! sudo -n true 2> /dev/null; then echo "browser: not root and no sudo: the browser test will skip"; \
+	  else echo "browser: installing chromium-headless-shell (Debian's package) for the browser test"; \
+	    DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q chromium-headless-shell > build-browser.log 2>&1 || \
+	    { $$SUDO apt-get update -q >> build-browser.log 2>&1 && \
+	      DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q chromium-headless-shell >> build-browser.log 2>&1; } || \
+	    { tail -5 build-browser.log; echo "browser: the install failed: the browser test will skip"; }; \
+	    rm -f build-browser.log; fi; fi
 
 reproduce: link
 	$(VENV)/bin/sdins reproduce --out results/paper
