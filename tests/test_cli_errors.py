@@ -71,7 +71,7 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --epochs 0", "argument --epochs: expected an integer >= 1, got '0'"),
     ("filter --bus virtual:e --converged-arcsec -3", "argument --converged-arcsec: expected a number > 0"),
     ("filter --bus virtual:e --control-id 0x900", "argument --control-id: expected an 11-bit CAN ID"),
-    ("filter --bus virtual:e --rerun {d}/x.txt", "expected a .rrd file, 'serve', 'serve:PORT' or 'spawn'"),
+    ("filter --bus virtual:e --rerun {d}/x.txt", "expected a .rrd file, serve[:PORT], web[:[HOST:]PORT] or spawn"),
     ("filter --bus virtual:e --out /proc/nope/x.jsonl", "--out /proc/nope/x.jsonl: cannot create it"),
     ("filter --bus virtual:e --out {d}/f/x.jsonl --rerun /proc/nope/x.rrd", "--rerun /proc/nope/x.rrd: cannot"),
     ("filter --bus virtual:e --record-input {d}/x.txt", "--record-input {d}/x.txt: expected a .log, .asc or .blf"),

@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from netutil import listeners
 from timing import wait_until
 
 from sdins.emulator.scenario import Faults, Window, load_scenario
@@ -313,17 +314,6 @@ def _rows(path: Path) -> list[dict]:  # type: ignore[type-arg]
     return [json.loads(x) for x in path.read_text().splitlines() if x.strip().endswith("}")]
 
 
-def _listeners(port: int) -> set[str]:
-    """Local addresses listening on ``port`` (from /proc/net/tcp, IPv4)."""
-    out = set()
-    for line in Path("/proc/net/tcp").read_text().splitlines()[1:]:
-        local, state = line.split()[1], line.split()[3]
-        addr, p = local.split(":")
-        if int(p, 16) == port and state == "0A":  # LISTEN
-            out.add(".".join(str(int(addr[i : i + 2], 16)) for i in (6, 4, 2, 0)))
-    return out
-
-
 @pytest.mark.slow  # over 8 s: make test-slow (make test stays under its 5 min)
 def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None:
     # A recorded run replayed with --rerun FILE.rrd: the file holds every timeline and a blueprint
@@ -386,8 +376,8 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
         text=True,
     )
     try:
-        wait_until(lambda: bool(_listeners(port)) or svc.poll() is not None, f"a listener on port {port}", 30.0)
-        addrs = _listeners(port)
+        wait_until(lambda: bool(listeners(port)) or svc.poll() is not None, f"a listener on port {port}", 30.0)
+        addrs = listeners(port)
         svc.communicate(timeout=60)
     finally:
         if svc.poll() is None:
@@ -395,8 +385,11 @@ def test_rerun_recording_and_a_server_bound_to_localhost(tmp_path: Path) -> None
     assert addrs == {"127.0.0.1"}
     assert svc.returncode == 0
     # the server ended with the service (its whole process group): the port is free, no process left
-    assert _listeners(port) == set(), f"port {port} still listened on after the service ended"
-    left = subprocess.run(["pgrep", "-f", f"--serve-grpc.*--port {port}"], capture_output=True, text=True, check=False)
+    assert listeners(port) == set(), f"port {port} still listened on after the service ended"
+    left = subprocess.run(
+        ["pgrep", "-f", f"rerun --bind 127.0.0.1 --port {port}"], capture_output=True, text=True, check=False
+    )
+    assert left.returncode == 1, left.stderr  # (1: no process matched; 2 would be pgrep's own error)
     assert left.stdout.strip() == "", f"rerun server left running: pids {left.stdout.split()}"
 
 
