@@ -12,6 +12,7 @@ nav:
   - The adaptive filter: adaptive.md
   - Campaigns: campaigns.md
   - Reading the results: outputs.md
+  - Watch it: watch.md
   - Python: python.md
   - Architecture: architecture.md
   - The model: model.md
