@@ -324,7 +324,7 @@ def test_a_campaigns_progress_is_served_while_it_runs(tmp_path: Path) -> None:
 
 
 # -- the servers end with the run -------------------------------------------------------------------
-@pytest.mark.parametrize("end", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.parametrize("end", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "sigkill"])
 def test_the_servers_are_gone_when_the_run_is_interrupted_or_killed(end: signal.Signals, tmp_path: Path) -> None:
     """Ctrl-C: the service ends its rerun server and its monitor (status 130). SIGKILL, which no code
     sees: the rerun server, the service's child, ends with it all the same (PR_SET_PDEATHSIG)."""
@@ -367,8 +367,8 @@ def _changed_fraction(a: Path, b: Path) -> float:
 def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Path) -> None:
     """``sdins demo --web`` over the pty link, opened in Debian's chromium headless shell through
     Playwright: the viewer's page loads, it reads the service's gRPC stream (its request answered 200),
-    and after 20 s of erection its screenshot differs from the empty viewer's. The PNGs are kept in
-    results/watch/ for a person to look at."""
+    and after 20 s of erection its screenshot differs from the empty viewer's. Ctrl-C then ends it, and
+    its servers with it. The PNGs are kept in results/watch/ for a person to look at."""
     if not BROWSER.exists():
         pytest.skip(f"{BROWSER} is not installed (make browser installs Debian's chromium-headless-shell)")
     try:
@@ -379,7 +379,7 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
     keep.mkdir(parents=True, exist_ok=True)
     out = tmp_path / "demo"
     demo = subprocess.Popen(
-        [*CLI, "demo", "--web", "0", "--duration", "60", "--speed", "2", "--out", str(out)],
+        [*CLI, "demo", "--web", "0", "--duration", "600", "--speed", "2", "--out", str(out)],
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -431,13 +431,14 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
             finally:
                 browser.close()
         changed = _changed_fraction(shot, keep / "empty_viewer.png")
-        demo.wait(timeout=wall_s(60))
+        demo.send_signal(signal.SIGINT)  # Ctrl-C: both processes end, the files of what ran are kept
+        demo.wait(timeout=wall_s(30))
     finally:
         if demo.poll() is None:
             demo.kill()
             demo.wait()
     assert answered == 200, (answered, console[-5:])  # the viewer reads the service's stream
     assert changed > DRAWN_FRACTION, changed
-    assert demo.returncode == 0, demo.stderr.read() if demo.stderr else ""
+    assert demo.returncode == 130, demo.stderr.read() if demo.stderr else ""
     assert (out / "demo.rrd").stat().st_size > 0  # the recording is saved while it streams
     wait_until(lambda: not listeners(_port(url)) and not listeners(grpc), "the viewer's ports free", 10.0)
