@@ -37,8 +37,9 @@ docs: link  # (not --quiet: it would hide the warnings that --strict turns into 
 	@$(VENV)/bin/mkdocs build --strict > build/mkdocs.log 2>&1 || { cat build/mkdocs.log; exit 1; }
 	@echo "docs built into build/site (mkdocs --strict)"
 
+# two workers (pytest-xdist): the suite in half the time on two cores; every test is made for a busy host
 test: link lint docs browser
-	$(PY) -m pytest --durations=15
+	$(PY) -m pytest -n 2 --durations=15
 
 # the browser the rerun web viewer's test drives (tests/test_watch.py): Debian's headless shell, through
 # Playwright's Python package; where it cannot be installed (not root, no apt) the test says why it skips
@@ -66,7 +67,7 @@ test-slow: link
 
 # the suite with every core kept busy by another process (tools/loaded_test.sh)
 test-loaded: link
-	PY=$(PY) tools/loaded_test.sh
+	PY=$(PY) tools/loaded_test.sh -n 2
 
 soak: link
 	$(PY) -m pytest -m soak -s tests
