@@ -106,6 +106,9 @@ def check_port_free(listen: Listen, option: str) -> None:
     if listen.port == 0:
         return
     with socket.socket(_family(listen.host), socket.SOCK_STREAM) as s:
+        # as the servers bind (http.server and rerun both set it): a port whose last run's connections
+        # linger in TIME_WAIT is free, one with a listener is not
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind((listen.host, listen.port))
         except OSError as exc:

@@ -25,6 +25,7 @@ from sdins.filter_service.monitor import (
     Listen,
     MonitorServer,
     ServiceMonitor,
+    check_port_free,
     parse_listen,
 )
 from sdins.tools.cli import main
@@ -154,6 +155,21 @@ def test_another_address_is_served_when_allowed_with_a_warning(caplog: pytest.Lo
     finally:
         server.close()
     assert listeners(server.port) == set()
+
+
+def test_the_same_port_is_free_again_right_after_a_run_that_was_scraped() -> None:
+    """A restart on the same --metrics port at once: the ended server's connections linger in
+    TIME_WAIT, which a port in use must not be mistaken for (SO_REUSEADDR, as the servers bind)."""
+    from prometheus_client import CollectorRegistry
+
+    first = MonitorServer(Listen("127.0.0.1", 0), CollectorRegistry(), dict)
+    port = first.port
+    for _ in range(3):
+        assert _get(f"{first.url}/status")[0] == 200
+    first.close()
+    check_port_free(Listen("127.0.0.1", port), "--metrics")
+    again = MonitorServer(Listen("127.0.0.1", port), CollectorRegistry(), dict)
+    again.close()
 
 
 @pytest.fixture
