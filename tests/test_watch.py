@@ -3,6 +3,7 @@ against the JSON lines of the same run, a campaign's progress, and the servers' 
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import logging
 import re
@@ -380,17 +381,19 @@ def _changed_fraction(a: Path, b: Path) -> float:
     return float(np.mean(np.any(np.abs(x - y) > 0.02, axis=-1)))  # 0.02: above PNG rounding, below a line
 
 
+@pytest.mark.skipif(
+    not BROWSER.exists(), reason=f"{BROWSER} is not installed (make browser installs Debian's chromium-headless-shell)"
+)
+@pytest.mark.skipif(
+    importlib.util.find_spec("playwright") is None, reason="playwright is not installed: pip install -e '.[dev]'"
+)
 def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Path) -> None:
     """``sdins demo --web`` over the pty link, opened in Debian's chromium headless shell through
     Playwright: the viewer's page loads, it reads the service's gRPC stream (its request answered 200),
     and after 20 s of erection its screenshot differs from the empty viewer's. Ctrl-C then ends it, and
     its servers with it. The PNGs are kept in results/watch/ for a person to look at."""
-    if not BROWSER.exists():
-        pytest.skip(f"{BROWSER} is not installed (make browser installs Debian's chromium-headless-shell)")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError as exc:
-        pytest.skip(f"playwright is not installed ({exc}): pip install -e '.[dev]'")
+    from playwright.sync_api import sync_playwright
+
     keep = ROOT / "results" / "watch"
     keep.mkdir(parents=True, exist_ok=True)
     out = tmp_path / "demo"
