@@ -10,6 +10,7 @@ checked by :func:`parse_listen` (a host that is not loopback needs ``allow_remot
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import json
 import logging
@@ -101,6 +102,12 @@ def _family(host: str) -> socket.AddressFamily:
     return socket.AF_INET6 if ":" in host else socket.AF_INET
 
 
+def _bind_error(exc: OSError, listen: Listen, option: str) -> ValueError:
+    """The one line for an address that cannot be bound."""
+    why = "in use" if exc.errno == errno.EADDRINUSE else exc.strerror or str(exc)
+    return ValueError(f"{option}: cannot listen on {listen.host}:{listen.port}: the port is {why}")
+
+
 def check_port_free(listen: Listen, option: str) -> None:
     """Raise ``ValueError`` (one line) when ``listen``'s port cannot be bound (in use, or not allowed)."""
     if listen.port == 0:
@@ -112,8 +119,7 @@ def check_port_free(listen: Listen, option: str) -> None:
         try:
             s.bind((listen.host, listen.port))
         except OSError as exc:
-            why = "in use" if exc.errno in (98, 48) else exc.strerror or str(exc)  # EADDRINUSE (Linux, BSD)
-            raise ValueError(f"{option}: cannot listen on {listen.host}:{listen.port}: the port is {why}") from None
+            raise _bind_error(exc, listen, option) from None
 
 
 def free_port(host: str = LOOPBACK_HOST) -> int:
@@ -182,8 +188,7 @@ class MonitorServer:
         try:
             self._httpd = Server((listen.host, listen.port), Handler)
         except OSError as exc:
-            why = "in use" if exc.errno in (98, 48) else exc.strerror or str(exc)
-            raise ValueError(f"{option}: cannot listen on {listen.host}:{listen.port}: the port is {why}") from None
+            raise _bind_error(exc, listen, option) from None
         self.port = int(self._httpd.server_address[1])
         self.listen = Listen(listen.host, self.port)
         self.url = self.listen.url()
