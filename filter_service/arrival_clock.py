@@ -133,6 +133,9 @@ class ArrivalClock:
         self.max_delay_s = 0.0
         self.last_delay_s = 0.0
         self.losses = 0  # found by place(), in units
+        #: ``(base, units)``: losses found before the reading ``base``, in order (a sampler takes them).
+        self.found: deque[tuple[int, int]] = deque()
+        self.judged = -1  # the readings up to this base are final (their losses found)
         self._unit = 1
         self._pending: deque[tuple[int, float]] = deque()  # (base, y) not yet final
         self._mins: deque[tuple[float, float, int]] = deque()  # (y - p_used base, y, base): increasing
@@ -505,7 +508,10 @@ class ArrivalClock:
                         y_min,
                     )
                 self.losses += found
+                if found:
+                    self.found.append((base, found))
             pend.popleft()
+            self.judged = base
             if mins[0][2] == base:
                 mins.popleft()
             if pend and pend[0][1] - y < self._slope_range()[0] * (pend[0][0] - base):

@@ -14,7 +14,7 @@ Both do it the same way for the service (:meth:`pieces`); they differ in what th
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,7 @@ from sdins.protocol.attitude import mat_0b_from_angles
 from .body import in_domain
 from .filters import OneRunFilter
 from .model import ALPHA, DRIFT, GAMMA, THETA
-from .pairing import Sample
+from .samples import Sample
 from .strapdown import Strapdown
 
 FloatArray = NDArray[np.floating[Any]]
@@ -98,22 +98,32 @@ class TimedEpochs:
         d = s.duration_s
         dth = s.dtheta if bias_rad_s is None else s.dtheta - bias_rad_s * d
         dv = s.dv
+        var = s.bridge_var  # (a bridged sample's variance is cut with it, in proportion to time)
         out: list[tuple[Sample, bool]] = []
         while d > 0.0:
             boundary = (self._epochs + 1) * dt
             left = boundary - self.t_s
             if d < left - EPOCH_EDGE * dt:
-                out.append((Sample(s.index, dth, dv, duration_s=d), False))
+                out.append((_piece(s, dth, dv, d, var, s.recovers), False))
                 self.t_s += d
                 break
             f = left / d if d > 0 else 1.0
-            out.append((Sample(s.index, dth * f, dv * f, duration_s=left), True))
+            last = d - left <= 1e-12 * dt
+            out.append((_piece(s, dth * f, dv * f, left, None if var is None else var * f, s.recovers and last), True))
             dth, dv, d = dth * (1.0 - f), dv * (1.0 - f), d - left
+            var = None if var is None else var * (1.0 - f)
             self.t_s = boundary
             self._epochs += 1
-            if d <= 1e-12 * dt:
+            if last:
                 break
         return out
+
+
+def _piece(s: Sample, dth: FloatArray, dv: FloatArray, d: float, var: FloatArray | None, recovers: bool) -> Sample:
+    """A piece of sample ``s`` (what a bridge owes of it, and whether its end takes a running sum's loss back)."""
+    if var is None and not recovers:
+        return Sample(s.index, dth, dv, duration_s=d)
+    return Sample(s.index, dth, dv, duration_s=d, bridge_var=var, persists=s.persists, recovers=recovers)
 
 
 class Carrier:
@@ -134,10 +144,14 @@ class Carrier:
         self.strapdown = strapdown
         self.gyro_bias_b: FloatArray = np.zeros(3) if gyro_bias_b is None else np.array(gyro_bias_b, dtype=float)
         self._pending: list[Sample] = []  # cut, not yet through the strapdown
+        #: Called with each piece a bridge owes something for, before the epoch it is in closes.
+        self.on_bridged: Callable[[Sample], None] | None = None
 
     def carry(self, s: Sample) -> Iterator[None]:
         """Carry one sample; yields at each epoch's end within it, the frame carried up to that end."""
         for piece, closes in self.clock.pieces(s, self.gyro_bias_b if self.clock.timed else None):
+            if self.on_bridged is not None and (piece.bridge_var is not None or piece.recovers):
+                self.on_bridged(piece)
             self._pending.append(piece)
             if closes:
                 self.flush()

@@ -40,7 +40,7 @@ its duration and says so (``imputed_dv``/``imputed_dtheta``).
 from __future__ import annotations
 
 import math
-from collections import Counter
+from collections import Counter, deque
 from typing import Any
 
 import numpy as np
@@ -48,9 +48,11 @@ from numpy.typing import NDArray
 
 from sdins.protocol.feeds import FeedProfile, Reading
 from sdins.protocol.feeds.arrival import MeanStep
+from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
 from .arrival_clock import PERIOD_RANGE, ArrivalClock
-from .pairing import Sample
+from .bridge import GAP_BUCKETS, Bridge
+from .samples import Sample
 
 FloatArray = NDArray[np.floating[Any]]
 GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
@@ -62,6 +64,25 @@ GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow 
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
 WHITE_COUNTS = 2.0 / 3.0  # readings moving by this many counts per sample on average: independent errors
+GAP_ORDER = {name: i for i, (_, name) in enumerate(GAP_BUCKETS)}
+MAX_UNTIMED = 4  # readings without a time (their time frame lost or corrupted) placed between two timed ones
+HOLD_PERIODS = 0.5  # an arrival this many periods later than the clock's line: held until the clock judged it
+
+
+def bridge_floor(profile: FeedProfile) -> tuple[FloatArray, FloatArray]:
+    """The least a lost sample of each instrument can owe the filter, sensor axes (rad^2, (m/s)^2): a
+    count's rounding (``q^2 / 12``, ``q`` a sample's count) and the profile's white noise over a
+    sample (``[grade]``'s angle and velocity random walks)."""
+    T = profile.period_s
+    out = []
+    for inst, walk, to_si in (
+        (profile.gyro, "gyro_arw_deg_rt_h", DEG_TO_RAD),
+        (profile.accel, "accel_vrw_mps_rt_h", 1.0),
+    ):
+        q = inst.resolution_si * (T if inst.quantity == "rate" else 1.0)
+        w = profile.grade.get(walk, 0.0) * to_si / SQRT_SECONDS_PER_HOUR
+        out.append(np.full(3, q * q / 12.0 + w * w * T))
+    return out[0], out[1]
 
 
 class FeedSampler:
@@ -91,47 +112,111 @@ class FeedSampler:
         self._last_reading: Reading | None = None  # arrival: the last reading taken
         self._steps = MeanStep(STEP_READINGS)  # each instrument's mean |change| between readings, SI
         self._base = -1  # arrival: the last reading's index as if nothing were lost (counted: the counter's steps)
+        self._slot_next = 0  # arrival: the index the clock would give the next reading
+        self._placed: deque[tuple[int, Reading]] = deque()  # arrival: readings held until the clock judged them
+        self._found_units = 0  # arrival: the clock's losses given out as samples
         self._jumped: Reading | None = None  # device: a reading whose time jumped, until the next confirms it
+        self._untimed: list[Reading] = []  # device: readings without a time to believe, until the next timed one
         self._counter: int | None = None  # arrival: the last placed sample's rolling counter
         self._last_device: float | None = None
         self.start_s: float | None = None  # device time of sample 0's start
-        # the last received, per second, sensor axes
-        self._rate: dict[str, FloatArray] = {"gyro": np.zeros(3), "accel": np.zeros(3)}
-        self._rate_from: dict[str, tuple[FloatArray, float]] = {}  # an increment, its duration: the rate, when asked
-        self._mounting = True  # False while :meth:`add_many` mounts its samples at once
         self._first: dict[str, list[FloatArray]] = {"gyro": [], "accel": []}  # the first readings (sensor axes)
+        self._integrated = (p.gyro.quantity == "integrated", p.accel.quantity == "integrated")
+        self._sums: dict[str, tuple[FloatArray, int, FloatArray | None]] = {}  # integrated: last sum, index, step
+        self.bridge = Bridge(p.period_s, bridge_floor(p), self._integrated)  # lost increments filled from both sides
+        self._mount_sq = self.mount * self.mount  # a sensor-axis variance's diagonal in body axes
 
     def _increment(self, kind: str, value: FloatArray | None, duration: float) -> tuple[FloatArray, bool]:
-        """(increment in sensor axes over ``duration``, imputed?)"""
+        """(increment in sensor axes over ``duration``, NaN where it did not come; imputed?)"""
         if value is None:
-            held = self._rate_from.pop(kind, None)
-            if held is not None:  # (the rate of the last increment, found when it is needed: rarely)
-                self._rate[kind] = held[0] / held[1]
-            return self._rate[kind] * duration, True
+            return np.full(3, np.nan), True
+        missing = bool(np.isnan(value).any())  # (a reading of some axes: a frame of three lost)
         first = self._first[kind]
-        if len(first) < DITHER_WINDOW:
+        if len(first) < DITHER_WINDOW and not missing:
             first.append(value)
         inst = self.profile.gyro if kind == "gyro" else self.profile.accel
         if inst.quantity == "rate":
-            self._rate[kind] = value
-            return value * duration, False
-        if duration > 0:
-            self._rate_from[kind] = (value, duration)
-        return value, False
+            return value * duration, missing
+        return value, missing
 
     def _sample(
         self, index: int, duration: float, gyro: FloatArray | None, accel: FloatArray | None, gap: int = 0
     ) -> Sample:
+        """A sample in sensor axes (mounted once the bridge lets it go: :meth:`_mounted`)."""
+        carrier = False
+        if self._integrated[0] and gyro is not None:
+            gyro, carrier = self._step("gyro", gyro, index)
+        if self._integrated[1] and accel is not None:
+            accel, c = self._step("accel", accel, index)
+            carrier = carrier or c
         dth, imp_th = self._increment("gyro", gyro, duration)
         dv, imp_v = self._increment("accel", accel, duration)
         if imp_th or imp_v:
             self.stats["imputed"] += 1
-        if self._mounting:
-            m = self.mount
-            dth, dv = m @ dth, m @ dv
         g = gap if gap else int(imp_th or imp_v)
         span = max(1, g) if imp_th and imp_v else 1  # a hole's imputed sample stands for the hole
+        if carrier:
+            return Sample(index, dth, dv, imp_th, imp_v, g, duration_s=duration, span=span, carrier=True)
         return Sample(index, dth, dv, imp_th, imp_v, g, duration_s=duration, span=span)
+
+    def _step(self, kind: str, total: FloatArray, index: int) -> tuple[FloatArray | None, bool]:
+        """An integrated reading's running sum ``total`` (SI, sensor axes) as the increment since the
+        last one, its wrap undone by the step expected from the last (None: the first, or a step no IMU
+        on a pad makes: ``beyond_limits``); True when it spans a hole (the samples before it lost)."""
+        last = self._sums.get(kind)
+        if last is None:
+            self._sums[kind] = (total.copy(), index, None)
+            return None, False
+        s0, j0, step = last
+        n = max(1, index - j0)
+        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
+        d = total - s0
+        W = inst.wrap_si
+        if W > 0:
+            expect = 0.0 if step is None else step * n
+            d = d + W * np.round((expect - d) / W)
+        limit = (self.profile.max_rate_rad_s if kind == "gyro" else self.profile.max_accel_mps2) * n * self.period_s
+        if not bool(np.all(np.abs(d) <= limit)):
+            self.stats["beyond_limits"] += 1
+            return None, False
+        self._sums[kind] = (total.copy(), index, d / n)
+        return d, n > 1
+
+    def _baseline(self, r: Reading, index: int) -> bool:
+        """An integrated feed's first reading: its running sums are where the increments start from,
+        it makes no sample (True)."""
+        if self._sums or not (self._integrated[0] or self._integrated[1]):
+            return False
+        for kind, value, on in (("gyro", r.gyro, self._integrated[0]), ("accel", r.accel, self._integrated[1])):
+            if on and value is not None and not np.isnan(value).any():
+                self._sums[kind] = (value.copy(), index, None)
+        return bool(self._sums)
+
+    def _mounted(self, samples: list[Sample]) -> list[Sample]:
+        """Samples the bridge let go, turned into body axes (their bridge's variances too)."""
+        m = self.mount
+        if len(samples) == 1:
+            s = samples[0]
+            s.dtheta, s.dv = m @ s.dtheta, m @ s.dv
+        elif samples:
+            mat_T = m.T
+            dth = np.array([s.dtheta for s in samples]) @ mat_T  # (body = mount @ sensor, a row per sample)
+            dv = np.array([s.dv for s in samples]) @ mat_T
+            for s, a, b in zip(samples, dth, dv, strict=True):
+                s.dtheta, s.dv = a, b
+        for s in samples:
+            if s.bridge_var is not None:
+                v = s.bridge_var
+                s.bridge_var = np.concatenate([self._mount_sq @ v[:3], self._mount_sq @ v[3:]])
+        return samples
+
+    def bridge_summary(self) -> dict[str, Any]:
+        """What the bridge did, for the JSON's ``feed.samples`` (nothing on a clean stream): samples
+        bridged, the runs of them by length, the samples it holds now."""
+        b = self.bridge
+        if not b.bridged:
+            return {}
+        return {"bridged": b.bridged, "gaps": dict(sorted(b.gaps.items(), key=lambda kv: GAP_ORDER[kv[0]]))}
 
     def rounding(self, kind: str, up_b: FloatArray | None = None) -> str:
         """How an instrument's first readings round, on every axis that matters:
@@ -185,7 +270,17 @@ class FeedSampler:
         return self.clock.state()
 
     def add(self, r: Reading) -> list[Sample]:
-        """One reading; returns the samples it makes (an imputed one first when a gap was seen)."""
+        """One reading; returns the samples it lets go, body axes (a sample with something lost, and
+        those after it, wait for the samples after the hole: :class:`~.bridge.Bridge`)."""
+        raw = self._place(r)
+        if not raw:
+            return raw
+        if len(raw) == 1:
+            return self._mounted(self.bridge.push(raw[0]))
+        return self._mounted(self.bridge.push_many(raw))
+
+    def _place(self, r: Reading) -> list[Sample]:
+        """One reading's samples on the time base, sensor axes (an imputed one first where a gap was seen)."""
         if r.gyro is None and r.accel is None:
             return []
         if not math.isfinite(r.arrival_s):
@@ -203,18 +298,8 @@ class FeedSampler:
         turning them into body axes at once (a matrix product per read, not two per sample)."""
         if len(readings) < 2:
             return [s for r in readings for s in self.add(r)]
-        self._mounting = False
-        try:
-            out = [s for r in readings for s in self.add(r)]
-        finally:
-            self._mounting = True
-        if out:
-            mat_T = self.mount.T
-            dth = np.array([s.dtheta for s in out]) @ mat_T  # (body = mount @ sensor, a row per sample)
-            dv = np.array([s.dv for s in out]) @ mat_T
-            for s, a, b in zip(out, dth, dv, strict=True):
-                s.dtheta, s.dv = a, b
-        return out
+        raw = [s for r in readings for s in self._place(r)]
+        return self._mounted(self.bridge.push_many(raw))
 
     def _duplicate(self, r: Reading) -> bool:
         """An uncounted feed's reading that is part of one that came just before: incomplete, within
@@ -229,13 +314,15 @@ class FeedSampler:
         if last is None or self.profile.counter_modulo > 1:
             return False
         steps = {
-            k: float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))
+            k: step
             for k in ("gyro", "accel")
-            if getattr(r, k) is not None and getattr(last, k) is not None
+            if getattr(r, k) is not None
+            and getattr(last, k) is not None
+            and (step := float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))) == step  # (an axis lost: NaN)
         }
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
             # late: in a burst (and before the clock knows the stream: a late start's queue may be one)
-            late = not self.clock.ready or self.clock.delay(self.next_index, r.arrival_s) > 0.5 * self.clock.period_s
+            late = not self.clock.ready or self.clock.delay(self._slot_next, r.arrival_s) > 0.5 * self.clock.period_s
             if not (late and all(0.0 < d and self._steps.near(k, d) for k, d in steps.items())):
                 self._last_reading = last
                 return True  # (in a burst a reading near the last is the next sample, the rest of it lost)
@@ -244,15 +331,18 @@ class FeedSampler:
         return False
 
     def flush(self) -> list[Sample]:
-        """The end of the stream: an arrival-timed feed's last losses, found now (an imputed sample)."""
-        if self.profile.time == "device" or self._base < 0:
-            return []
-        M = self.profile.counter_modulo
-        unit = M if M > 1 else 1
-        j = self._base + unit * self.clock.flush()
-        if j >= self.next_index:
-            return [self._lost(j + 1 - self.next_index, (j + 1 - self.next_index) * self.period_s)]
-        return []
+        """The end of the stream: an arrival-timed feed's last losses, found now (an imputed sample),
+        and every sample the bridge holds, bridged with what came after its hole."""
+        out: list[Sample] = []
+        if self.profile.time != "device" and self._base >= 0:
+            M = self.profile.counter_modulo
+            unit = M if M > 1 else 1
+            j = self._base + unit * self.clock.flush()
+            raw = self._release_placed(final=True)
+            if j >= self.next_index:
+                raw.append(self._lost(j + 1 - self.next_index, (j + 1 - self.next_index) * self.period_s))
+            out += self.bridge.push_many(raw)
+        return self._mounted(out + self.bridge.flush())
 
     def _lost(self, lost: int, duration: float) -> Sample:
         """The imputed sample over ``lost`` samples of which nothing came."""
@@ -266,9 +356,18 @@ class FeedSampler:
         t, a = r.device_s, r.arrival_s
         out: list[Sample] = []
         if t is None or not math.isfinite(t):
+            if t is None and self._last_device is not None and len(self._untimed) < MAX_UNTIMED:
+                self._untimed.append(r)  # its time frame lost: placed by the samples around it
+                return out
             self.stats["no_time"] += 1
             return out
         if self._last_device is None:
+            if self._baseline(r, 0):  # an integrated feed's first sums: the stream starts at its time
+                self._last_device = self.start_s = t
+                self._last_arrival = a
+                self.clock.add(0, a)
+                self.next_index = 1
+                return out
             self._last_device = t - T
             self.start_s = t - T
         d = t - self._last_device
@@ -286,10 +385,27 @@ class FeedSampler:
             self._last_device = float(jumped.device_s or 0.0) - T * (ahead + 1)
             out += self._add_device(jumped)
             d = t - self._last_device
-        self._jumped = None  # a lone jump: the stream went on from where it was
-        if d > GAP_PERIODS * T:  # a gap: what was lost is held over it, then this sample
-            out.append(self._lost(max(1, round(d / T) - 1), d - T))
-            d = T
+        if self._jumped is not None and len(self._untimed) < MAX_UNTIMED:
+            self._untimed.append(self._jumped)  # a lone jump: its time was wrong, perhaps not its data
+        self._jumped = None  # the stream went on from where it was
+        if d > GAP_PERIODS * T:  # a gap: readings without a time fill it where they fit, else it is bridged
+            lost = max(1, round(d / T) - 1)
+            untimed, self._untimed = self._untimed, []
+            last_a = self._last_arrival if self._last_arrival is not None else -math.inf
+            if len(untimed) == lost and all(last_a <= u.arrival_s <= a for u in untimed):
+                for u in untimed:
+                    out.append(self._sample(self.next_index, T, u.gyro, u.accel))
+                    self.clock.add(self.next_index, u.arrival_s)
+                    self.next_index += 1
+                self.stats["time_inferred"] += lost
+                d -= lost * T
+            else:
+                self.stats["no_time"] += len(untimed)
+                out.append(self._lost(lost, d - T))
+                d = T
+        elif self._untimed:  # no room for them: not this stream's samples
+            self.stats["no_time"] += len(self._untimed)
+            self._untimed = []
         j = self.next_index
         out.append(self._sample(j, d, r.gyro, r.accel))
         self.next_index += 1
@@ -310,29 +426,58 @@ class FeedSampler:
 
     def _add_arrival(self, r: Reading) -> list[Sample]:
         a = r.arrival_s
-        out: list[Sample] = []
         clock = self.clock
         M = self.profile.counter_modulo
+        unit = M if M > 1 else 1
         counted = r.counter is not None and self._counter is not None and M > 1
         if counted:
             assert r.counter is not None and self._counter is not None
             d = (r.counter - self._counter) % M  # the counter counts the losses
             if d == 0:  # the same sample again
                 self.stats["repeated"] += 1
-                return out
-            if d > M // 2 and self.next_index - 1 + d > clock.slot(a) + 0.5:  # behind, and too
+                return []
+            if d > M // 2 and self._slot_next - 1 + d > clock.slot(a) + 0.5:  # behind, and too
                 self.stats["out_of_order"] += 1  # early for that many losses: an older sample, late
-                return out
+                return []
             base = self._base + d
         else:
             base = self._base + 1
-            if clock.is_early(self.next_index, a):  # before the clock lets the next sample come: never sent
+            if clock.is_early(self._slot_next, a):  # before the clock lets the next sample come: never sent
                 self.stats["early"] += 1
-                return out
+                return []
         if r.counter is not None:
             self._counter = r.counter
         self._base = base
-        j = clock.place(base, a, M if M > 1 else 1)  # with what the clock found lost
+        j = clock.place(base, a, unit)  # with what the clock found lost so far
+        self._slot_next = j + 1
+        out = self._release_placed()
+        # a reading later than the line allows (a loss not found yet, or a stall's): held until the clock
+        # has judged it, so that a loss found before it is bridged where it was, not where it was found
+        if self._placed or (clock.ready and clock.delay(j, a) > HOLD_PERIODS * clock.period_s):
+            self._placed.append((base, r))
+            return out
+        return out + self._emit_arrival(base, r)
+
+    def _release_placed(self, final: bool = False) -> list[Sample]:
+        """The held readings the clock has judged (``final``: every one), in order."""
+        out: list[Sample] = []
+        placed = self._placed
+        while placed and (final or placed[0][0] <= self.clock.judged):
+            base, r = placed.popleft()
+            out += self._emit_arrival(base, r)
+        return out
+
+    def _emit_arrival(self, base: int, r: Reading) -> list[Sample]:
+        """Reading ``base``'s sample, after a sample for the losses found before it (the clock's)."""
+        found = self.clock.found
+        while found and found[0][0] <= base:
+            self._found_units += found.popleft()[1]
+        M = self.profile.counter_modulo
+        j = base + (M if M > 1 else 1) * self._found_units
+        out: list[Sample] = []
+        if self._baseline(r, j):
+            self.next_index = j + 1
+            return out
         if j > self.next_index:  # slots with nothing: lost samples
             out.append(self._lost(j - self.next_index, (j - self.next_index) * self.period_s))
         out.append(self._sample(j, self.period_s, r.gyro, r.accel))

@@ -28,7 +28,7 @@ from sdins.protocol.units import (
 )
 
 from .config import ErectionConfig
-from .pairing import Sample
+from .samples import Sample
 
 FloatArray = NDArray[np.floating[Any]]
 

@@ -18,7 +18,7 @@ from sdins.protocol.feeds import FeedDecoder, Reading
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
-from .pairing import Sample
+from .samples import Sample
 
 
 class CanFeedFront:

@@ -14,7 +14,8 @@ from typing import Any
 
 from sdins.protocol.codec import Codec
 
-from .pairing import Sample, SamplePairer
+from .pairing import SamplePairer
+from .samples import Sample
 
 #: The contract's messages this front end reads (the rest are the service's: control, truth, end).
 IMU_MESSAGES = frozenset({"IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_VelocityAccum", "IMU_AngleAccum"})

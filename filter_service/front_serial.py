@@ -23,7 +23,7 @@ from sdins.protocol.serial.codec import SerialDecoder
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
-from .pairing import Sample
+from .samples import Sample
 
 
 class SerialFeedFront:

@@ -25,7 +25,7 @@ from .feed import FeedSampler
 from .feed_setup import FeedSetup
 from .front_feed import CanFeedFront
 from .front_serial import SerialFeedFront
-from .pairing import Sample
+from .samples import Sample
 
 
 class FrontEnd(Protocol):

@@ -23,7 +23,8 @@ from numpy.typing import NDArray
 from sdins.protocol.units import DEG_TO_RAD, TWO_PI
 
 from .model import ALPHA, GAMMA, M1, M2, N_STATES
-from .pairing import SHORT_MEAN, Sample
+from .pairing import SHORT_MEAN
+from .samples import Sample
 
 FloatArray = NDArray[np.floating[Any]]
 LONG_GAP = 2 * SHORT_MEAN  # samples: a gap longer than this is charged the sway's change over it
@@ -57,6 +58,19 @@ def gap_noise(gap: int, period_s: float, sway: tuple[float, float, float], attit
     return extra
 
 
+def bridge_noise(var_b: FloatArray, mat_12: FloatArray) -> FloatArray:
+    """A bridge's body-axis variances (6,: the angle increment's, rad^2, then the velocity
+    increment's, (m/s)^2) as the states' it disturbs, shape (12,): the angle's on the tilt
+    (alpha, beta, gamma about frame 1's x, y, z), the velocity's on the integrators (m1 on z1, m2 on
+    y1); each the diagonal of ``mat_12 diag(var) mat_12'``."""
+    sq = mat_12 * mat_12
+    out = np.zeros(N_STATES)
+    out[ALPHA : GAMMA + 1] = sq @ var_b[:3]
+    v = sq @ var_b[3:]
+    out[M1], out[M2] = v[2], v[1]
+    return out
+
+
 @dataclass
 class EpochCounts:
     """One epoch's counts (what its result reports)."""
@@ -69,6 +83,7 @@ class EpochCounts:
     frames_total: int = 0
     frames_rejected: int = 0
     status_rejected: int = 0
+    bridge_q: Any = None  # ndarray, shape (6,), body axes: what a feed's bridges lost for good (None: nothing)
 
 
 class EpochLedger:
@@ -90,6 +105,7 @@ class EpochLedger:
         self.uncharged = np.zeros(N_STATES)  # a running sum (a list would grow on a lossy stream)
         self.has_uncharged = False
         self._gap_left = 0  # imputed samples left in the current long gap
+        self.bridge_r: FloatArray | None = None  # body axes, (6,): a running sum's hole not taken back yet
 
     def tally(self, s: Sample) -> int:
         """One sample into the epoch; returns the stream's samples it stands for."""
@@ -99,6 +115,8 @@ class EpochLedger:
             c.imputed_dtheta += int(s.imputed_dtheta)
             if s.imputed_dv and s.imputed_dtheta:
                 c.lost += s.span
+            if s.bridge_var is not None:  # a feed's bridge: what it owes comes piece by piece (:meth:`bridged`)
+                return s.span if s.imputed_dv and s.imputed_dtheta else 1
             if s.imputed_dv:  # a lost count: within half a quantum
                 self.uncharged[M1] += (0.5 * self.quantum_mps) ** 2 * s.span
                 self.uncharged[M2] += (0.5 * self.quantum_mps) ** 2 * s.span
@@ -118,6 +136,20 @@ class EpochLedger:
             self.charge()
         return s.span if s.imputed_dv and s.imputed_dtheta else 1
 
+    def bridged(self, piece: Sample) -> None:
+        """A piece of a bridged sample (:mod:`.bridge`), in the epoch it is carried in: what was lost for
+        good is this epoch's process noise; what a running sum takes back later is the readings'
+        extra variance until it does (the piece that ``recovers``)."""
+        var = piece.bridge_var
+        if var is not None:
+            if piece.persists:
+                c = self.counts
+                c.bridge_q = var.copy() if c.bridge_q is None else c.bridge_q + var
+            else:
+                self.bridge_r = var.copy() if self.bridge_r is None else self.bridge_r + var
+        if piece.recovers:
+            self.bridge_r = None
+
     def charge(self) -> None:
         """The uncharged noise can no longer be recovered: it becomes the epoch's process noise."""
         if self.has_uncharged:
@@ -125,11 +157,21 @@ class EpochLedger:
             self.uncharged = np.zeros(N_STATES)
             self.has_uncharged = False
 
-    def extras(self) -> tuple[FloatArray | None, FloatArray | None]:
+    def extras(self, mat_12: FloatArray | None = None) -> tuple[FloatArray | None, FloatArray | None]:
         """The epoch's ``(q_extra, r_extra)``: process noise charged, and the readings' extra variance
-        (m1, m2) of what is lost but not recovered yet; None where there is none."""
-        r_extra = self.uncharged[M1 : M2 + 1].copy() if self.has_uncharged else None
-        q_extra = self.counts.q_extra if self.counts.q_extra.any() else None
+        (m1, m2) of what is lost but not recovered yet; None where there is none. ``mat_12`` (frame 1
+        from the body, the epoch's end) turns a feed's bridges' body-axis variances into the states'
+        (:func:`bridge_noise`)."""
+        r_extra: FloatArray | None = self.uncharged[M1 : M2 + 1].copy() if self.has_uncharged else None
+        q_extra: FloatArray | None = self.counts.q_extra if self.counts.q_extra.any() else None
+        c = self.counts
+        if (c.bridge_q is not None or self.bridge_r is not None) and mat_12 is not None:
+            if c.bridge_q is not None:
+                q = bridge_noise(c.bridge_q, mat_12)
+                q_extra = q if q_extra is None else q_extra + q
+            if self.bridge_r is not None:
+                r = bridge_noise(self.bridge_r, mat_12)[M1 : M2 + 1]
+                r_extra = r if r_extra is None else r_extra + r
         return q_extra, r_extra
 
     def next_epoch(self) -> EpochCounts:

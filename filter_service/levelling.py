@@ -18,7 +18,7 @@ from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, EARTH_RATE_RAD_S, ME
 
 from .config import ErectionConfig
 from .feed_setup import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with_wire_noise
-from .pairing import Sample
+from .samples import Sample
 
 if TYPE_CHECKING:
     from .fronts import FrontEnd

@@ -28,25 +28,11 @@ from numpy.typing import NDArray
 
 from sdins.protocol.contract import ACCUM_MODULO, SAMPLE_TAG_MODULO
 
+from .samples import Sample
+
 FloatArray = NDArray[np.floating[Any]]
 TAG_MODULO = SAMPLE_TAG_MODULO  # the increments' SampleTag: SampleIndex mod this (sdins.dbc)
 SHORT_MEAN = 8  # samples in the mean used for short gaps
-
-
-@dataclass(slots=True)
-class Sample:
-    """One IMU sample: increments over its period, body axes."""
-
-    index: int
-    dtheta: FloatArray  # rad
-    dv: FloatArray  # m/s
-    imputed_dtheta: bool = False
-    imputed_dv: bool = False
-    gap: int = 0  # for an imputed sample: the length of the run of samples lost around it
-    synced: bool = False  # the IMU's running sums were matched at this sample (lost data recovered)
-    baseline: bool = False  # the first sums seen mid-stream: what was imputed before stays unrecovered
-    duration_s: float = 0.0  # what it spans, s (a feed profile's samples; 0: the stream's fixed period)
-    span: int = 1  # the stream's samples it stands for (a feed's imputed sample over a hole: the hole's)
 
 
 class _Instrument:

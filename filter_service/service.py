@@ -41,8 +41,8 @@ from .front_native import IMU_MESSAGES, NativeFront
 from .fronts import FrontEnd, front_end
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
-from .pairing import Sample
 from .results import EpochResult
+from .samples import Sample
 from .scoring import TRUTH_MESSAGES, TruthScorer
 from .sink import Sink
 from .strapdown import Strapdown
@@ -365,6 +365,7 @@ class ErectionService:
         strapdown = Strapdown(self.config.latitude_deg, T)
         strapdown.start_at(lev.coarse.mat_0b)
         self.carrier = Carrier(TimedEpochs(self.config.dt_s, T), strapdown, lev.coarse.gyro_bias_b)
+        self.carrier.on_bridged = self.ledger.bridged
         self.state = State.ALIGNING
         return self._run(window)
 
@@ -394,7 +395,7 @@ class ErectionService:
     def _close_epoch(self) -> EpochResult:
         assert self.carrier is not None
         sd, counts = self.carrier.strapdown, self.ledger.counts
-        stepped = self.closer.step(self.filter, sd.m.copy(), sd.mat_12, counts, self.ledger.extras())
+        stepped = self.closer.step(self.filter, sd.m.copy(), sd.mat_12, counts, self.ledger.extras(sd.mat_12))
         self._take_held()  # the truth of this epoch's last sample, held back until the estimate was out
         coarse = None if self.levelled is None else self.levelled.coarse
         heading_known = coarse is None or coarse.heading != "unknown"

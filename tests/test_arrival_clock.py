@@ -47,8 +47,8 @@ def _arrivals(
 def _run(
     profile: str, arrivals: list[float], keep: list[int] | None = None, jitter_s: float | None = None
 ) -> tuple[list[int], FeedSampler]:
-    """Feed a sampler the readings ``keep`` (indices, default all) at their arrivals; returns the slots of
-    the readings (imputed samples left out) and the sampler."""
+    """Feed a sampler the readings ``keep`` (indices, default all) at their arrivals, then end the stream;
+    returns the slots of the readings (imputed samples left out) and the sampler."""
     p = load_profile(profile)
     if jitter_s is not None:
         p = dataclasses.replace(p, arrival_jitter_s=jitter_s)
@@ -58,6 +58,7 @@ def _run(
     for k in range(len(arrivals)) if keep is None else keep:
         r = Reading(arrivals[k], None, np.zeros(3), ACCEL, k % M if M > 1 else None)
         slots += [x.index for x in s.add(r) if not x.gap]
+    slots += [x.index for x in s.flush() if not x.gap]  # (samples held until the clock judged them)
     return slots, s
 
 

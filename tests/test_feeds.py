@@ -133,13 +133,16 @@ def test_bosch_crc_and_counter_are_checked() -> None:
     assert dec.feed(_msg(fid, bytes(bad), ext)) == [] and dec.counts["bad_crc"] == 1
     assert crc8(data[:7], 0x1D, 0xFF, 0xFF) == data[7]
     # frames of two samples (counters 3 and 4) do not make one: the first sample ends incomplete when
-    # the second is whole
+    # the second is whole, with the axes its one frame carried (the rest NaN: bridged by the sampler)
     f4 = enc.frames(4, 0.05, np.zeros(3), np.array([0.0, 0.0, 9.80665]))
     out = dec.feed(_msg(*frames[1][:2], ext)) + dec.feed(_msg(*f4[0][:2], ext))
     assert out == [] and dec.counts["incomplete"] == 0
     out = [r for fr in f4[1:] for r in dec.feed(_msg(*fr[:2], ext))]
-    assert len(out) == 1 and out[0].complete and out[0].counter == 4  # counter 4's three frames: a sample
-    assert dec.counts["incomplete"] == 1  # counter 3's one frame of three: no instrument whole
+    assert [r.counter for r in out] == [3, 4] and out[1].complete  # counter 4's three frames: a sample
+    part = out[0]  # counter 3's one frame of three: one gyro axis and one accelerometer axis
+    assert not part.complete and part.gyro is not None and part.accel is not None
+    assert np.count_nonzero(np.isfinite(part.gyro)) == 1 and np.count_nonzero(np.isfinite(part.accel)) == 1
+    assert dec.counts["incomplete"] == 1
 
 
 def test_bosch_frames_swapped_across_two_samples_or_sent_twice_lose_nothing() -> None:
@@ -281,13 +284,14 @@ def test_parse_mount_refuses_what_is_no_rotation() -> None:
 
 def _counted(profile: str, arrivals: list[tuple[float, int]]) -> tuple[list[int], FeedSampler]:
     """Slots given to readings with (arrival s, counter): the samples that are readings, in order
-    (a sample imputed over a loss is left out)."""
+    (a sample imputed over a loss is left out), the stream ended after them."""
     s = FeedSampler(load_profile(profile))
     M = s.profile.counter_modulo
     idx = []
     for t, k in arrivals:
         r = Reading(t, None, np.zeros(3), np.array([0.0, 0.0, 9.8]), None if M == 0 else k % M)
         idx += [x.index for x in s.add(r) if not x.gap]
+    idx += [x.index for x in s.flush() if not x.gap]  # (the samples after a hole wait for the bridge)
     return idx, s
 
 

@@ -212,10 +212,14 @@ class FeedDecoder:
                     return out
                 if self._group:
                     out += self._emit()
+            elif name in self._group and t - self._arrivals[name] >= DUPLICATE_PERIODS * p.period_s:
+                out += self._emit()  # a sample's data a period on: the next sample's, its time frame lost
             elif p.time_signal.message not in self._group:
-                self.counts["frames"] -= 1
-                self.counts["no_time"] += 1  # data before any time frame: not a sample we can place
-                return out
+                if self._ticks is None or t - self._last_arrival < DUPLICATE_PERIODS * p.period_s:
+                    self.counts["frames"] -= 1
+                    self.counts["no_time"] += 1  # data before any time frame, or at once after a whole sample
+                    return out
+                # (else the next sample's data, its time frame lost: a sample the sampler places by its neighbours)
             elif name in self._group:  # the same data twice in one sample: the one nearer the last sample's
                 self.counts["frames"] -= 1
                 self.counts["repeated_frame"] += 1
@@ -353,16 +357,17 @@ class FeedDecoder:
         device_s = None
         if p.time_signal is not None:
             tv = group.get(p.time_signal.message)
-            if tv is None:
+            if tv is None and self._ticks is None:
                 self.counts["no_time"] += 1
                 return []
-            device_s = self._unwrap(int(tv[p.time_signal.signal]))
+            # (None: a sample whose time frame was lost; the sampler places it between its neighbours)
+            device_s = None if tv is None else self._unwrap(int(tv[p.time_signal.signal]))
         gyro = self._vector(p.gyro, group)
         accel = self._vector(p.accel, group)
         if gyro is None and accel is None:  # not one instrument whole: nothing to place, counted
             self.counts["incomplete"] += 1
             return []
-        if gyro is None or accel is None:
+        if gyro is None or accel is None or _partial(gyro) or _partial(accel):
             self.counts["incomplete"] += 1
         self.counts["samples"] += 1
         return [Reading(arrival_s, device_s, gyro, accel, counter)]
@@ -381,11 +386,21 @@ class FeedDecoder:
         return self._device_s
 
     def _vector(self, inst: Instrument, group: dict[str, dict[str, Any]]) -> FloatArray | None:
+        """An instrument's value in SI (sensor axes); None when none of its frames came, NaN on the axes
+        whose frame did not (an instrument spread over several frames keeps the axes that came)."""
         try:
-            raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
             scale = 1.0
             if inst.exponent is not None:
                 scale = 2.0 ** -float(group[inst.exponent.message][inst.exponent.signal])
+        except KeyError:
+            return None
+        if inst.quantity != "delta_quaternion" and any(r.message not in group for r in inst.signals):
+            if not any(r.message in group for r in inst.signals):
+                return None
+            part = [float(group[r.message][r.signal]) if r.message in group else math.nan for r in inst.signals]
+            return np.array(part) * (inst.to_si * scale)
+        try:
+            raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
         except KeyError:
             return None
         if inst.quantity == "delta_quaternion":
@@ -399,3 +414,8 @@ class FeedDecoder:
             self.counts["bad_value"] += 1
             return None
         return value
+
+
+def _partial(v: FloatArray) -> bool:
+    """An instrument's value with some axes missing (NaN)."""
+    return bool(np.isnan(v).any())

@@ -50,6 +50,7 @@ class FeedEncoder:
         self.source = profile.j1939_source if source is None else source
         self.saturated = 0
         self._carry = {"gyro": np.zeros(4), "accel": np.zeros(3)}
+        self._total: dict[str, Any] = {}  # an integrated instrument's running sum, whole counts (wrapped)
         self._ids: dict[str, int] = {}
         for name in profile.messages:
             m = profile.db.get_message_by_name(name)
@@ -88,6 +89,17 @@ class FeedEncoder:
             biggest = float(np.max(np.abs(v))) or 1e-300
             exponent = max(0, min(EXPONENT_MAX, math.floor(math.log2(32767.0 / biggest))))
             scale = 2.0**-exponent
+        if inst.quantity == "integrated":  # the running sum's counts, wrapped (the carry: what is not a count yet)
+            carry = self._carry[kind]
+            run = v / scale + carry[:3]
+            whole = np.round(run)
+            carry[:3] = run - whole
+            wrap = round(inst.wrap_si / inst.to_si / scale)
+            total = (self._total.get(kind, np.zeros(3, dtype=np.int64)) + whole.astype(np.int64)) % wrap
+            self._total[kind] = total
+            s0 = p.db.get_message_by_name(inst.signals[0].message).get_signal_by_name(inst.signals[0].signal)
+            signed = np.where(total >= wrap // 2, total - wrap, total) if s0.is_signed else total
+            return (signed * scale).tolist(), exponent
         if inst.quantity == "increment":  # the remainder is carried in the signals' unit (the exponent may change)
             carry = self._carry[kind]
             want = v + carry[:3]

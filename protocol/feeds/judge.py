@@ -67,6 +67,8 @@ class FrameJudge:
                 if ref.message == m.name and int(raw[ref.signal]) in bad:
                     return "invalid_value"
         for sig, _, quantity, to_si, limit, exp in checks:
+            if quantity == "integrated":
+                continue  # a running sum may be anything: the sampler judges its steps
             v = float(values[sig]) * to_si
             if exp is not None:
                 v *= 2.0 ** -float(values[exp])

@@ -1,7 +1,7 @@
 """The shipped feed profiles' names (no imports: the command line's help lists them at once)."""
 
 SHIPPED = ("bosch-mm7", "j1939", "xsens-mti", "xsens-mti-rates")  # CAN
-SERIAL_SHIPPED = ("kvh-1750", "stim300", "xsens-xbus")  # serial datagrams (protocol/serial)
+SERIAL_SHIPPED = ("kvh-1750", "stim300", "stim300-integrated", "xsens-xbus")  # serial datagrams (protocol/serial)
 NATIVE = "native"  # sdins.dbc's own pulse-count frames (the default; not a profile file)
 
 

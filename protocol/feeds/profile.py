@@ -25,7 +25,11 @@ UNITS: dict[str, dict[str, float]] = {
     "rate_accel": {"m/s^2": 1.0, "g": STANDARD_GRAVITY_MPS2},
     "increment_accel": {"m/s": 1.0},
 }
-QUANTITIES = {"gyro": ("rate", "increment", "delta_quaternion"), "accel": ("rate", "increment")}
+UNITS["integrated_gyro"], UNITS["integrated_accel"] = UNITS["increment_gyro"], UNITS["increment_accel"]
+QUANTITIES = {
+    "gyro": ("rate", "increment", "delta_quaternion", "integrated"),
+    "accel": ("rate", "increment", "integrated"),
+}
 #: What an IMU on a launch pad can read, per axis, unless its profile says otherwise: a reading beyond
 #: is no reading (a corrupted or foreign frame) and is refused, counted ``beyond_limits``.
 DEFAULT_LIMITS = {"rate_deg_s": 20.0, "accel_mps2": 2.0 * STANDARD_GRAVITY_MPS2}
@@ -48,9 +52,11 @@ class Instrument:
 
     Attributes
     ----------
-    quantity : {"rate", "increment", "delta_quaternion"}
-        A rate (deg/s, rad/s, m/s^2, g) over the sample, an increment over it (rad, deg, m/s), or a
-        rotation increment as a quaternion (w, x, y, z).
+    quantity : {"rate", "increment", "delta_quaternion", "integrated"}
+        A rate (deg/s, rad/s, m/s^2, g) over the sample, an increment over it (rad, deg, m/s), a
+        rotation increment as a quaternion (w, x, y, z), or the running sum of the increments since the
+        device started (rad, deg, m/s; it wraps every ``wrap_si``): a lost sample then costs nothing,
+        the next reading brings what it held.
     signals : tuple of SignalRef
         The x, y, z components (w, x, y, z for a quaternion), sensor axes.
     to_si : float
@@ -59,6 +65,8 @@ class Instrument:
         A per-frame exponent ``e``: the value is ``signal * 2**-e``.
     resolution_si : float
         One count in SI (rad/s, rad, m/s^2 or m/s): what the quantization noise of the filter is built on.
+    wrap_si : float
+        ``integrated``: the span after which the running sum wraps, SI (0: it does not).
     """
 
     quantity: str
@@ -67,6 +75,7 @@ class Instrument:
     to_si: float
     exponent: SignalRef | None
     resolution_si: float
+    wrap_si: float = 0.0
 
 
 @dataclass(frozen=True)

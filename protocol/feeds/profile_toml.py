@@ -138,7 +138,7 @@ def _known_keys(name: str, table: str, data: Any, keys: set[str]) -> None:
 def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
     if not isinstance(data, dict):
         raise ValueError(f"{_where(name, f'[{kind}]')} is missing (a table with quantity, signals, unit)")
-    _known_keys(name, f"[{kind}]", data, {"quantity", "signals", "unit", "exponent", "resolution"})
+    _known_keys(name, f"[{kind}]", data, {"quantity", "signals", "unit", "exponent", "resolution", "wrap"})
     quantity = _choice(name, f"[{kind}] quantity", data.get("quantity"), QUANTITIES[kind])
     n = 4 if quantity == "delta_quaternion" else 3
     signals = data.get("signals")
@@ -149,7 +149,8 @@ def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
     if quantity == "delta_quaternion":
         to_si = 1.0
     else:
-        table = UNITS[f"{quantity}_{kind}" if quantity == "increment" else ("rate" if kind == "gyro" else "rate_accel")]
+        per = f"{quantity}_{kind}" if quantity in ("increment", "integrated") else None
+        table = UNITS[per or ("rate" if kind == "gyro" else "rate_accel")]
         if unit not in table:
             raise ValueError(f"{_where(name, f'[{kind}] unit')} must be one of {', '.join(table)}, got {unit!r}")
         to_si = table[unit]
@@ -163,7 +164,23 @@ def _instrument(name: str, kind: str, data: Any, db: Any) -> Instrument:
         resolution = 2.0 * max(scales)  # rad of rotation per count of the vector part
     else:
         resolution = max(scales) * to_si
-    return Instrument(quantity, refs, str(unit), to_si, exponent, resolution)
+    wrap = _wrap(name, kind, quantity, data)
+    return Instrument(quantity, refs, str(unit), to_si, exponent, resolution, wrap * max(scales) * to_si)
+
+
+def _wrap(name: str, kind: str, quantity: str, data: dict[str, Any]) -> float:
+    """``[gyro|accel] wrap``: the counts after which an integrated reading wraps (needed with
+    ``quantity = "integrated"``, refused without it)."""
+    if quantity != "integrated":
+        if "wrap" in data:
+            raise ValueError(f"{_where(name, f'[{kind}] wrap')} goes with quantity = 'integrated' (a running sum)")
+        return 0.0
+    if "wrap" not in data:
+        raise ValueError(
+            f"{_where(name, f'[{kind}] wrap')} is needed with quantity = 'integrated': the counts after which "
+            "the running sum wraps (2^24 for a 24-bit field)"
+        )
+    return _number(name, f"[{kind}] wrap", data["wrap"], gt=1.0)
 
 
 def _load_dbc(name: str, base: Path, dbc: Any) -> Any:

@@ -41,9 +41,9 @@ class Reading:
         The device's sample time (unwrapped), where the feed carries one.
     gyro : ndarray, shape (3,), or None
         Rate (rad/s) or increment (rad; a delta quaternion as its rotation vector); None when its
-        frames did not come.
+        frames did not come, NaN on an axis whose frame did not (an instrument over several frames).
     accel : ndarray, shape (3,), or None
-        Specific force (m/s^2) or velocity increment (m/s); None when its frames did not come.
+        Specific force (m/s^2) or velocity increment (m/s); None or NaN as ``gyro``.
     counter : int or None
         The sample's rolling counter (``group = "counter"``: ``0 .. modulo - 1``), else None.
     """
@@ -56,4 +56,6 @@ class Reading:
 
     @property
     def complete(self) -> bool:
-        return self.gyro is not None and self.accel is not None
+        """Both instruments came, every axis (an axis whose frame was lost is NaN)."""
+        g, a = self.gyro, self.accel
+        return g is not None and a is not None and not (np.isnan(g).any() or np.isnan(a).any())

@@ -23,6 +23,7 @@ and saturates at the field's range (counted).
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from typing import Any, Literal
 
@@ -63,8 +64,8 @@ class SerialDecoder:
             used += [f for f in (p.gyro_status, p.accel_status, p.counter_field) if f is not None]
             self._reader = p.layout.reader(used)
         self._batch = self._reader is not None and p.gyro.quantity != "delta_quaternion"
-        self._limit_g = p.max_rate_rad_s * (p.period_s if p.gyro.quantity == "increment" else 1.0)
-        self._limit_a = p.max_accel_mps2 * (p.period_s if p.accel.quantity == "increment" else 1.0)
+        self._limit_g = _limit(p.gyro, p.max_rate_rad_s, p.period_s)
+        self._limit_a = _limit(p.accel, p.max_accel_mps2, p.period_s)
 
     def feed(self, data: bytes | bytearray | memoryview, t: float) -> list[Reading]:
         """Bytes read at ``t`` (s); returns the readings of the datagrams they completed."""
@@ -173,6 +174,14 @@ class SerialDecoder:
         return np.array(values) if all(abs(x) <= limit for x in values) else False
 
 
+def _limit(inst: Instrument, per_s: float, period_s: float) -> float:
+    """What one reading of ``inst`` may be, SI: the limit over a sample (a running sum: anything; the
+    sampler judges its steps)."""
+    if inst.quantity == "integrated":
+        return math.inf
+    return per_s * (period_s if inst.quantity == "increment" else 1.0)
+
+
 class SerialEncoder:
     """Samples in sensor axes and SI in, a serial profile's datagrams out (module docstring).
 
@@ -186,6 +195,7 @@ class SerialEncoder:
         self.profile = profile
         self.saturated = 0
         self._carry = {"gyro": np.zeros(3), "accel": np.zeros(3)}
+        self._total: dict[str, Any] = {}  # an integrated instrument's running sum, whole counts (wrapped)
         self._raw_counter = 0
         self._n = 0  # datagrams made
         self._fields = {f.name: f for f in profile.layout.fields}
@@ -203,6 +213,8 @@ class SerialEncoder:
             counts = np.round(want)
             self._carry[kind] = np.asarray(want - counts, dtype=float)[1:]
             return [int(c) for c in counts]
+        if inst.quantity == "integrated":
+            return [int(c) for c in self._integrated(kind, inst, v[None, :])[0]]
         want = v / inst.to_si
         if self._fields[inst.signals[0].signal].type in FLOAT_TYPES:
             return [float(x) for x in want]  # (a float field carries the value; its rounding is the float's)
@@ -225,6 +237,8 @@ class SerialEncoder:
         remainder carried through them; sample by sample where a count saturates or a quaternion is
         carried in integers."""
         is_float = self._fields[inst.signals[0].signal].type in FLOAT_TYPES
+        if inst.quantity == "integrated":
+            return self._integrated(kind, inst, v)
         if v.shape[0] == 1:  # (one datagram: the scalar arithmetic, the same counts, no numpy overhead)
             return np.array([self._counts(kind, inst, v[0])])
         if inst.quantity == "delta_quaternion":
@@ -250,6 +264,22 @@ class SerialEncoder:
         counts = np.round(want)
         self.saturated += int(np.count_nonzero((counts < lo) | (counts > hi)))
         return np.clip(counts, lo, hi).astype(np.int64)
+
+    def _integrated(self, kind: str, inst: Instrument, v: FloatArray) -> Any:
+        """``m`` samples' increments (m, 3) as the running sum's counts after each, wrapped into the
+        field's range (``wrap``): ``round(S_k)`` of the sum ``S`` since the start, kept exactly in whole
+        counts and a carried remainder."""
+        signed = FIELD_TYPES[self._fields[inst.signals[0].signal].type][2]
+        wrap = round(inst.wrap_si / inst.to_si)
+        run = self._carry[kind] + np.cumsum(v / inst.to_si, axis=0)
+        whole = np.round(run)
+        total = self._total.get(kind, np.zeros(3, dtype=np.int64))
+        counts = (total + whole.astype(np.int64)) % wrap
+        if signed:
+            counts = np.where(counts >= wrap // 2, counts - wrap, counts)
+        self._total[kind] = (total + whole[-1].astype(np.int64)) % wrap
+        self._carry[kind] = run[-1] - whole[-1]
+        return counts
 
     def datagram(
         self,

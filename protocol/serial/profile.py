@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any, cast
 
 from ..feeds.names import SERIAL_SHIPPED
-from ..feeds.profile import DEFAULT_LIMITS, UNITS, FloatArray, Instrument, SignalRef
-from ..feeds.profile_toml import GRADE_KEYS, LIMIT_KEYS, _choice, _number, _where, parse_mount
+from ..feeds.profile import DEFAULT_LIMITS, QUANTITIES, UNITS, FloatArray, Instrument, SignalRef
+from ..feeds.profile_toml import GRADE_KEYS, LIMIT_KEYS, _choice, _number, _where, _wrap, parse_mount
 from ..fields import read_toml
 from ..units import DEG_TO_RAD
 from .layout import FIELD_TYPES, ByteOrder, Checksum, Field, Layout
@@ -32,7 +32,7 @@ TOP_KEYS |= {"axes", "mount", "datagram", "gyro", "accel", "status", "counter", 
 DATAGRAM_KEYS = {"header", "terminator", "fields", "checksum"}
 XBUS_KEYS = {"format", "items", "frame"}  # an Xbus MTData2 message: items, not fixed fields
 CHECKSUM_KEYS = {"kind", "poly", "init", "xorout", "reflect", "start", "pad_to", "order"}
-INSTRUMENT_KEYS = {"quantity", "fields", "unit", "per_count", "status", "valid_bits", "resolution"}
+INSTRUMENT_KEYS = {"quantity", "fields", "unit", "per_count", "status", "valid_bits", "resolution", "wrap"}
 FLOAT_TYPES = ("float32", "float64")
 BITS_PER_BYTE_ON_THE_LINE = 10  # 8N1: a start bit, 8 data bits, a stop bit
 
@@ -196,8 +196,7 @@ def _layout(name: str, d: dict[str, Any]) -> Layout | MtData2Layout:
 
 def _instrument(name: str, kind: str, d: Any, layout: Layout | MtData2Layout) -> tuple[Instrument, str | None, int]:
     d = _keys(name, f"[{kind}]", d, INSTRUMENT_KEYS)
-    quantities = ("rate", "increment", "delta_quaternion") if kind == "gyro" else ("rate", "increment")
-    quantity = _choice(name, f"[{kind}] quantity", d.get("quantity"), quantities)
+    quantity = _choice(name, f"[{kind}] quantity", d.get("quantity"), QUANTITIES[kind])
     names = d.get("fields")
     known = {f.name for f in layout.fields}
     n = 4 if quantity == "delta_quaternion" else 3
@@ -234,7 +233,8 @@ def _instrument(name: str, kind: str, d: Any, layout: Layout | MtData2Layout) ->
     else:
         resolution = to_si  # one count
     refs = tuple(SignalRef("datagram", n) for n in names)
-    return Instrument(quantity, refs, unit, to_si, None, resolution), status, valid
+    wrap = _wrap(name, kind, quantity, d) * to_si
+    return Instrument(quantity, refs, unit, to_si, None, resolution, wrap), status, valid
 
 
 def serial_profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> SerialProfile:

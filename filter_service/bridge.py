@@ -1,0 +1,469 @@
+"""A feed's lost samples bridged from both sides, and what the bridge cannot know, as a variance.
+
+A feed's sample may come with an instrument, or some of its axes, missing: a lost frame of a two-frame
+sample (J1939's ARI without its ACCS), one of a Bosch MM7's three frames, a datagram the line damaged,
+a hole the counter or the clock found. The :class:`Bridge` takes a feed's samples in order (sensor
+axes; what is missing is NaN), holds a sample with a hole until the samples after the hole have come,
+fills the hole from both sides and releases the samples in order, each bridged one with the variance of
+what the bridge could not know (:attr:`~.samples.Sample.bridge_var`). A sample with nothing missing,
+when nothing is held, goes straight through: a clean feed's samples are the ones it would give without
+a bridge, bit for bit.
+
+**The fill.** A hole of ``n`` samples is filled by the rate interpolated linearly between the mean
+``B`` of the ``k_b`` samples before it and the mean ``A`` of the ``k_a`` samples after it (the windows'
+centres), ``k = min(n, WAIT_S / T)`` on each side: the last value held is a worse guess on a pad
+that rocks, and the epoch's mean a worse one still.
+
+**The law** (one for a lost sample, ten, and a 0.3 s burst). What the fill leaves unknown is measured
+on the feed's own recent samples (:data:`HISTORY_S` of them, per axis): the same bridge laid over every
+stretch of ``n`` samples that did come,
+
+    e_j = S(j, j + n) - n (B_j + lambda (A_j - B_j)),    V(n) = robust mean of e_j^2,
+
+with ``S`` the stretch's sum and ``lambda`` the interpolation's weight at the hole's centre; robust: the
+mean square winsorised at :data:`CLIP` robust sigmas, so that a stray value does not make it and the
+signal's own spread does. ``V(n)`` is at least ``n`` times the profile's floor per sample (a count's
+rounding, ``q^2 / 12``, and the grade's white noise, ``w^2 T``). A white increment (a sensor's noise, a
+pad whose rate is rough at the sample's scale) gives ``V(1) = 1.5 sigma^2``; a smooth one little more
+than its curvature. A hole longer than the history can measure takes ``V`` of the longest stretch it
+can, grown as ``n^3`` (a rate that wanders: the fastest a bridge's error grows).
+
+**Where it goes.** An increment or a rate lost is lost for good: its variance is the filter's process
+noise on the states it disturbs (the tilt for an angle increment, the integrators for a velocity one;
+:meth:`~.ledger.EpochLedger.extras`). A device's running sums (``quantity = "integrated"``) bring the
+hole's total with the next reading (the *carrier*): the fill is then made to add up to it, and what is
+left is only how the total is spread over the hole (``V / 4`` of the hole with its carrier, an
+epoch's reading less exact while it ends inside the hole), never a loss (``persists`` False).
+
+>>> import numpy as np
+>>> from sdins.filter_service.samples import Sample
+>>> b = Bridge(0.01, (np.zeros(3), np.zeros(3)))
+>>> ramp = [Sample(i, np.full(3, 1e-3 * i), np.zeros(3), duration_s=0.01) for i in range(64)]
+>>> len(b.push_many(ramp))  # nothing lost: through at once
+64
+>>> lost = Sample(64, np.full(3, np.nan), np.zeros(3), imputed_dtheta=True, gap=1, duration_s=0.01)
+>>> b.push(lost)  # held until the sample after it came
+[]
+>>> out = b.push(Sample(65, np.full(3, 0.065), np.zeros(3), duration_s=0.01))
+>>> [round(float(s.dtheta[0]), 6) for s in out], out[0].bridge_var[:3].tolist()
+([0.064, 0.065], [0.0, 0.0, 0.0])
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .samples import Sample
+
+FloatArray = NDArray[np.floating[Any]]
+
+HISTORY_S = 10.0  # the recent samples the law is measured on
+HISTORY_ROWS = (256, 1 << 15)  # ... at least and at most this many
+WAIT_S = 0.5  # the windows each side of a hole: at most this long (a hole waits for its after-window)
+MIN_POSITIONS = 32  # stretches the law needs (fewer: the hole waits for more history, MAX_HOLD_S at most)
+MAX_HOLD_S = 2.0
+CACHE_SHARE = 1.0 / 16.0  # the law of one (n, k_b, k_a) is measured again after this share of the history
+CLIP = 3.0  # robust sigmas the squared errors are winsorised at
+_MEDIAN_CHI2_1 = 0.4549364231195724  # the median of a chi-square of one degree: median(z^2)
+_CLIPPED_MEAN = 0.9950138  # E[min(z^2, CLIP^2)] of a standard normal z
+GAP_BUCKETS = ((1, "1"), (9, "2-9"), (99, "10-99"), (999, "100-999"), (math.inf, "1000+"))
+GYRO, ACCEL = 0, 1  # the instruments, in the order of bridge_var's halves
+
+
+def robust_mean_square(e: FloatArray) -> FloatArray:
+    """Per column of ``e`` (m, 3): the mean of ``e^2`` winsorised at :data:`CLIP` robust sigmas (the
+    median's), scaled to be the variance of a normal ``e``; a stray value moves it by at most
+    ``CLIP^2`` robust variances over ``m``."""
+    e2 = e * e
+    cap = (CLIP * CLIP / _MEDIAN_CHI2_1) * np.median(e2, axis=0)
+    out: FloatArray = np.minimum(e2, cap).mean(axis=0) / _CLIPPED_MEAN
+    return out
+
+
+def gap_bucket(n: int) -> str:
+    """The JSON's name of a gap of ``n`` samples' length class."""
+    return next(name for top, name in GAP_BUCKETS if n <= top)
+
+
+class History:
+    """One instrument's recent samples, one row a stream sample (sensor axes, per nominal period): a
+    ring, and the law measured on it.
+
+    Parameters
+    ----------
+    rows : int
+        The ring's length.
+    """
+
+    def __init__(self, rows: int) -> None:
+        if rows < 8:
+            raise ValueError(f"a history needs at least 8 rows, got {rows}")
+        self.rows = rows
+        self.x = np.zeros((rows, 3))
+        self.nan = np.ones(rows, dtype=bool)  # not known yet (a hole not filled)
+        self.bridged = np.zeros(rows, dtype=bool)  # a bridge's estimate (kept out of the law)
+        self.n = 0  # rows written since the stream's start
+        self._cache: dict[tuple[int, int, int], tuple[int, FloatArray, int]] = {}
+
+    @property
+    def oldest(self) -> int:
+        """The oldest row still in the ring."""
+        return max(0, self.n - self.rows)
+
+    def write(self, x: FloatArray, span: int = 1) -> None:
+        """``span`` rows of the value ``x`` (3,), NaN where not known."""
+        if span == 1:
+            i = self.n % self.rows
+            self.x[i] = x
+            self.nan[i] = x[0] != x[0] or x[1] != x[1] or x[2] != x[2]  # (NaN, without numpy's overhead)
+            self.bridged[i] = False
+            self.n += 1
+            return
+        self.write_many(np.broadcast_to(x, (span, 3)))
+
+    def write_many(self, X: FloatArray) -> None:
+        """Rows ``X`` (m, 3), at once (NaN where not known)."""
+        m = X.shape[0]
+        if m > self.rows:
+            self.n += m - self.rows
+            X, m = X[-self.rows :], self.rows
+        i = self.n % self.rows
+        first = min(m, self.rows - i)
+        nan: NDArray[np.bool_] = np.asarray(np.isnan(X).any(axis=1))
+        for (a, b), (c, d) in (((i, i + first), (0, first)), ((0, m - first), (first, m))):
+            self.x[a:b] = X[c:d]
+            self.nan[a:b] = nan[c:d]
+            self.bridged[a:b] = False
+        self.n += m
+
+    def get(self, r0: int, r1: int) -> FloatArray:
+        """Rows ``r0 .. r1 - 1`` (still in the ring), in order, (r1 - r0, 3)."""
+        idx = np.arange(r0, r1) % self.rows
+        out: FloatArray = self.x[idx]
+        return out
+
+    def fill(self, r0: int, X: FloatArray) -> None:
+        """Rows from ``r0`` set to a bridge's estimate ``X`` (m, 3) (those already gone are skipped)."""
+        rows = np.arange(r0, r0 + X.shape[0])
+        keep = rows >= self.oldest
+        idx = rows[keep] % self.rows
+        self.x[idx] = X[keep]
+        self.nan[idx] = False
+        self.bridged[idx] = True
+
+    def law(self, n: int, kb: int, ka: int) -> tuple[FloatArray, int]:
+        """The variance (3,) of the bridge of ``n`` rows from ``kb`` before and ``ka`` after, measured on
+        the ring (module docstring), and how many stretches it was measured on (0: none could be)."""
+        key = (n, kb, ka)
+        hit = self._cache.get(key)
+        if hit is not None and self.n - hit[0] < max(1, round(CACHE_SHARE * self.rows)):
+            return hit[1], hit[2]
+        m = min(self.n, self.rows)
+        idx = np.arange(self.n - m, self.n) % self.rows
+        nan, bridged = self.nan[idx], self.bridged[idx]
+        x = np.where(nan[:, None], 0.0, self.x[idx])
+        J = np.arange(kb, m - n - ka + 1)
+        if J.size == 0:
+            return np.zeros(3), 0
+        S = np.vstack([np.zeros((1, 3)), np.cumsum(x, axis=0)])
+        B = (S[J] - S[J - kb]) / kb if kb else None
+        A = (S[J + n + ka] - S[J + n]) / ka if ka else None
+        e = S[J + n] - S[J] - n * interpolated(B, A, n, kb, ka)
+        lo, hi = J - kb, J + n + ka
+        bad_any = np.concatenate([[0], np.cumsum(nan | bridged)])
+        clean = bad_any[hi] - bad_any[lo] == 0
+        if np.count_nonzero(clean) < MIN_POSITIONS:  # (a lossy stream: its bridged rows are estimates too)
+            bad_nan = np.concatenate([[0], np.cumsum(nan)])
+            clean = bad_nan[hi] - bad_nan[lo] == 0
+        e = e[clean]
+        if e.shape[0] == 0:
+            return np.zeros(3), 0
+        var = robust_mean_square(e)
+        self._cache[key] = (self.n, var, int(e.shape[0]))
+        return var, int(e.shape[0])
+
+    def first_differences(self) -> FloatArray | None:
+        """The robust mean square of the known rows' steps (3,) (None: fewer than three known rows):
+        what a stream too short for the law is charged per row (``2 sigma^2`` of a white one, more
+        than the law's ``1.5 sigma^2``)."""
+        m = min(self.n, self.rows)
+        idx = np.arange(self.n - m, self.n) % self.rows
+        known = ~self.nan[idx]
+        x = self.x[idx]
+        d = (x[1:] - x[:-1])[known[1:] & known[:-1]]
+        return robust_mean_square(d) if d.shape[0] >= 2 else None
+
+
+def interpolated(
+    B: FloatArray | None, A: FloatArray | None, n: int, kb: int, ka: int, at: FloatArray | float | None = None
+) -> FloatArray:
+    """The rate (per row) interpolated between the before-window's mean ``B`` and the after-window's
+    ``A`` (their centres ``kb / 2`` before the hole and ``ka / 2`` after it), at ``at`` rows into the
+    hole (its centre by default); one side only: that side's mean."""
+    if B is None and A is None:
+        raise ValueError("a bridge needs a sample on one side at least")
+    if A is None:
+        assert B is not None
+        return B
+    if B is None:
+        return A
+    pos = 0.5 * n if at is None else at
+    lam = (np.asarray(pos) + 0.5 * kb) / (n + 0.5 * (kb + ka))
+    if np.ndim(lam):
+        lam = np.asarray(lam)[:, None]
+    out: FloatArray = B + lam * (A - B)
+    return out
+
+
+@dataclass
+class _Held:
+    """A sample the bridge holds: its increments (sensor axes; NaN where missing) and what it owes."""
+
+    s: Sample
+    span: int
+    holes: int = 0  # holes (per instrument) it is part of that are not filled yet
+    var: FloatArray = field(default_factory=lambda: np.zeros(6))
+    persists: bool = True
+    recovers: bool = False
+    bridged: bool = False
+
+
+@dataclass
+class _Hole:
+    """One instrument's run of samples with something missing (and, integrated, its carrier)."""
+
+    row: int  # its first row in the instrument's history
+    items: list[_Held] = field(default_factory=list)
+    n: int = 0  # rows
+    after: int = 0  # rows come whole after it
+    total: FloatArray | None = None  # integrated: the hole's total and its carrier's, brought by the carrier
+    carrier: _Held | None = None
+
+
+class Bridge:
+    """A feed's samples in (sensor axes, missing increments NaN), the same samples out, holes bridged
+    (module docstring).
+
+    Parameters
+    ----------
+    period_s : float, s
+        The feed's nominal sample period.
+    floor : (ndarray, ndarray), each shape (3,)
+        The gyros' (rad^2) and accelerometers' ((m/s)^2) variance floor per sample, sensor axes.
+    integrated : (bool, bool)
+        The gyros' and accelerometers' readings are running sums: a hole's total comes with the
+        sample after it (:attr:`~.samples.Sample.carrier`).
+    """
+
+    def __init__(
+        self,
+        period_s: float,
+        floor: tuple[FloatArray, FloatArray],
+        integrated: tuple[bool, bool] = (False, False),
+    ) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"period_s must be > 0 s, got {period_s!r}")
+        self.T = period_s
+        rows = int(min(max(HISTORY_ROWS[0], round(HISTORY_S / period_s)), HISTORY_ROWS[1]))
+        self.history = (History(rows), History(rows))
+        self.floor = tuple(np.asarray(f, dtype=float).reshape(3) for f in floor)
+        self.integrated = integrated
+        self.k_max = max(1, round(WAIT_S / period_s))
+        self.max_hold_rows = max(1, round(MAX_HOLD_S / period_s))
+        self._held: deque[_Held] = deque()
+        self._holes: list[_Hole | None] = [None, None]
+        self._opened: list[int] = [0, 0]  # the stream's row when the open hole opened (for MAX_HOLD_S)
+        self._run = 0  # the current run of samples with something missing (rows)
+        self.bridged = 0  # stream samples bridged (something of them filled in)
+        self.gaps: Counter[str] = Counter()  # runs of them, by length class (:func:`gap_bucket`)
+
+    @property
+    def holding(self) -> int:
+        """Samples held, waiting for the samples after a hole."""
+        return len(self._held)
+
+    def _k(self, n: int) -> int:
+        return min(max(1, n), self.k_max)
+
+    # -- in ------------------------------------------------------------------------------------------
+    def push(self, s: Sample) -> list[Sample]:
+        """One sample (in order); returns the samples released (none while a hole waits)."""
+        dth, dv = s.dtheta, s.dv
+        miss = (bool(np.isnan(dth).any()), bool(np.isnan(dv).any()))
+        if not self._held and not (miss[0] or miss[1] or s.carrier):
+            self._whole(s)  # the clean path: written, through at once
+            return [s]
+        h = _Held(s, max(1, s.span))
+        self._count_run(miss[0] or miss[1], h.span)
+        for inst, inc in ((GYRO, dth), (ACCEL, dv)):
+            self._instrument(inst, h, inc, miss[inst])
+        self._held.append(h)
+        return self._release()
+
+    def push_many(self, samples: list[Sample]) -> list[Sample]:
+        """:meth:`push` of each, in order (a clean read's at once)."""
+        if self._held or any(s.imputed_dtheta or s.imputed_dv or s.carrier or s.span != 1 for s in samples):
+            return [r for s in samples for r in self.push(s)]
+        if samples:
+            T = self.T
+            scale = np.array([T / s.duration_s if s.duration_s > 0 else 1.0 for s in samples])[:, None]
+            self.history[GYRO].write_many(np.array([s.dtheta for s in samples]) * scale)
+            self.history[ACCEL].write_many(np.array([s.dv for s in samples]) * scale)
+            self._count_run(False, 0)
+        return samples
+
+    def flush(self) -> list[Sample]:
+        """The end of the stream: every hole bridged with what came after it; all released."""
+        for inst in (GYRO, ACCEL):
+            if self._holes[inst] is not None:
+                self._close(inst, final=True)
+        self._count_run(False, 0)
+        return self._release()
+
+    # -- the histories -------------------------------------------------------------------------------
+    def _row(self, inc: FloatArray, s: Sample) -> FloatArray:
+        """A sample's increment as one of its rows' (per nominal period)."""
+        d = s.duration_s
+        if d > 0:
+            return inc * (self.T / d)
+        return inc / max(1, s.span)
+
+    def _scale(self, h: _Held) -> float:
+        """A sample's increment over the sum of its rows."""
+        d = h.s.duration_s
+        return d / (self.T * h.span) if d > 0 else 1.0
+
+    def _whole(self, s: Sample) -> None:
+        self._count_run(False, 0)
+        for inst, inc in ((GYRO, s.dtheta), (ACCEL, s.dv)):
+            self.history[inst].write(self._row(inc, s), max(1, s.span))
+
+    def _count_run(self, missing: bool, span: int) -> None:
+        if missing:
+            self._run += span
+            self.bridged += span
+        elif self._run:
+            self.gaps[gap_bucket(self._run)] += 1
+            self._run = 0
+
+    # -- holes ---------------------------------------------------------------------------------------
+    def _instrument(self, inst: int, h: _Held, inc: FloatArray, missing: bool) -> None:
+        hist = self.history[inst]
+        hole = self._holes[inst]
+        if h.s.carrier and self.integrated[inst] and hole is not None and hole.after == 0 and not missing:
+            hist.write(np.full(3, np.nan), h.span)  # the carrier: part of the hole, their total known
+            hole.items.append(h)
+            hole.n += h.span
+            hole.total = np.array(inc, dtype=float)
+            hole.carrier = h
+            h.holes += 1
+            return
+        if missing:
+            if hole is not None and hole.after > 0:  # a new hole: the last one has its after-window
+                self._close(inst, final=True)
+                hole = None
+            if hole is None:
+                hole = self._holes[inst] = _Hole(hist.n)
+                self._opened[inst] = hist.n
+            hist.write(self._row(inc, h.s), h.span)  # (NaN where missing; the axes that came are kept)
+            hole.items.append(h)
+            hole.n += h.span
+            h.holes += 1
+            return
+        hist.write(self._row(inc, h.s), h.span)
+        if hole is not None:
+            hole.after += h.span
+            if hole.after >= self._k(hole.n):
+                self._close(inst)
+
+    def _close(self, inst: int, final: bool = False) -> bool:
+        """Bridge instrument ``inst``'s open hole; False when it waits for the law's history."""
+        hole = self._holes[inst]
+        assert hole is not None
+        hist = self.history[inst]
+        n, k = hole.n, self._k(hole.n)
+        ka = min(hole.after, k)
+        kb = min(k, hole.row - hist.oldest)
+        var, positions = self._law(inst, n, kb, ka)
+        if positions < MIN_POSITIONS and not final and hist.n - self._opened[inst] < self.max_hold_rows:
+            return False  # the law needs more of the stream (its start): the hole waits
+        B = hist.get(hole.row - kb, hole.row).mean(axis=0) if kb else None
+        A = hist.get(hole.row + n, hole.row + n + ka).mean(axis=0) if ka else None
+        if B is None and A is None:  # nothing came on either side (a stream of one hole): no motion
+            B = np.zeros(3)
+        rows = np.array(np.broadcast_to(interpolated(B, A, n, kb, ka, at=np.arange(n) + 0.5), (n, 3)))
+        persists = True
+        if hole.total is not None:  # integrated: the rows add up to the total the carrier brought
+            assert hole.carrier is not None
+            got = sum(rows[r : r + h.span].sum(axis=0) * self._scale(h) for r, h in self._offsets(hole))
+            rows += (hole.total - got) / n  # (the counter's samples: every row one nominal period)
+            var = var / 4.0  # only how the total is spread over the hole is left
+            persists = False
+            hole.carrier.recovers = True
+        came = hist.get(hole.row, hole.row + n)
+        hist.fill(hole.row, np.where(np.isnan(came), rows, came))
+        for r, h in self._offsets(hole):
+            value = rows[r : r + h.span].sum(axis=0) * self._scale(h)
+            inc = h.s.dtheta if inst == GYRO else h.s.dv
+            missing = np.ones(3, dtype=bool) if h is hole.carrier else np.isnan(inc)
+            inc = value if h is hole.carrier else np.where(missing, value, inc)
+            if inst == GYRO:
+                h.s.dtheta = inc
+            else:
+                h.s.dv = inc
+            h.var[3 * inst : 3 * inst + 3] += np.where(missing, var * (h.span / n), 0.0)
+            h.persists = h.persists and persists
+            h.bridged = True
+            h.holes -= 1
+        self._holes[inst] = None
+        return True
+
+    @staticmethod
+    def _offsets(hole: _Hole) -> list[tuple[int, _Held]]:
+        """Each of the hole's samples with its first row in the hole."""
+        out, r = [], 0
+        for h in hole.items:
+            out.append((r, h))
+            r += h.span
+        return out
+
+    def _law(self, inst: int, n: int, kb: int, ka: int) -> tuple[FloatArray, int]:
+        """``V(n)`` of instrument ``inst`` (module docstring), at least ``n`` floors."""
+        hist = self.history[inst]
+        var, positions = hist.law(n, kb, ka)
+        m = n
+        while positions < MIN_POSITIONS and m > 1:  # longer than the history can measure: grown as n^3
+            m //= 2
+            k = self._k(m)
+            v, p = hist.law(m, min(k, kb), min(k, ka))
+            if p >= MIN_POSITIONS:
+                var, positions = v * (n / m) ** 3, p
+        if positions < MIN_POSITIONS:  # a stream too short for the law: its steps, conservatively
+            steps = hist.first_differences()
+            if steps is not None:
+                var = np.maximum(var, n * steps)
+        return np.maximum(var, n * self.floor[inst]), positions
+
+    # -- out -----------------------------------------------------------------------------------------
+    def _release(self) -> list[Sample]:
+        for inst in (GYRO, ACCEL):  # a hole that waited for the law's history may be bridged now
+            hole = self._holes[inst]
+            if hole is not None and hole.after >= self._k(hole.n):
+                self._close(inst)
+        out: list[Sample] = []
+        held = self._held
+        while held and held[0].holes == 0:
+            h = held.popleft()
+            s = h.s
+            if h.bridged:
+                s.bridge_var = h.var
+                s.persists = h.persists
+            s.recovers = h.recovers
+            out.append(s)
+        return out
