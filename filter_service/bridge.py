@@ -293,12 +293,13 @@ class Bridge:
 
     # -- in ------------------------------------------------------------------------------------------
     def push(self, s: Sample) -> list[Sample]:
-        """One sample (in order); returns the samples released (none while a hole waits)."""
-        dth, dv = s.dtheta, s.dv
-        miss = (bool(np.isnan(dth).any()), bool(np.isnan(dv).any()))
-        if not self._held and not (miss[0] or miss[1] or s.carrier):
+        """One sample (in order); returns the samples released (none while a hole waits). What is
+        missing is NaN, and the sample says so (``imputed_dtheta``, ``imputed_dv``)."""
+        if not (self._held or s.imputed_dtheta or s.imputed_dv or s.carrier):
             self._whole(s)  # the clean path: written, through at once
             return [s]
+        dth, dv = s.dtheta, s.dv
+        miss = (bool(np.isnan(dth).any()), bool(np.isnan(dv).any()))
         h = _Held(s, max(1, s.span))
         self._count_run(miss[0] or miss[1], h.span)
         for inst, inc in ((GYRO, dth), (ACCEL, dv)):

@@ -166,15 +166,17 @@ class Carrier:
             durations = np.array([s.duration_s for s in batch]) if self.clock.timed else None
             self.strapdown.process(np.array([s.dtheta for s in batch]), np.array([s.dv for s in batch]), durations)
 
-    def feed_back(self, filt: OneRunFilter) -> None:
+    def feed_back(self, filt: OneRunFilter) -> bool:
         """After an epoch, the estimated tilt and drift go into the strapdown (frame 1 turned onto the
         estimate of frame 0, the drift taken off the gyros) and their states back to zero: frame (1)
-        stays within the paper's small angles however far a poor gyro would carry it."""
+        stays within the paper's small angles however far a poor gyro would carry it. False when the
+        tilt is out of the small angles' domain (nothing is fed back)."""
         theta = np.asarray(filt.x[ALPHA : GAMMA + 1])
         if not in_domain(theta):
-            return
+            return False
         mat_12 = self.strapdown.mat_12
         drift_1 = filt.zero_states(DRIFT)
         self.gyro_bias_b = self.gyro_bias_b + FEEDBACK_DRIFT_SIGN * (mat_12.T @ drift_1)
         filt.zero_states(THETA)
         self.strapdown.start_at(mat_0b_from_angles(*theta) @ mat_12)
+        return True

@@ -97,6 +97,6 @@ class SerialFeedFront:
             "link": "serial",
             "frames": dict(self.decoder.counts),
             "other_frames": 0,
-            "samples": dict(self.sampler.stats),
+            "samples": dict(self.sampler.stats) | self.sampler.bridge_summary(),
             "clock": self.sampler.clock_state(),
         }

@@ -150,6 +150,11 @@ class EpochLedger:
         if piece.recovers:
             self.bridge_r = None
 
+    @property
+    def bridge_owed(self) -> bool:
+        """The open epoch owes something for a feed's bridges (process noise or a reading's variance)."""
+        return self.counts.bridge_q is not None or self.bridge_r is not None
+
     def charge(self) -> None:
         """The uncharged noise can no longer be recovered: it becomes the epoch's process noise."""
         if self.has_uncharged:

@@ -271,6 +271,32 @@ def _families(record: dict[str, Any], epochs_seen: int, raised: dict[str, int]) 
             if isinstance(v, int | float) and not isinstance(v, bool):
                 g.add_metric([key], float(v))
         yield g
+        samples = feed.get("samples") or {}
+        c = CounterMetricFamily(
+            "sdins_feed_samples",
+            "The feed's samples of its time base by kind (lost, imputed, bridged, ...)",
+            labels=["kind"],
+        )
+        for key, v in samples.items():
+            if isinstance(v, int | float) and not isinstance(v, bool):
+                c.add_metric([key], float(v))
+        yield c
+        gaps = samples.get("gaps") or {}
+        if gaps:
+            c = CounterMetricFamily(
+                "sdins_feed_gaps", "Runs of bridged samples, by length (samples)", labels=["length"]
+            )
+            for key, v in gaps.items():
+                c.add_metric([key], float(v))
+            yield c
+        share = samples.get("sigma_share") or {}
+        if share:
+            g = GaugeMetricFamily(
+                "sdins_loss_sigma_share", "The share of the level's sigma the feed's losses added", labels=["angle"]
+            )
+            for key, v in share.items():
+                g.add_metric([key], float(v))
+            yield g
     az = record.get("azimuth")
     if az:
         conv = GaugeMetricFamily("sdins_azimuth_converged", "1 when the azimuth is converged")

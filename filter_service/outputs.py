@@ -25,6 +25,22 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+def loss_text(feed: dict[str, Any] | None) -> str:
+    """The status line's account of a feed's losses (empty on a clean stream): samples bridged, and
+    the share of the level's sigma they cost.
+
+    >>> loss_text({"samples": {"bridged": 223, "sigma_share": {"beta": 0.41, "gamma": 0.4}}})
+    '  bridged 223 (41% of sigma)'
+    """
+    samples = (feed or {}).get("samples") or {}
+    n = samples.get("bridged")
+    if not n:
+        return ""
+    share = samples.get("sigma_share") or {}
+    worst = max(share.values(), default=None)
+    return f"  bridged {n}" + ("" if worst is None else f" ({100 * worst:.0f}% of sigma)")
+
+
 class Outputs:
     """Where each epoch goes: the bus, a JSON-lines file, rerun, and a status line; events (a lost
     link, no input) go to the JSON lines and the log. The service's :class:`~.sink.Sink`: it pushes the
@@ -156,7 +172,7 @@ class Outputs:
         print(
             f"\r[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
             f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
-            f"frames {rx.total} rejected {rx.rejected}   ",
+            f"frames {rx.total} rejected {rx.rejected}{loss_text(r.feed)}   ",
             end="",
             file=sys.stderr,
             flush=True,

@@ -18,6 +18,7 @@ A feed's stream first fills a coarse window (:mod:`.levelling`), then starts fra
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import can
@@ -30,6 +31,7 @@ from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.secoc import FreshnessVerifier, OutputSigner
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2
 
+from .body import body_sigma
 from .closer import Context, EpochCloser
 from .config import ErectionConfig, ServiceConfig
 from .control import ControlReader
@@ -41,6 +43,7 @@ from .front_native import IMU_MESSAGES, NativeFront
 from .fronts import FrontEnd, front_end
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
+from .model import BETA, DRIFT, GAMMA, THETA
 from .results import EpochResult
 from .samples import Sample
 from .scoring import TRUTH_MESSAGES, TruthScorer
@@ -148,6 +151,7 @@ class ErectionService:
         self.carrier: Carrier | None = None  # frame (1) and the epochs' ends (None: the stream not started)
         self.n_samples = 0  # the stream's samples processed since sample 0
         self._faults: set[Fault] = set()
+        self._shadow: OneRunFilter | None = None  # a feed's filter without what its bridges owed (once one did)
         self._last_sample_time: float | None = None
         self._last_wire_index = 0
         if self.front is not None:
@@ -382,8 +386,9 @@ class ErectionService:
                 if carrier.clock.charges_each_epoch:
                     self.ledger.charge()
                 out.append(self._close_epoch())
-                if carrier.clock.feeds_back:
-                    carrier.feed_back(self.filter)
+                if carrier.clock.feeds_back and carrier.feed_back(self.filter) and self._shadow is not None:
+                    self._shadow.zero_states(THETA)  # (the shadow's estimate fed back as the filter's was)
+                    self._shadow.zero_states(DRIFT)
         return out
 
     def _gap_noise(self, gap: int) -> FloatArray:
@@ -395,7 +400,11 @@ class ErectionService:
     def _close_epoch(self) -> EpochResult:
         assert self.carrier is not None
         sd, counts = self.carrier.strapdown, self.ledger.counts
-        stepped = self.closer.step(self.filter, sd.m.copy(), sd.mat_12, counts, self.ledger.extras(sd.mat_12))
+        extras = self.ledger.extras(sd.mat_12)
+        if self._shadow is None and self.front is not None and self.ledger.bridge_owed:
+            self._shadow = copy.deepcopy(self.filter)  # the filter as if the bridges had owed nothing
+        m = sd.m.copy()
+        stepped = self.closer.step(self.filter, m, sd.mat_12, counts, extras)
         self._take_held()  # the truth of this epoch's last sample, held back until the estimate was out
         coarse = None if self.levelled is None else self.levelled.coarse
         heading_known = coarse is None or coarse.heading != "unknown"
@@ -413,11 +422,36 @@ class ErectionService:
             control=self.control_summary() if self.control.authenticated or self.control.frames else None,
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)
+        if self._shadow is not None:
+            self._loss_share(result, m, counts, ctx)
         self.state = result.state
         self.scorer.score(result)
         self._prepare_next = True
         self.ledger.next_epoch()
         return result
+
+    def _loss_share(self, result: EpochResult, m: FloatArray, counts: Any, ctx: Context) -> None:
+        """The epoch's step for the shadow filter (the same readings, without what the bridges owed),
+        and the share of the level's sigma that the losses added, into the JSON's ``feed.samples``:
+        ``1 - sigma_without / sigma``, beta and gamma."""
+        shadow = self._shadow
+        assert shadow is not None and self.carrier is not None
+        q_extra, r_extra = self.ledger.extras()  # (what is owed other than the bridges')
+        try:
+            est = shadow.predict(q_extra) if counts.received == 0 else shadow.step(m, q_extra, r_extra)
+        except ValueError:  # (a shadow gone non-finite says nothing: it is let go)
+            self._shadow = None
+            return
+        sigma = body_sigma(est.x, est.P, self.carrier.strapdown.mat_12)
+        for floor in (ctx.tilt_floor_rad, ctx.level_floor_rad):
+            if floor > 0.0:
+                sigma = np.hypot(sigma, floor)
+        if result.feed is not None and "samples" in result.feed:
+            with_loss = result.sigma_body_rad
+            result.feed["samples"]["sigma_share"] = {
+                name: round(max(0.0, 1.0 - float(sigma[i] / with_loss[i])), 4) if with_loss[i] > 0 else 0.0
+                for i, name in ((BETA, "beta"), (GAMMA, "gamma"))
+            }
 
     def _event(self, kind: str, detail: str) -> None:
         """A state change between epochs: kept, and to the sink."""

@@ -133,8 +133,15 @@ def test_a_fifth_of_odd_frames_leaves_the_level_and_every_frame_is_counted(
     for axis in ("beta", "gamma"):
         d = got[-1]["est_arcsec"][axis] - base[-1]["est_arcsec"][axis]
         assert abs(d) < 3.5 * base[-1]["sigma_arcsec"][axis], (profile, axis, d, base[-1]["sigma_arcsec"][axis])
+        # junk costs nothing: the sigma within 10 % of the clean run's (a real sample a junk frame took the
+        # place of is bridged and charged: a few at most)
+        assert got[-1]["sigma_arcsec"][axis] < 1.1 * base[-1]["sigma_arcsec"][axis], (profile, axis)
     print(
         profile,
+        "sigma (beta, gamma) clean",
+        [round(base[-1]["sigma_arcsec"][a], 2) for a in ("beta", "gamma")],
+        "with odd frames",
+        [round(got[-1]["sigma_arcsec"][a], 2) for a in ("beta", "gamma")],
         "odd frames:",
         {k: v for k, v in svc.front.decoder.counts.items() if k != "frames"},
         "sampler:",

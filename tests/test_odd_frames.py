@@ -82,6 +82,10 @@ def _check_level(got: list[dict], clean: list[dict]) -> None:  # type: ignore[ty
         d = g["est_arcsec"][axis] - c["est_arcsec"][axis]
         assert abs(d) < 3.5 * c["sigma_arcsec"][axis], (axis, d, c["sigma_arcsec"][axis])
     assert not g["faults"], g["faults"]
+    # junk is not a loss: nothing bridged that the clean stream did not, and the same sigma (to 1 %)
+    assert g["feed"]["samples"].get("bridged", 0) == c["feed"]["samples"].get("bridged", 0), g["feed"]["samples"]
+    for axis in ("beta", "gamma"):
+        assert g["sigma_arcsec"][axis] == pytest.approx(c["sigma_arcsec"][axis], rel=0.01), axis
 
 
 def test_j1939_not_available_frames_of_the_locked_source_are_counted_and_never_read(

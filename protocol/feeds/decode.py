@@ -110,6 +110,7 @@ class FeedDecoder:
         self._last_values: dict[str, dict[str, Any]] = {}  # each message's values in the last sample given out
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
+        self._counter_out: int | None = None  # group = "counter": the last sample given out
         self._last_arrival = 0.0
         self._leaders = LeaderLearner(profile.period_s, len(self._needed))  # group = "arrival"
         self._held: list[tuple[str, dict[str, Any], float]] = []  # ... a burst's frames, until the leader is known
@@ -204,10 +205,13 @@ class FeedDecoder:
         if p.group == "timestamp":
             assert p.time_signal is not None
             if name == p.time_signal.message:
-                if self._group.keys() == {name}:  # two times for one sample: the one that follows the last
+                own = self._group.get(name)
+                quick = t - self._last_arrival < DUPLICATE_PERIODS * p.period_s
+                if own is not None and (self._group.keys() == {name} or (quick and not self._follows(values, own))):
+                    # two times for one sample (a junk time frame among its frames): the one that follows the last
                     self.counts["frames"] -= 1
                     self.counts["time_conflict"] += 1
-                    if self._closer_time(values, self._group[name]):
+                    if self._closer_time(values, own):
                         self._group[name] = values
                     return out
                 if self._group:
@@ -215,7 +219,7 @@ class FeedDecoder:
             elif name in self._group and t - self._arrivals[name] >= DUPLICATE_PERIODS * p.period_s:
                 out += self._emit()  # a sample's data a period on: the next sample's, its time frame lost
             elif p.time_signal.message not in self._group:
-                if self._ticks is None or t - self._last_arrival < DUPLICATE_PERIODS * p.period_s:
+                if not self._group and (self._ticks is None or t - self._last_arrival < DUPLICATE_PERIODS * p.period_s):
                     self.counts["frames"] -= 1
                     self.counts["no_time"] += 1  # data before any time frame, or at once after a whole sample
                     return out
@@ -278,6 +282,16 @@ class FeedDecoder:
 
         return _off(new, last) < _off(old, last)
 
+    def _follows(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
+        """True when the time frame ``new`` is the sample after ``old``'s (its time a period on, within
+        half a period): a new sample, however soon it came (a burst), not a second time for this one."""
+        p = self.profile
+        assert p.time_signal is not None
+        sig = p.time_signal.signal
+        step = (int(new[sig]) - int(old[sig])) % p.time_modulo
+        per = p.period_s / p.tick_s
+        return abs(step - per) <= 0.5 * per
+
     def _closer_time(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
         """True when the time frame ``new`` is nearer the next sample's time than ``old`` (the last
         sample's time plus a period; without one, the first is kept)."""
@@ -332,7 +346,14 @@ class FeedDecoder:
         return out
 
     def _emit_open(self, key: int) -> list[Reading]:
+        """A counter's sample given out; one with frames missing only when it follows the last sample
+        given out (a stray frame that passed the CRC, with a counter of its own, is no sample)."""
         group, t = self._open.pop(key)
+        M = self.profile.counter_modulo
+        if not self._needed <= group.keys() and self._counter_out is not None and (key - self._counter_out) % M != 1:
+            self.counts["incomplete"] += 1
+            return []
+        self._counter_out = key
         return self._reading(group, t, key)
 
     def flush(self) -> list[Reading]:

@@ -47,6 +47,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         metavar="PART,...",
         help="run only these parts (tools/bench.py's PARTS: an unknown name lists them) and merge into --json",
     )
+    p.add_argument(
+        "--loss-seeds", type=positive_int, default=40, help="Monte Carlo runs a cell of the loss table (default: 40)"
+    )
+    p.add_argument("--loss-workers", type=nonneg_int, default=0, help="processes for the loss table (0: one per CPU)")
+    p.add_argument(
+        "--loss-doc",
+        default=None,
+        metavar="FILE.md",
+        help="also regenerate the loss table in this Markdown file (docs/feeds.md)",
+    )
     p.set_defaults(func=run)
 
 
