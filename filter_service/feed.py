@@ -66,7 +66,7 @@ DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
 WHITE_COUNTS = 2.0 / 3.0  # readings moving by this many counts per sample on average: independent errors
 GAP_ORDER = {name: i for i, (_, name) in enumerate(GAP_BUCKETS)}
 MAX_UNTIMED = 4  # readings without a time (their time frame lost or corrupted) placed between two timed ones
-HOLD_PERIODS = 0.5  # an arrival this many periods later than the clock's line: held until the clock judged it
+HOLD_PERIODS = 0.5  # an arrival this many units (periods; a counter's cycles) late: held until the clock judged it
 
 
 def bridge_floor(profile: FeedProfile) -> tuple[FloatArray, FloatArray]:
@@ -451,9 +451,10 @@ class FeedSampler:
         j = clock.place(base, a, unit)  # with what the clock found lost so far
         self._slot_next = j + 1
         out = self._release_placed()
-        # a reading later than the line allows (a loss not found yet, or a stall's): held until the clock
-        # has judged it, so that a loss found before it is bridged where it was, not where it was found
-        if self._placed or (clock.ready and clock.delay(j, a) > HOLD_PERIODS * clock.period_s):
+        # a reading later than the line allows (a loss the clock has not found yet, or a stall's): held
+        # until the clock has judged it, so that a loss found before it is bridged where it was, not where
+        # it was found (a counter finds its own losses at once: only its whole cycles are the clock's)
+        if self._placed or (clock.ready and clock.delay(j, a) > HOLD_PERIODS * unit * clock.period_s):
             self._placed.append((base, r))
             return out
         return out + self._emit_arrival(base, r)
