@@ -26,7 +26,7 @@ from timing import wait_until, wall_s
 
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.imu import ImuEmulator
-from sdins.emulator.scenario import Scenario, load_scenario
+from sdins.emulator.scenario import Scenario, Window, load_scenario
 from sdins.protocol.feeds.load import load_feed_profile
 from sdins.protocol.serial.capture import read_capture
 from sdins.protocol.serial.codec import SerialDecoder
@@ -121,12 +121,32 @@ def test_a_recording_with_drops_and_bad_checksums_levels_to_the_truth(
         missing = log.lost_samples | log.unreadable
         assert len(missing) == log.dropped + log.bad_crc, log
         assert samples["lost"] == sum(k <= last for k in missing), (samples, log)  # (by the last epoch's sample)
+        assert samples["bridged"] == samples["lost"], samples  # (each lost datagram bridged, and nothing else)
         assert frames["noise_bytes"] == p.layout.length * log.bad_crc, frames  # (the bad datagrams' bytes, no more)
         _check_level(epochs[-1], truth)
         finals.append(epochs[-1]["est_arcsec"])
     # the same samples from either file: the estimate agrees to rounding (1e-9 relative: same process)
     for axis in ("beta", "gamma"):
         assert finals[0][axis] == pytest.approx(finals[1][axis], rel=1e-9), axis
+
+
+def test_a_burst_longer_than_the_counter_is_one_gap_bridged_as_long_as_it_was(tmp_path: Path) -> None:
+    """0.3 s of a 500 Hz STIM300's datagrams lost (150 samples; its sample counter wraps every 64): the
+    counter sees 22, the arrival clock the two whole cycles, and the bridge one gap of 150 where it
+    was. (A bare capture's bytes come at the stream's mean rate: only the counter's 22 show there.)"""
+    rate = 500.0
+    p = with_rate(load_feed_profile("stim300"), rate)
+    sc = _scenario(rate)
+    sc = sc.replace(faults=dataclasses.replace(sc.faults, burst=(Window(at_s=20.0, duration_s=0.3),)))
+    rec, out = tmp_path / "b.sdser", tmp_path / "b.jsonl"
+    stats = Emulator(sc, _Line(), seed=3, speed=None, feed=p, record=rec).run(30.0)  # type: ignore[arg-type]
+    assert stats.faults.burst_lost == 150
+    assert (
+        main(["filter", "--replay", str(rec), "--feed", "stim300", "--rate", "500", "--out", str(out), "--quiet"]) == 0
+    )
+    samples = _epochs(out)[-1]["feed"]["samples"]
+    assert samples["lost"] == samples["bridged"] == 150 and samples["gaps"] == {"100-999": 1}, samples
+    _check_level(_epochs(out)[-1], _truth_arcsec(rate, 3, round(30 * rate)))
 
 
 @pytest.mark.parametrize(

@@ -90,7 +90,9 @@ def one_run(task: tuple[str, str, float, bool, int]) -> dict[str, Any]:
     return {"z": z, "sigma_120_arcsec": (s[AT[-1] - 1, 1:] / ARCSEC_TO_RAD).tolist()}
 
 
-def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+def summarize(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """A cell's runs (:func:`one_run`): RMS(error / sigma) by time and axis, the share beyond 3 sigma,
+    the mean sigma at 120 s (arcsec)."""
     z = np.array([r["z"] for r in runs])  # (runs, at, axis)
     rms = np.sqrt(np.mean(z**2, axis=0))  # (at, axis)
     return {
@@ -130,7 +132,7 @@ def loss_table(seeds: int, workers: int | None = None, progress: Callable[[str],
                 )
     out: dict[str, Any] = {"seeds": seeds, "bar": list(BAR), "beyond_3_max": BEYOND_3, "cells": {}}
     for (profile, scenario, mode), rs in runs.items():
-        out["cells"].setdefault(profile, {}).setdefault(scenario, {})[mode] = _summary(rs)
+        out["cells"].setdefault(profile, {}).setdefault(scenario, {})[mode] = summarize(rs)
     for by_scenario in out["cells"].values():
         for cells in by_scenario.values():
             ref = cells["lossless"]["sigma_120_arcsec"]
