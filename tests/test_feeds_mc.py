@@ -10,7 +10,6 @@ has a sampling error of about 11 %, so the bar is 2.7 of those below 1 and 3.2 a
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from sdins.protocol.feeds import SHIPPED, load_profile
 from sdins.protocol.feeds.load import load_feed_profile
 from sdins.protocol.feeds.names import SERIAL_SHIPPED
 from sdins.protocol.serial.profile import with_rate
+from sdins.tools.bench_loss import graded
 from sdins.tools.harness import run_scenario
 
 pytestmark = pytest.mark.slow
@@ -38,15 +38,7 @@ def _mc(path: str | Path, rate_hz: float | None = None) -> dict[int, np.ndarray]
     p = load_feed_profile(path)
     if rate_hz is not None:
         p = with_rate(p, rate_hz)
-    sc = load_scenario(SCENARIO)
-    g = p.grade
-    imu = dataclasses.replace(
-        sc.imu,
-        gyro_drift_sigma_meru=g.get("sigma_drift_meru", 0.0),
-        gyro_arw_deg_rt_h=g.get("gyro_arw_deg_rt_h", 0.0),
-        accel_vrw_mps_rt_h=g.get("accel_vrw_mps_rt_h", 0.0),
-    )
-    sc = dataclasses.replace(sc.at_rate(1.0 / p.period_s), imu=imu)
+    sc = graded(load_scenario(SCENARIO), p)
     z: dict[int, list[np.ndarray]] = {60: [], 120: []}
     for seed in range(2000, 2000 + RUNS):
         r = run_scenario(sc, seed, 121, config=feed_filter_config(p), feed=FeedSetup(p), jitter_s=0.002)

@@ -46,8 +46,15 @@ def _frames(profile: str, seconds: float, seed: int, drop: Any = None) -> list[c
     return out
 
 
-def _errors(line: dict[str, Any]) -> dict[str, float]:
-    return {a: line["est_arcsec"][a] - line["truth_arcsec"][a] for a in AXES}
+def _sampled(profile: str, frames: list[can.Message]) -> tuple[list[Any], FeedSampler]:
+    """The feed's frames of ``frames`` through its decoder and a sampler: the samples, the sampler."""
+    p = load_profile(profile)
+    dec, s = FeedDecoder(p), FeedSampler(p)
+    out = []
+    for m in frames:
+        if dec.message_for(m) is not None:
+            out += s.add_many(dec.feed(m))
+    return out + s.add_many(dec.flush()) + s.flush(), s
 
 
 def test_one_lost_frame_is_one_bridged_sample_charged_to_the_level(tmp_path: Path) -> None:
@@ -133,14 +140,7 @@ def test_a_whole_sample_the_arrival_clock_finds_lost_is_bridged_where_it_was_los
 
 
 def test_a_bosch_frame_lost_keeps_the_axes_its_sample_did_get() -> None:
-    p = load_profile("bosch-mm7")
-    frames = _frames("bosch-mm7", 20, 3, lambda k, i: k == 1200 and i == 1)
-    dec, s = FeedDecoder(p), FeedSampler(p)
-    out = []
-    for m in frames:
-        if dec.message_for(m) is not None:
-            out += s.add_many(dec.feed(m))
-    out += s.add_many(dec.flush()) + s.flush()
+    out, s = _sampled("bosch-mm7", _frames("bosch-mm7", 20, 3, lambda k, i: k == 1200 and i == 1))
     hole = next(x for x in out if x.index == 1200)
     assert hole.bridge_var is not None and hole.imputed_dtheta and hole.imputed_dv
     v = hole.bridge_var.reshape(2, 3)
@@ -152,13 +152,7 @@ def test_an_xsens_sample_whose_time_frame_was_lost_keeps_its_data() -> None:
     """Its DeltaV and DeltaQ came: placed between the samples around it (``time_inferred``), nothing bridged."""
     p = load_profile("xsens-mti")
     first = p.messages.index(p.time_signal.message)  # (the time frame is sent first)
-    frames = _frames("xsens-mti", 20, 3, lambda k, i: k == 900 and i == first)
-    dec, s = FeedDecoder(p), FeedSampler(p)
-    out = []
-    for m in frames:
-        if dec.message_for(m) is not None:
-            out += s.add_many(dec.feed(m))
-    out += s.add_many(dec.flush()) + s.flush()
+    out, s = _sampled("xsens-mti", _frames("xsens-mti", 20, 3, lambda k, i: k == 900 and i == first))
     assert [x.index for x in out] == list(range(2000))
     assert s.stats["time_inferred"] == 1 and s.bridge.bridged == 0 and not s.stats["lost"]
 

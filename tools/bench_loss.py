@@ -4,8 +4,8 @@ and what the bridge and its charge cost (``sdins bench --only loss,bridge``).
 :func:`loss_table` runs, for each profile (the native feed, every CAN and serial profile, the integrated
 STIM300), on ``pad-default`` and ``baseline``, with 1 % and 3 % of the frames (datagrams) lost at random
 and with a 0.3 s burst at 30 s, ``seeds`` Monte Carlo runs (emulator -> frames -> service, in one
-process: :func:`~sdins.tools.harness.run_scenario`), and a lossless reference of :data:`REFERENCE_SEEDS`
-runs for the sigma: RMS(error / sigma) of beta and gamma at 60 and 120 s, the share of them beyond
+process: :func:`~sdins.tools.harness.run_scenario`), and the lossless runs of the same seeds (what the
+loss adds to: its RMS, its sigma): RMS(error / sigma) of beta and gamma at 60 and 120 s, the share of them beyond
 3 sigma, and the sigma at 120 s against the lossless run's. The emulated IMU is the profile's grade at
 its rounding, 2 ms of arrival jitter, as in ``tests/test_feeds_mc.py``; serial profiles at 250 Hz
 (100 Hz for Xbus). :func:`bridge_cost` times a feed's samples through the sampler clean and lossy, and
@@ -44,11 +44,23 @@ SERIAL_DEFAULT_HZ = 250.0
 BURST = (30.0, 0.3)  # s: every frame lost from 30 s for 0.3 s
 SECONDS = 121  # each run (the 120 s epoch closes)
 AT = (60, 120)  # s: where the level is scored
-REFERENCE_SEEDS = 4  # the lossless runs the sigma is compared with (its sigma barely depends on the seed)
 BAR = (0.7, 1.35)  # RMS(error / sigma): the issue's, as tests/test_feeds_mc.py's
 BEYOND_3 = 0.02  # at most this share beyond 3 sigma
 SIGMA_RATIO_1PCT = 1.5  # sigma at 120 s, 1 % lost, over the lossless run's
 SEED0 = 3000
+
+
+def graded(sc: Any, p: Any) -> Any:
+    """Scenario ``sc`` at profile ``p``'s rate, its emulated IMU at the profile's ``[grade]`` (drift,
+    angle and velocity random walks): the IMU the profile describes, as the filter is told it."""
+    g = p.grade
+    imu = dataclasses.replace(
+        sc.imu,
+        gyro_drift_sigma_meru=g.get("sigma_drift_meru", 0.0),
+        gyro_arw_deg_rt_h=g.get("gyro_arw_deg_rt_h", 0.0),
+        accel_vrw_mps_rt_h=g.get("accel_vrw_mps_rt_h", 0.0),
+    )
+    return dataclasses.replace(sc.at_rate(1.0 / p.period_s), imu=imu)
 
 
 def _setup(profile: str, scenario: str, drop: float, burst: bool) -> tuple[Any, dict[str, Any]]:
@@ -64,14 +76,7 @@ def _setup(profile: str, scenario: str, drop: float, burst: bool) -> tuple[Any, 
         p = load_feed_profile(profile)
         if p.link == "serial":
             p = with_rate(p, SERIAL_RATE_HZ.get(profile, SERIAL_DEFAULT_HZ))
-        g = p.grade
-        imu = dataclasses.replace(
-            sc.imu,
-            gyro_drift_sigma_meru=g.get("sigma_drift_meru", 0.0),
-            gyro_arw_deg_rt_h=g.get("gyro_arw_deg_rt_h", 0.0),
-            accel_vrw_mps_rt_h=g.get("accel_vrw_mps_rt_h", 0.0),
-        )
-        sc = dataclasses.replace(sc.at_rate(1.0 / p.period_s), imu=imu)
+        sc = graded(sc, p)
         kw = {"config": feed_filter_config(p), "feed": FeedSetup(p), "jitter_s": 0.002}
     windows = (Window(at_s=BURST[0], duration_s=BURST[1]),) if burst else ()
     sc = dataclasses.replace(sc, faults=dataclasses.replace(sc.faults, drop_rate=drop, burst=windows))
@@ -111,9 +116,7 @@ def loss_table(seeds: int, workers: int | None = None, progress: Callable[[str],
     tasks: list[tuple[str, str, str, tuple[str, str, float, bool, int]]] = []
     for profile in PROFILES:
         for scenario in SCENARIOS:
-            for s in range(REFERENCE_SEEDS):
-                tasks.append((profile, scenario, "lossless", (profile, scenario, 0.0, False, SEED0 + s)))
-            for mode, (drop, burst) in MODES.items():
+            for mode, (drop, burst) in {"lossless": (0.0, False), **MODES}.items():
                 for s in range(seeds):
                     tasks.append((profile, scenario, mode, (profile, scenario, drop, burst, SEED0 + s)))
     workers = workers or max(1, len(os.sched_getaffinity(0)))
@@ -160,16 +163,14 @@ def render_table(t: dict[str, Any]) -> str:
     ]
     for profile, by_scenario in t["cells"].items():
         for scenario, cells in by_scenario.items():
-            ref = cells["lossless"]["sigma_120_arcsec"]
             for mode, c in cells.items():
-                if mode == "lossless":
-                    continue
                 r = c["rms"]
-                flag = "" if c["rms_ok"] and c["beyond_ok"] else " (!)"
+                ok = mode == "lossless" or (c["rms_ok"] and c["beyond_ok"])
+                ratio = "" if mode == "lossless" else f"{c['sigma_ratio']:.2f}"
                 lines.append(
                     f"| {profile} | {scenario} | {mode} | {r['60s']['beta']:.2f} / {r['120s']['beta']:.2f} | "
-                    f"{r['60s']['gamma']:.2f} / {r['120s']['gamma']:.2f} | {100 * c['beyond_3']:.1f} %{flag} | "
-                    f"{c['sigma_120_arcsec']:.1f} (lossless {ref:.1f}) | {c['sigma_ratio']:.2f} |"
+                    f"{r['60s']['gamma']:.2f} / {r['120s']['gamma']:.2f} | {100 * c['beyond_3']:.1f} %"
+                    f"{'' if ok else ' (!)'} | {c['sigma_120_arcsec']:.1f} | {ratio} |"
                 )
     return "\n".join(lines)
 

@@ -418,8 +418,15 @@ class FeedDecoder:
         if inst.quantity != "delta_quaternion" and any(r.message not in group for r in inst.signals):
             if not any(r.message in group for r in inst.signals):
                 return None
-            part = [float(group[r.message][r.signal]) if r.message in group else math.nan for r in inst.signals]
-            return np.array(part) * (inst.to_si * scale)
+            part = np.array(
+                [float(group[r.message][r.signal]) if r.message in group else math.nan for r in inst.signals]
+            )
+            came = np.array([r.message in group for r in inst.signals])
+            if not np.all(np.isfinite(part[came])):
+                self.counts["bad_value"] += 1
+                return None
+            out: FloatArray = part * (inst.to_si * scale)
+            return out
         try:
             raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
         except KeyError:
