@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Reason
 from sdins.protocol.feeds import FeedProfile
+from sdins.protocol.progress import Progress
 from sdins.protocol.serial.profile import BITS_PER_BYTE_ON_THE_LINE, SerialProfile
 
 from .frames import FrameSource
@@ -147,8 +148,8 @@ class Emulator:
         Real-time factor K (1 = real time); None sends as fast as the bus takes the frames.
     record : path, optional
         Also write every frame sent to this ``.log``/``.asc``/``.blf`` file.
-    status : bool
-        A one-line live status on stderr.
+    status : Progress, optional
+        Where a one-line live status goes (the command line's stderr).
     feed : FeedProfile or SerialProfile, optional
         The IMU's profile (None: the native pulse-count frames).
     mount : ndarray, shape (3, 3), optional
@@ -167,7 +168,7 @@ class Emulator:
         seed: int = 0,
         speed: float | None = 1.0,
         record: str | Path | None = None,
-        status: bool = False,
+        status: Progress | None = None,
         codec: Codec | None = None,
         feed: FeedProfile | SerialProfile | None = None,
         mount: NDArray[np.floating[Any]] | None = None,
@@ -348,9 +349,9 @@ class Emulator:
                             st.truth_frames += 1
                 self._drain()
                 now = time.monotonic()
-                if self.status and now - last_status > 0.5:
+                if self.status is not None and now - last_status > 0.5:
                     last_status = now
-                    self._print_status()
+                    self._show_status()
         except _StopRequestedError:
             pass
         finally:
@@ -361,8 +362,8 @@ class Emulator:
             st.elapsed_s = (time.perf_counter_ns() - start_ns) / 1e9
             if self._writer is not None:
                 self._writer.close() if self.serial else self._writer.stop()
-            if self.status:
-                self._print_status(final=True)
+            if self.status is not None:
+                self._show_status(final=True)
         return st
 
     def _end_of_stream(self) -> None:
@@ -403,7 +404,7 @@ class Emulator:
             elif left > 200_000:
                 time.sleep(0)
 
-    def _print_status(self, final: bool = False) -> None:
+    def _show_status(self, final: bool = False) -> None:
         st, sc = self.stats, self.scenario
         t = st.samples * sc.period_s
         total = f"/{self.duration_s:g}" if self.duration_s else ""
@@ -413,9 +414,11 @@ class Emulator:
             f"swap {f.reordered} restart {f.restarts}"
         )
         late = f" late p99 {st.lateness.percentile(99):.0f} us" if st.lateness.n else ""
-        end = "\n" if final else ""
-        head = f"\r[emulate {sc.name}] t={t:8.2f}{total} s  samples {st.samples}  frames {st.frames_sent}"
-        print(f"{head}  {faults}{late}   ", end=end, file=sys.stderr, flush=True)
+        head = f"[emulate {sc.name}] t={t:8.2f}{total} s  samples {st.samples}  frames {st.frames_sent}"
+        assert self.status is not None
+        self.status.show(f"{head}  {faults}{late}   ")
+        if final:
+            self.status.end()
 
 
 class _StopRequestedError(Exception):

@@ -323,9 +323,3 @@ class ImuEmulator:
             truth_angles_rad=angles_from_mat_0b(np.asarray(mat_bound[1:])),
             truth_drift_rad_s=np.asarray(d_path).copy(),
         )
-
-    @property
-    def carry_residual(self) -> tuple[FloatArray, FloatArray]:
-        """``S - q sum(counts)`` of the gyros (rad) and accelerometers (m/s), shape (3,) each."""
-        g, a = self._gyro_q, self._accel_q
-        return g.integral - g.q * g.emitted, a.integral - a.q * a.emitted

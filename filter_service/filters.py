@@ -76,24 +76,6 @@ class OneRunFilter(Protocol):
         ...
 
 
-class BatchFilter(Protocol):
-    """N runs at once (a Monte Carlo): ``x`` shape (N, 12), ``P`` per run or shared."""
-
-    config: ErectionConfig
-
-    @property
-    def x(self) -> FloatArray: ...
-
-    @property
-    def P(self) -> FloatArray: ...
-
-    def reset(self) -> None: ...
-
-    def predict(self) -> None: ...
-
-    def step(self, y: ArrayLike) -> tuple[FloatArray, FloatArray]: ...
-
-
 def erection_filter(config: ErectionConfig | None = None) -> OneRunFilter:
     """The one-run filter the config asks for: :class:`AdaptiveErectionFilter` when
     ``sway_model == "adaptive"``, else :class:`ErectionFilter`."""

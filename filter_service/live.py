@@ -379,7 +379,7 @@ def _tick(service: ErectionService, outputs: Outputs, seen: bool, now: float | N
             stale = service.settings.stale_s
             outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
         elif outputs.status and outputs.last is not None:
-            outputs.print_status(outputs.last)
+            outputs.show_status(outputs.last)
 
 
 def _pump(

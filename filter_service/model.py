@@ -212,11 +212,6 @@ class ErectionModel:
         sigma0[SWAY] = sigma_v
         self.P0 = np.diag(sigma0**2)
 
-    def c_matrix(self, t: float) -> FloatArray:
-        """Sway output matrix ``C(t)``, shape (2, 4) (eq. 36, printed transposed in the paper)."""
-        c, s = math.cos(self.wn * t), math.sin(self.wn * t)
-        return np.array([[c, s, 0.0, 0.0], [0.0, 0.0, c, s]])
-
     def epoch_time(self, i: int) -> float:
         """Time of epoch ``i``, s: ``t_i = i dt`` with ``t_0 = 0`` the first sample."""
         return i * self.dt

@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import json
 import logging
-import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 import can
+
+from sdins.protocol.progress import Progress
 
 from .results import EpochResult, ErectFrames
 from .service import ErectionService
@@ -53,7 +54,7 @@ class Outputs:
         bus: can.BusABC | None = None,
         out: str | Path | None = None,
         rerun: str | Sequence[str] | None = None,
-        status: bool = False,
+        status: Progress | None = None,
         total_s: float | None = None,
         metrics: Listen | None = None,
         allow_remote: bool = False,
@@ -72,7 +73,6 @@ class Outputs:
         self.last: EpochResult | None = None
         self.link: Callable[[], dict[str, Any] | None] = lambda: None
         self._file: IO[str] | None = None
-        self._status_shown = False
         self.live = live
         self.rerun: RerunLogger | None = None
         self.monitor: ServiceMonitor | None = None
@@ -137,16 +137,14 @@ class Outputs:
                 self.rerun.log(r)
             self.epochs += 1
             self.last = r
-            if self.status:
-                self.print_status(r)
+            self.show_status(r)
 
     def event(self, kind: str, detail: str) -> None:
         """A state change between epochs: a warning on this module's logger (the CLI shows it as one line)
         and one JSON line ``{"event": kind, ...}``."""
         s = self.service
-        if self._status_shown:
-            print(file=sys.stderr)
-            self._status_shown = False
+        if self.status is not None:
+            self.status.end()
         log.warning("%s %s: %s", s.state.name, kind, detail)
         if self._file is not None:
             record = {
@@ -164,27 +162,25 @@ class Outputs:
             self._file.write(json.dumps(record) + "\n")
             self._file.flush()
 
-    def print_status(self, r: EpochResult) -> None:
+    def show_status(self, r: EpochResult) -> None:
+        """Epoch ``r`` on the status line (when there is one)."""
+        if self.status is None:
+            return
         arc = r.to_json()
         est, sig = arc["est_arcsec"], arc["sigma_arcsec"]
         rx = self.service.rx
         total = f"/{self.total_s:g}" if self.total_s else ""
-        print(
-            f"\r[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
+        self.status.show(
+            f"[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
             f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
-            f"frames {rx.total} rejected {rx.rejected}{loss_text(r.feed)}   ",
-            end="",
-            file=sys.stderr,
-            flush=True,
+            f"frames {rx.total} rejected {rx.rejected}{loss_text(r.feed)}   "
         )
-        self._status_shown = True
 
     def close(self) -> None:
         """End every output (idempotent): the file closed, rerun flushed and its server ended, the
         monitor's port freed."""
-        if self._status_shown:
-            print(file=sys.stderr)
-            self._status_shown = False
+        if self.status is not None:
+            self.status.end()
         if self._file is not None:
             self._file.close()
         try:

@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     text = generate(load_contract())
     path = module_path()
     path.write_text(text, encoding="utf-8")
-    print(f"wrote {path}", file=sys.stderr)
+    sys.stderr.write(f"wrote {path}\n")  # (this module's own command: python -m sdins.protocol.generate)
     return 0
 
 

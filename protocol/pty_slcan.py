@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import errno
 import fcntl
+import logging
 import os
 import select
 import sys
@@ -43,6 +44,8 @@ import can
 from can import BusABC, CanOperationError, Message
 
 from .slcan_lines import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
+
+log = logging.getLogger(__name__)
 
 _BITRATE_BY_CODE = {code: rate for rate, code in BITRATE_CODES.items()}
 
@@ -109,12 +112,8 @@ class PtySlcanBus(BusABC):
         self.channel_info = self._path
         self._is_shutdown = False
         super().__init__(channel=self._path, **kwargs)
-        if announce:
-            print(
-                f"sdins_pty: SLCAN device on {self._path}" + (f" (link {link})" if link else ""),
-                file=sys.stderr,
-                flush=True,
-            )
+        if announce:  # (a warning: shown without any logging set up, as python -m can.player runs it)
+            log.warning("sdins_pty: SLCAN device on %s%s", self._path, f" (link {link})" if link else "")
 
     @property
     def path(self) -> str:

@@ -7,7 +7,6 @@ a file's frames with their original timing or as fast as possible.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -15,6 +14,7 @@ from pathlib import Path
 
 import can
 
+from .progress import Progress
 from .slcan import LinkLostError
 
 SUFFIXES = (".log", ".asc", ".blf")
@@ -69,7 +69,7 @@ def record(
     *,
     duration_s: float | None = None,
     count: int | None = None,
-    progress: bool = False,
+    progress: Progress | None = None,
     stop: threading.Event | None = None,
     link: list[str] | None = None,
     until_end_of_stream: bool = False,
@@ -106,17 +106,13 @@ def record(
                 break
             if stop is not None and stop.is_set():
                 break
-            if progress:
-                print(
-                    f"\rrecording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s",
-                    end="",
-                    file=sys.stderr,
-                    flush=True,
-                )
+            if progress is not None:
+                progress.show(f"recording {out.name}: {counter.count} frames, {time.monotonic() - start:.0f} s")
     finally:
         notifier.stop(timeout=1.0)  # stops its listeners too: the writer is flushed and closed
-        if progress:
-            print(f"\rrecorded {counter.count} frames into {out}" + " " * 10, file=sys.stderr)
+        if progress is not None:
+            progress.show(f"recorded {counter.count} frames into {out}" + " " * 10)
+            progress.end()
     if counter.end_of_stream and ended is not None:
         ended.append("end_of_stream")
     elif counter.link_lost is not None and link is not None:

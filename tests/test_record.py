@@ -140,10 +140,12 @@ def test_record_on_a_link_that_vanishes_keeps_what_came_and_exits_3(tmp_path: Pa
     assert [int.from_bytes(m.data, "little") for m in replay(out)] == list(range(100))
 
 
-def test_the_pty_device_says_where_it_is(capsys: pytest.CaptureFixture[str]) -> None:
-    bus = can.Bus(interface="sdins_pty")  # as python -m can.player -i sdins_pty opens it
+def test_the_pty_device_says_where_it_is(caplog: pytest.LogCaptureFixture) -> None:
+    """A warning on its logger: what Python shows on stderr where nothing set logging up (python -m
+    can.player -i sdins_pty)."""
+    with caplog.at_level("WARNING", logger="sdins.protocol.pty_slcan"):
+        bus = can.Bus(interface="sdins_pty")  # as python -m can.player -i sdins_pty opens it
     try:
-        err = capsys.readouterr().err
-        assert err == f"sdins_pty: SLCAN device on {bus.channel_info}\n"
+        assert [r.getMessage() for r in caplog.records] == [f"sdins_pty: SLCAN device on {bus.channel_info}"]
     finally:
         bus.shutdown(drain_timeout=0)

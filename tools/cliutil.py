@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import sys
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -159,3 +160,22 @@ def control_id(text: str) -> int:
     if not 0 <= v < 0x800:
         raise argparse.ArgumentTypeError(f"expected an 11-bit CAN ID (0..0x7FF), got {text!r}")
     return v
+
+
+class StderrProgress:
+    """The command line's status line (:class:`~sdins.protocol.progress.Progress`): each text over the
+    last on stderr (a carriage return, no newline), a newline once when it ends."""
+
+    def __init__(self) -> None:
+        self._shown = False
+
+    def show(self, text: str) -> None:
+        sys.stderr.write(f"\r{text}")
+        sys.stderr.flush()
+        self._shown = True
+
+    def end(self) -> None:
+        if self._shown:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self._shown = False

@@ -264,11 +264,6 @@ class Layout:
         """The fields' raw values of a datagram already checked (a framer's): no header or checksum check."""
         return self._all.one(datagram)
 
-    def unpack_many(self, rows: np.ndarray) -> dict[str, np.ndarray]:
-        """The fields' raw values of checked datagrams at once: ``rows`` (m, :attr:`length`) uint8, one
-        datagram a row; each field's (m,) int64 (float64 for a float type), as :meth:`unpack_unchecked`."""
-        return self._all.many(rows)
-
     def pack(self, values: dict[str, Any]) -> bytes:
         """A whole datagram of the fields' raw ``values`` (every field named; integers in range)."""
         missing = [f.name for f in self.fields if f.name not in values]

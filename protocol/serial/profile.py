@@ -73,11 +73,6 @@ class SerialProfile:
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
 
-    @property
-    def line_bytes_per_s(self) -> float:
-        """Bytes the line carries a second (8N1)."""
-        return self.baud / BITS_PER_BYTE_ON_THE_LINE
-
     def sample_counter(self, raw: int) -> int:
         """The sample counter of a datagram's raw counter value (``raw // counter_step``, wrapped)."""
         return (raw // self.counter_step) % self.counter_modulo

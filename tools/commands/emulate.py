@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 from sdins.emulator.scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
 from sdins.tools.commands.filter import add_feed_arguments, with_feed_rate
 
-from ..cliutil import add_bus_arguments, check_output_path, nonneg_int, positive_float
+from ..cliutil import StderrProgress, add_bus_arguments, check_output_path, nonneg_int, positive_float
 
 if TYPE_CHECKING:
     from sdins.emulator.emulate import Emulator
@@ -153,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             speed=None if args.fast else args.speed,
             record=args.record,
-            status=not args.quiet,
+            status=None if args.quiet else StderrProgress(),
             feed=profile,
             mount=mount,
             samples=samples,
@@ -215,7 +215,7 @@ def _run_serial(
             seed=args.seed,
             speed=None if args.fast else args.speed,
             record=args.record,
-            status=not args.quiet,
+            status=None if args.quiet else StderrProgress(),
             feed=profile,
             mount=mount,
             samples=samples,

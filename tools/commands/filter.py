@@ -28,7 +28,14 @@ from typing import TYPE_CHECKING, Any
 
 from sdins.filter_service.config import PRESETS, ErectionConfig, preset
 
-from ..cliutil import add_bus_arguments, check_output_path, control_id, positive_float, positive_int
+from ..cliutil import (
+    StderrProgress,
+    add_bus_arguments,
+    check_output_path,
+    control_id,
+    positive_float,
+    positive_int,
+)
 from .control import CONTROL_ID
 
 if TYPE_CHECKING:
@@ -295,7 +302,7 @@ def run(args: argparse.Namespace) -> int:
         check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
     if args.replay is not None and (serial or is_serial_capture(args.replay)):
         capture = serial_capture(service, args.replay)  # (a serial line carries no control frame: no notice)
-        replay_out = Outputs(service, out=args.out, status=not args.quiet, **watch)
+        replay_out = Outputs(service, out=args.out, status=None if args.quiet else StderrProgress(), **watch)
         announce_watch(replay_out)
         try:
             n = run_replay(service, capture, replay_out, max_epochs=args.epochs)
@@ -307,7 +314,7 @@ def run(args: argparse.Namespace) -> int:
         frames = replay(args.replay)
         first = next(frames, None)  # a recording that is not one is refused before any output is made
         print(control_notice(service), file=sys.stderr, flush=True)
-        replay_out = Outputs(service, out=args.out, status=not args.quiet, **watch)
+        replay_out = Outputs(service, out=args.out, status=None if args.quiet else StderrProgress(), **watch)
         announce_watch(replay_out)
         try:
             n = run_replay(
@@ -357,7 +364,7 @@ def run(args: argparse.Namespace) -> int:
             service,
             bus=None if spec.is_serial else bus,
             out=args.out,
-            status=not args.quiet,
+            status=None if args.quiet else StderrProgress(),
             total_s=total_s,
             live=True,
             **watch,

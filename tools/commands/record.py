@@ -15,7 +15,7 @@ import argparse
 import sys
 from typing import Any
 
-from ..cliutil import add_bus_arguments, check_output_path, positive_float, positive_int
+from ..cliutil import StderrProgress, add_bus_arguments, check_output_path, positive_float, positive_int
 
 EXIT_LINK_LOST = 3
 SUFFIXES = (".log", ".asc", ".blf")  # python-can's writers (the same as sdins.protocol.record.SUFFIXES)
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
             args.out,
             duration_s=args.duration,
             count=args.count,
-            progress=not args.quiet,
+            progress=None if args.quiet else StderrProgress(),
             link=lost,
             until_end_of_stream=not args.through_end,
             ended=ended,
