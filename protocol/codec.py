@@ -28,12 +28,12 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
+from .crc import crc8_many
 from .dbc import E2E_COUNTER_SIGNAL, E2E_CRC_SIGNAL, Contract, MessageSpec, SignalSpec, load_contract
-from .e2e import CRC_INIT, CRC_TABLE, CRC_XOROUT, e2e_crc
+from .e2e import CRC_POLY, CRC_XOROUT, e2e_crc, id_register
 from .errors import DecodeError, EncodeError, UnknownIdError, WrongDlcError, WrongFrameTypeError
 
 Value = float | int
-_CRC_TABLE_NP = np.array(CRC_TABLE, dtype=np.uint8)
 
 
 def _physical_expr(s: SignalSpec, raw: str) -> str:
@@ -247,11 +247,7 @@ class MessageCodec:
             v |= (np.asarray(counters, dtype=np.uint64) & np.uint64(0xF)) << np.uint64(8)
         out = v.astype("<u8").view(np.uint8).reshape(n, 8)[:, : self.length].copy()
         if self.e2e:
-            crc = _CRC_TABLE_NP[np.uint8(CRC_INIT) ^ np.uint8(self.frame_id & 0xFF)]
-            crc = np.full(n, _CRC_TABLE_NP[crc ^ np.uint8((self.frame_id >> 8) & 0xFF)], dtype=np.uint8)
-            for b in range(1, self.length):
-                crc = _CRC_TABLE_NP[crc ^ out[:, b]]
-            out[:, 0] = crc ^ np.uint8(CRC_XOROUT)
+            out[:, 0] = crc8_many(out[:, 1:], CRC_POLY, id_register(self.frame_id), CRC_XOROUT)
         return out
 
 

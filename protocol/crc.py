@@ -15,31 +15,41 @@ from __future__ import annotations
 import zlib
 from functools import lru_cache
 
+import numpy as np
+
 SAE_J1850 = (0x1D, 0xFF, 0xFF)  # (poly, init, xorout): the contract's E2E CRC
 
 
-@lru_cache(maxsize=16)
 def crc8_table(poly: int) -> tuple[int, ...]:
     """The 256 entries of an MSB-first CRC-8 of polynomial ``poly`` (without its x^8 term)."""
     if not 0 < poly <= 0xFF:
         raise ValueError(f"a CRC-8 polynomial is 0x01..0xFF (without x^8), got {poly!r}")
-    table = []
-    for byte in range(256):
-        crc = byte
-        for _ in range(8):
-            crc = ((crc << 1) ^ poly) & 0xFF if crc & 0x80 else (crc << 1) & 0xFF
-        table.append(crc)
-    return tuple(table)
+    return _table(8, poly, False)
+
+
+def crc8_run(table: tuple[int, ...], crc: int, data: bytes | bytearray | memoryview | tuple[int, ...]) -> int:
+    """An MSB-first CRC-8's register after ``data``, from ``crc`` (no final XOR): the one loop every
+    CRC-8 here runs (:func:`crc8`, the E2E CRC over an ID and a payload)."""
+    for b in data:
+        crc = table[crc ^ b]
+    return crc
 
 
 def crc8(data: bytes | bytearray | memoryview, poly: int, init: int, xorout: int) -> int:
     """The CRC-8 of ``data`` (MSB first) of polynomial ``poly``, initial value ``init`` and final XOR
     ``xorout``."""
-    table = crc8_table(poly)
-    crc = init & 0xFF
-    for b in data:
-        crc = table[crc ^ b]
-    return crc ^ (xorout & 0xFF)
+    return crc8_run(crc8_table(poly), init & 0xFF, data) ^ (xorout & 0xFF)
+
+
+def crc8_many(rows: np.ndarray, poly: int, init: int | np.ndarray, xorout: int) -> np.ndarray:
+    """:func:`crc8` of every row of ``rows`` (m, n) uint8 at once, (m,) uint8; ``init`` one value or
+    a register per row (a prefix already run: :func:`crc8_run`)."""
+    table = np.array(crc8_table(poly), dtype=np.uint8)
+    crc = np.broadcast_to(np.asarray(init, dtype=np.uint8), rows.shape[:1]).copy()
+    for b in range(rows.shape[1]):
+        crc = table[crc ^ rows[:, b]]
+    out: np.ndarray = crc ^ np.uint8(xorout & 0xFF)
+    return out
 
 
 ZLIB_POLY = 0x04C11DB7  # the polynomial zlib's crc32 (CRC-32/ISO-HDLC) computes in C, reflected

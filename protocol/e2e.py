@@ -17,7 +17,7 @@ import enum
 from collections import Counter as _Tally
 
 from .contract import COUNTER_MODULO  # alive counter 0..14 (the DBC's Counter range)
-from .crc import SAE_J1850, crc8, crc8_table
+from .crc import SAE_J1850, crc8, crc8_run, crc8_table
 
 CRC_POLY, CRC_INIT, CRC_XOROUT = SAE_J1850
 CRC_TABLE = crc8_table(CRC_POLY)
@@ -38,12 +38,13 @@ def e2e_crc(frame_id: int, payload: bytes | bytearray | memoryview) -> int:
     payload : bytes
         The whole frame payload; byte 0 (the CRC itself) is skipped.
     """
-    table = CRC_TABLE
-    crc = table[CRC_INIT ^ (frame_id & 0xFF)]
-    crc = table[crc ^ ((frame_id >> 8) & 0xFF)]
-    for b in payload[1:]:
-        crc = table[crc ^ b]
-    return crc ^ CRC_XOROUT
+    crc = id_register(frame_id)
+    return crc8_run(CRC_TABLE, crc, memoryview(payload)[1:]) ^ CRC_XOROUT
+
+
+def id_register(frame_id: int) -> int:
+    """The CRC's register after the data ID's two bytes (low, high): where a frame's payload starts."""
+    return crc8_run(CRC_TABLE, CRC_INIT, (frame_id & 0xFF, (frame_id >> 8) & 0xFF))
 
 
 class E2EStatus(enum.IntEnum):
