@@ -46,8 +46,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.feeds import FeedProfile, Reading
+from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.arrival import MeanStep
+from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
 from .arrival_clock import PERIOD_RANGE, ArrivalClock
@@ -69,7 +70,7 @@ MAX_UNTIMED = 4  # readings without a time (their time frame lost or corrupted) 
 HOLD_PERIODS = 0.5  # an arrival this many units (periods; a counter's cycles) late: held until the clock judged it
 
 
-def bridge_floor(profile: FeedProfile) -> tuple[FloatArray, FloatArray]:
+def bridge_floor(profile: Profile) -> tuple[FloatArray, FloatArray]:
     """The least a lost sample of each instrument can owe the filter, sensor axes (rad^2, (m/s)^2): a
     count's rounding (``q^2 / 12``, ``q`` a sample's count) and the profile's white noise over a
     sample (``[grade]``'s angle and velocity random walks)."""
@@ -90,12 +91,13 @@ class FeedSampler:
 
     Parameters
     ----------
-    profile : FeedProfile
+    profile : Profile
+        A CAN or serial feed profile.
     mount : ndarray, shape (3, 3), optional
         ``body = mount @ sensor``; the profile's by default.
     """
 
-    def __init__(self, profile: FeedProfile, mount: FloatArray | None = None) -> None:
+    def __init__(self, profile: Profile, mount: FloatArray | None = None) -> None:
         self.profile = profile
         self.mount = np.array(profile.mount if mount is None else mount, dtype=float)
         self.period_s = profile.period_s

@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.attitude import earth_rate_0, mat_0b_from_angles
-from sdins.protocol.feeds import FeedProfile
+from sdins.protocol.feeds.load import AnyProfile
+from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.units import (
     ARCSEC_TO_RAD,
     DEG_TO_RAD,
@@ -43,7 +44,8 @@ class FeedSetup:
 
     Parameters
     ----------
-    profile : FeedProfile
+    profile : Profile
+        A CAN or serial feed profile.
     mount : ndarray, shape (3, 3), optional
         ``body = mount @ sensor`` (the profile's by default); the body's x axis is up.
     heading_deg : float, optional, deg
@@ -57,7 +59,7 @@ class FeedSetup:
         when the filter's drift prior exceeds ``BIAS_REMOVAL_MERU`` (a consumer gyro drifts by degrees).
     """
 
-    profile: FeedProfile
+    profile: AnyProfile
     mount: FloatArray | None = None
     heading_deg: float | None = None
     heading_sigma_deg: float = 0.5
@@ -71,7 +73,7 @@ class FeedSetup:
             raise ValueError(f"heading_sigma_deg must be in (0, 180] deg, got {self.heading_sigma_deg!r}")
 
 
-def feed_filter_config(profile: FeedProfile, overrides: dict[str, Any] | None = None) -> ErectionConfig:
+def feed_filter_config(profile: Profile, overrides: dict[str, Any] | None = None) -> ErectionConfig:
     """The filter's configuration for a feed: the profile's ``[grade]``, then the user's keys over it."""
     base = {**profile.grade, **(overrides or {})}
     return ErectionConfig.from_mapping(base, where=f"feed {profile.name!r} config")
@@ -79,7 +81,7 @@ def feed_filter_config(profile: FeedProfile, overrides: dict[str, Any] | None = 
 
 def with_wire_noise(
     config: ErectionConfig,
-    profile: FeedProfile,
+    profile: Profile,
     rounding: dict[str, str] | None = None,
     rounding_time_s: dict[str, float] | None = None,
 ) -> tuple[ErectionConfig, float]:

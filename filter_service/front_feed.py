@@ -14,7 +14,7 @@ from typing import Any
 
 import can
 
-from sdins.protocol.feeds import FeedDecoder, Reading
+from sdins.protocol.feeds import FeedDecoder, FeedProfile, Reading
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -33,10 +33,12 @@ class CanFeedFront:
     """
 
     def __init__(self, setup: FeedSetup, native_ids: set[int]) -> None:
+        if not isinstance(setup.profile, FeedProfile):
+            raise ValueError(f"feed profile {setup.profile.name!r} is not a CAN profile (link {setup.profile.link!r})")
         self.setup = setup
-        self.profile = setup.profile
-        self.decoder = FeedDecoder(setup.profile, setup.j1939_source)
-        self.sampler = FeedSampler(setup.profile, setup.mount)
+        self.profile: FeedProfile = setup.profile
+        self.decoder = FeedDecoder(self.profile, setup.j1939_source)
+        self.sampler = FeedSampler(self.profile, setup.mount)
         self.other_frames = 0  # frames neither the profile's nor the contract's: counted, never a fault
         self._native_ids = frozenset(native_ids)
 

@@ -20,6 +20,7 @@ import can
 
 from sdins.protocol.feeds import Reading
 from sdins.protocol.serial.codec import SerialDecoder
+from sdins.protocol.serial.profile import SerialProfile
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -38,10 +39,12 @@ class SerialFeedFront:
     """
 
     def __init__(self, setup: FeedSetup, native_ids: set[int]) -> None:
+        if not isinstance(setup.profile, SerialProfile):
+            p = setup.profile
+            raise ValueError(f"feed profile {p.name!r} is not a serial profile (link {p.link!r})")
         self.setup = setup
-        profile: Any = setup.profile  # (FeedSetup types a CAN profile; this is a serial one)
-        self.profile = profile
-        self.decoder = SerialDecoder(profile)
+        self.profile: SerialProfile = setup.profile
+        self.decoder = SerialDecoder(self.profile)
         self.sampler = FeedSampler(self.profile, setup.mount)
         self.other_frames = 0  # (no other node on a serial line)
 

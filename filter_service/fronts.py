@@ -18,8 +18,9 @@ from typing import Any, Protocol
 
 import can
 
-from sdins.protocol.feeds import FeedProfile, Reading
+from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.names import is_link_name
+from sdins.protocol.feeds.profile import Profile
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -32,9 +33,13 @@ class FrontEnd(Protocol):
     """One IMU's frames in, timed body-axis samples out (:class:`~.front_feed.CanFeedFront`)."""
 
     setup: FeedSetup
-    profile: FeedProfile
     sampler: FeedSampler  # the samples' time base (the coarse levelling reads how they round)
     other_frames: int  # frames of other nodes: counted, never a fault
+
+    @property
+    def profile(self) -> Profile:
+        """The profile it reads (of its own link's kind)."""
+        ...
 
     def takes(self, msg: can.Message) -> bool:
         """True for a frame this front end reads (the contract's own IDs are the service's)."""

@@ -206,12 +206,12 @@ def serial_capture(service: ErectionService, path: str | Path) -> Iterable[tuple
         When the service's feed is not a serial profile, or the file is not a recording.
     """
     from sdins.protocol.serial.capture import CaptureReader
+    from sdins.protocol.serial.profile import SerialProfile
 
     p = service.feed.profile if service.feed is not None else None
-    baud = getattr(p, "baud", None)
-    if p is None or baud is None:
+    if not isinstance(p, SerialProfile):
         raise ValueError(f"--replay {path}: a serial line's recording needs a serial --feed (stim300, ...)")
-    return CaptureReader(path, baud, bytes_per_s=p.layout.length * p.rate_hz)  # type: ignore[attr-defined]
+    return CaptureReader(path, p.baud, bytes_per_s=p.layout.length * p.rate_hz)
 
 
 def run_replay(

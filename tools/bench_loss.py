@@ -68,13 +68,13 @@ def _setup(profile: str, scenario: str, drop: float, burst: bool) -> tuple[Any, 
     from sdins.emulator.scenario import Window, load_scenario
     from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
     from sdins.protocol.feeds.load import load_feed_profile
-    from sdins.protocol.serial.profile import with_rate
+    from sdins.protocol.serial.profile import SerialProfile, with_rate
 
     sc = load_scenario(scenario)
     kw: dict[str, Any] = {}
     if profile != "native":
         p = load_feed_profile(profile)
-        if p.link == "serial":
+        if isinstance(p, SerialProfile):
             p = with_rate(p, SERIAL_RATE_HZ.get(profile, SERIAL_DEFAULT_HZ))
         sc = graded(sc, p)
         kw = {"config": feed_filter_config(p), "feed": FeedSetup(p), "jitter_s": 0.002}

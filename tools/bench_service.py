@@ -388,9 +388,12 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
     from sdins.protocol.feeds.load import load_feed_profile
     from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
     from sdins.protocol.serial.port import SerialReader
-    from sdins.protocol.serial.profile import with_rate
+    from sdins.protocol.serial.profile import SerialProfile, with_rate
 
-    p: Any = with_rate(load_feed_profile(feed), rate_hz)  # (FeedSetup is typed for CAN profiles; serial ones duck-type)
+    p = load_feed_profile(feed)
+    if not isinstance(p, SerialProfile):
+        raise ValueError(f"{feed}: not a serial profile")
+    p = with_rate(p, rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
         link = Path(tmp) / "imu"
         emu = subprocess.Popen(

@@ -4,15 +4,18 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 from ..fields import read_toml
-from ..serial.profile import load_serial_profile, serial_profile_from_mapping
+from ..serial.profile import SerialProfile, load_serial_profile, serial_profile_from_mapping
 from .names import SERIAL_SHIPPED, SHIPPED
+from .profile import FeedProfile
 from .profile_toml import load_profile, profile_from_mapping
 
+#: A feed profile of either link (both meet :class:`~.profile.Profile`; a front end reads its own kind).
+AnyProfile = FeedProfile | SerialProfile
 
-def load_feed_profile(name_or_path: str | Path) -> Any:
+
+def load_feed_profile(name_or_path: str | Path) -> AnyProfile:
     """A feed profile of either link: a CAN one (:func:`load_profile`) or a serial one
     (:func:`~sdins.protocol.serial.profile.load_serial_profile`: a shipped serial name, or a file that
     says ``link = "serial"``). The command lines' ``--feed``.

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,6 +76,49 @@ class Instrument:
     exponent: SignalRef | None
     resolution_si: float
     wrap_si: float = 0.0
+
+
+class Profile(Protocol):
+    """What every feed profile says, CAN (:class:`FeedProfile`) or serial
+    (:class:`~sdins.protocol.serial.profile.SerialProfile`): what the sampler, the coarse levelling and
+    the service read of it; a front end reads the rest of its own kind."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def link(self) -> str:
+        """What the IMU speaks (``"can"``, ``"serial"``): the front end the service reads it with."""
+        ...
+
+    @property
+    def period_s(self) -> float: ...
+    @property
+    def time(self) -> str:
+        """``"device"`` (a device time in the readings) or ``"arrival"``."""
+        ...
+
+    @property
+    def arrival_jitter_s(self) -> float: ...
+    @property
+    def counter_modulo(self) -> int:
+        """A sample counter's modulo (0 or 1: none)."""
+        ...
+
+    @property
+    def gyro(self) -> Instrument: ...
+    @property
+    def accel(self) -> Instrument: ...
+    @property
+    def mount(self) -> FloatArray:
+        """Shape (3, 3): ``body = mount @ sensor``."""
+        ...
+
+    @property
+    def grade(self) -> dict[str, float]: ...
+    @property
+    def max_rate_rad_s(self) -> float: ...
+    @property
+    def max_accel_mps2(self) -> float: ...
 
 
 @dataclass(frozen=True)
