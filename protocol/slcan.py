@@ -228,11 +228,11 @@ class SlcanBus(BusABC):
         overlong = self._splitter.overlong
         for line in self._splitter.feed(chunk):
             r = parse_line(line, timestamp)
-            if type(r) is Message:
+            if isinstance(r, Message):
                 st.frames += 1
                 self._frames.append(r)
                 continue
-            kind: str = r  # type: ignore[assignment]
+            kind = r
             if kind == "ack":
                 st.acks += 1
             elif kind == "nak":

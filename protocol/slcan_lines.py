@@ -4,8 +4,8 @@ the adapter's (:mod:`protocol.pty_slcan`).
 
 >>> parse_line(b"t1002AB01")
 can.Message(timestamp=0.0, arbitration_id=0x100, is_extended_id=False, dlc=2, data=[0xab, 0x1])
->>> parse_line(b"t1002AB0"), parse_line(b"t10\\xff2AB01"), parse_line(b"z")
-('bad_length', 'non_ascii', 'ack')
+>>> [str(parse_line(x)) for x in (b"t1002AB0", b"t10\\xff2AB01", b"z")]
+['bad_length', 'non_ascii', 'ack']
 >>> frame_to_line(parse_line(b"T1234567881122334455667788"))
 b'T1234567881122334455667788\\r'
 """
@@ -13,6 +13,7 @@ b'T1234567881122334455667788\\r'
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 
 from can import Message
 from can.util import dlc2len, len2dlc
@@ -63,24 +64,37 @@ def frame_to_line(msg: Message) -> bytes:
     return f"{'T' if ext else 't'}{head}{len(msg.data):d}{bytes(msg.data).hex().upper()}\r".encode()
 
 
-def parse_line(line: bytes, timestamp: float = 0.0) -> Message | str:
-    """One SLCAN line (without its ``\\r``): a frame, or the kind of what it is instead.
+class LineKind(StrEnum):
+    """What an SLCAN line is when it is not a frame (a ``str``: ``LineKind.ACK == "ack"``)."""
+
+    ACK = "ack"  # an empty line, z/Z: the device's OK
+    NAK = "nak"  # BEL: the device refused a command
+    REPLY = "reply"  # V/N/F/I answers
+    NON_ASCII = "non_ascii"  # noise, by kind
+    OVERLONG = "overlong"
+    BAD_HEX = "bad_hex"
+    BAD_LENGTH = "bad_length"
+    BAD_ID = "bad_id"
+    BAD_DLC = "bad_dlc"
+    UNKNOWN = "unknown"
+
+
+def parse_line(line: bytes, timestamp: float = 0.0) -> Message | LineKind:
+    """One SLCAN line (without its ``\\r``): a frame, or the :class:`LineKind` of what it is instead.
 
     Returns
     -------
-    Message or str
-        The frame; or ``"ack"`` (an empty line, ``z``/``Z``: the device's OK), ``"nak"`` (``\\a``, the
-        device refused a command), ``"reply"`` (``V``/``N``/``F``/``I`` answers); or a kind of noise:
-        ``"non_ascii"``, ``"overlong"``, ``"bad_hex"``, ``"bad_length"``, ``"bad_id"``, ``"bad_dlc"``,
-        ``"unknown"``.
+    Message or LineKind
+        The frame; or ``ACK``, ``NAK``, ``REPLY``; or a kind of noise (``NON_ASCII``, ``OVERLONG``,
+        ``BAD_HEX``, ``BAD_LENGTH``, ``BAD_ID``, ``BAD_DLC``, ``UNKNOWN``).
     """
     n = len(line)
     if n == 0:
-        return "ack"
+        return LineKind.ACK
     if n > MAX_LINE:
-        return "overlong"
+        return LineKind.OVERLONG
     if not line.isascii():
-        return "non_ascii"
+        return LineKind.NON_ASCII
     kind = line[0]
     spec = _STD.get(kind)
     if spec is not None:
@@ -89,30 +103,30 @@ def parse_line(line: bytes, timestamp: float = 0.0) -> Message | str:
         spec = _EXT.get(kind)
         if spec is None:
             if kind == 7:  # BEL
-                return "nak" if n == 1 else "unknown"
+                return LineKind.NAK if n == 1 else LineKind.UNKNOWN
             if kind in (ord("z"), ord("Z")) and n == 1:
-                return "ack"
+                return LineKind.ACK
             if kind in _REPLIES and (n == 1 or line[1:].isalnum()):
-                return "reply"
-            return "unknown"
+                return LineKind.REPLY
+            return LineKind.UNKNOWN
         id_len = 8
     ext, remote, fd = spec
     head = 1 + id_len + 1
     if n < head or not _HEX.issuperset(line[1:]):
-        return "bad_length" if n < head else "bad_hex"
+        return LineKind.BAD_LENGTH if n < head else LineKind.BAD_HEX
     can_id = int(line[1 : 1 + id_len], 16)
     if can_id > (0x1FFFFFFF if ext else 0x7FF):
-        return "bad_id"
+        return LineKind.BAD_ID
     code = int(line[head - 1 : head], 16)
     if fd:
         size = dlc2len(code)
     elif code > 8:
-        return "bad_dlc"
+        return LineKind.BAD_DLC
     else:
         size = 0 if remote else code
     body = n - head
     if body not in (2 * size, 2 * size + 4):  # optional 16-bit timestamp (Z1 mode) after the data
-        return "bad_length"
+        return LineKind.BAD_LENGTH
     if remote:
         return Message(
             timestamp=timestamp, arbitration_id=can_id, is_extended_id=ext, is_remote_frame=True, dlc=code, check=False
