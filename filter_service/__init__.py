@@ -1,5 +1,7 @@
 """sdins filter service: the paper's erection Kalman filter (model: ``docs/model.md``) and the real-time
-service around it (:mod:`sdins.filter_service.service`, run by :mod:`sdins.filter_service.live`).
+service around it (:mod:`sdins.filter_service.service`, run by :mod:`sdins.filter_service.live`). The
+names a library user needs load from here (``docs/python.md``): the filters and the one factory
+(:func:`erection_filter`), their configs, the service, a feed's set-up, a sample and an epoch's result.
 
 Frames and units are defined once in :mod:`protocol`.
 
@@ -15,18 +17,36 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "PRESETS": "config",
     "ErectionConfig": "config",
+    "ServiceConfig": "config",
     "preset": "config",
     "ErectionFilter": "erection",
     "ErectionFilterBatch": "erection",
     "Estimate": "erection",
+    "AdaptiveErectionFilter": "adaptive",
+    "AdaptiveErectionFilterBatch": "adaptive",
+    "SwayIdentified": "adaptive",
+    "OneRunFilter": "filters",
+    "erection_filter": "filters",
+    "erection_filter_batch": "filters",
     "STATE_NAMES": "model",
     "ErectionModel": "model",
+    "ErectionService": "service",
+    "EpochResult": "results",
+    "FeedSetup": "feed_setup",
+    "feed_filter_config": "feed_setup",
+    "Sample": "samples",
 }
 
 if TYPE_CHECKING:
-    from .config import PRESETS, ErectionConfig, preset
+    from .adaptive import AdaptiveErectionFilter, AdaptiveErectionFilterBatch, SwayIdentified
+    from .config import PRESETS, ErectionConfig, ServiceConfig, preset
     from .erection import ErectionFilter, ErectionFilterBatch, Estimate
+    from .feed_setup import FeedSetup, feed_filter_config
+    from .filters import OneRunFilter, erection_filter, erection_filter_batch
     from .model import STATE_NAMES, ErectionModel
+    from .results import EpochResult
+    from .samples import Sample
+    from .service import ErectionService
 
 
 def __getattr__(name: str) -> Any:
@@ -37,13 +57,4 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = [
-    "PRESETS",
-    "STATE_NAMES",
-    "ErectionConfig",
-    "ErectionFilter",
-    "ErectionFilterBatch",
-    "ErectionModel",
-    "Estimate",
-    "preset",
-]
+__all__ = sorted(_EXPORTS)

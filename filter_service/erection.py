@@ -122,8 +122,8 @@ def _given_sway_only(config: ErectionConfig, name: str, adaptive: str) -> None:
     if config.sway_model != "given":
         raise ValueError(
             f"{name} runs the sway model it is given; this config asks for sway_model = "
-            f"{config.sway_model!r}: use erection_filter(config) / erection_filter_batch(config, n) "
-            f"or {adaptive}"
+            f"{config.sway_model!r}: use sdins.filter_service.erection_filter(config) / "
+            f"erection_filter_batch(config, n) or sdins.filter_service.{adaptive}"
         )
 
 

@@ -21,4 +21,42 @@ Units
 SI and radians everywhere inside (m, s, m/s, rad, rad/s). Conversions happen at the edges only, with
 the named constants of :mod:`protocol.units` (arcsec on the wire and in reports, meru for gyro drift,
 degrees in configuration files).
+
+The names a library user needs load from here: the contract's :class:`Codec` and its errors, the
+``--bus`` specs and :func:`open_bus`, record and replay, the exact angles.
 """
+
+from typing import TYPE_CHECKING, Any
+
+# the public names load on first use (PEP 562): ``sdins CMD --help`` does not pay for cantools
+_EXPORTS = {
+    "Codec": "codec",
+    "MessageCodec": "codec",
+    "DecodeError": "errors",
+    "EncodeError": "errors",
+    "BusSpec": "transport",
+    "open_bus": "transport",
+    "parse_bus_spec": "transport",
+    "record": "record",
+    "replay": "record",
+    "mat_0b_from_angles": "attitude",
+    "angles_from_mat_0b": "attitude",
+}
+
+if TYPE_CHECKING:
+    from .attitude import angles_from_mat_0b, mat_0b_from_angles
+    from .codec import Codec, MessageCodec
+    from .errors import DecodeError, EncodeError
+    from .record import record, replay
+    from .transport import BusSpec, open_bus, parse_bus_spec
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = sorted(_EXPORTS)
