@@ -57,4 +57,25 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "PRESETS",
+    "STATE_NAMES",
+    "AdaptiveErectionFilter",
+    "AdaptiveErectionFilterBatch",
+    "EpochResult",
+    "ErectionConfig",
+    "ErectionFilter",
+    "ErectionFilterBatch",
+    "ErectionModel",
+    "ErectionService",
+    "Estimate",
+    "FeedSetup",
+    "OneRunFilter",
+    "Sample",
+    "ServiceConfig",
+    "SwayIdentified",
+    "erection_filter",
+    "erection_filter_batch",
+    "feed_filter_config",
+    "preset",
+]

@@ -59,4 +59,16 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = sorted(_EXPORTS)
+__all__ = [
+    "BusSpec",
+    "Codec",
+    "DecodeError",
+    "EncodeError",
+    "MessageCodec",
+    "angles_from_mat_0b",
+    "mat_0b_from_angles",
+    "open_bus",
+    "parse_bus_spec",
+    "record",
+    "replay",
+]
