@@ -52,7 +52,8 @@ from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
 from .arrival_clock import PERIOD_RANGE, ArrivalClock
-from .bridge import GAP_BUCKETS, Bridge
+from .bridge import Bridge
+from .bridge_law import GAP_BUCKETS
 from .samples import Sample
 
 FloatArray = NDArray[np.floating[Any]]

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sdins.filter_service.bridge import MIN_POSITIONS, Bridge, History, gap_bucket, robust_mean_square
+from sdins.filter_service.bridge import Bridge
+from sdins.filter_service.bridge_law import MIN_POSITIONS, History, gap_bucket, robust_mean_square
 from sdins.filter_service.samples import Sample
 
 T = 0.01  # s: a 100 Hz feed
