@@ -59,7 +59,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .bridge_law import MIN_POSITIONS, History, gap_bucket, interpolated
+from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
+
+from .bridge_law import GAP_BUCKETS, MIN_POSITIONS, History, gap_bucket, interpolated
 from .samples import Sample
 
 FloatArray = NDArray[np.floating[Any]]
@@ -69,6 +72,22 @@ HISTORY_ROWS = (256, 1 << 15)  # ... at least and at most this many
 WAIT_S = 0.5  # the windows each side of a hole: at most this long (a hole waits for its after-window)
 MAX_HOLD_S = 2.0  # a hole waits at most this long for the history the law needs
 GYRO, ACCEL = 0, 1  # the instruments, in the order of bridge_var's halves
+
+
+def bridge_floor(profile: Profile) -> tuple[FloatArray, FloatArray]:
+    """The least a lost sample of each instrument can owe the filter, sensor axes (rad^2, (m/s)^2): a
+    count's rounding (``q^2 / 12``, ``q`` a sample's count) and the profile's white noise over a
+    sample (``[grade]``'s angle and velocity random walks)."""
+    T = profile.period_s
+    out = []
+    for inst, walk, to_si in (
+        (profile.gyro, "gyro_arw_deg_rt_h", DEG_TO_RAD),
+        (profile.accel, "accel_vrw_mps_rt_h", 1.0),
+    ):
+        q = inst.resolution_si * (T if inst.quantity == "rate" else 1.0)
+        w = profile.grade.get(walk, 0.0) * to_si / SQRT_SECONDS_PER_HOUR
+        out.append(np.full(3, q * q / 12.0 + w * w * T))
+    return out[0], out[1]
 
 
 @dataclass
@@ -132,6 +151,14 @@ class Bridge:
         self._run = 0  # the current run of samples with something missing (rows)
         self.bridged = 0  # stream samples bridged (something of them filled in)
         self.gaps: Counter[str] = Counter()  # runs of them, by length class (:func:`gap_bucket`)
+
+    def summary(self) -> dict[str, Any]:
+        """What the bridge did, for the JSON's ``feed.samples`` (nothing on a clean stream): samples
+        bridged, and the runs of them by length."""
+        if not self.bridged:
+            return {}
+        order = {name: i for i, (_, name) in enumerate(GAP_BUCKETS)}
+        return {"bridged": self.bridged, "gaps": dict(sorted(self.gaps.items(), key=lambda kv: order[kv[0]]))}
 
     @property
     def holding(self) -> int:

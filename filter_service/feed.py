@@ -1,32 +1,22 @@
 """A feed profile's readings to the service's samples: increments in body axes on the feed's time base.
 
-Rates become increments over the sample's duration (``dtheta = omega T``, the rate being the mean
-over the sample); increments are taken as they are, a delta quaternion as its rotation vector. Body
-axes are ``mount @ sensor``.
+Rates become increments over the sample's duration (``dtheta = omega T``); increments are taken as
+they are, a delta quaternion as its rotation vector, running sums as their steps (:mod:`.sums`). Body
+axes are ``mount @ sensor``. The time base (docs/feeds.md has the whole story):
 
-The time base:
+- ``time = "device"``: the device's sample time; a step of more than 1.5 periods is a gap. A device
+  time that jumps is not believed until the next sample continues from it (``time_jump``,
+  ``time_rebased``); a reading whose time frame was lost or jumped alone is placed between its
+  neighbours when they leave it room (``time_inferred``).
+- ``time = "arrival"``: the IMU's clock is the lower envelope of the arrival times
+  (:mod:`.arrival_clock`): delays never lose a sample; a loss is found once the least delay over a
+  window has stayed a period up, and the readings later than the line allows wait for its word, so a
+  loss is placed where it was. A reading earlier than the clock allows is a duplicate (``early``). A
+  rolling counter (``group = "counter"``) counts losses at once (the clock only its whole cycles); a
+  repeated or older sample is dropped (``repeated``, ``out_of_order``).
 
-- ``time = "device"``: the device's sample time; a sample's duration is the difference of two
-  device times; a step of more than 1.5 periods is a gap, filled by one imputed sample over it. A
-  device time that jumps (back, or further ahead than the arrivals allow) is not believed until the
-  next sample continues from it (``time_jump``; then ``time_rebased``, the gap bounded by the
-  arrivals): a corrupted time frame cannot make epochs that wall time never had.
-- ``time = "arrival"``: no device time. The IMU's clock is the lower envelope of the arrival times
-  (:mod:`filter_service.arrival_clock`): a reading is the next sample, however late it is (a host
-  stall, the burst after it, a loaded host only delay samples); samples are lost only when the least
-  delay over a window of arrivals has stayed a period (or more) up, and never while a queue drains;
-  a reading earlier than the clock allows for the next sample is a duplicate (``early``), dropped.
-  Until a loss is found the samples after it sit one slot early (for at most the window).
-  A feed with a rolling counter (``group = "counter"``, modulo ``M``) counts its losses by the
-  counter instead, at once, and the clock only counts the counter's wraps (an outage of ``M`` or
-  more, found like a loss above, in whole cycles). A counter that repeats is the same sample again
-  (``repeated``); one that steps back (more than ``M / 2`` ahead where the arrival allows fewer) is
-  an older sample arriving late (``out_of_order``): both are dropped and counted.
-
-The clock's state (period, offset, the largest delay) is in :meth:`FeedSampler.clock_state`.
-
-A sample with only one instrument's data (a lost frame) holds the other instrument's last rate over
-its duration and says so (``imputed_dv``/``imputed_dtheta``).
+What did not come (an instrument, an axis, a sample) is NaN until the :class:`~.bridge.Bridge` fills it
+from both sides and says what it owes the filter (``imputed_dv``/``imputed_dtheta``, ``bridge_var``).
 
 >>> from sdins.protocol.feeds import Reading, load_profile
 >>> s = FeedSampler(load_profile("j1939"))
@@ -49,12 +39,12 @@ from numpy.typing import NDArray
 from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.arrival import MeanStep
 from sdins.protocol.feeds.profile import Profile
-from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
 from .arrival_clock import PERIOD_RANGE, ArrivalClock
-from .bridge import Bridge
-from .bridge_law import GAP_BUCKETS
+from .bridge import Bridge, bridge_floor
+from .rounding import rounding_kind, rounding_time_s
 from .samples import Sample
+from .sums import RunningSums
 
 FloatArray = NDArray[np.floating[Any]]
 GAP_PERIODS = 1.5  # a device-time step longer than this many periods is a gap
@@ -64,27 +54,8 @@ DUPLICATE_PERIODS = 0.1  # an incomplete reading this soon after one with its in
 STEP_READINGS = 20  # a burst's reading near the last is the next sample once the mean step is over this many
 GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow by this many samples
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
-DITHER_COUNTS = 0.5  # readings whose spread is under half a count stand on it
-WHITE_COUNTS = 2.0 / 3.0  # readings moving by this many counts per sample on average: independent errors
-GAP_ORDER = {name: i for i, (_, name) in enumerate(GAP_BUCKETS)}
 MAX_UNTIMED = 4  # readings without a time (their time frame lost or corrupted) placed between two timed ones
 HOLD_PERIODS = 0.5  # an arrival this many units (periods; a counter's cycles) late: held until the clock judged it
-
-
-def bridge_floor(profile: Profile) -> tuple[FloatArray, FloatArray]:
-    """The least a lost sample of each instrument can owe the filter, sensor axes (rad^2, (m/s)^2): a
-    count's rounding (``q^2 / 12``, ``q`` a sample's count) and the profile's white noise over a
-    sample (``[grade]``'s angle and velocity random walks)."""
-    T = profile.period_s
-    out = []
-    for inst, walk, to_si in (
-        (profile.gyro, "gyro_arw_deg_rt_h", DEG_TO_RAD),
-        (profile.accel, "accel_vrw_mps_rt_h", 1.0),
-    ):
-        q = inst.resolution_si * (T if inst.quantity == "rate" else 1.0)
-        w = profile.grade.get(walk, 0.0) * to_si / SQRT_SECONDS_PER_HOUR
-        out.append(np.full(3, q * q / 12.0 + w * w * T))
-    return out[0], out[1]
 
 
 class FeedSampler:
@@ -124,8 +95,8 @@ class FeedSampler:
         self._last_device: float | None = None
         self.start_s: float | None = None  # device time of sample 0's start
         self._first: dict[str, list[FloatArray]] = {"gyro": [], "accel": []}  # the first readings (sensor axes)
-        self._integrated = (p.gyro.quantity == "integrated", p.accel.quantity == "integrated")
-        self._sums: dict[str, tuple[FloatArray, int, FloatArray | None]] = {}  # integrated: last sum, index, step
+        self.sums = RunningSums(p)  # an integrated feed's sums to increments
+        self._integrated = self.sums.on
         self.bridge = Bridge(p.period_s, bridge_floor(p), self._integrated)  # lost increments filled from both sides
         self._mount_sq = self.mount * self.mount  # a sensor-axis variance's diagonal in body axes
 
@@ -163,37 +134,15 @@ class FeedSampler:
         return Sample(index, dth, dv, imp_th, imp_v, g, duration_s=duration, span=span)
 
     def _step(self, kind: str, total: FloatArray, index: int) -> tuple[FloatArray | None, bool]:
-        """An integrated reading's running sum ``total`` (SI, sensor axes) as the increment since the
-        last one, its wrap undone by the step expected from the last (None: the first, or a step no IMU
-        on a pad makes: ``beyond_limits``); True when it spans a hole (the samples before it lost)."""
-        last = self._sums.get(kind)
-        if last is None:
-            self._sums[kind] = (total.copy(), index, None)
-            return None, False
-        s0, j0, step = last
-        n = max(1, index - j0)
-        inst = self.profile.gyro if kind == "gyro" else self.profile.accel
-        d = total - s0
-        W = inst.wrap_si
-        if W > 0:
-            expect = 0.0 if step is None else step * n
-            d = d + W * np.round((expect - d) / W)
-        limit = (self.profile.max_rate_rad_s if kind == "gyro" else self.profile.max_accel_mps2) * n * self.period_s
-        if not bool(np.all(np.abs(d) <= limit)):
+        """An integrated reading's running sum as the increment since the last (:class:`~.sums.RunningSums`)."""
+        d, spans, beyond = self.sums.step(kind, total, index)
+        if beyond:
             self.stats["beyond_limits"] += 1
-            return None, False
-        self._sums[kind] = (total.copy(), index, d / n)
-        return d, n > 1
+        return d, spans
 
     def _baseline(self, r: Reading, index: int) -> bool:
-        """An integrated feed's first reading: its running sums are where the increments start from,
-        it makes no sample (True)."""
-        if self._sums or not (self._integrated[0] or self._integrated[1]):
-            return False
-        for kind, value, on in (("gyro", r.gyro, self._integrated[0]), ("accel", r.accel, self._integrated[1])):
-            if on and value is not None and not np.isnan(value).any():
-                self._sums[kind] = (value.copy(), index, None)
-        return bool(self._sums)
+        """An integrated feed's first reading: where the increments start from, no sample (True)."""
+        return self.sums.baseline(r, index)
 
     def _mounted(self, samples: list[Sample]) -> list[Sample]:
         """Samples the bridge let go, turned into body axes (their bridge's variances too)."""
@@ -213,60 +162,15 @@ class FeedSampler:
                 s.bridge_var = np.concatenate([self._mount_sq @ v[:3], self._mount_sq @ v[3:]])
         return samples
 
-    def bridge_summary(self) -> dict[str, Any]:
-        """What the bridge did, for the JSON's ``feed.samples`` (nothing on a clean stream): samples
-        bridged, the runs of them by length, the samples it holds now."""
-        b = self.bridge
-        if not b.bridged:
-            return {}
-        return {"bridged": b.bridged, "gaps": dict(sorted(b.gaps.items(), key=lambda kv: GAP_ORDER[kv[0]]))}
-
     def rounding(self, kind: str, up_b: FloatArray | None = None) -> str:
-        """How an instrument's first readings round, on every axis that matters:
-
-        - ``"white"``: they move by about a count or more from sample to sample (noise): the rounding
-          errors are independent;
-        - ``"standing"``: they stay within half a count: the error is a constant within ``q / 2``;
-        - ``"mixed"``: neither (a smooth motion over a few counts, axes that differ, or no data).
-
-        For the accelerometers with ``up_b`` (up in body axes) only the axes within 60 deg of level
-        matter: a vertical one's rounding scales g, it does not tilt."""
-        values = np.asarray(self._first[kind])
-        if values.shape[0] < 3:
-            return "mixed"
+        """How an instrument's first readings round (:func:`~.rounding.rounding_kind`)."""
         inst = self.profile.gyro if kind == "gyro" else self.profile.accel
-        q = inst.resolution_si
-        # a smooth reading crossing counts jumps by one count now and then: its mean step is its slope
-        white = np.mean(np.abs(np.diff(values, axis=0)), axis=0) >= WHITE_COUNTS * q
-        standing = np.std(values, axis=0) < DITHER_COUNTS * q
-        if up_b is not None:
-            level = np.abs(self.mount.T @ np.asarray(up_b, dtype=float)) < math.cos(math.radians(30.0))
-            white, standing = white[level], standing[level]
-            if white.size == 0:
-                return "mixed"
-        return "white" if white.all() else ("standing" if standing.all() else "mixed")
+        return rounding_kind(np.asarray(self._first[kind]), inst.resolution_si, self.mount, up_b)
 
     def rounding_time_s(self, kind: str, up_b: FloatArray | None = None) -> float:
-        """How long a rounding error lasts, s: the time the reading takes to move by one count,
-        ``q / mean|d reading / dt|`` over the first readings (the worst moving axis; for the
-        accelerometers with ``up_b`` the level ones), at least one period.
-        Independent errors (noise) last one sample; a smooth motion's last longer, and their sum grows
-        with it (``q^2 tau / 12`` per second)."""
-        values = np.asarray(self._first[kind])
-        T = self.period_s
-        if values.shape[0] < 3:
-            return T
+        """How long an instrument's rounding error lasts, s (:func:`~.rounding.rounding_time_s`)."""
         inst = self.profile.gyro if kind == "gyro" else self.profile.accel
-        # the mean step is the slope of the reading below the rounding (a step of one count now and then)
-        slope = np.mean(np.abs(np.diff(values, axis=0)), axis=0) / T  # per second, per axis
-        span = values.shape[0] * T
-        moving = np.std(values, axis=0) >= DITHER_COUNTS * inst.resolution_si  # standing axes: a bias
-        if up_b is not None:
-            moving &= np.abs(self.mount.T @ np.asarray(up_b, dtype=float)) < math.cos(math.radians(30.0))
-        if not moving.any():
-            return T
-        tau = inst.resolution_si / np.maximum(slope[moving], 1e-300)
-        return float(np.clip(np.max(tau), T, span))
+        return rounding_time_s(np.asarray(self._first[kind]), inst.resolution_si, self.period_s, self.mount, up_b)
 
     def clock_state(self) -> dict[str, Any]:
         """The arrival clock (:meth:`ArrivalClock.state`): offset, period, the largest delay, s."""

@@ -91,7 +91,7 @@ class CanFeedFront:
             "profile": self.profile.name,
             "frames": dict(self.decoder.counts),
             "other_frames": self.other_frames,
-            "samples": dict(self.sampler.stats) | self.sampler.bridge_summary(),
+            "samples": dict(self.sampler.stats) | self.sampler.bridge.summary(),
             "clock": self.sampler.clock_state(),
         }
         if self.decoder.source is not None and self.profile.ids == "j1939":

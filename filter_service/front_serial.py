@@ -100,6 +100,6 @@ class SerialFeedFront:
             "link": "serial",
             "frames": dict(self.decoder.counts),
             "other_frames": 0,
-            "samples": dict(self.sampler.stats) | self.sampler.bridge_summary(),
+            "samples": dict(self.sampler.stats) | self.sampler.bridge.summary(),
             "clock": self.sampler.clock_state(),
         }
