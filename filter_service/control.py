@@ -10,6 +10,7 @@ stale are refused too, counted by verdict (:attr:`ControlReader.auth`).
 from __future__ import annotations
 
 from collections import Counter
+from typing import Any
 
 import can
 
@@ -36,7 +37,8 @@ class ControlReader:
         self._message = codec["ERECT_Control"]
         self.verifier = verifier
         self.frames = 0  # frames on the control ID (and, with a key, the secured one)
-        self.rejected = 0  # of them refused (and control frames from another ID, counted by the service)
+        self.rejected = 0  # of them refused
+        self.elsewhere = 0  # E2E-valid control frames from another ID than the configured one (refused)
         self.auth: Counter[str] = Counter()  # with a key: obeyed, auth_failed, replayed, stale
         self.last_verdict: Verdict | None = None  # the last frame's, with a key
 
@@ -91,3 +93,32 @@ class ControlReader:
         self.rejected += 1
         self.auth[verdict.value] += 1
         self.last_verdict = verdict
+
+    @property
+    def rejected_total(self) -> int:
+        """Control frames refused: on the control ID, and E2E-valid ones from another ID."""
+        return self.rejected + self.elsewhere
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON's ``control``: whether control is authenticated, the frames on the control IDs, and
+        with a key what was obeyed and what refused, by verdict."""
+        out: dict[str, Any] = {
+            "authenticated": self.authenticated,
+            "frames": self.frames,
+            "rejected": self.rejected_total,
+        }
+        if self.authenticated:
+            out |= {k: self.auth[k] for k in ("obeyed", "auth_failed", "replayed", "stale")}
+        return out
+
+    def refusal_to_tell(self, msg: can.Message) -> str | None:
+        """With a key, the text of the refusal of ``msg`` when it is the 1st, 10th, 100th, ... of its
+        verdict (a flood is told, not copied out); None otherwise."""
+        verdict = self.last_verdict
+        if not self.authenticated or verdict is None or verdict.value not in self.auth:
+            return None
+        n = self.auth[verdict.value]
+        if n != 10 ** (len(str(n)) - 1):
+            return None
+        data = bytes(msg.data or b"").hex().upper()
+        return f"{verdict.value}: {msg.arbitration_id:03X}#{data} not obeyed ({n} {verdict.value} so far)"

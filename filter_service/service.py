@@ -18,7 +18,6 @@ A feed's stream first fills a coarse window (:mod:`.levelling`), then starts fra
 
 from __future__ import annotations
 
-import copy
 from typing import Any
 
 import can
@@ -31,7 +30,6 @@ from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.secoc import FreshnessVerifier, OutputSigner
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2
 
-from .body import body_sigma
 from .closer import Context, EpochCloser
 from .config import ErectionConfig, ServiceConfig
 from .control import ControlReader
@@ -43,10 +41,10 @@ from .front_native import IMU_MESSAGES, NativeFront
 from .fronts import FrontEnd, front_end
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
-from .model import BETA, DRIFT, GAMMA, THETA
 from .results import EpochResult
 from .samples import Sample
 from .scoring import TRUTH_MESSAGES, TruthScorer
+from .shadow import LossShadow
 from .sink import Sink
 from .strapdown import Strapdown
 
@@ -101,7 +99,6 @@ class ErectionService:
         self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
         self.control = ControlReader(self.codec, control_verifier)
         self.output_signer = output_signer  # the outputs' (:class:`~.results.ErectFrames` signs with it)
-        self._control_elsewhere = 0  # E2E-valid control frames from an ID other than the configured one
         self.bytes_received = 0  # a serial feed's bytes (its datagrams are counted as frames)
         self.first_byte_time: float | None = None  # when its first byte came (s, the reads' time)
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
@@ -151,7 +148,7 @@ class ErectionService:
         self.carrier: Carrier | None = None  # frame (1) and the epochs' ends (None: the stream not started)
         self.n_samples = 0  # the stream's samples processed since sample 0
         self._faults: set[Fault] = set()
-        self._shadow: OneRunFilter | None = None  # a feed's filter without what its bridges owed (once one did)
+        self.shadow = LossShadow()  # a feed's filter without what its bridges owed (once one did)
         self._last_sample_time: float | None = None
         self._last_wire_index = 0
         if self.front is not None:
@@ -208,7 +205,7 @@ class ErectionService:
             return []
         name, v = r.message, r.values
         if name == "ERECT_Control":  # a control frame from an ID other than the configured one
-            self._control_elsewhere += 1
+            self.control.elsewhere += 1
             return []
         if name in TRUTH_MESSAGES:
             self.scorer.add(name, v)
@@ -293,15 +290,8 @@ class ErectionService:
     def _handle_control(self, msg: can.Message, secured: bool = False) -> list[EpochResult]:
         control = self.control
         cmd = control.secured(msg) if secured else control.command(msg)
-        verdict = control.last_verdict
-        if cmd is None and control.authenticated and verdict is not None and verdict.value in control.auth:
-            n = control.auth[verdict.value]
-            if n == 10 ** (len(str(n)) - 1):  # the 1st, 10th, 100th, ...: a flood is told, not copied out
-                data = bytes(msg.data or b"").hex().upper()
-                self._event(
-                    "control_refused",
-                    f"{verdict.value}: {msg.arbitration_id:03X}#{data} not obeyed ({n} {verdict.value} so far)",
-                )
+        if cmd is None and (text := control.refusal_to_tell(msg)) is not None:
+            self._event("control_refused", text)
         if cmd == Command.START and not self.running:
             self.running = True
             self._reset_stream()
@@ -314,13 +304,8 @@ class ErectionService:
         return []
 
     def control_summary(self) -> dict[str, Any]:
-        """The JSON's ``control``: whether control is authenticated, the frames on the control IDs, and
-        with a key what was obeyed and what refused, by verdict."""
-        c = self.control
-        out: dict[str, Any] = {"authenticated": c.authenticated, "frames": c.frames, "rejected": self.control_rejected}
-        if c.authenticated:
-            out |= {k: c.auth[k] for k in ("obeyed", "auth_failed", "replayed", "stale")}
-        return out
+        """The JSON's ``control`` (:meth:`~.control.ControlReader.summary`)."""
+        return self.control.summary()
 
     @property
     def control_frames(self) -> int:
@@ -330,7 +315,7 @@ class ErectionService:
     @property
     def control_rejected(self) -> int:
         """Control frames refused: on the control ID, and E2E-valid ones from another ID."""
-        return self.control.rejected + self._control_elsewhere
+        return self.control.rejected_total
 
     # -- the stream's start -------------------------------------------------------------------------
     def _start_counted(self) -> None:
@@ -386,9 +371,8 @@ class ErectionService:
                 if carrier.clock.charges_each_epoch:
                     self.ledger.charge()
                 out.append(self._close_epoch())
-                if carrier.clock.feeds_back and carrier.feed_back(self.filter) and self._shadow is not None:
-                    self._shadow.zero_states(THETA)  # (the shadow's estimate fed back as the filter's was)
-                    self._shadow.zero_states(DRIFT)
+                if carrier.clock.feeds_back and carrier.feed_back(self.filter):
+                    self.shadow.fed_back()
         return out
 
     def _gap_noise(self, gap: int) -> FloatArray:
@@ -401,8 +385,8 @@ class ErectionService:
         assert self.carrier is not None
         sd, counts = self.carrier.strapdown, self.ledger.counts
         extras = self.ledger.extras(sd.mat_12)
-        if self._shadow is None and self.front is not None and self.ledger.bridge_owed:
-            self._shadow = copy.deepcopy(self.filter)  # the filter as if the bridges had owed nothing
+        if self.front is not None and self.ledger.bridge_owed:
+            self.shadow.start(self.filter)  # (once: the filter as it was before the bridges owed anything)
         m = sd.m.copy()
         stepped = self.closer.step(self.filter, m, sd.mat_12, counts, extras)
         self._take_held()  # the truth of this epoch's last sample, held back until the estimate was out
@@ -422,36 +406,13 @@ class ErectionService:
             control=self.control_summary() if self.control.authenticated or self.control.frames else None,
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)
-        if self._shadow is not None:
-            self._loss_share(result, m, counts, ctx)
+        if self.shadow.filter is not None:
+            self.shadow.share(result, m, counts.received > 0, self.ledger.extras(), sd.mat_12, ctx)
         self.state = result.state
         self.scorer.score(result)
         self._prepare_next = True
         self.ledger.next_epoch()
         return result
-
-    def _loss_share(self, result: EpochResult, m: FloatArray, counts: Any, ctx: Context) -> None:
-        """The epoch's step for the shadow filter (the same readings, without what the bridges owed),
-        and the share of the level's sigma that the losses added, into the JSON's ``feed.samples``:
-        ``1 - sigma_without / sigma``, beta and gamma."""
-        shadow = self._shadow
-        assert shadow is not None and self.carrier is not None
-        q_extra, r_extra = self.ledger.extras()  # (what is owed other than the bridges')
-        try:
-            est = shadow.predict(q_extra) if counts.received == 0 else shadow.step(m, q_extra, r_extra)
-        except ValueError:  # (a shadow gone non-finite says nothing: it is let go)
-            self._shadow = None
-            return
-        sigma = body_sigma(est.x, est.P, self.carrier.strapdown.mat_12)
-        for floor in (ctx.tilt_floor_rad, ctx.level_floor_rad):
-            if floor > 0.0:
-                sigma = np.hypot(sigma, floor)
-        if result.feed is not None and "samples" in result.feed:
-            with_loss = result.sigma_body_rad
-            result.feed["samples"]["sigma_share"] = {
-                name: round(max(0.0, 1.0 - float(sigma[i] / with_loss[i])), 4) if with_loss[i] > 0 else 0.0
-                for i, name in ((BETA, "beta"), (GAMMA, "gamma"))
-            }
 
     def _event(self, kind: str, detail: str) -> None:
         """A state change between epochs: kept, and to the sink."""
