@@ -18,6 +18,7 @@ from sdins.protocol.feeds import FeedDecoder, FeedProfile, Reading
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
+from .front_end import Read
 from .samples import Sample
 
 
@@ -42,26 +43,37 @@ class CanFeedFront:
         self.other_frames = 0  # frames neither the profile's nor the contract's: counted, never a fault
         self._native_ids = frozenset(native_ids)
 
-    def takes(self, msg: can.Message) -> bool:
-        """True for a frame this front end reads (not one of the contract's 11-bit IDs)."""
-        return bool(msg.is_extended_id) or msg.arbitration_id not in self._native_ids
+    def takes(self, item: object) -> bool:
+        """True for a CAN frame this front end reads (not one of the contract's 11-bit IDs)."""
+        return isinstance(item, can.Message) and (
+            bool(item.is_extended_id) or item.arbitration_id not in self._native_ids
+        )
 
     def reset(self) -> None:
         """A new stream (RESET): the time base starts again; the frame counts go on."""
         self.sampler = FeedSampler(self.profile, self.setup.mount)
 
-    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
-        """One frame: the readings it completed, and True when it was the profile's own frame refused
-        (a wrong DLC, CRC, source or value; the decoder counts why)."""
+    def read(self, item: object) -> Read:
+        """One frame: the readings it completed; refused when it was the profile's own frame and not
+        taken (a wrong DLC, CRC, source or value; the decoder counts why)."""
+        assert isinstance(item, can.Message)
         before = self.decoder.counts["frames"]
-        readings = self.decoder.feed(msg)
-        refused = False
+        readings = self.decoder.feed(item)
+        refused = 0
         if self.decoder.counts["frames"] == before:
-            if self.decoder.message_for(msg) is None:
+            if self.decoder.message_for(item) is None:
                 self.other_frames += 1
             else:
-                refused = True
-        return readings, refused
+                refused = 1
+        return Read(readings, 1, refused, float(item.timestamp))
+
+    def seen(self) -> int:
+        """Other nodes' frames it was given (its own are the service's ``frames_total``)."""
+        return self.other_frames
+
+    def line_problem(self, now: float, after_s: float) -> str | None:
+        """None: a CAN bus carries other nodes' frames too, and its own are found by ID."""
+        return None
 
     def samples(self, readings: list[Reading]) -> list[Sample]:
         """The readings on the IMU's time base (an imputed sample first where some were lost)."""

@@ -16,14 +16,13 @@ from __future__ import annotations
 
 from typing import Any
 
-import can
-
 from sdins.protocol.feeds import Reading
 from sdins.protocol.serial.codec import SerialDecoder
 from sdins.protocol.serial.profile import SerialProfile
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
+from .front_end import Read
 from .samples import Sample
 
 
@@ -47,29 +46,44 @@ class SerialFeedFront:
         self.decoder = SerialDecoder(self.profile)
         self.sampler = FeedSampler(self.profile, setup.mount)
         self.other_frames = 0  # (no other node on a serial line)
+        self.bytes = 0  # the line's bytes read
+        self.first_s: float | None = None  # when the first came (s, the reads' time)
 
-    def takes(self, msg: can.Message) -> bool:
-        """False: a serial IMU's bytes come through :meth:`chunk`, never as CAN frames."""
-        return False
+    def takes(self, item: object) -> bool:
+        """True for a read of the line (a :class:`~sdins.protocol.serial.port.Chunk`, or a
+        ``(time, bytes)`` pair); a CAN frame never is (a serial line carries none)."""
+        return isinstance(item, tuple) and len(item) == 2 and isinstance(item[1], bytes | bytearray | memoryview)
 
     def reset(self) -> None:
         """A new stream (RESET): the time base starts again; the byte counts go on."""
         self.sampler = FeedSampler(self.profile, self.setup.mount)
 
-    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
-        """Not this front end's (:meth:`takes` is False): no readings."""
-        return [], False
-
-    def chunk(self, data: bytes | bytearray | memoryview, t: float) -> tuple[list[Reading], int, int]:
-        """One read's bytes, read at ``t`` (s): the readings they completed, the datagrams found
-        (checked or not) and those refused (module docstring)."""
+    def read(self, item: object) -> Read:
+        """One read's bytes (module docstring): the readings they completed, the datagrams found
+        (checked or not) and those refused."""
+        assert isinstance(item, tuple)
+        t, data = float(item[0]), item[1]
+        if not self.bytes and data:
+            self.first_s = t
+        self.bytes += len(data)
         c = self.decoder.counts
         found0 = c["datagrams"] + c["bad_checksum"]
         refused0 = c["bad_checksum"] + c["datagrams"] - c["samples"]
         readings = self.decoder.feed(data, t)
         found = c["datagrams"] + c["bad_checksum"] - found0
         refused = c["bad_checksum"] + c["datagrams"] - c["samples"] - refused0
-        return readings, found, refused
+        return Read(readings, found, refused, t)
+
+    def seen(self) -> int:
+        """The line's bytes so far (its datagrams are the service's ``frames_total``)."""
+        return self.bytes
+
+    def line_problem(self, now: float, after_s: float) -> str | None:
+        """Why the line is not the feed's: bytes came for ``after_s`` since the first, and not one good
+        datagram (a wrong baud rate, profile or rate looks like this); None otherwise."""
+        if self.first_s is None or now - self.first_s < after_s or self.decoder.counts["datagrams"]:
+            return None
+        return self.no_frames_text(0)
 
     def samples(self, readings: list[Reading]) -> list[Sample]:
         """The readings on the IMU's time base (an imputed sample first where some were lost)."""

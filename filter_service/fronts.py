@@ -1,10 +1,9 @@
-"""The front ends of feed profiles: what every one offers the service, and the registry by link.
+"""The front ends of feed profiles by the link they read: the registry.
 
 A feed profile names the link its IMU speaks (``link = "can"`` by default; ``link = "serial"``: a
-serial IMU's datagrams, whose front end also takes the line's bytes,
-:meth:`~.front_serial.SerialFeedFront.chunk`). The service asks :func:`front_end` for the profile's
-front end and never names a class:
-a new kind of IMU is a new module whose class meets :class:`FrontEnd`, and one
+serial IMU's datagrams, the line's reads as :class:`~sdins.protocol.serial.port.Chunk` items). The
+service asks :func:`front_end` for the profile's front end and never names a class: a new kind of IMU
+(or link) is a new module whose class meets :class:`~.front_end.FrontEnd`, and one
 :func:`register_front_end` call.
 
 >>> sorted(FRONT_ENDS)
@@ -14,64 +13,15 @@ a new kind of IMU is a new module whose class meets :class:`FrontEnd`, and one
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
 
-import can
-
-from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.names import is_link_name
-from sdins.protocol.feeds.profile import Profile
 
-from .feed import FeedSampler
 from .feed_setup import FeedSetup
+from .front_end import FrontEnd, Read
 from .front_feed import CanFeedFront
 from .front_serial import SerialFeedFront
-from .samples import Sample
 
-
-class FrontEnd(Protocol):
-    """One IMU's frames in, timed body-axis samples out (:class:`~.front_feed.CanFeedFront`)."""
-
-    setup: FeedSetup
-    sampler: FeedSampler  # the samples' time base (the coarse levelling reads how they round)
-    other_frames: int  # frames of other nodes: counted, never a fault
-
-    @property
-    def profile(self) -> Profile:
-        """The profile it reads (of its own link's kind)."""
-        ...
-
-    def takes(self, msg: can.Message) -> bool:
-        """True for a frame this front end reads (the contract's own IDs are the service's)."""
-        ...
-
-    def reset(self) -> None:
-        """A new stream (RESET): the time base starts again; the counts go on."""
-        ...
-
-    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
-        """One frame: the readings it completed, and True when it was this IMU's frame refused."""
-        ...
-
-    def samples(self, readings: list[Reading]) -> list[Sample]:
-        """The readings on the IMU's time base (an imputed sample first where some were lost)."""
-        ...
-
-    def flush_readings(self) -> list[Sample]:
-        """The end of the stream: the readings still being assembled."""
-        ...
-
-    def flush_losses(self) -> list[Sample]:
-        """... then the last losses, found now."""
-        ...
-
-    def no_frames_text(self, received: int) -> str:
-        """Why no sample came although ``received`` frames did (FAULT no_feed_frames)."""
-        ...
-
-    def summary(self) -> dict[str, Any]:
-        """The front end's part of the JSON's ``feed``."""
-        ...
+__all__ = ["FRONT_ENDS", "FrontEnd", "FrontFactory", "Read", "front_end", "register_front_end"]
 
 
 #: ``factory(setup, native_ids) -> FrontEnd`` by the link a profile names (``native_ids``: the

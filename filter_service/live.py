@@ -30,6 +30,7 @@ from typing import Any
 import can
 
 from sdins.protocol.record import replay
+from sdins.protocol.serial.port import Chunk
 from sdins.protocol.slcan import LinkLostError
 
 from .outputs import Outputs
@@ -140,7 +141,7 @@ class ByteNotifier:
                 continue
             if data:
                 for listener in self.listeners:
-                    listener.on_message_received((t, data))  # type: ignore[arg-type]
+                    listener.on_message_received(Chunk(t, data))  # type: ignore[arg-type]
 
     def stop(self, timeout: float = 1.0) -> None:
         self._stop.set()
@@ -164,9 +165,7 @@ class _CaptureListener(can.Listener):
 
 
 def _handle_item(service: ErectionService, item: Any) -> list[Any]:
-    """A frame (``can.Message``) or a serial line's read (``(time, bytes)``) through the service."""
-    if isinstance(item, tuple):
-        return service.handle_bytes(item[1], item[0])
+    """An item of the link (a frame, a serial line's read) through the service."""
     return service.handle(item)
 
 
@@ -224,19 +223,15 @@ def run_replay(
     service, as fast as possible; deterministic.
     The stale-input check runs on the recording's time, and says why as a live run does (its events);
     ``max_epochs`` ends the replay after that many epochs."""
-    frames: Iterable[can.Message | tuple[float, bytes]]
+    frames: Iterable[can.Message | Chunk | tuple[float, bytes]]
     if isinstance(source, (str, Path)):
         frames = serial_capture(service, source) if is_serial_capture(source) else replay(source)
     else:
         frames = source
     seen = False
     for item in frames:
-        if isinstance(item, tuple):  # a serial line's read: (time, bytes)
-            t = item[0]
-            results = service.handle_bytes(item[1], t)
-        else:
-            t = item.timestamp
-            results = service.handle(item)
+        t = item.timestamp if isinstance(item, can.Message) else item[0]  # (a serial line's read: a Chunk)
+        results = service.handle(item)
         if max_epochs is not None:
             results = results[: max(0, max_epochs - outputs.epochs)]  # (a feed's coarse window closes several)
         outputs.emit(results)

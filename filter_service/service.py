@@ -99,8 +99,6 @@ class ErectionService:
         self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
         self.control = ControlReader(self.codec, control_verifier)
         self.output_signer = output_signer  # the outputs' (:class:`~.results.ErectFrames` signs with it)
-        self.bytes_received = 0  # a serial feed's bytes (its datagrams are counted as frames)
-        self.first_byte_time: float | None = None  # when its first byte came (s, the reads' time)
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
         self.filter: OneRunFilter = erection_filter(self.config)
         self.levelled: Levelled | None = None  # a feed's coarse window, levelled (None: not yet)
@@ -166,18 +164,28 @@ class ErectionService:
             self.state = State.ALIGNING
 
     # -- frames -------------------------------------------------------------------------------------
-    def handle(self, msg: can.Message) -> list[EpochResult]:
-        """Process one received frame; returns the epochs it closed (usually none)."""
-        if self._prepare_next:  # the frame after an epoch's: its covariances ahead, off the latency path
+    def handle(self, item: object) -> list[EpochResult]:
+        """Process one item of the link (a CAN frame; a serial line's read; a front end's own kind);
+        returns the epochs it closed (usually none).
+
+        Raises
+        ------
+        ValueError
+            For an item that is no CAN frame and that no front end takes.
+        """
+        if self._prepare_next:  # the item after an epoch's: its covariances ahead, off the latency path
             self._prepare_next = False
             self.filter.prepare()
-        if not msg.is_extended_id:
+        msg = item if isinstance(item, can.Message) else None
+        if msg is not None and not msg.is_extended_id:  # (control first: its ID may be any the user set)
             if msg.arbitration_id == self.settings.control_id:
                 return self._handle_control(msg)
             if msg.arbitration_id == ERECT_CONTROL_SECURED_ID and self.control.authenticated:
                 return self._handle_control(msg, secured=True)
-        if self.front is not None and self.front.takes(msg):
-            return self._handle_feed(msg)
+        if self.front is not None and self.front.takes(item):
+            return self._handle_front(item)
+        if msg is None:
+            raise ValueError(f"a {type(item).__name__} item, and no front end takes it (a feed profile of its link?)")
         if self.scorer.is_truth(msg) and self._closing_sample_next():
             self.scorer.hold(msg)  # the truth of the sample that closes an epoch: once the estimate is out
             return []
@@ -233,43 +241,17 @@ class ErectionService:
             self._start_counted()
         return self._run(samples)
 
-    def _handle_feed(self, msg: can.Message) -> list[EpochResult]:
+    def _handle_front(self, item: object) -> list[EpochResult]:
+        """An item its front end takes: read, counted, and (running) its readings into samples."""
         assert self.front is not None
-        self.ledger.counts.frames_total += 1
-        readings, refused = self.front.frame(msg)
-        if refused:
-            self.ledger.counts.frames_rejected += 1  # the profile's frame, refused (DLC, CRC, source, value)
-        if not self.running or not readings:
-            return []
-        self._last_sample_time = msg.timestamp
-        return self._feed_samples(self.front.samples(readings))
-
-    def handle_bytes(self, data: bytes | bytearray | memoryview, t: float) -> list[EpochResult]:
-        """Process one read of a serial IMU's line (its bytes, read at ``t``, s); returns the epochs
-        it closed. A serial feed's only input (its front end finds the datagrams, counts the rest).
-
-        Raises
-        ------
-        ValueError
-            When the service's feed is not a serial profile's.
-        """
-        chunk = getattr(self.front, "chunk", None)
-        if chunk is None:
-            raise ValueError("bytes of a serial line need a serial feed profile (--feed stim300, ...)")
-        if self._prepare_next:
-            self._prepare_next = False
-            self.filter.prepare()
-        if not self.bytes_received and data:
-            self.first_byte_time = t
-        self.bytes_received += len(data)
-        readings, found, refused = chunk(data, t)
+        r = self.front.read(item)
         counts = self.ledger.counts
-        counts.frames_total += found
-        counts.frames_rejected += refused  # bad checksums, invalid status, beyond the limits
-        if not self.running or not readings:
+        counts.frames_total += r.frames
+        counts.frames_rejected += r.refused  # the profile's frames refused (DLC, CRC, checksum, value)
+        if not self.running or not r.readings:
             return []
-        self._last_sample_time = t
-        return self._feed_samples(self.front.samples(readings))  # type: ignore[union-attr]
+        self._last_sample_time = r.time_s
+        return self._feed_samples(self.front.samples(r.readings))
 
     def finish(self) -> list[EpochResult]:
         """The end of the stream: release the samples still waiting for frames (imputed)."""
@@ -436,8 +418,7 @@ class ErectionService:
                 self.no_input_reported = True
                 self.state = State.FAULT
                 self._faults.add(Fault.STALE_INPUT)
-                seen = 0 if self.front is None else self.front.other_frames + self.ledger.counts.frames_total
-                seen += self.bytes_received
+                seen = 0 if self.front is None else self.front.seen() + self.ledger.counts.frames_total
                 if self.front is not None and seen > 0:
                     self._faults.add(Fault.NO_FEED_FRAMES)
                     self.feed_problem = self.front.no_frames_text(seen)
@@ -450,14 +431,9 @@ class ErectionService:
         return False
 
     def wrong_line(self, now: float, after_s: float) -> str | None:
-        """Why a serial line is not the feed's (bytes came for ``after_s`` since the first, and not one
-        good datagram), or None: a wrong baud rate, profile or rate looks like this."""
-        if self.first_byte_time is None or now - self.first_byte_time < after_s or self.front is None:
-            return None
-        counts = getattr(self.front, "decoder", None)
-        if counts is None or counts.counts["datagrams"]:
-            return None
-        return self.front.no_frames_text(0)
+        """Why the link is not the feed's (its front end's :meth:`~.front_end.FrontEnd.line_problem`:
+        a serial line's bytes for ``after_s`` and not one good datagram), or None."""
+        return None if self.front is None else self.front.line_problem(now, after_s)
 
     @property
     def faults(self) -> list[str]:

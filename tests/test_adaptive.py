@@ -399,7 +399,7 @@ def test_the_serial_and_parallel_kernels_have_caches_of_their_own() -> None:
 
 def test_a_config_that_asks_for_adaptive_gets_it_or_a_clear_error_from_every_constructor() -> None:
     cfg = preset("adaptive")
-    with pytest.raises(ValueError, match="sway_model = 'adaptive': use sdins.filter_service.erection_filter"):
+    with pytest.raises(ValueError, match=r"sway_model = 'adaptive': use sdins\.filter_service\.erection_filter"):
         ErectionFilter(cfg)
     with pytest.raises(ValueError, match="AdaptiveErectionFilterBatch"):
         ErectionFilterBatch(cfg, 3)

@@ -1,23 +1,31 @@
 """filter_service.fronts: a feed profile's front end found by the link it names; a new front end is a
-class meeting ``FrontEnd`` and one registry entry, and the service needs no change to read it."""
+class meeting ``FrontEnd`` and one registry entry, and the service needs no change to read it: a CAN
+front end of the test's own, and one for a made-up link that is no CAN bus at all."""
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
 import pytest
 from acme_imu import USER_DBC, USER_PROFILE
 
+from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service import fronts
+from sdins.filter_service.feed import FeedSampler
 from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
+from sdins.filter_service.front_end import Read
 from sdins.filter_service.front_feed import CanFeedFront
+from sdins.filter_service.samples import Sample
 from sdins.filter_service.service import ErectionService
-from sdins.protocol.feeds import Reading, load_profile
+from sdins.protocol.codec import Codec
+from sdins.protocol.feeds import FeedDecoder, Reading, load_profile
 from sdins.protocol.units import RAD_TO_ARCSEC
 from sdins.tools.harness import run_scenario
 
@@ -29,9 +37,10 @@ class TappedFront(CanFeedFront):
         super().__init__(setup, native_ids)
         self.tapped: list[can.Message] = []
 
-    def frame(self, msg: can.Message) -> tuple[list[Reading], bool]:
-        self.tapped.append(msg)
-        return super().frame(msg)
+    def read(self, item: object) -> Read:
+        assert isinstance(item, can.Message)
+        self.tapped.append(item)
+        return super().read(item)
 
 
 @pytest.fixture
@@ -92,3 +101,93 @@ def test_a_front_end_registered_for_a_new_link_carries_a_whole_run(tmp_path: Pat
     # the same bound as the CAN front end's end-to-end test (tests/test_feeds.py): 3.5 sigma, 30 arcsec
     assert np.all(np.abs(e) < 3.5 * s), f"beta, gamma error {e * RAD_TO_ARCSEC} vs sigma {s * RAD_TO_ARCSEC}"
     assert np.all(s * RAD_TO_ARCSEC < 30.0) and not r.epochs[-1].faults
+
+
+@dataclass(frozen=True)
+class UdpReading:
+    """An item of a made-up link that is no CAN bus: one sample's reading in a UDP datagram of its own."""
+
+    time_s: float
+    reading: Reading
+
+
+class UdpFront:
+    """A front end for the link 'acme-udp', written from the interface alone (no class of the service's
+    is its base): its items are :class:`UdpReading`, the sampler the service's own."""
+
+    def __init__(self, setup: FeedSetup, native_ids: set[int]) -> None:
+        self.setup, self.profile = setup, setup.profile
+        self.sampler = FeedSampler(setup.profile, setup.mount)
+        self.other_frames = 0
+        self.items = 0
+
+    def takes(self, item: object) -> bool:
+        return isinstance(item, UdpReading)
+
+    def read(self, item: object) -> Read:
+        assert isinstance(item, UdpReading)
+        self.items += 1
+        return Read([item.reading], 1, 0, item.time_s)
+
+    def samples(self, readings: list[Reading]) -> list[Sample]:
+        return self.sampler.add_many(readings)
+
+    def reset(self) -> None:
+        self.sampler = FeedSampler(self.profile, self.setup.mount)
+
+    def flush_readings(self) -> list[Sample]:
+        return []
+
+    def flush_losses(self) -> list[Sample]:
+        return self.sampler.flush()
+
+    def seen(self) -> int:
+        return 0
+
+    def line_problem(self, now: float, after_s: float) -> str | None:
+        return None
+
+    def no_frames_text(self, received: int) -> str:
+        return f"no UDP reading in {received}"
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "profile": self.profile.name,
+            "link": "acme-udp",
+            "items": self.items,
+            "samples": dict(self.sampler.stats),
+        }
+
+
+def test_a_front_end_for_a_link_that_is_not_can_carries_a_whole_run_with_no_change_to_the_service(
+    tmp_path: Path,
+) -> None:
+    """The ACME-1's readings as the items of a made-up UDP link, through a front end registered for
+    it: the service reads them without knowing the link, and gives the epochs it gives the same
+    readings off the CAN bus (the samples are the same: bit for bit)."""
+    frames_feed = load_profile(_acme(tmp_path, None))
+    p = dataclasses.replace(frames_feed, link="acme-udp")
+    sc = dataclasses.replace(load_scenario("pad-default"), rate_hz=1.0 / p.period_s)
+    codec = Codec.load()
+    msgs = []
+    for fr in FrameSource(sc, codec, 3, feed=frames_feed).next(round(31 / p.period_s)):
+        m = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended)
+        m.timestamp = (fr.k + 1) * p.period_s
+        msgs.append(m)
+    dec = FeedDecoder(frames_feed)
+    readings = [r for m in msgs if dec.message_for(m) is not None for r in dec.feed(m)] + dec.flush()
+    fronts.register_front_end("acme-udp", UdpFront)
+    try:
+        udp = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
+        assert isinstance(udp.front, UdpFront)
+        got = [e for r in readings for e in udp.handle(UdpReading(r.arrival_s, r))] + udp.finish()
+    finally:
+        del fronts.FRONT_ENDS["acme-udp"]
+    can_service = ErectionService(feed_filter_config(frames_feed), feed=FeedSetup(frames_feed))
+    want = [e for m in msgs if dec.message_for(m) is not None for e in can_service.handle(m)] + can_service.finish()
+    assert len(got) == len(want) == 31 and udp.front.items == len(readings)
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(a.est_body_rad, b.est_body_rad) and np.array_equal(a.sigma_body_rad, b.sigma_body_rad)
+    assert got[-1].feed is not None and got[-1].feed["link"] == "acme-udp"
+    with pytest.raises(ValueError, match="no front end takes it"):
+        can_service.handle(UdpReading(0.0, readings[0]))

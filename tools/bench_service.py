@@ -202,11 +202,11 @@ def _latency_two_processes(
         outputs = Timed(service, bus=bus)
         original = service.handle
 
-        def handle(msg: can.Message) -> Any:
+        def handle(msg: Any) -> Any:
             outputs.closing = msg
             return original(msg)
 
-        service.handle = handle  # type: ignore[method-assign]
+        service.handle = handle  # type: ignore[method-assign,assignment]
         try:
             run_live(service, bus, outputs, stop=threading.Event(), idle_exit_s=2.0)
         finally:
@@ -338,14 +338,14 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
         outputs = Outputs(service, bus=bus)
         original = service.handle
 
-        def handle(msg: can.Message) -> Any:
+        def handle(msg: Any) -> Any:
             nonlocal first, last
             last = time.perf_counter()
             if not first:
                 first = last
             return original(msg)
 
-        service.handle = handle  # type: ignore[method-assign]
+        service.handle = handle  # type: ignore[method-assign,assignment]
         try:
             result = run_live(service, bus, outputs, stop=threading.Event(), idle_exit_s=3.0)
         finally:
@@ -375,7 +375,7 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
 def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rate_hz: float = 2000.0) -> dict[str, Any]:
     """Throughput of a serial IMU's link as a user runs it: ``sdins emulate --bus serial-pty:LINK --feed
     FEED --rate R --fast`` in its own process (the pty takes the bytes as fast as the reader drains
-    them), the filter's runtime here (``SerialReader`` -> ``ErectionService.handle_bytes`` -> ``run_live``)
+    them), the filter's runtime here (``SerialReader`` -> ``ErectionService.handle`` -> ``run_live``)
     with the feed's filter. Datagrams per second from the first read to the last; lost = sent - decoded.
     Beside it, the decoder alone on the same bytes in memory (framer and scaling, no filter)."""
     import re
@@ -409,16 +409,16 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
                 raise RuntimeError(f"the emulator did not open its serial pty: {line!r}")
             reader: Any = SerialReader(str(link), p.baud)  # (run_live takes a bus or a serial reader)
             service = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
-            original = service.handle_bytes
+            original = service.handle
 
-            def handle_bytes(data: Any, t: float) -> Any:
+            def handle(item: object) -> Any:
                 nonlocal first, last
                 last = time.perf_counter()
                 if not first:
                     first = last
-                return original(data, t)
+                return original(item)
 
-            service.handle_bytes = handle_bytes  # type: ignore[method-assign]
+            service.handle = handle  # type: ignore[method-assign]
             outputs = Outputs(service)
             try:
                 result = run_live(service, reader, outputs, stop=threading.Event(), idle_exit_s=3.0)

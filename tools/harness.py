@@ -25,6 +25,7 @@ from sdins.filter_service.live import run_live
 from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.results import EpochResult
 from sdins.filter_service.service import ErectionService
+from sdins.protocol.serial.port import Chunk
 from sdins.protocol.transport import open_bus
 
 IDLE_FALLBACK_S = 5.0  # via="virtual": no frame this long and no EMU_EndOfStream yet: the run is over
@@ -88,7 +89,7 @@ def run_scenario(
                 t = (fr.k + 1) * T + (float(jitter.uniform(0.0, jitter_s)) if jitter is not None else 0.0)
                 last = max(last, t)  # frames keep their order on a bus
                 if serial and fr.imu:  # a serial IMU's datagram: the line's bytes, read at once
-                    epochs += service.handle_bytes(fr.data, last)
+                    epochs += service.handle(Chunk(last, fr.data))
                     continue
                 msg = can.Message(
                     arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended, timestamp=last

@@ -30,6 +30,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
+from .port import Chunk
 from .profile import BITS_PER_BYTE_ON_THE_LINE
 
 MAGIC = b"SDINS-SERIAL 1"
@@ -120,14 +121,14 @@ class CaptureReader:
             self.baud = int(parts[2])
             self._start = len(head)
 
-    def __iter__(self) -> Iterator[tuple[float, bytes]]:
+    def __iter__(self) -> Iterator[Chunk]:
         with open(self.path, "rb") as f:
             if not self.timed:
                 byte_s = 1.0 / self.bytes_per_s
                 n = 0
                 while chunk := f.read(RAW_CHUNK):
                     n += len(chunk)
-                    yield n * byte_s, chunk
+                    yield Chunk(n * byte_s, chunk)
                 return
             f.seek(self._start)
             while head := f.read(RECORD.size):
@@ -141,7 +142,7 @@ class CaptureReader:
                 if len(data) < n:
                     self.cut_short += 1
                     return
-                yield t, data
+                yield Chunk(t, data)
 
 
 def read_capture(path: str | Path, baud: int, bytes_per_s: float | None = None) -> Iterator[tuple[float, bytes]]:

@@ -24,6 +24,7 @@ import termios
 import time
 import tty
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..slcan import LinkLostError
 
@@ -32,6 +33,14 @@ log = logging.getLogger(__name__)
 READ_CHUNK = 4096  # bytes a read takes at most
 READ_TIMEOUT_S = 0.05  # a read returns after this long with nothing (the run loop's ticks go on)
 STANDARD_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 1000000, 1500000, 2000000, 3000000)
+
+
+class Chunk(NamedTuple):
+    """One read of a serial line: when it was read (s, the host's clock, or a recording's) and its bytes.
+    What a serial link yields, one at a time live and many at once from a recording."""
+
+    time_s: float
+    data: bytes
 
 
 @dataclass

@@ -1,0 +1,99 @@
+"""What every front end offers the service: a link's items in, timed body-axis samples out.
+
+A link (a CAN bus, a serial line, a recording of either, or a link of a user's own) yields items: CAN
+frames, a serial line's reads (:class:`~sdins.protocol.serial.port.Chunk`), or whatever the user's
+link carries. The service hands each item to its front end when the front end :meth:`~FrontEnd.takes`
+it, and never asks which kind it is (the registry: :mod:`.fronts`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from sdins.protocol.feeds.profile import Profile
+
+from .feed import FeedSampler
+from .feed_setup import FeedSetup
+from .samples import Sample
+
+
+@dataclass(frozen=True, slots=True)
+class Read:
+    """What one item of its link gave a front end (:meth:`FrontEnd.read`).
+
+    Attributes
+    ----------
+    readings : list
+        The readings it completed, in order (for :meth:`FrontEnd.samples`).
+    frames : int
+        The profile's frames (a serial line's datagrams) found in it: the service's ``frames_total``.
+    refused : int
+        Of them refused (a wrong DLC, CRC, value, a bad checksum): its ``frames_rejected``.
+    time_s : float, s
+        When it came (the host's clock, or the recording's): a reading's time, for the stale check.
+    """
+
+    readings: list[Any]
+    frames: int = 0
+    refused: int = 0
+    time_s: float = 0.0
+
+
+class FrontEnd(Protocol):
+    """One IMU's link items in (CAN frames, a serial line's reads, or a link of a user's own), timed
+    body-axis samples out (:class:`~.front_feed.CanFeedFront`, :class:`~.front_serial.SerialFeedFront`).
+    The service calls it without knowing which: items it :meth:`takes` are :meth:`read`, their readings
+    placed on the time base by :meth:`samples`."""
+
+    setup: FeedSetup
+    sampler: FeedSampler  # the samples' time base (the coarse levelling reads how they round)
+    other_frames: int  # frames of other nodes: counted, never a fault
+
+    @property
+    def profile(self) -> Profile:
+        """The profile it reads (of its own link's kind)."""
+        ...
+
+    def takes(self, item: object) -> bool:
+        """True for an item this front end reads (a CAN front end: not the contract's own IDs)."""
+        ...
+
+    def read(self, item: object) -> Read:
+        """One item: the readings it completed and what it held of the profile's frames."""
+        ...
+
+    def samples(self, readings: list[Any]) -> list[Sample]:
+        """Readings on the IMU's time base (a sample with something lost, and those after it, once bridged)."""
+        ...
+
+    def reset(self) -> None:
+        """A new stream (RESET): the time base starts again; the counts go on."""
+        ...
+
+    def flush_readings(self) -> list[Sample]:
+        """The end of the stream: the readings still being assembled."""
+        ...
+
+    def flush_losses(self) -> list[Sample]:
+        """... then the last losses, found now."""
+        ...
+
+    def seen(self) -> int:
+        """What came on its link that is not the profile's frames (other nodes' frames, a line's
+        bytes): with the frames, what came at all; a feed with none of its own is FAULT
+        no_feed_frames, not stale_input."""
+        ...
+
+    def line_problem(self, now: float, after_s: float) -> str | None:
+        """Why the link is not the feed's once things came for ``after_s`` and none was its (a wrong
+        baud rate, profile or rate), or None."""
+        ...
+
+    def no_frames_text(self, received: int) -> str:
+        """Why no sample came although ``received`` frames did (FAULT no_feed_frames)."""
+        ...
+
+    def summary(self) -> dict[str, Any]:
+        """The front end's part of the JSON's ``feed``."""
+        ...
