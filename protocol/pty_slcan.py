@@ -43,6 +43,7 @@ from typing import Any
 import can
 from can import BusABC, CanOperationError, Message
 
+from .pty_link import PtyLink
 from .slcan_lines import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
 
 log = logging.getLogger(__name__)
@@ -95,17 +96,14 @@ class PtySlcanBus(BusABC):
         self.required_bitrate = bitrate
         self.bitrate: int | None = None
         self.link = link
+        self._name: PtyLink | None = None
         if link is not None:
-            tmp = f"{link}.{os.getpid()}.tmp"
             try:
-                if os.path.isdir(link) and not os.path.islink(link):
-                    raise IsADirectoryError(f"pty link {link} is a directory")
-                os.symlink(self._path, tmp)
-                os.replace(tmp, link)  # atomic: a peer never sees the link missing
-            except OSError:
-                for cleanup in (lambda: os.unlink(tmp), lambda: os.close(self._master), lambda: os.close(self._slave)):
+                self._name = PtyLink(link, self._path)
+            except (OSError, ValueError):
+                for fd in (self._master, self._slave):
                     try:
-                        cleanup()
+                        os.close(fd)
                     except OSError:
                         pass
                 raise
@@ -303,12 +301,8 @@ class PtySlcanBus(BusABC):
         self.drain(drain_timeout)
         super().shutdown()
         self._is_shutdown = True
-        if self.link is not None:
-            try:
-                if os.readlink(self.link) == self._path:  # only our own link (a new device may own it now)
-                    os.unlink(self.link)
-            except OSError:
-                pass
+        if self._name is not None:
+            self._name.close()  # (only our own link: a new device may own the name now)
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)

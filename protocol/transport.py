@@ -159,7 +159,7 @@ def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
                 "has it (tools/setup_vcan.sh)"
             ) from None
         raise ValueError(f"cannot open bus {name!r}: {exc}") from None
-    except (can.CanError, NotImplementedError, ImportError) as exc:
+    except (can.CanError, NotImplementedError, ImportError, ValueError) as exc:  # (the driver's own words)
         raise ValueError(f"cannot open bus {name!r}: {exc}") from None
     except Exception as exc:  # a vendor driver that is missing fails inside python-can in its own way
         raise ValueError(

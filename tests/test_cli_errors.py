@@ -254,3 +254,25 @@ def test_the_installed_command_exits_2_with_one_line(tmp_path: Path) -> None:
         assert proc.returncode == 2, proc.stderr
         assert proc.stderr.count("\n") == 1 and expected in proc.stderr, proc.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("bus", ["pty:{d}/held", "serial-pty:{d}/held"])
+def test_a_pty_name_another_emulator_holds_is_refused_naming_it(
+    bus: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """One owner per pty name: a second emulator on a name a live one holds is refused in one line,
+    status 2, naming the holder's PID (here this process holds it), and the name is left as it was."""
+    from sdins.protocol.pty_link import PtyLink
+
+    held = PtyLink(str(tmp_path / "held"), "/dev/pts/0")
+    try:
+        argv = ["emulate", "--bus", bus.replace("{d}", str(tmp_path)), "--duration", "1", "--quiet"]
+        if bus.startswith("serial"):
+            argv += ["--feed", "stim300"]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and f"pty name {tmp_path / 'held'} is held by process {os.getpid()}" in err, err
+        assert os.readlink(tmp_path / "held") == "/dev/pts/0"
+    finally:
+        held.close()
+    assert not (tmp_path / "held").exists()

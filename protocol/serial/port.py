@@ -26,6 +26,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from ..pty_link import PtyLink
 from ..slcan import LinkLostError
 
 log = logging.getLogger(__name__)
@@ -184,14 +185,11 @@ class SerialPty:
         self._ever_open = False
         self._gone_since: float | None = None
         self.link = link
+        self._name: PtyLink | None = None
         if link is not None:
-            tmp = f"{link}.{os.getpid()}.tmp"
             try:
-                if os.path.isdir(link) and not os.path.islink(link):
-                    raise IsADirectoryError(f"pty link {link} is a directory")
-                os.symlink(self.path, tmp)
-                os.replace(tmp, link)  # atomic: a reader never sees the link missing
-            except OSError:
+                self._name = PtyLink(link, self.path)
+            except (OSError, ValueError):
                 os.close(self._master)
                 raise
         self.channel_info = self.path
@@ -293,11 +291,7 @@ class SerialPty:
         if self._master < 0:
             return
         self.drain(drain_timeout)
-        if self.link is not None:
-            try:
-                if os.readlink(self.link) == self.path:  # only our own link
-                    os.unlink(self.link)
-            except OSError:
-                pass
+        if self._name is not None:
+            self._name.close()  # (only our own link)
         os.close(self._master)
         self._master = -1
