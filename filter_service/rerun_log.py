@@ -24,7 +24,7 @@ import sys
 import tempfile
 import time
 from collections import defaultdict
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +32,7 @@ from urllib.parse import quote
 
 import numpy as np
 
+from sdins.protocol.children import death_signal
 from sdins.protocol.units import RAD_TO_ARCSEC
 
 from .model import STATE_NAMES
@@ -277,29 +278,6 @@ def _rerun_executable() -> str | None:
     return shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
 
 
-def _death_signal() -> Callable[[], None] | None:
-    """Linux: a ``preexec_fn`` that has the child get SIGTERM when its parent dies, however it dies
-    (even SIGKILL): ``prctl(PR_SET_PDEATHSIG)``. The function is looked up here, in the parent, so that
-    the child between fork and exec only calls it (no loader, no import: safe beside other threads).
-    The signal comes when the *thread* that started the child ends: start it from the main thread."""
-    if sys.platform != "linux":
-        return None
-    import ctypes
-
-    try:
-        prctl = ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong]
-    prctl.restype = ctypes.c_int
-    pr_set_pdeathsig, sigterm = 1, int(signal.SIGTERM)
-
-    def in_child() -> None:  # pragma: no cover (runs in the child, between fork and exec)
-        prctl(pr_set_pdeathsig, sigterm)
-
-    return in_child
-
-
 def _start_local_server(plan: ServePlan, timeout_s: float = 10.0) -> subprocess.Popen[bytes]:
     """``rerun --serve-grpc`` (or ``--serve-web``) bound to ``plan.host``, headless, once it listens."""
     what = "web" if plan.web_port is not None else "serve"
@@ -322,7 +300,7 @@ def _start_local_server(plan: ServePlan, timeout_s: float = 10.0) -> subprocess.
         stdout=subprocess.DEVNULL,
         stderr=err,
         start_new_session=True,
-        preexec_fn=_death_signal(),
+        preexec_fn=death_signal(),
         env={**os.environ, "RERUN_ANALYTICS": "false"},
     )
     family = socket.AF_INET6 if ":" in plan.host else socket.AF_INET

@@ -24,7 +24,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; exit status 0 on success, 2 on bad input, 3 on a lost link (filter), 130 on Ctrl-C."""
+    """Entry point; exit status 0 on success, 2 on bad input, 3 on a lost link (filter), 130 on Ctrl-C or
+    SIGTERM."""
     _quiet_driver_logs()
     _show_library_logs()
     _interruptible()
@@ -72,14 +73,17 @@ def _show_library_logs() -> None:
 
 
 def _interruptible() -> None:
-    """SIGINT raises KeyboardInterrupt (every command ends on it with status 130), also when the process
-    started with SIGINT ignored: a non-interactive shell starts its background jobs so, and Python then
-    keeps it ignored (``sdins demo &`` would run on through ``kill -INT``)."""
+    """SIGINT and SIGTERM raise KeyboardInterrupt: every command ends on either as on Ctrl-C, its files
+    complete, with status 130 (a command that runs a loop sets its own handler that stops it the same
+    way). Also when the process started with SIGINT ignored: a non-interactive shell starts its
+    background jobs so, and Python then keeps it ignored (``sdins demo &`` would run on through
+    ``kill -INT``)."""
     import signal
     import threading
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.default_int_handler)
 
 
 def _quiet_driver_logs() -> None:

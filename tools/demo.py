@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sdins.filter_service.config import ServiceConfig
+from sdins.protocol.children import spawn
 from sdins.protocol.transport import open_bus, parse_bus_spec
 
 from .cliutil import check_output_path
@@ -194,7 +195,7 @@ def run_demo(
     emu_out = ""
     try:
         if spec.is_pty:
-            emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            emu = spawn(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
             line = emu.stdout.readline() if emu.stdout else ""
             if not line.startswith("pty: "):
@@ -202,7 +203,7 @@ def run_demo(
             filter_bus = f"slcan:{line.split()[1]}"
         else:
             filter_bus = bus
-        filt = subprocess.Popen(
+        filt = spawn(
             [
                 *CLI,
                 "filter",
@@ -231,7 +232,7 @@ def run_demo(
                 if time.monotonic() > listening:
                     raise ValueError(f"the service on {bus} did not start listening within 30 s")
                 time.sleep(0.02)
-            emu = subprocess.Popen(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            emu = spawn(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
         print(
             f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "
