@@ -158,6 +158,9 @@ class Emulator:
         A recording played in place of the emulated pad (:mod:`.recorded`; a feed is needed).
     intruder : Intruder, optional
         Control frames of a node without the key, sent with the samples they are due by (a CAN bus).
+    truth : can.BusABC, optional
+        A serial IMU's side channel (:mod:`sdins.protocol.udp_frames`): the truth's frames, each before
+        its sample's datagram, and ``EMU_EndOfStream`` after the last (the line itself carries none).
     """
 
     def __init__(
@@ -174,6 +177,7 @@ class Emulator:
         mount: NDArray[np.floating[Any]] | None = None,
         samples: RecordedSamples | None = None,
         intruder: Intruder | None = None,
+        truth: can.BusABC | None = None,
     ) -> None:
         if speed is not None and not (math.isfinite(speed) and speed > 0):
             raise ValueError(f"speed must be > 0 (a real-time factor), got {speed!r}")
@@ -206,6 +210,9 @@ class Emulator:
         if intruder is not None and self.serial:
             raise ValueError("the intruder's control frames go on a CAN bus, not a serial IMU's line")
         self.intruder = intruder
+        if truth is not None and not self.serial:
+            raise ValueError("the truth rides on the CAN bus already: a side channel is a serial IMU's")
+        self.truth = truth
         self._wall_start: float | None = None
         self.duration_s: float | None = None
 
@@ -278,9 +285,10 @@ class Emulator:
 
     def _write_datagram(self, fr: Frame) -> bool:
         """A serial datagram: on the line when its last byte would have left the wire (paced runs), then
-        recorded with that time. The truth side channel's frames are not the line's: never sent."""
+        recorded with that time. The truth's frames are not the line's: they go to the side channel
+        (:attr:`truth`), or nowhere."""
         if not fr.imu:
-            return False
+            return self._send_truth(can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False))
         if self.speed is not None:
             self._wait_until(time.perf_counter_ns() + round(len(fr.data) * self._byte_ns / self.speed))
         ok = bool(self.bus.write(fr.data))  # type: ignore[attr-defined]  # (a SerialPty or SerialWriter)
@@ -328,6 +336,8 @@ class Emulator:
                 frames = q.get()
                 if frames is None:
                     break
+                if self.truth is not None:  # a serial IMU's side channel: a chunk's truth ahead of its datagrams
+                    frames = self._truth_first(frames)
                 for fr in frames:
                     if fr.k != current_k:  # a new sample: its deadline first, then stop requests
                         if self._stop.is_set():
@@ -366,13 +376,43 @@ class Emulator:
                 self._show_status(final=True)
         return st
 
+    def _truth_first(self, frames: list[Frame]) -> list[Frame]:
+        """A chunk's truth frames sent on the side channel now, ahead of the chunk's datagrams (a
+        reader has each sample's truth before the sample, however the two links are scheduled); the
+        datagrams returned."""
+        st = self.stats
+        for fr in frames:
+            if not fr.imu and self._send_truth(
+                can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
+            ):
+                st.frames_sent += 1
+                st.truth_frames += 1
+        return [fr for fr in frames if fr.imu]
+
+    def _send_truth(self, msg: can.Message) -> bool:
+        """A frame on the serial IMU's side channel (False: there is none, or it failed)."""
+        if self.truth is None:
+            return False
+        try:
+            self.truth.send(msg)
+        except can.CanError:
+            self.stats.send_failed += 1
+            return False
+        return True
+
     def _end_of_stream(self) -> None:
-        """``EMU_EndOfStream``: every frame of the run was sent before it (a serial line has none)."""
-        if self.serial:
-            return
+        """``EMU_EndOfStream``: every frame of the run was sent before it (a serial line's on its side
+        channel, after the line was drained)."""
         st = self.stats
         reason = Reason.STOPPED if st.stopped_early else Reason.COMPLETE
         msg = self.codec.encode_frame("EMU_EndOfStream", {"Reason": int(reason), "Samples": st.samples}, counter=0)
+        if self.serial:
+            drain = getattr(self.bus, "drain", None)
+            if self.truth is not None and callable(drain):
+                drain(DRAIN_S[0])  # (the reader has the line's last datagram before it hears the end)
+            if self._send_truth(msg):
+                st.frames_sent += 1
+            return
         try:
             self.bus.send(msg, timeout=SEND_RETRY_S)
             st.frames_sent += 1

@@ -140,10 +140,6 @@ class FeedSampler:
             self.stats["beyond_limits"] += 1
         return d, spans
 
-    def _baseline(self, r: Reading, index: int) -> bool:
-        """An integrated feed's first reading: where the increments start from, no sample (True)."""
-        return self.sums.baseline(r, index)
-
     def _mounted(self, samples: list[Sample]) -> list[Sample]:
         """Samples the bridge let go, turned into body axes (their bridge's variances too)."""
         m = self.mount
@@ -269,12 +265,6 @@ class FeedSampler:
             self.stats["no_time"] += 1
             return out
         if self._last_device is None:
-            if self._baseline(r, 0):  # an integrated feed's first sums: the stream starts at its time
-                self._last_device = self.start_s = t
-                self._last_arrival = a
-                self.clock.add(0, a)
-                self.next_index = 1
-                return out
             self._last_device = t - T
             self.start_s = t - T
         d = t - self._last_device
@@ -383,9 +373,6 @@ class FeedSampler:
         M = self.profile.counter_modulo
         j = base + (M if M > 1 else 1) * self._found_units
         out: list[Sample] = []
-        if self._baseline(r, j):
-            self.next_index = j + 1
-            return out
         if j > self.next_index:  # slots with nothing: lost samples
             out.append(self._lost(j - self.next_index, (j - self.next_index) * self.period_s))
         out.append(self._sample(j, self.period_s, r.gyro, r.accel))

@@ -275,6 +275,7 @@ def run_live(
     reopen: Callable[[], can.BusABC] | None = None,
     on_bus: Callable[[can.BusABC], None] | None = None,
     wrong_line_s: float | None = None,
+    side: list[can.BusABC] | None = None,
 ) -> LiveResult:
     """Receive through a Notifier until the stream ends, ``stop``, ``max_epochs``, ``idle_exit_s``
     without frames, or the link is lost (and, with ``reopen``, not back before ``stop``).
@@ -289,6 +290,9 @@ def run_live(
     wrong_line_s : float, optional, s
         A serial line: end (:attr:`End.WRONG_LINE`, the reason in :attr:`LiveResult.wrong_line`) when
         bytes came for this long and not one of the feed's datagrams.
+    side : list of can.BusABC, optional
+        Side channels read beside the link, into the same service (a serial IMU's truth and its end of
+        run: :mod:`sdins.protocol.udp_frames`); the caller's to shut down.
 
     Returns
     -------
@@ -308,7 +312,17 @@ def run_live(
         with collector:
             while True:
                 end = _pump(
-                    service, bus, outputs, listener, logger, stop, max_epochs, idle_exit_s, collector, wrong_line_s
+                    service,
+                    bus,
+                    outputs,
+                    listener,
+                    logger,
+                    stop,
+                    max_epochs,
+                    idle_exit_s,
+                    collector,
+                    wrong_line_s,
+                    side,
                 )
                 if end is not End.LINK_LOST:
                     result.end = end
@@ -388,6 +402,7 @@ def _pump(
     idle_exit_s: float | None,
     collector: PacedCollector,
     wrong_line_s: float | None = None,
+    side: list[can.BusABC] | None = None,
 ) -> End:
     """One bus's run: frames to the service on the Notifier's thread, the ticks and the ends watched
     here, until an end (then what was queued, and the tail released)."""
@@ -406,6 +421,7 @@ def _pump(
     listener.handle = handle
     listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
     notifier: Any = ByteNotifier(bus, listeners) if _is_serial(bus) else can.Notifier(bus, listeners, timeout=0.05)
+    beside = [can.Notifier(b, [listener], timeout=0.05) for b in side or ()]  # (into the same service, one way)
     frames_before = listener.frames
     started = time.monotonic()
     end = End.STOPPED
@@ -435,6 +451,8 @@ def _pump(
                     break
     finally:
         notifier.stop(timeout=1.0)
+        for n in beside:
+            n.stop(timeout=1.0)
         listener.handle = None
     with listener.lock:  # (a Notifier thread that outlived its stop's timeout may still be handling)
         if listener.failure is not None:

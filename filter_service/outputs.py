@@ -26,6 +26,27 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
+SERIAL_REFUSALS = ("bad_checksum", "invalid_status", "beyond_limits", "cut_short", "missing_item")
+
+
+def frames_text(feed: dict[str, Any] | None, total: int, rejected: int) -> str:
+    """The status line's frame counts: a serial line's datagrams, those refused by reason and its noise
+    bytes; else the contract's frames (``total``, ``rejected``).
+
+    >>> frames_text({"link": "serial", "frames": {"datagrams": 900, "bad_checksum": 3, "noise_bytes": 114}}, 0, 0)
+    'datagrams 900 rejected 3 (bad_checksum 3) noise 114 bytes'
+    >>> frames_text(None, 3600, 2)
+    'frames 3600 rejected 2'
+    """
+    if feed is not None and feed.get("link") == "serial":
+        f = feed.get("frames") or {}
+        why = {k: f[k] for k in SERIAL_REFUSALS if f.get(k)}
+        reasons = f" ({', '.join(f'{k} {v}' for k, v in why.items())})" if why else ""
+        noise = f.get("noise_bytes", 0)
+        return f"datagrams {f.get('datagrams', 0)} rejected {sum(why.values())}{reasons} noise {noise} bytes"
+    return f"frames {total} rejected {rejected}"
+
+
 def loss_text(feed: dict[str, Any] | None) -> str:
     """The status line's account of a feed's losses (empty on a clean stream): samples bridged, and
     the share of the level's sigma they cost.
@@ -173,7 +194,7 @@ class Outputs:
         self.status.show(
             f"[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
             f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
-            f"frames {rx.total} rejected {rx.rejected}{loss_text(r.feed)}   "
+            f"{frames_text(r.feed, rx.total, rx.rejected)}{loss_text(r.feed)}   "
         )
 
     def close(self) -> None:

@@ -1,7 +1,8 @@
 """An integrated feed's readings (``quantity = "integrated"``: the running sums of the increments since
-the device started, wrapping every ``wrap_si``) as increments: the first reading a baseline, each next
-the step since the last one that came, its wrap undone by the step the last readings expect. A step
-over a hole (the readings between lost) is the hole's total and the reading's own: nothing is lost.
+the device started, wrapping every ``wrap_si``) as increments: each reading's step since the last one
+that came, its wrap undone by the step the last readings expect. A step over a hole (the readings
+between lost) is the hole's total and the reading's own: nothing is lost. The first reading's own
+increment is not known (the sums started before the reader did): it is bridged from the next, once.
 
 >>> import numpy as np
 >>> from sdins.protocol.serial.profile import load_serial_profile
@@ -21,7 +22,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.profile import Profile
 
 FloatArray = NDArray[np.floating[Any]]
@@ -62,13 +62,3 @@ class RunningSums:
             return None, False, True
         self._last[kind] = (total.copy(), index, d / n)
         return d, n > 1, False
-
-    def baseline(self, r: Reading, index: int) -> bool:
-        """A feed's first reading, when it is integrated: its sums are where the increments start from,
-        it makes no sample (True)."""
-        if self._last or not (self.on[0] or self.on[1]):
-            return False
-        for kind, value, on in (("gyro", r.gyro, self.on[0]), ("accel", r.accel, self.on[1])):
-            if on and value is not None and not np.isnan(value).any():
-                self._last[kind] = (value.copy(), index, None)
-        return bool(self._last)

@@ -171,4 +171,6 @@ def test_running_sums_lose_nothing_when_datagrams_are_lost() -> None:
     assert samples["bridged"] > 400 and samples["gaps"]["10-99"] == 1, samples  # (the burst: 75 samples)
     assert b.sigmas()[-1, 1:] == pytest.approx(a.sigmas()[-1, 1:], rel=1e-3)
     assert np.abs(b.errors()[-1, 1:] - a.errors()[-1, 1:]).max() < 0.5 * a.sigmas()[-1, 1:].min()
-    assert all(r.q_extra is None for r in b.epochs), "nothing lost for good: no process noise charged"
+    # nothing lost for good: no process noise charged but the first datagram's (its own increment is not
+    # known: the sums started before the reader did), in the lossless run as in this one
+    assert all(r.q_extra is None for r in b.epochs[1:]) and a.epochs[0].q_extra is not None

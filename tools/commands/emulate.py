@@ -13,6 +13,8 @@ import functools
 import math
 import signal
 import sys
+import threading
+import time
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -130,6 +132,12 @@ def run(args: argparse.Namespace) -> int:
     if args.record is not None:
         check_output_path(args.record, "--record", suffixes=(".sdser",) if spec.is_serial else SUFFIXES)
     intruder = _intruder(args, sc.period_s)
+    if args.truth is not None:
+        from sdins.protocol.udp_frames import parse_udp
+
+        if not spec.is_serial:
+            raise ValueError("--truth is a serial IMU's side channel: on a CAN bus the truth rides on the bus itself")
+        parse_udp(args.truth)  # (refused before anything starts)
     if spec.is_serial:
         if intruder is not None:
             raise ValueError("--inject-control and --replay-control send CAN frames: give a CAN bus, not a serial line")
@@ -208,7 +216,13 @@ def _run_serial(
     previous: dict[signal.Signals, Any] = {}
     gone: list[str] = []
     emu: Emulator | None = None
+    truth = None
+    asked = threading.Event()  # Ctrl-C or SIGTERM
     try:
+        if args.truth is not None:
+            from sdins.protocol.udp_frames import UdpFrameBus
+
+            truth = UdpFrameBus(args.truth)
         emu = Emulator(
             sc,
             line,
@@ -219,9 +233,16 @@ def _run_serial(
             feed=profile,
             mount=mount,
             samples=samples,
+            truth=truth,
         )
+
+        def stop(*_: Any) -> None:
+            asked.set()
+            if emu is not None:
+                emu.stop()
+
         for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: emu.stop() if emu else None)
+            previous[sig] = signal.signal(sig, stop)
         if isinstance(line, SerialPty):
             print(f"pty: {line.path}", flush=True)
             print(
@@ -235,10 +256,14 @@ def _run_serial(
                     return 130
             emu.on_sample = functools.partial(_watch_peer, emu, line, args.peer_timeout, gone)
         stats = emu.run(duration)
+        if isinstance(line, SerialPty) and not (stats.stopped_early or gone):
+            _linger(line, args.linger, asked)  # (the run is sent: the reader ends first, as a real IMU's would)
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         line.close()
+        if truth is not None:
+            truth.shutdown()
     dropped = getattr(line, "dropped_bytes", 0)
     blocked = getattr(line, "blocked", 0)
     print(
@@ -250,6 +275,16 @@ def _run_serial(
         print(f"[emulate] {gone[0]}", file=sys.stderr)
         return EXIT_PEER_GONE
     return 130 if stats.stopped_early else 0
+
+
+def _linger(line: Any, linger_s: float, asked: threading.Event) -> None:
+    """After a serial run is sent: the line stays open (a unit still powered, quiet) until the reader
+    has read it all and closed it, at most ``linger_s`` (or Ctrl-C): a reader that ends on a quiet line
+    (``--idle-exit``) or on the side channel's end ends cleanly, and so does this run."""
+    deadline = time.monotonic() + linger_s
+    while line.peer_open and time.monotonic() < deadline:
+        if asked.wait(0.05):
+            return
 
 
 def _watch_peer(emu: Emulator, bus: Any, timeout_s: float, gone: list[str], k: int) -> None:
@@ -339,6 +374,20 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         default=10.0,
         help="pty: end when the peer that opened the link has been gone this long, s (a service "
         "restarted on the same path within it carries on; default: %(default)s)",
+    )
+    p.add_argument(
+        "--truth",
+        default=None,
+        metavar="udp:[HOST:]PORT",
+        help="a serial IMU: its truth and end of run beside the line, as CAN frames over UDP on loopback "
+        "(sdins filter --truth listens there)",
+    )
+    p.add_argument(
+        "--linger",
+        type=positive_float,
+        default=10.0,
+        help="serial-pty: after the run, keep the line open (quiet) this long for its reader to end "
+        "first, s (default: %(default)s)",
     )
     add_feed_arguments(p, receiver=False)
     i = p.add_argument_group("the intruder: control frames of a node without the key (docs/security.md)")

@@ -343,7 +343,19 @@ def run(args: argparse.Namespace) -> int:
             f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it",
             file=sys.stderr,
         )
-    bus = open_link()
+    truth = None
+    if args.truth is not None:  # (the side channel first: its port in use is refused before the line opens)
+        from sdins.protocol.udp_frames import UdpFrameBus
+
+        if not spec.is_serial:
+            raise ValueError("--truth is a serial IMU's side channel: on a CAN bus the truth comes on the bus")
+        truth = UdpFrameBus(args.truth, listen=True)
+    try:
+        bus = open_link()
+    except (ValueError, OSError):
+        if truth is not None:
+            truth.shutdown()
+        raise
     if not spec.is_serial:  # (a serial IMU's line carries no control frame)
         print(control_notice(service), file=sys.stderr, flush=True)
     if args.wait_start:
@@ -389,12 +401,15 @@ def run(args: argparse.Namespace) -> int:
             reopen=open_link if args.reconnect else None,
             on_bus=on_bus,
             wrong_line_s=WRONG_LINE_S if spec.is_serial else None,
+            side=[truth] if truth is not None else None,
         )
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
         if outputs is not None:
             outputs.close()
+        if truth is not None:
+            truth.shutdown()
         try:
             holder["bus"].shutdown()
         except (can.CanError, OSError) as exc:  # the link is gone already (the IMU side closed it)
@@ -583,5 +598,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         help="on a lost link keep the state and reopen the port with back-off (default: end, status 3)",
     )
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument(
+        "--truth",
+        default=None,
+        metavar="udp:[HOST:]PORT",
+        help="a serial IMU's side channel: the emulator's truth (to score the level) and its end of run, "
+        "CAN frames over UDP on loopback (sdins emulate --truth sends them)",
+    )
     add_feed_arguments(p, receiver=True)
     p.set_defaults(func=run)
