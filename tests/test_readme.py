@@ -84,9 +84,10 @@ def test_the_readmes_worked_example_runs_as_written(tmp_path: Path) -> None:
         assert emu.stdout.readline().strip() == f"tap: {link}.tap1"
         filt = subprocess.Popen(local(filt_cmd), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert filt.stderr is not None
-        said = [filt.stderr.readline() for _ in range(2)]  # what it obeys, then what it waits for
+        said = [filt.stderr.readline() for _ in range(3)]  # what it obeys, where it listens, what it waits for
         assert said[0].startswith("[filter] control is unauthenticated"), said
-        assert said[1].startswith("[filter] waiting for START"), said
+        assert said[1].startswith("[filter] listening on slcan:"), said
+        assert said[2].startswith("[filter] waiting for START: an ERECT_Control frame"), said
         ctl = subprocess.run(local(ctl_cmd), cwd=ROOT, capture_output=True, text=True, timeout=wall_s(30))
         out, _ = filt.communicate(timeout=wall_s(60))
         emu.communicate(timeout=wall_s(30))

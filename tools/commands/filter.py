@@ -114,6 +114,23 @@ def _control_verifier(args: argparse.Namespace) -> Any:
     return FreshnessVerifier(key, path)
 
 
+def waiting_hint(service: ErectionService, control_id: int) -> str:
+    """What ``--wait-start`` waits for, and how to send it on this machine (the key's frame with a key)."""
+    tap = "--bus <the emulator's tap> with sdins emulate --bus pty --taps 1"
+    if service.control.authenticated:
+        return (
+            "[filter] waiting for START: an ERECT_ControlSecured frame (0x081) signed by the control key "
+            f"(on this machine: sdins control start --key <the key file> {tap})"
+        )
+    return (
+        f"[filter] waiting for START: an ERECT_Control frame on ID 0x{control_id:03X} "
+        f"(on this machine: sdins control start {tap})"
+    )
+
+
+LISTENING = "[filter] listening on"  # the line a process that starts the service waits for (its readiness)
+
+
 def control_notice(service: ErectionService) -> str:
     """What the service obeys and signs, said at the start (stderr)."""
     v, signer = service.control.verifier, service.output_signer
@@ -358,13 +375,9 @@ def run(args: argparse.Namespace) -> int:
         raise
     if not spec.is_serial:  # (a serial IMU's line carries no control frame)
         print(control_notice(service), file=sys.stderr, flush=True)
+    print(f"{LISTENING} {spec.text}" + (f" (truth on {args.truth})" if truth else ""), file=sys.stderr, flush=True)
     if args.wait_start:
-        print(
-            f"[filter] waiting for START: an ERECT_Control frame on ID 0x{args.control_id:03X} (on this machine: "
-            f"sdins control start --bus <the emulator's tap> with sdins emulate --bus pty --taps 1)",
-            file=sys.stderr,
-            flush=True,
-        )
+        print(waiting_hint(service, args.control_id), file=sys.stderr, flush=True)
     holder = {"bus": bus}
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
