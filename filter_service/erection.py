@@ -19,6 +19,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from sdins.protocol.errors import FilterError
+
 from .config import ErectionConfig
 from .fast_step import StepKernel, epoch_kernel
 from .kalman import check_extra, correct_selected, predict
@@ -236,7 +238,7 @@ class ErectionFilter:
             qx = self._q_extra(q_extra)
             x, P, innov, S, nis_value, ok = self._kernel.step(self._x, self._P, i, z1, z2, qx, r1, r2)
         if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
-            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+            raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
         self._x, self._P, self._epoch = x, P, i
@@ -264,7 +266,7 @@ class ErectionFilter:
 
     def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
         if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
-            raise ValueError("filter update produced a non-finite state; filter state unchanged")
+            raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
         self._x, self._P = x, P

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.errors import FilterError
+
 from .body import body_sigma
 from .closer import Context
 from .filters import OneRunFilter
@@ -55,7 +57,7 @@ class LossShadow:
         q_extra, r_extra = extras
         try:
             est = shadow.step(m, q_extra, r_extra) if updated else shadow.predict(q_extra)
-        except ValueError:  # (a shadow gone non-finite says nothing: it is let go)
+        except FilterError:  # (a shadow gone non-finite says nothing: it is let go)
             self.filter = None
             return
         sigma = body_sigma(est.x, est.P, mat_12)

@@ -27,6 +27,7 @@ from sdins.filter_service.erection import ErectionFilter, ErectionFilterBatch
 from sdins.filter_service.filters import erection_filter, erection_filter_batch
 from sdins.filter_service.model import BETA, GAMMA, STATE_NAMES
 from sdins.filter_service.results import ErectFrames
+from sdins.protocol.errors import FilterError
 from sdins.protocol.units import GRAVITY_MPS2, MICRO_G_TO_MPS2, RAD_TO_ARCSEC
 from sdins.tools.harness import run_scenario
 from sdins.tools.metrics import run_filter
@@ -122,7 +123,7 @@ def test_bad_reading_leaves_the_state_unchanged() -> None:
     np.testing.assert_array_equal(f.x, x)
     np.testing.assert_array_equal(f.P, P)
     # finite but absurd (no wire carries it): the update overflows; refused, every model as it was
-    with pytest.raises(ValueError, match="non-finite state; filter state unchanged"):
+    with pytest.raises(FilterError, match="non-finite state; filter state unchanged"):
         f.step((1e200, 0.0))
     assert f.epoch == epoch and int(f.bank.alive.sum()) == alive
     np.testing.assert_array_equal(f.x, x)

@@ -11,6 +11,7 @@ from sdins.filter_service.config import PRESETS, ErectionConfig
 from sdins.filter_service.fast_step import StepKernel
 from sdins.filter_service.kalman import correct_selected, predict
 from sdins.filter_service.model import MEAS, N_STATES, STATE_NAMES, ErectionModel
+from sdins.protocol.errors import FilterError
 
 # Both sides do the same arithmetic in a different order: round-off only, ~1e-15 of each scale, and the
 # issue's bar is 1e-9. m1, m2 start known (sigma 0): 1 mm/s is their scale.
@@ -99,9 +100,9 @@ def test_a_non_finite_result_is_refused_and_the_state_kept() -> None:
     f.step((1e-3, 0.0))
     x, P = f.x, f.P
     huge = np.full(N_STATES, 1e308)  # finite input, inf covariance after the sum
-    with pytest.raises(ValueError, match="non-finite state; filter state unchanged"):
+    with pytest.raises(FilterError, match="non-finite state; filter state unchanged"):
         f.step((0.0, 0.0), q_extra=huge)
-    with pytest.raises(ValueError, match="non-finite state; filter state unchanged"):
+    with pytest.raises(FilterError, match="non-finite state; filter state unchanged"):
         f.predict(q_extra=huge)
     assert f.epoch == 1 and np.array_equal(f.x, x) and np.array_equal(f.P, P)
     # the refused epoch's q_extra does not linger in the kernel's buffer: the next epochs equal a fresh filter's

@@ -24,8 +24,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; exit status 0 on success, 2 on bad input, 3 on a lost link (filter), 130 on Ctrl-C or
-    SIGTERM."""
+    """Entry point; exit status 0 on success, 2 on bad input (refused before the run starts), 3 on a
+    lost link (filter), 4 on a run without a level, 5 when the filter failed during the run, 70 on an
+    internal error (:mod:`sdins.protocol.errors`), 130 on Ctrl-C or SIGTERM."""
     _quiet_driver_logs()
     _show_library_logs()
     _interruptible()
@@ -33,11 +34,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     import can  # (after parsing: --help needs no python-can)
 
+    from sdins.protocol.errors import FilterError, SdinsError
+
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:
         print(f"sdins {args.command}: interrupted", file=sys.stderr)
         return 130
+    except FilterError as exc:  # during the run: what was written before it stays
+        print(f"sdins {args.command}: the filter failed during the run: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except SdinsError as exc:
+        kind = "error" if exc.exit_status == 2 else type(exc).__name__
+        print(f"sdins {args.command}: {kind}: {exc}", file=sys.stderr)
+        return exc.exit_status
     except (ValueError, OSError, can.CanError) as exc:  # bad input, a missing file, a bus that won't open
         print(f"sdins {args.command}: error: {exc}", file=sys.stderr)
         return 2

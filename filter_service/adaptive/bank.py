@@ -9,6 +9,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.errors import FilterError
+
 from ..config import ErectionConfig
 from ..model import N_STATES, ErectionModel
 from .grid import EDGE_MASS, PRUNE_NATS, SwayGrid, SwayIdentified
@@ -263,7 +265,7 @@ class SwayBank:
             if update:
                 _update_run(x_new, ll, alive, 0, zz, Kg, Si, logdet, PRUNE_NATS, pred, Spred, innov, nis)
             if not (np.isfinite(ll[0, rows]).all() and np.isfinite(pred).all()):
-                raise ValueError("filter update produced a non-finite state; filter state unchanged")
+                raise FilterError("filter update produced a non-finite state; filter state unchanged")
             self._x_spare, self.x_models = self.x_models, x_new
             self.log_like, self.alive = ll, alive
         else:  # a batch (readings checked finite) in place, as its states are large

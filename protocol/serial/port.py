@@ -26,6 +26,7 @@ import tty
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from ..errors import LinkError
 from ..pty_link import PtyLink
 from ..slcan import LinkLostError
 
@@ -70,6 +71,8 @@ class SerialReader:
     Raises
     ------
     ValueError
+        A baud rate that is not > 0.
+    LinkError
         A port that cannot be opened, in one line (which port and why).
     """
 
@@ -84,7 +87,7 @@ class SerialReader:
         try:
             self._ser = serial.serial_for_url(port, baudrate=baud, timeout=READ_TIMEOUT_S, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise ValueError(f"cannot open serial port {port} at {baud} bit/s: {exc}") from None
+            raise LinkError(f"cannot open serial port {port} at {baud} bit/s: {exc}") from None
         self.channel_info = port
 
     def read(self) -> tuple[bytes, float]:
@@ -121,7 +124,7 @@ class SerialWriter:
 
     Raises
     ------
-    ValueError
+    LinkError
         A port that cannot be opened, in one line.
     """
 
@@ -132,7 +135,7 @@ class SerialWriter:
         try:
             self._ser = serial.serial_for_url(port, baudrate=baud, write_timeout=write_timeout, exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
-            raise ValueError(f"cannot open serial port {port} at {baud} bit/s: {exc}") from None
+            raise LinkError(f"cannot open serial port {port} at {baud} bit/s: {exc}") from None
         self.channel_info = port
         self.blocked = 0
         self.peer_gone_s: float | None = None  # (a wire does not tell)
