@@ -267,7 +267,7 @@ class Bridge:
         hist = self.history[inst]
         n, k = hole.n, self._k(hole.n)
         ka = min(hole.after, k)
-        kb = min(k, hole.row - hist.oldest)
+        kb = max(0, min(k, hole.row - hist.oldest))  # (a hole that began before the ring's oldest row: none)
         var, positions = self._law(inst, n, kb, ka)
         if positions < MIN_POSITIONS and not final and hist.n - self._opened[inst] < self.max_hold_rows:
             return False  # the law needs more of the stream (its start): the hole waits

@@ -125,7 +125,7 @@ class History:
         S = np.vstack([np.zeros((1, 3)), np.cumsum(x, axis=0)])
         B = (S[J] - S[J - kb]) / kb if kb else None
         A = (S[J + n + ka] - S[J + n]) / ka if ka else None
-        e = S[J + n] - S[J] - n * interpolated(B, A, n, kb, ka)
+        e = S[J + n] - S[J] - (n * interpolated(B, A, n, kb, ka) if kb or ka else 0.0)  # (no side: no motion)
         lo, hi = J - kb, J + n + ka
         bad_any = np.concatenate([[0], np.cumsum(nan | bridged)])
         clean = bad_any[hi] - bad_any[lo] == 0

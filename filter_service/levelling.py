@@ -23,6 +23,8 @@ from .samples import Sample
 if TYPE_CHECKING:
     from .fronts import FrontEnd
 
+MAX_COARSE_TILT_SIGMA_DEG = 45.0  # the fine filter's prior at most (ErectionConfig.sigma_misalignment_deg's bound)
+
 
 @dataclass(frozen=True)
 class Levelled:
@@ -80,6 +82,13 @@ def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, f
         omega_h = EARTH_RATE_RAD_S * math.cos(cfg.latitude_deg * DEG_TO_RAD)
         sigma_drift = math.hypot(sigma_drift, omega_h / MERU_TO_RAD_S)
     tilt_deg = max(coarse.sigma_tilt_rad * RAD_TO_DEG, 1e-6)
+    if not tilt_deg <= MAX_COARSE_TILT_SIGMA_DEG:  # (a NaN too): the window's readings level nothing
+        why = (
+            f"the coarse window's tilt is known to {tilt_deg:.3g} deg (1 sigma), beyond "
+            f"{MAX_COARSE_TILT_SIGMA_DEG:g} deg: its readings do not level the body (a wrong --rate or "
+            "profile, or a pad moving too much)"
+        )
+        return Levelled(cfg, None, tilt_floor, info, why)
     az_deg = min(coarse.sigma_heading_rad * RAD_TO_DEG, 180.0) if coarse.heading != "unknown" else tilt_deg
     cfg = cfg.replace(sigma_misalignment_deg=tilt_deg, sigma_azimuth_deg=az_deg, sigma_drift_meru=sigma_drift)
     return Levelled(cfg, coarse, tilt_floor, info)
