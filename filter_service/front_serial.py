@@ -80,7 +80,17 @@ class SerialFeedFront:
 
     def line_problem(self, now: float, after_s: float) -> str | None:
         """Why the line is not the feed's: bytes came for ``after_s`` since the first, and not one good
-        datagram (a wrong baud rate, profile or rate looks like this); None otherwise."""
+        datagram (a wrong baud rate, profile or rate looks like this), or the datagrams' counter says
+        the unit runs at another rate than the profile's (``--rate``); None otherwise."""
+        found = self.decoder.rate_found()
+        if found is not None:
+            rate, step, want = found
+            field = self.decoder.clock.field if self.decoder.clock is not None else "clock"
+            return (
+                f"the datagrams of serial profile {self.profile.name!r} come at {rate:g} Hz, not the "
+                f"{self.profile.rate_hz:g} Hz of --rate: their {field} steps by {step}, "
+                f"not {want} (give --rate {rate:g})"
+            )
         if self.first_s is None or now - self.first_s < after_s or self.decoder.counts["datagrams"]:
             return None
         return self.no_frames_text(0)

@@ -29,6 +29,7 @@ from typing import Any
 
 import can
 
+from sdins.protocol.errors import LinkError
 from sdins.protocol.record import replay
 from sdins.protocol.serial.port import Chunk
 from sdins.protocol.slcan import LinkLostError
@@ -54,7 +55,7 @@ class End(enum.Enum):
     IDLE = "idle"  # no frame for idle_exit_s (0)
     STOPPED = "stopped"  # Ctrl-C or SIGTERM (130)
     LINK_LOST = "link_lost"  # the link closed or vanished, no reconnect (3)
-    WRONG_LINE = "wrong_line"  # a serial line's bytes, and not one datagram of the feed's in the first second (2)
+    WRONG_LINE = "wrong_line"  # a serial line not the feed's: no datagram in the first second, or another rate (4)
 
 
 class ServiceListener(can.Listener):
@@ -218,11 +219,13 @@ def run_replay(
     source: str | Path | Iterable[can.Message] | Iterable[tuple[float, bytes]],
     outputs: Outputs,
     max_epochs: int | None = None,
+    wrong_line_s: float | None = None,
 ) -> int:
     """Feed a recording (a path, or its frames, or a serial line's ``(time, bytes)`` reads) through the
     service, as fast as possible; deterministic.
     The stale-input check runs on the recording's time, and says why as a live run does (its events);
-    ``max_epochs`` ends the replay after that many epochs."""
+    ``max_epochs`` ends the replay after that many epochs; ``wrong_line_s`` (a serial line's) ends it
+    as a live run ends on a line that is not the feed's (FAULT ``no_feed_frames``, an event)."""
     frames: Iterable[can.Message | Chunk | tuple[float, bytes]]
     if isinstance(source, (str, Path)):
         frames = serial_capture(service, source) if is_serial_capture(source) else replay(source)
@@ -239,6 +242,11 @@ def run_replay(
             return outputs.epochs
         _tick(service, outputs, seen, t)
         seen = True
+        if wrong_line_s is not None and (why := service.wrong_line(t, wrong_line_s)) is not None:
+            if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
+                service.refuse_line(why)
+                outputs.event("no_feed_frames", why)
+            return outputs.epochs
     outputs.emit(service.finish())
     return outputs.epochs
 
@@ -327,7 +335,11 @@ def run_live(
                 if end is not End.LINK_LOST:
                     result.end = end
                     if end is End.WRONG_LINE:
-                        result.wrong_line = service.wrong_line(time.time(), 0.0)
+                        why = service.wrong_line(time.time(), 0.0) or "the line is not the feed's"
+                        result.wrong_line = why
+                        if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
+                            service.refuse_line(why)
+                            outputs.event("no_feed_frames", why)
                     break
                 why = listener.link_lost or "the link is gone"
                 result.link_lost.append(why)
@@ -369,7 +381,7 @@ def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Ou
     while not stop.is_set():
         try:
             return reopen()
-        except ValueError as exc:
+        except LinkError as exc:  # (only a link's: any other error ends the run, as at its start)
             if str(exc) != last:
                 last = str(exc)
                 log.warning("reconnecting (every <= %g s): %s", longest, exc)

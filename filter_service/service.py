@@ -274,6 +274,8 @@ class ErectionService:
         cmd = control.secured(msg) if secured else control.command(msg)
         if cmd is None and (text := control.refusal_to_tell(msg)) is not None:
             self._event("control_refused", text)
+        if cmd is None:
+            return []
         if cmd == Command.START and not self.running:
             self.running = True
             self._reset_stream()
@@ -283,6 +285,10 @@ class ErectionService:
         elif cmd == Command.STOP:
             self.running = False
             self.state = State.WAITING
+        else:  # (START while running: nothing to do, and nothing to say)
+            return []
+        how = "signed (ERECT_ControlSecured)" if secured else f"unauthenticated (ID 0x{msg.arbitration_id:03X})"
+        self._event("control", f"{cmd.name} obeyed, {how}")
         return []
 
     def control_summary(self) -> dict[str, Any]:
@@ -429,6 +435,13 @@ class ErectionService:
             self._faults.add(Fault.STALE_INPUT)
             return True
         return False
+
+    def refuse_line(self, why: str) -> None:
+        """The link is not the feed's (:meth:`wrong_line` said why): FAULT ``no_feed_frames``, and the
+        run ends without a level (its caller ends it)."""
+        self._faults.add(Fault.NO_FEED_FRAMES)
+        self.feed_problem = why
+        self.state = State.FAULT
 
     def wrong_line(self, now: float, after_s: float) -> str | None:
         """Why the link is not the feed's (its front end's :meth:`~.front_end.FrontEnd.line_problem`:

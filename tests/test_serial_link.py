@@ -259,7 +259,8 @@ def test_the_emulator_gone_is_a_lost_link_status_3(tmp_path: Path) -> None:
 def test_a_line_without_the_feeds_datagrams_is_refused_in_a_second(tmp_path: Path) -> None:
     """A port whose bytes are not the profile's (here random bytes, as a wrong baud rate gives):
     ``sdins filter --bus serial:PTY --feed stim300`` ends after the first second with one line that
-    names the profile and what came instead, status 2."""
+    names the profile and what came instead (FAULT no_feed_frames), status 4: the run ended without a
+    level, as a CAN feed that never matched does."""
     line = SerialPty()
     stop = threading.Event()
     rng = np.random.default_rng(11)
@@ -280,8 +281,9 @@ def test_a_line_without_the_feeds_datagrams_is_refused_in_a_second(tmp_path: Pat
         stop.set()
         writer.join()
         line.close(drain_timeout=0.0)
-    err = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(err) == 1, (r.returncode, r.stderr)
+    err = [x for x in r.stderr.strip().splitlines() if not x.startswith("[filter] listening on serial:")]
+    assert r.returncode == 4 and len(err) == 1, (r.returncode, r.stderr)
+    assert "FAULT no_feed_frames" in err[0], err
     assert "no datagram of serial profile 'stim300' (header 93, 38 bytes)" in err[0] and "noise_bytes" in err[0], err
 
 

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -41,6 +41,16 @@ QUATERNION_NORM_TOLERANCE = 1e-3  # a delta quaternion further from unit norm is
 SAMPLE_TIME_FIELD = "sample_time_fine"  # an Xbus message's sample time, in SAMPLE_TIME_TICK_S
 SAMPLE_TIME_TICK_S = 1e-4
 BATCH_MIN = 16  # datagrams in one read from which numpy decodes them at once (fewer: one by one is cheaper)
+STEPS_KEPT = 200  # the raw counter's steps between the first checked datagrams kept (a line's rate: raw_steps)
+
+
+class UnitClock(NamedTuple):
+    """A unit's own count of time in its datagrams: a STIM300's counter of its internal samples, an
+    Xbus message's SampleTimeFine (a counter of datagrams says nothing of the rate)."""
+
+    field: str
+    unit_hz: float  # counts per second
+    wrap: int  # the count's modulo
 
 
 class SerialDecoder:
@@ -51,6 +61,10 @@ class SerialDecoder:
     counts : Counter
         The framer's (``datagrams``, ``bad_checksum``, ``false_sync``, ``noise_bytes``, ``cut_short``)
         and the decoder's (``invalid_status``, ``status_warning``, ``beyond_limits``, ``samples``).
+    clock_steps : Counter
+        The unit's clock's step (modulo its wrap) from one checked datagram to the next, over the first
+        ``STEPS_KEPT``, whatever their values: it steps by one rate's worth, so another step every time
+        is another rate (:meth:`rate_found`).
     """
 
     def __init__(self, profile: SerialProfile) -> None:
@@ -66,6 +80,39 @@ class SerialDecoder:
         self._batch = self._reader is not None and p.gyro.quantity != "delta_quaternion"
         self._limit_g = _limit(p.gyro, p.max_rate_rad_s, p.period_s)
         self._limit_a = _limit(p.accel, p.max_accel_mps2, p.period_s)
+        self.clock_steps: Counter[int] = Counter()
+        self._last_clock: int | None = None
+        self.clock: UnitClock | None = None  # the unit's own count of time in its datagrams, if any
+        if p.counts_internal and p.counter_field:
+            self.clock = UnitClock(p.counter_field, p.rate_hz * p.counter_step, p.counter_modulo * p.counter_step)
+        elif not isinstance(p.layout, Layout):  # an Xbus message's SampleTimeFine, where the unit sends it
+            self.clock = UnitClock(SAMPLE_TIME_FIELD, 1.0 / SAMPLE_TIME_TICK_S, 1 << 32)
+
+    def _note_clock(self, v: dict[str, Any]) -> None:
+        """The unit's clock in checked datagrams, in order (the first ``STEPS_KEPT`` steps kept)."""
+        c = self.clock
+        if c is None or c.field not in v or self.clock_steps.total() >= STEPS_KEPT:
+            return
+        for x in np.atleast_1d(v[c.field]).tolist():
+            if self._last_clock is not None:
+                self.clock_steps[(int(x) - self._last_clock) % c.wrap] += 1
+            self._last_clock = int(x)
+
+    def rate_found(self) -> tuple[float, int, int] | None:
+        """The datagram rate (Hz) the unit's own clock says the line carries (:class:`UnitClock`), with
+        the step seen and the step the profile's rate makes, where nearly every step so far (95 % of at
+        least 50) says another rate than the profile's (``--rate``): the unit runs at that rate. None
+        otherwise (too few steps, the profile's step, steps that vary as losses make them, no clock)."""
+        c, n = self.clock, self.clock_steps.total()
+        if c is None or n < 50:
+            return None
+        step, count = self.clock_steps.most_common(1)[0]
+        if step == 0 or count < 0.95 * n:
+            return None
+        found = c.unit_hz / step
+        if math.isclose(found, self.profile.rate_hz, rel_tol=0.01):
+            return None
+        return found, step, round(c.unit_hz / self.profile.rate_hz)
 
     def feed(self, data: bytes | bytearray | memoryview, t: float) -> list[Reading]:
         """Bytes read at ``t`` (s); returns the readings of the datagrams they completed."""
@@ -88,6 +135,7 @@ class SerialDecoder:
         m = len(found)
         rows = np.frombuffer(b"".join(d for d, _ in found), dtype=np.uint8).reshape(m, lay.length)
         v = self._reader.many(rows)
+        self._note_clock(v)
         gyro, g_ok = self._vectors(p.gyro, p.gyro_status, p.gyro_valid_bits, v, m)
         accel, a_ok = self._vectors(p.accel, p.accel_status, p.accel_valid_bits, v, m)
         with np.errstate(invalid="ignore"):  # (a NaN is beyond every limit)
@@ -137,6 +185,7 @@ class SerialDecoder:
         except UnreadableMessageError as e:  # (an Xbus message of another kind, or not configured as the profile says)
             self.counts[e.kind] += 1
             return None
+        self._note_clock(v)
         gyro = self._vector(p.gyro, p.gyro_status, p.gyro_valid_bits, v, self._limit_g)
         accel = self._vector(p.accel, p.accel_status, p.accel_valid_bits, v, self._limit_a)
         if gyro is None and accel is None:
