@@ -385,8 +385,7 @@ class Emulator:
             if not fr.imu and self._send_truth(
                 can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=False)
             ):
-                st.frames_sent += 1
-                st.truth_frames += 1
+                st.truth_frames += 1  # (beside the line: frames_sent counts its datagrams)
         return [fr for fr in frames if fr.imu]
 
     def _send_truth(self, msg: can.Message) -> bool:
@@ -411,7 +410,7 @@ class Emulator:
             if self.truth is not None and callable(drain):
                 drain(DRAIN_S[0])  # (the reader has the line's last datagram before it hears the end)
             if self._send_truth(msg):
-                st.frames_sent += 1
+                st.truth_frames += 1
             return
         try:
             self.bus.send(msg, timeout=SEND_RETRY_S)

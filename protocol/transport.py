@@ -33,7 +33,7 @@ spec                           bus
 >>> parse_bus_spec("vcan0")  # doctest: +ELLIPSIS
 Traceback (most recent call last):
 ...
-ValueError: bus spec 'vcan0': expected virtual:<channel>, socketcan:<iface>, ...
+ValueError: bus spec 'vcan0': expected a CAN bus (virtual:<channel>, socketcan:<iface>, ...
 """
 
 from __future__ import annotations
@@ -43,6 +43,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .errors import LinkError
+
 if TYPE_CHECKING:
     import can
 
@@ -50,10 +52,15 @@ PTY_INTERFACE = "sdins_pty"
 SLCAN_INTERFACE = "sdins_slcan"
 SERIAL_INTERFACE = "sdins_serial"  # a serial IMU's line (not CAN)
 SERIAL_PTY_INTERFACE = "sdins_serial_pty"
-BUS_FORMS = (
-    "virtual:<channel>, socketcan:<iface>, slcan:<port>[@bitrate], pty[:<link>], serial:<port>[@baud], "
-    "serial-pty[:<link>], or <interface>:<channel>"
-)
+CAN_BUS_FORMS = (
+    "virtual:<channel>",
+    "socketcan:<iface>",
+    "slcan:<port>[@bitrate]",
+    "pty[:<link>]",
+    "<interface>:<channel> (any python-can interface)",
+)  # the --bus forms parse_bus_spec reads as a CAN bus ...
+SERIAL_BUS_FORMS = ("serial:<port>[@baud]", "serial-pty[:<link>]")  # ... and as a serial IMU's line
+BUS_FORMS = f"a CAN bus ({', '.join(CAN_BUS_FORMS)}) or a serial IMU's line ({', '.join(SERIAL_BUS_FORMS)})"
 
 
 @dataclass(frozen=True)
@@ -141,8 +148,10 @@ def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
     Raises
     ------
     ValueError
-        For a bad spec, or a bus python-can cannot open, in one line: which bus and why (a driver
-        that is not installed, a machine without kernel CAN, a port that is not there).
+        For a bad spec.
+    LinkError
+        For a bus python-can cannot open, in one line: which bus and why (a driver that is not
+        installed, a machine without kernel CAN, a port that is not there).
     """
     import can
 
@@ -153,16 +162,16 @@ def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
         return can.Bus(interface=spec.interface, channel=spec.channel, **{**spec.kwargs, **kwargs})
     except OSError as exc:
         if spec.interface == "socketcan" and exc.errno == errno.EAFNOSUPPORT:
-            raise ValueError(
+            raise LinkError(
                 f"cannot open bus {name!r}: this machine has no kernel CAN (the socket family AF_CAN is not "
                 "supported); use --bus pty and slcan:<port> across processes, or load vcan where the kernel "
                 "has it (tools/setup_vcan.sh)"
             ) from None
-        raise ValueError(f"cannot open bus {name!r}: {exc}") from None
+        raise LinkError(f"cannot open bus {name!r}: {exc}") from None
     except (can.CanError, NotImplementedError, ImportError, ValueError) as exc:  # (the driver's own words)
-        raise ValueError(f"cannot open bus {name!r}: {exc}") from None
+        raise LinkError(f"cannot open bus {name!r}: {exc}") from None
     except Exception as exc:  # a vendor driver that is missing fails inside python-can in its own way
-        raise ValueError(
+        raise LinkError(
             f"cannot open bus {name!r}: the {spec.interface} driver is not usable on this machine "
             f"({type(exc).__name__}: {exc}); is the vendor's library installed?"
         ) from None

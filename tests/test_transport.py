@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
+from sdins.protocol.errors import LinkError
 from sdins.protocol.pty_slcan import PtySlcanBus
 from sdins.protocol.slcan import frame_to_line, parse_line
 from sdins.protocol.transport import PTY_INTERFACE, SLCAN_INTERFACE, open_bus, parse_bus_spec
@@ -45,15 +46,15 @@ def test_parse_bus_spec(text: str, interface: str, channel: str | None, kwargs: 
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("vcan0", "expected virtual:<channel>"),
-        ("virtual:", "expected virtual:<channel>"),
+        ("vcan0", "expected a CAN bus \\(virtual:<channel>"),
+        ("virtual:", "expected a CAN bus \\(virtual:<channel>"),
         ("nosuchbus:0", "unknown interface 'nosuchbus'"),
         ("slcan:/dev/ttyACM0@fast", "bitrate 'fast' is not a number"),
         ("slcan:/dev/ttyACM0@0", "bitrate 0 bit/s is not an SLCAN rate"),
         ("slcan:/dev/ttyACM0@300000", "bitrate 300000 bit/s is not an SLCAN rate"),
         ("pty:/no/such/folder/imu", "the link's folder /no/such/folder does not exist"),
         ("pty:/tmp", "the link /tmp is a directory"),
-        ("ptyx", "expected virtual:<channel>"),
+        ("ptyx", "expected a CAN bus \\(virtual:<channel>"),
     ],
 )
 def test_bad_bus_spec(text: str, message: str) -> None:
@@ -68,12 +69,14 @@ def test_shared_bus_argument_is_a_clean_cli_error(capsys: pytest.CaptureFixture[
     with pytest.raises(SystemExit) as info:
         parser.parse_args(["--bus", "vcan0"])
     assert info.value.code == 2
-    assert "expected virtual:<channel>" in capsys.readouterr().err
+    assert "expected a CAN bus (virtual:<channel>" in capsys.readouterr().err
 
 
-def test_open_bus_failure_is_a_value_error() -> None:
-    with pytest.raises(ValueError, match=r"cannot open bus 'slcan:/nonexistent/tty'.*no such serial port"):
+def test_open_bus_failure_is_a_link_error_with_status_2() -> None:
+    """A bus that cannot be opened is a LinkError (an OSError: what --reconnect retries), status 2."""
+    with pytest.raises(LinkError, match=r"cannot open bus 'slcan:/nonexistent/tty'.*no such serial port") as info:
         open_bus("slcan:/nonexistent/tty")
+    assert isinstance(info.value, OSError) and info.value.exit_status == 2
 
 
 def test_virtual_bus_round_trip() -> None:

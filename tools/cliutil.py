@@ -147,7 +147,7 @@ def add_bus_arguments(
         default=None if default is None else bus_spec(default),
         required=(default is None) if required is None else required,
         metavar="SPEC",
-        help=help_text or f"CAN bus: {BUS_FORMS}" + (f" (default: {default})" if default else ""),
+        help=help_text or f"the link: {BUS_FORMS}" + (f" (default: {default})" if default else ""),
     )
 
 
