@@ -222,11 +222,16 @@ class TargetPlan:
 
 
 def plan_targets(
-    targets: Sequence[str], *, allow_remote: bool = False, memory_limit: str = DEFAULT_SERVER_MEMORY_LIMIT
+    targets: Sequence[str],
+    *,
+    allow_remote: bool = False,
+    memory_limit: str = DEFAULT_SERVER_MEMORY_LIMIT,
+    option: str | None = None,
 ) -> TargetPlan:
     """What ``--rerun`` asks for, checked before anything starts: one ``.rrd`` file and one server at
     most (``serve`` or ``web``), or ``spawn`` alone. A port in use, a host that is not loopback without
-    ``allow_remote``: ``ValueError`` with one line."""
+    ``allow_remote``: ``ValueError`` with one line, naming ``option`` (the option the user typed, when
+    a command asks for ``--rerun`` on its behalf, as ``sdins demo --web`` does) or ``--rerun``."""
     from .monitor import check_port_free, free_port, parse_listen, warn_if_remote
 
     if not targets:
@@ -244,11 +249,12 @@ def plan_targets(
                 check_port_free(listen, f"--rerun {text}")
                 serve = ServePlan(listen.host, listen.port or free_port(), memory_limit=memory_limit)
             else:
-                listen = parse_listen(rest, f"--rerun {kind}", allow_remote=allow_remote, default_port=DEFAULT_WEB_PORT)
-                check_port_free(listen, f"--rerun {text}")
+                said = option or f"--rerun {kind}"
+                listen = parse_listen(rest, said, allow_remote=allow_remote, default_port=DEFAULT_WEB_PORT)
+                check_port_free(listen, option or f"--rerun {text}")
                 web_port = listen.port or free_port(listen.host)
                 grpc_port = free_port(listen.host)
-                warn_if_remote(listen, f"--rerun {text}: the rerun web viewer and its gRPC proxy")
+                warn_if_remote(listen, f"{option or '--rerun ' + text}: the rerun web viewer and its gRPC proxy")
                 serve = ServePlan(listen.host, grpc_port, web_port, memory_limit)
         elif text == "spawn":
             spawn = True

@@ -9,6 +9,7 @@ real ``sdins`` processes to show the exit status and stderr of the installed com
 from __future__ import annotations
 
 import errno
+import json
 import os
 import socket
 import subprocess
@@ -276,3 +277,134 @@ def test_a_pty_name_another_emulator_holds_is_refused_naming_it(
     finally:
         held.close()
     assert not (tmp_path / "held").exists()
+
+
+DEMO_CASES: list[tuple[str, str]] = [
+    # sdins demo: each refused by the demo's or its children's own checks, before a folder or a process
+    ("demo --preset adaptiv", "argument --preset: invalid choice: 'adaptiv' (choose from 'baseline'"),
+    ("demo --rate 0", "argument --rate: expected a number > 0, got '0'"),
+    ("demo --duration -5", "argument --duration: expected a number > 0, got '-5'"),
+    ("demo --seed x", "argument --seed: expected an integer >= 0, got 'x'"),
+    ("demo --scenario nope", "scenario 'nope': no such file, and not a shipped scenario"),
+    ("demo --feed nope", "unknown feed 'nope': expected native, one of bosch-mm7"),
+    ("demo --feed stim300 --rate 333", "stim300 runs at 125, 250, 500, 1000, 2000 Hz, not 333"),
+    ("demo --feed stim300 --bus virtual:e", "--feed stim300 is a serial IMU: the demo runs it over a serial pty"),
+    ("demo --feed j1939 --rate 50", "--rate 50 Hz: feed 'j1939' runs at 100 Hz (its period_s)"),
+    ("demo --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'" + NO_KERNEL_CAN),
+]
+
+
+@pytest.mark.parametrize(("argv", "expected"), DEMO_CASES, ids=[c[0] for c in DEMO_CASES])
+def test_a_bad_demo_input_is_one_line_and_no_folder(
+    argv: str, expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The demo's default folder (results/demo) is relative: nothing may appear in the working folder."""
+    if argv.startswith("demo --bus socketcan") and os.path.exists("/sys/class/net/vcan0"):
+        pytest.skip("vcan0 exists on this machine: the bus opens (the demo's vcan run is in tests/vm)")
+    monkeypatch.chdir(tmp_path)
+    try:
+        status = main(argv.split())
+    except SystemExit as exc:  # argparse
+        status = exc.code
+    out, err = capsys.readouterr()
+    assert status == 2, f"exit {status}; stderr: {err!r}"
+    assert out == "" and err.count("\n") == 1 and err.startswith("sdins demo: error: "), (out, err)
+    assert expected in err, err
+    assert list(tmp_path.iterdir()) == [], f"something was made: {list(tmp_path.iterdir())}"
+
+
+def test_a_typo_in_the_demo_is_refused_at_once_by_the_installed_command(tmp_path: Path) -> None:
+    """``sdins demo --preset adaptiv`` as a user types it: status 2 and argparse's own line, well inside
+    5 s (one interpreter start; the bound goes through the slack factor) and no folder."""
+    import time
+
+    from timing import wall_s
+
+    t0 = time.monotonic()
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.run([sys.executable, "-m", "sdins.tools.cli", "demo", "--preset", "adaptiv"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=wall_s(60), env=env)  # fmt: skip
+    took = time.monotonic() - t0
+    assert proc.returncode == 2 and "invalid choice: 'adaptiv'" in proc.stderr, proc.stderr
+    assert took < wall_s(5.0), f"{took:.1f} s"
+    assert list(tmp_path.iterdir()) == []
+
+
+def _stim300_datagrams(rate_hz: float, seconds: float) -> bytes:
+    """A STIM300 at ``rate_hz`` on a still, level pad: its datagrams as the line carries them."""
+    import numpy as np
+
+    from sdins.protocol.serial.codec import SerialEncoder
+    from sdins.protocol.serial.profile import load_serial_profile, with_rate
+
+    p = with_rate(load_serial_profile("stim300"), rate_hz)
+    enc = SerialEncoder(p)
+    up = np.array([0.0, 0.0, 9.80665 * p.period_s])  # (sensor z up: the datagram's own axes)
+    return b"".join(enc.datagram(np.zeros(3), up) for _ in range(int(seconds * rate_hz)))
+
+
+def test_a_serial_line_at_another_rate_is_one_line_status_4(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A STIM300 at 500 Hz read as ``--rate 1000``: its counter (internal samples) steps by 4, not 2;
+    the run ends at once without a level, FAULT no_feed_frames naming the rate the line carries, status
+    4 (docs/cli.md and docs/feeds.md say the same)."""
+    line = tmp_path / "line.bin"
+    line.write_bytes(_stim300_datagrams(500.0, 4.0))
+    out = tmp_path / "o.jsonl"
+    status = main(["filter", "--replay", str(line), "--feed", "stim300", "--rate", "1000", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 4, err
+    assert "come at 500 Hz, not the 1000 Hz of --rate: their counter steps by 4, not 2 (give --rate 500)" in err
+    events = [e for e in map(json.loads, out.read_text().splitlines()) if "event" in e]
+    assert [e["event"] for e in events] == ["no_feed_frames"], events
+    assert not [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
+
+
+def test_the_same_line_at_its_own_rate_levels(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The control of the case above: the same datagrams read at 500 Hz are taken (epochs, status 0)."""
+    line = tmp_path / "line.bin"
+    line.write_bytes(_stim300_datagrams(500.0, 4.0))
+    out = tmp_path / "o.jsonl"
+    assert main(["filter", "--replay", str(line), "--feed", "stim300", "--rate", "500", "--out", str(out)]) == 0
+    assert "come at" not in capsys.readouterr().err
+    assert [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
+
+
+def test_a_filter_gone_non_finite_during_a_replay_is_status_5_with_its_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The filter's 4th update forced non-finite (the compiled epoch's own check says so): not bad
+    input (status 2) but a failure during the run, status 5 with one line; the 3 epochs before it are
+    in the JSON, whole lines."""
+    import sdins.filter_service.erection as erection
+
+    kernel, calls = erection.epoch_kernel, [0]
+
+    def failing(*args: object) -> tuple[float, bool]:
+        nis, ok = kernel(*args)
+        calls[0] += 1
+        return nis, ok and calls[0] != 4
+
+    monkeypatch.setattr(erection, "epoch_kernel", failing)
+    out = tmp_path / "o.jsonl"
+    status = main(["filter", "--replay", str(ROOT / "tests" / "data" / "golden_pad_20s.blf"), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert status == 5, err
+    assert "the filter failed during the run: filter update produced a non-finite state" in err, err
+    epochs = [e for e in map(json.loads, out.read_text().splitlines()) if "epoch" in e]
+    assert [e["epoch"] for e in epochs] == [1, 2, 3]
+
+
+def test_the_demos_web_port_in_use_names_web(tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                             monkeypatch: pytest.MonkeyPatch) -> None:  # fmt: skip
+    """``sdins demo --web PORT`` on a port a listener holds: the line names ``--web``, the option the
+    user typed (not the ``--rerun web:PORT`` the demo would pass its service), status 2, no folder."""
+    monkeypatch.chdir(tmp_path)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert main(["demo", "--web", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"sdins demo: error: --web: cannot listen on 127.0.0.1:{port}: the port is in use\n", err
+    assert "--rerun" not in err, err
+    assert list(tmp_path.iterdir()) == []

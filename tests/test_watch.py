@@ -198,7 +198,7 @@ def busy_port() -> Any:
         (["filter", "--bus", "virtual:w", "--metrics", "0.0.0.0:9100"], "0.0.0.0 is not a loopback address"),
         (["filter", "--bus", "virtual:w", "--rerun", "web:10.0.0.1:9090"], "add --allow-remote"),
         (["filter", "--bus", "virtual:w", "--rerun", "web", "--rerun", "serve"], "only one rerun server"),
-        (["demo", "--web", "{busy}", "--out", "{tmp}/d"], "--rerun web:{busy}: cannot listen"),
+        (["demo", "--web", "{busy}", "--out", "{tmp}/d"], "--web: cannot listen on 127.0.0.1:{busy}"),
         (["demo", "--metrics", "0.0.0.0:9100", "--out", "{tmp}/d"], "add --allow-remote"),
         (["campaign", "{tmp}/c.toml", "--out", "{tmp}/c", "--metrics", "{busy}"], "the port is in use"),
     ],

@@ -20,9 +20,11 @@ from typing import Any
 
 from sdins.filter_service.config import ServiceConfig
 from sdins.protocol.children import spawn
+from sdins.protocol.errors import SdinsError
 from sdins.protocol.transport import open_bus, parse_bus_spec
 
 from .cliutil import check_output_path
+from .commands.filter import LISTENING
 from .summary import load_jsonl, summarize, summary_markdown
 
 CLI = [sys.executable, "-m", "sdins.tools.cli"]  # the two processes: emulate and filter
@@ -131,6 +133,42 @@ def _rerun_command() -> str:
     return os.path.relpath(venv) if venv.exists() else "rerun"
 
 
+def _udp_port() -> int:
+    """A loopback UDP port free now (the truth's side channel of a serial demo)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+DEMO_RATE_HZ = 250.0  # a serial feed's demo rate at most, unless --rate: a unit's 2000 Hz at 6x is 12000 datagrams/s
+
+
+def demo_rate(profile: Any) -> float:
+    """A serial profile's rate for the demo: the highest it allows up to ``DEMO_RATE_HZ`` that its baud
+    rate carries (the profile's own when none is lower)."""
+    from sdins.protocol.serial.profile import BITS_PER_BYTE_ON_THE_LINE
+
+    fits = [
+        r
+        for r in profile.rates_hz
+        if r <= DEMO_RATE_HZ and r * profile.layout.length <= profile.baud / BITS_PER_BYTE_ON_THE_LINE
+    ]
+    return float(max(fits)) if fits else float(profile.rate_hz)
+
+
+def _checked(command: list[str]) -> None:
+    """A child's command line parsed by its own parser and its inputs checked by its own code, here:
+    a bad input is the child's own message, at once, before any folder or process (status 2)."""
+    import importlib
+
+    from .cli import build_parser
+
+    args = build_parser().parse_args(command)  # (the child's parser: its error line, status 2)
+    importlib.import_module(f".commands.{args.command}", __package__).check(args)
+
+
 def run_demo(
     *,
     out: str | Path,
@@ -141,21 +179,34 @@ def run_demo(
     speed: float,
     preset: str = "baseline",
     rate_hz: float | None = None,
+    feed: str | None = None,
     web: str | None = None,
     metrics: str | None = None,
     allow_remote: bool = False,
 ) -> int:
     """Run the demo into ``out``; exit status 0, or 130 when interrupted (with the files of what ran).
 
-    ``web`` (``[HOST:]PORT``) also streams the service's timelines to rerun's web viewer, and
+    ``feed`` names an IMU profile the emulator speaks and the service reads (``docs/feeds.md``): a
+    CAN profile on ``bus``, a serial one over a serial pty with the truth beside it on a loopback UDP
+    port. ``web`` (``[HOST:]PORT``) also streams the service's timelines to rerun's web viewer, and
     ``metrics`` serves its ``/metrics`` and ``/status``; their URLs are printed as the service has them.
+    Every input is checked (by the children's own code) before a folder or a process is made.
     """
+    from sdins.protocol.feeds.load import load_feed_profile
+
+    profile = None if feed is None else load_feed_profile(feed)
+    serial = profile is not None and profile.link == "serial"
+    if serial and rate_hz is None:
+        rate_hz = demo_rate(profile)
+    if serial and bus != "pty":
+        raise ValueError(f"--feed {feed} is a serial IMU: the demo runs it over a serial pty (leave --bus at pty)")
+    spec = parse_bus_spec(bus)
     out = check_output_path(out, "--out", directory=True)
     watch: list[str] = []
     if web is not None:  # (checked here too: a port in use is refused before the emulator starts)
         from sdins.filter_service.rerun_log import plan_targets
 
-        plan_targets([f"web:{web}"], allow_remote=allow_remote)
+        plan_targets([f"web:{web}"], allow_remote=allow_remote, option="--web")
         watch += ["--rerun", f"web:{web}"]
     if metrics is not None:
         from sdins.filter_service.monitor import check_port_free, parse_listen
@@ -164,83 +215,61 @@ def run_demo(
         watch += ["--metrics", metrics]
     if watch and allow_remote:
         watch.append("--allow-remote")
-    spec = parse_bus_spec(bus)
+    feed_args = [] if feed is None else ["--feed", feed] + ([] if rate_hz is None else ["--rate", str(rate_hz)])
+    truth_args = ["--truth", f"udp:{_udp_port()}"] if serial else []
+    emu_args = ["--scenario", scenario, "--seed", str(seed), "--duration", str(duration), "--speed", str(speed)]
+    if rate_hz is not None and feed is None:
+        emu_args += ["--rate", str(rate_hz)]
+    emu_cmd = ["emulate", "--bus", "serial-pty" if serial else bus, *emu_args, *feed_args, *truth_args, "--quiet"]
+    jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
+
+    def filter_cmd(link: str) -> list[str]:
+        return ["filter", "--bus", link, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
+                "--preset", preset, *feed_args, *truth_args, "--quiet", *watch]  # fmt: skip
+
+    _checked(emu_cmd)
+    _checked(filter_cmd("serial:/dev/null" if serial else "slcan:/dev/null" if spec.is_pty else bus))
     if not spec.is_pty:  # a bus this machine cannot open is refused before any file or folder is made
         open_bus(spec).shutdown()
     out.mkdir(parents=True, exist_ok=True)
-    jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     for path in (jsonl, rrd, png, summary_md):
         path.unlink(missing_ok=True)
-    emu_cmd = [
-        *CLI,
-        "emulate",
-        "--bus",
-        bus,
-        "--scenario",
-        scenario,
-        "--seed",
-        str(seed),
-        "--duration",
-        str(duration),
-        "--speed",
-        str(speed),
-        "--quiet",
-    ]
-    if rate_hz is not None:
-        emu_cmd += ["--rate", str(rate_hz)]
     threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
     start = time.monotonic()
     procs: list[subprocess.Popen[str]] = []
     interrupted = False
     emu_out = ""
     try:
-        if spec.is_pty:
-            emu = spawn(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if spec.is_pty:  # the emulator makes the link, then waits for its peer
+            emu = spawn([*CLI, *emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
             line = emu.stdout.readline() if emu.stdout else ""
             if not line.startswith("pty: "):
-                raise ValueError(f"the emulator did not open a pty: {line!r} {emu.stderr.read() if emu.stderr else ''}")
-            filter_bus = f"slcan:{line.split()[1]}"
+                emu.wait(timeout=10)
+                raise ChildFailedError(
+                    f"the emulator did not open a pty: {line.strip()!r} {emu.stderr.read() if emu.stderr else ''}"
+                )
+            filter_bus = f"{'serial' if serial else 'slcan'}:{line.split()[1]}"
         else:
             filter_bus = bus
-        filt = spawn(
-            [
-                *CLI,
-                "filter",
-                "--bus",
-                filter_bus,
-                "--out",
-                str(jsonl),
-                "--rerun",
-                str(rrd),
-                "--idle-exit",
-                "5",
-                "--preset",
-                preset,
-                "--quiet",
-                *watch,
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
+        filt = spawn([*CLI, *filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.append(filt)
         relay = _Relay(filt)
-        if not spec.is_pty:  # the service listens before the IMU starts talking: its first event says so
-            listening = time.monotonic() + 30.0
-            while not (jsonl.exists() and "stale_input" in jsonl.read_text()) and filt.poll() is None:
-                if time.monotonic() > listening:
-                    raise ValueError(f"the service on {bus} did not start listening within 30 s")
-                time.sleep(0.02)
-            emu = spawn(emu_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if not relay.listening(filt):  # (its own line: the service has opened the link)
+            raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
+        if not spec.is_pty:  # the service listens before the IMU starts talking
+            emu = spawn([*CLI, *emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             procs.append(emu)
+        link = "a serial pty (truth on a loopback UDP port)" if serial else bus
         print(
-            f"[demo] emulator ({scenario}, {speed:g}x real time) -> {bus} -> service "
+            f"[demo] emulator ({scenario}{', ' + feed if feed else ''}, {speed:g}x real time) -> {link} -> service "
             f"({duration:g} s of pad time in about {duration / speed:.0f} s)",
             flush=True,
         )
         try:
             while filt.poll() is None:
+                if emu.poll() not in (None, 0):  # the emulator failed: its message now, not at the end
+                    break
                 rows = _rows(jsonl)
                 if rows:
                     print(_progress(rows, duration, speed, start), end="", flush=True)
@@ -250,13 +279,15 @@ def run_demo(
             print("\n[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
             _stop(procs)
         print()
+        if not interrupted and (filt.poll() not in (None, 0) or emu.poll() not in (None, 0)):
+            _stop(procs, timeout_s=3.0)  # one side failed: the other is stopped at once
         emu_out, emu_err = emu.communicate(timeout=30)
         filt.wait(timeout=30)
         f_err = relay.text()
         if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
-            raise ValueError(
-                f"a process failed: emulator {emu.returncode} {emu_err.strip()[-300:]}; "
-                f"service {filt.returncode} {f_err.strip()[-300:]}"
+            raise ChildFailedError(
+                f"a process failed: emulator status {emu.returncode} {emu_err.strip()[-400:]}; "
+                f"service status {filt.returncode} {f_err.strip()[-400:]}"
             )
     finally:
         _stop(procs, timeout_s=1.0)
@@ -265,12 +296,15 @@ def run_demo(
         if interrupted:
             print("[demo] no epoch had closed yet: nothing to summarise", file=sys.stderr)
             return 130
-        raise ValueError("the service wrote no epochs")
+        raise ChildFailedError("the service wrote no epochs")
     s = summarize(rows)
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
-    title = f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {bus}, filter {preset}"
+    title = (
+        f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {link}, "
+        f"feed {feed or 'native'}, filter {preset}"
+    )
     if interrupted:
         title += f" (interrupted at t = {rows[-1]['t_s']:g} s)"
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
@@ -283,6 +317,10 @@ def run_demo(
     return 130 if interrupted else 0
 
 
+class ChildFailedError(SdinsError):
+    """A process the demo started failed during the run (its own message in the text): status 1."""
+
+
 class _Relay:
     """Reads the service's stderr as it comes: the URLs to open printed at once (``[demo] ...``),
     the rest kept for the error text."""
@@ -291,6 +329,7 @@ class _Relay:
 
     def __init__(self, proc: subprocess.Popen[str]) -> None:
         self._lines: list[str] = []
+        self._ready = threading.Event()  # the service's LISTENING line, or its end
         self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
         self._thread.start()
 
@@ -298,8 +337,16 @@ class _Relay:
         assert proc.stderr is not None
         for line in proc.stderr:
             self._lines.append(line)
+            if line.startswith(LISTENING):
+                self._ready.set()
             if line.startswith(self.SHOWN):
                 print(f"\n[demo] {line.removeprefix('[filter] ').strip()}", flush=True)
+        self._ready.set()  # (the service ended: no line will come)
+
+    def listening(self, proc: subprocess.Popen[str], timeout_s: float = 120.0) -> bool:
+        """Whether the service said it listens (True) or ended first (False); ``timeout_s`` only bounds
+        a service that hangs before its link opens (a busy host's import time is well inside it)."""
+        return self._ready.wait(timeout_s) and proc.poll() in (None, 0)
 
     def text(self, timeout_s: float = 10.0) -> str:
         self._thread.join(timeout_s)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 
+from ..cliutil import nonneg_int, positive_float
+
 
 def run(args: argparse.Namespace) -> int:
     from ..demo import run_demo
@@ -18,6 +20,7 @@ def run(args: argparse.Namespace) -> int:
         speed=args.speed,
         preset=args.preset,
         rate_hz=args.rate,
+        feed=args.feed,
         web=args.web,
         metrics=args.metrics,
         allow_remote=args.allow_remote,
@@ -25,20 +28,49 @@ def run(args: argparse.Namespace) -> int:
 
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from sdins.emulator.scenario import SCENARIO_NAMES
+    from sdins.filter_service.config import PRESETS
+    from sdins.protocol.feeds.names import SERIAL_SHIPPED, SHIPPED
+
     p = subparsers.add_parser("demo", help="emulator and service as two processes: summary, .rrd and PNG")
-    p.add_argument("--bus", default="pty", help="pty (default) or socketcan:vcan0, or any --bus spec both can open")
-    p.add_argument("--scenario", default="baseline", help="emulator scenario (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=1)
-    p.add_argument("--duration", type=float, default=120.0, help="seconds of scenario time (default: 120)")
-    p.add_argument("--speed", type=float, default=6.0, help="real-time factor (default: 6)")
     p.add_argument(
-        "--rate",
-        type=float,
-        default=None,
-        help="IMU sample rate, Hz (default: the scenario's); a lower rate runs a long demo faster",
+        "--bus", default="pty", help="pty (default), socketcan:vcan0, or any CAN --bus spec both ends can open"
     )
     p.add_argument(
-        "--preset", default="baseline", help="the service's filter preset, e.g. adaptive (default: %(default)s)"
+        "--scenario",
+        default="baseline",
+        help=f"emulator scenario: {', '.join(SCENARIO_NAMES)}, or a TOML file (default: %(default)s)",
+    )
+    p.add_argument(
+        "--feed",
+        default=None,
+        metavar="PROFILE",
+        help=(
+            f"an IMU profile both ends speak: CAN {', '.join(SHIPPED)}; serial {', '.join(SERIAL_SHIPPED)} "
+            "(over a serial pty, the truth beside it on a loopback UDP port); default: the native frames"
+        ),
+    )
+    p.add_argument(
+        "--seed", type=nonneg_int, default=1, help="seed of the emulator's every random draw (default: %(default)s)"
+    )
+    p.add_argument(
+        "--duration", type=positive_float, default=120.0, help="seconds of scenario time (default: %(default)g)"
+    )
+    p.add_argument("--speed", type=positive_float, default=6.0, help="real-time factor (default: %(default)g)")
+    p.add_argument(
+        "--rate",
+        type=positive_float,
+        default=None,
+        help=(
+            "IMU sample rate, Hz (default: the scenario's; a CAN feed's own; a serial feed's highest up to 250 Hz "
+            "its baud rate carries); a lower rate runs a long demo faster"
+        ),
+    )
+    p.add_argument(
+        "--preset",
+        default="baseline",
+        choices=list(PRESETS),
+        help="the service's filter preset (default: %(default)s)",
     )
     p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     p.add_argument(

@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from sdins.emulator.scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
@@ -25,6 +25,7 @@ from ..cliutil import StderrProgress, add_bus_arguments, check_output_path, nonn
 
 if TYPE_CHECKING:
     from sdins.emulator.emulate import Emulator
+    from sdins.protocol.transport import BusSpec
 
 
 def _window(text: str) -> Window:
@@ -87,13 +88,27 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return sc
 
 
-def run(args: argparse.Namespace) -> int:
-    from sdins.emulator.emulate import DRAIN_S, Emulator, check_wire_quanta
+@dataclass(frozen=True)
+class Plan:
+    """An emulator run as its arguments ask, every input checked (:func:`check`): nothing opened yet."""
+
+    scenario: Scenario
+    profile: Any  # the feed profile (None: the native feed)
+    mount: Any
+    duration_s: float
+    samples: Any  # a recording played in place of the scenario's pad (None: the scenario's)
+    intruder: Any
+    spec: BusSpec
+
+
+def check(args: argparse.Namespace) -> Plan:
+    """Every input of ``sdins emulate`` checked, before a bus or a file is opened (``ValueError``
+    naming the option otherwise): what ``sdins demo`` asks first, so a bad input makes no folder."""
+    from sdins.emulator.emulate import check_wire_quanta
     from sdins.protocol.codec import Codec
     from sdins.protocol.feeds import NATIVE, parse_mount
     from sdins.protocol.feeds.load import load_feed_profile
     from sdins.protocol.record import SUFFIXES
-    from sdins.protocol.transport import BusSpec, open_bus
 
     sc = scenario_from_args(args)  # every input checked before the bus opens
     profile, mount = None, None
@@ -138,6 +153,17 @@ def run(args: argparse.Namespace) -> int:
         if not spec.is_serial:
             raise ValueError("--truth is a serial IMU's side channel: on a CAN bus the truth rides on the bus itself")
         parse_udp(args.truth)  # (refused before anything starts)
+    return Plan(sc, profile, mount, duration, samples, intruder, spec)
+
+
+def run(args: argparse.Namespace) -> int:
+    from sdins.emulator.emulate import DRAIN_S, Emulator
+    from sdins.protocol.transport import open_bus
+
+    plan = check(args)
+    sc, profile, mount, duration, samples, intruder, spec = (
+        plan.scenario, plan.profile, plan.mount, plan.duration_s, plan.samples, plan.intruder, plan.spec
+    )  # fmt: skip
     if spec.is_serial:
         if intruder is not None:
             raise ValueError("--inject-control and --replay-control send CAN frames: give a CAN bus, not a serial line")

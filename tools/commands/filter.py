@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from sdins.filter_service.service import ErectionService
 
 EXIT_LINK_LOST = 3
-WRONG_LINE_S = 1.0  # a serial line whose bytes carry no datagram of the feed for this long is refused (2)
+WRONG_LINE_S = 1.0  # a serial line whose bytes carry no datagram of the feed for this long ends the run (4)
 EXIT_NO_LEVEL = 4  # the run ended without one epoch: its feed never matched, or it never levelled
 
 
@@ -69,6 +69,25 @@ def _service_from_args(args: argparse.Namespace) -> ErectionService:
     return ErectionService(
         config, settings, feed=feed, control_verifier=_control_verifier(args), output_signer=_output_signer(args)
     )
+
+
+def check(args: argparse.Namespace) -> ErectionService:
+    """The inputs of ``sdins filter`` that make its service (preset, config, feed, keys, the link's kind)
+    checked before a bus, a port or a file is opened; the service made of them (``ValueError`` naming
+    the option otherwise). What ``sdins demo`` asks first, so a bad input makes no folder."""
+    service = _service_from_args(args)
+    spec = args.bus
+    profile = service.feed.profile if service.feed is not None else None
+    if spec is not None:
+        if profile is not None and profile.link == "serial" and not spec.is_serial:
+            raise ValueError(f"--feed {profile.name}: a serial IMU is read with --bus serial:<port>[@baud]")
+        if spec.is_serial:
+            check_serial_line(spec, profile)
+    if args.truth is not None:
+        from sdins.protocol.udp_frames import parse_udp
+
+        parse_udp(args.truth)
+    return service
 
 
 def _output_signer(args: argparse.Namespace) -> Any:
@@ -252,14 +271,17 @@ def check_serial_line(spec: Any, profile: Any) -> int:
 
 
 def add_feed_arguments(p: argparse.ArgumentParser, *, receiver: bool) -> None:
-    from sdins.protocol.feeds.names import SHIPPED
+    from sdins.protocol.feeds.names import SERIAL_SHIPPED, SHIPPED
 
     g = p.add_argument_group("feed (a real IMU's frames)")
     g.add_argument(
         "--feed",
         default=None,
         metavar="NAME|FILE.toml",
-        help=f"feed profile: native (default), {', '.join(SHIPPED)}, or a profile file",
+        help=(
+            f"feed profile: native (default); CAN {', '.join(SHIPPED)}; serial {', '.join(SERIAL_SHIPPED)}; "
+            "or a profile file (docs/feeds.md)"
+        ),
     )
     g.add_argument(
         "--mount",
@@ -322,7 +344,7 @@ def run(args: argparse.Namespace) -> int:
         replay_out = Outputs(service, out=args.out, status=None if args.quiet else StderrProgress(), **watch)
         announce_watch(replay_out)
         try:
-            n = run_replay(service, capture, replay_out, max_epochs=args.epochs)
+            n = run_replay(service, capture, replay_out, max_epochs=args.epochs, wrong_line_s=WRONG_LINE_S)
         finally:
             replay_out.close()
         print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
@@ -440,10 +462,8 @@ def run(args: argparse.Namespace) -> int:
     )
     if result is None or result.end is End.STOPPED:
         return 130
-    if result.end is End.WRONG_LINE:
-        if service.feed_problem is None:  # (else its FAULT no_feed_frames line said it already)
-            print(f"sdins filter: --bus {spec.text}: {result.wrong_line}", file=sys.stderr)
-        return 2
+    if result.end is End.WRONG_LINE:  # (its FAULT no_feed_frames line said why)
+        return EXIT_NO_LEVEL
     if result.end is End.LINK_LOST:
         return EXIT_LINK_LOST
     return _no_level(service, outputs.epochs if outputs else 0) or 0
