@@ -174,3 +174,22 @@ def test_running_sums_lose_nothing_when_datagrams_are_lost() -> None:
     # nothing lost for good: no process noise charged but the first datagram's (its own increment is not
     # known: the sums started before the reader did), in the lossless run as in this one
     assert all(r.q_extra is None for r in b.epochs[1:]) and a.epochs[0].q_extra is not None
+
+
+def test_the_loss_tables_chance_line_is_what_a_consistent_filter_draws() -> None:
+    """The bench's chance line (how often a consistent filter's cell misses the bars at N seeds) against
+    draws of a consistent filter's error / sigma: 20000 cells of 10 seeds, seeded apart from the line's
+    own. Tolerance 1.5 points: the Monte Carlo's standard error on a 54 % share is 0.35 points, and on
+    the 15 % and 10 % shares 0.26 and 0.21."""
+    import re
+
+    from sdins.tools.bench_loss import BAR, BEYOND_3, chance_note
+
+    seeds, cells = 10, 20000
+    z = np.random.default_rng(34).standard_normal((cells, 4, seeds))  # 4 RMS (2 axes, 2 times) a cell
+    rms = np.sqrt((z**2).mean(axis=2))
+    rms_off = (rms < BAR[0]) | (rms > BAR[1])
+    beyond = (np.abs(z) > 3.0).reshape(cells, -1).mean(axis=1) > BEYOND_3
+    drawn = [100 * (rms_off.any(axis=1) | beyond).mean(), 100 * rms_off.mean(), 100 * beyond.mean()]
+    said = [float(v) for v in re.findall(r"([0-9.]+) %", chance_note(seeds, list(BAR), BEYOND_3))]
+    assert len(said) == 3 and np.allclose(said, drawn, atol=1.5), (said, drawn)

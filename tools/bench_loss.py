@@ -151,26 +151,50 @@ def loss_table(seeds: int, workers: int | None = None, progress: Callable[[str],
     return out
 
 
+def chance_note(seeds: int, bar: list[float], beyond_3_max: float) -> str:
+    """How often a consistent filter's cell misses the bars by chance at this many seeds: each RMS is
+    over ``seeds`` values of error / sigma (chi with ``seeds`` degrees of freedom), a cell has four (two
+    axes, two times), and its ``4 * seeds`` values are each beyond 3 sigma with probability 0.27 %; the
+    cell's chance, both bars at once, from 20000 seeded draws of such cells (standard error < 0.4 points)."""
+    from scipy import stats
+
+    lo, hi = bar
+    p_rms = stats.chi2.cdf(seeds * lo**2, seeds) + stats.chi2.sf(seeds * hi**2, seeds)  # one RMS off the bar
+    n = 4 * seeds
+    p_3 = 2 * stats.norm.sf(3.0)  # one value beyond 3 sigma
+    p_beyond = stats.binom.sf(int(np.floor(beyond_3_max * n)), n, p_3)  # more of them than the bar lets
+    z = np.random.default_rng(0).standard_normal((20000, 4, seeds))  # (the two are not independent: a draw)
+    off = ((np.sqrt((z**2).mean(axis=2)) < lo) | (np.sqrt((z**2).mean(axis=2)) > hi)).any(axis=1)
+    p_cell = float((off | ((np.abs(z) > 3.0).reshape(len(z), -1).mean(axis=1) > beyond_3_max)).mean())
+    return (
+        f"At {seeds} seeds a consistent filter's cell misses a bar by chance {100 * p_cell:.0f} % of the time "
+        f"(an RMS off its bar {100 * p_rms:.1f} %, too many beyond 3 sigma {100 * p_beyond:.1f} %)."
+    )
+
+
 def render_table(t: dict[str, Any]) -> str:
     """The loss table as Markdown (docs/feeds.md's generated block)."""
     lines = [
         f"{t['seeds']} seeds a cell; RMS(error / sigma) of beta and gamma at 60 s / 120 s (bar "
         f"{t['bar'][0]}-{t['bar'][1]}), the share of them beyond 3 sigma (bar {100 * t['beyond_3_max']:.0f} %), "
-        "and the sigma at 120 s over the lossless run's.",
+        "and the sigma at 120 s over the lossless run's. "
+        f"{chance_note(t['seeds'], t['bar'], t['beyond_3_max'])}",
         "",
-        "| profile | pad | loss | RMS beta 60/120 | RMS gamma 60/120 | > 3 sigma | sigma 120 s, arcsec | x lossless |",
-        "|---|---|---|---|---|---|---|---|",
+        "| profile | pad | loss | RMS beta 60/120 | RMS gamma 60/120 | > 3 sigma | sigma 120 s, arcsec | x lossless "
+        "| bars |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for profile, by_scenario in t["cells"].items():
         for scenario, cells in by_scenario.items():
             for mode, c in cells.items():
                 r = c["rms"]
-                ok = mode == "lossless" or (c["rms_ok"] and c["beyond_ok"])
                 ratio = "" if mode == "lossless" else f"{c['sigma_ratio']:.2f}"
+                missed = [] if mode == "lossless" else [n for n, k in (("RMS", "rms_ok"), ("> 3 sigma", "beyond_ok")) if not c[k]]
+                bars = "" if mode == "lossless" else ("met" if not missed else "missed: " + ", ".join(missed))
                 lines.append(
                     f"| {profile} | {scenario} | {mode} | {r['60s']['beta']:.2f} / {r['120s']['beta']:.2f} | "
-                    f"{r['60s']['gamma']:.2f} / {r['120s']['gamma']:.2f} | {100 * c['beyond_3']:.1f} %"
-                    f"{'' if ok else ' (!)'} | {c['sigma_120_arcsec']:.1f} | {ratio} |"
+                    f"{r['60s']['gamma']:.2f} / {r['120s']['gamma']:.2f} | {100 * c['beyond_3']:.1f} % | "
+                    f"{c['sigma_120_arcsec']:.1f} | {ratio} | {bars} |"
                 )
     return "\n".join(lines)
 
