@@ -189,7 +189,8 @@ def render_table(t: dict[str, Any]) -> str:
             for mode, c in cells.items():
                 r = c["rms"]
                 ratio = "" if mode == "lossless" else f"{c['sigma_ratio']:.2f}"
-                missed = [] if mode == "lossless" else [n for n, k in (("RMS", "rms_ok"), ("> 3 sigma", "beyond_ok")) if not c[k]]
+                checks = () if mode == "lossless" else (("RMS", "rms_ok"), ("> 3 sigma", "beyond_ok"))
+                missed = [n for n, k in checks if not c[k]]
                 bars = "" if mode == "lossless" else ("met" if not missed else "missed: " + ", ".join(missed))
                 lines.append(
                     f"| {profile} | {scenario} | {mode} | {r['60s']['beta']:.2f} / {r['120s']['beta']:.2f} | "
