@@ -424,6 +424,8 @@ def _pump(
         if done.is_set():
             return
         results = _handle_item(service, msg)
+        if max_epochs is not None:  # (a feed's coarse window, or a serial read, closes several)
+            results = results[: max(0, max_epochs - outputs.epochs)]
         outputs.emit(results)
         if max_epochs is not None and outputs.epochs >= max_epochs:
             done.set()

@@ -466,3 +466,26 @@ def test_reconnect_on_a_serial_line_keeps_the_state(tmp_path: Path) -> None:
     # the outage's imputed samples widen it (150 -> 240 measured) and it shrinks on from there
     assert max(sigma[8:]) < 0.2 * sigma[0] and sigma[-1] < sigma[8], sigma
     assert "reopened 1x" in f_out, f_out
+
+
+def test_epochs_fewer_than_the_coarse_window_ends_a_live_serial_run_at_that_many(tmp_path: Path) -> None:
+    """``--epochs 5`` live on a serial line: the coarse window closes its ten epochs at once, and the
+    run writes five of them and ends (``ended: max_epochs``), as a replay does."""
+    link, out = tmp_path / "imu", tmp_path / "f.jsonl"
+    emu = subprocess.Popen(
+        [*CLI, "emulate", "--bus", f"serial-pty:{link}", "--feed", "stim300", "--rate", "250", "--scenario",
+         "pad-default", "--duration", "20", "--speed", "8", "--quiet"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert emu.stdout is not None and emu.stdout.readline().startswith("pty: ")
+        filt = subprocess.run(
+            [*CLI, "filter", "--bus", f"serial:{link}", "--feed", "stim300", "--rate", "250", "--epochs", "5",
+             "--out", str(out), "--quiet"],
+            cwd=ROOT, capture_output=True, text=True, timeout=wall_s(60.0),
+        )  # fmt: skip
+    finally:
+        emu.kill()
+        emu.communicate()
+    assert filt.returncode == 0 and "ended: max_epochs" in filt.stdout, filt.stdout + filt.stderr
+    assert [e["epoch"] for e in _epochs(out)] == [1, 2, 3, 4, 5]
