@@ -18,7 +18,11 @@ from typing import Any
 
 from sdins.protocol.contract import TRUTH_SAMPLE_MODULO
 
-KEEP = 64  # truth samples kept
+# truth samples kept: 25.6 s of pad time at the emulator's 10 Hz truth, for a truth that comes ahead of
+# its samples (a serial line's side channel: UDP is there at once, the datagrams queue in the pty behind
+# a loaded reader, up to its 64 KiB: 7 s of a 250 Hz STIM300). Below the modulo at every shipped rate:
+# 256 truths 200 samples apart (2000 Hz) span 51200 of TRUTH_SAMPLE_MODULO's 65536, so no key aliases.
+KEEP = 256
 MAX_LAG = 16  # samples the truth may be older than the epoch's last sample
 
 

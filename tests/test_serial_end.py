@@ -86,3 +86,29 @@ def test_a_recorded_imu_played_on_a_serial_line_ends_on_the_quiet_line(tmp_path:
     samples = int(45.696 * 250)  # (the recording's 45.696 s at the profile's rate)
     assert f"samples {samples}," in done.stdout, done.stdout
     assert all(e["truth_arcsec"] is None for e in _epochs(out))  # (a recording has no truth)
+
+
+def test_the_demo_of_a_serial_imu_writes_its_summary_and_plots_with_the_errors(tmp_path: Path) -> None:
+    """``sdins demo --feed stim300`` (the emulator on a serial pty, its truth on a loopback UDP port):
+    status 0, every epoch after the coarse window scored within 3.5 sigma, the summary's rows with the
+    final errors the JSON gives, the timelines' PNG drawn (a PNG's signature; its pixels are not judged)."""
+    out = tmp_path / "demo"
+    done = subprocess.run(
+        [*CLI, "demo", "--feed", "stim300", "--scenario", "pad-default", "--duration", "40", "--speed", "8",
+         "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=wall_s(120.0),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stdout + done.stderr
+    epochs = _epochs(out / "demo.jsonl")
+    assert len(epochs) == 40
+    for e in epochs[COARSE_S:]:
+        for axis in ("beta", "gamma"):
+            err = e["est_arcsec"][axis] - e["truth_arcsec"][axis]
+            assert abs(err) < BOUND_SIGMA * e["sigma_arcsec"][axis], (e["epoch"], axis, err)
+    summary = (out / "summary.md").read_text(encoding="utf-8")
+    assert "over a serial pty" in summary and "feed stim300" in summary, summary
+    last = epochs[-1]
+    for axis in ("beta", "gamma"):
+        err = last["est_arcsec"][axis] - last["truth_arcsec"][axis]
+        assert f"| {axis} |" in summary and f"| {err:+.2f} | {last['sigma_arcsec'][axis]:.2f} |" in summary, summary
+    assert (out / "demo_timelines.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
