@@ -25,9 +25,10 @@ import math
 import os
 import sys
 import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, NoReturn, TextIO
 
 from sdins.protocol.transport import BUS_FORMS
 
@@ -162,20 +163,47 @@ def control_id(text: str) -> int:
     return v
 
 
-class StderrProgress:
-    """The command line's status line (:class:`~sdins.protocol.progress.Progress`): each text over the
-    last on stderr (a carriage return, no newline), a newline once when it ends."""
+LOG_PROGRESS_S = 10.0  # s, a status line's period when stderr is a file or a pipe, not a terminal
 
-    def __init__(self) -> None:
+
+class StderrProgress:
+    """The command line's status line (:class:`~sdins.protocol.progress.Progress`): on a terminal each
+    text over the last (a carriage return, no newline) and a newline once when it ends; into a file or
+    a pipe (a log, CI) one whole line every :data:`LOG_PROGRESS_S` and the last text at the end, so a log
+    is not one line of thousands of status texts."""
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self._stream = stream
         self._shown = False
+        self._tty: bool | None = None
+        self._last_line = -math.inf
+        self._pending: str | None = None
 
     def show(self, text: str) -> None:
-        sys.stderr.write(f"\r{text}")
-        sys.stderr.flush()
-        self._shown = True
+        out = self._stream or sys.stderr
+        if self._tty is None:
+            self._tty = out.isatty()
+        if self._tty:
+            out.write(f"\r{text}")
+            out.flush()
+            self._shown = True
+            return
+        now = time.monotonic()
+        if now - self._last_line >= LOG_PROGRESS_S:
+            self._last_line = now
+            out.write(f"{text}\n")
+            out.flush()
+            self._pending = None
+        else:
+            self._pending = text
 
     def end(self) -> None:
+        out = self._stream or sys.stderr
         if self._shown:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            out.write("\n")
+            out.flush()
             self._shown = False
+        elif self._pending is not None:
+            out.write(f"{self._pending}\n")
+            out.flush()
+            self._pending = None

@@ -23,7 +23,7 @@ from sdins.protocol.children import spawn
 from sdins.protocol.errors import SdinsError
 from sdins.protocol.transport import open_bus, parse_bus_spec
 
-from .cliutil import check_output_path
+from .cliutil import StderrProgress, check_output_path
 from .commands.filter import LISTENING
 from .summary import load_jsonl, summarize, summary_markdown
 
@@ -103,7 +103,7 @@ def _progress(rows: list[dict[str, Any]], duration: float, speed: float, started
     left = max(0.0, (duration - r["t_s"]) / speed)
     elapsed = time.monotonic() - started
     return (
-        f"\r[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
+        f"[demo] t={r['t_s']:6.1f}/{duration:g} s  {r['state']:9s} {err}  sigma {s['beta']:7.2f} "
         f"{s['gamma']:7.2f} arcsec  elapsed {elapsed:4.0f} s, about {left:3.0f} s left   "
     )
 
@@ -266,19 +266,21 @@ def run_demo(
             f"({duration:g} s of pad time in about {duration / speed:.0f} s)",
             flush=True,
         )
+        status = StderrProgress(sys.stdout)  # (a terminal: one line over itself; a log: a line every 10 s)
         try:
             while filt.poll() is None:
                 if emu.poll() not in (None, 0):  # the emulator failed: its message now, not at the end
                     break
                 rows = _rows(jsonl)
                 if rows:
-                    print(_progress(rows, duration, speed, start), end="", flush=True)
+                    status.show(_progress(rows, duration, speed, start))
                 time.sleep(0.5)
         except KeyboardInterrupt:
             interrupted = True
-            print("\n[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
+            status.end()
+            print("[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
             _stop(procs)
-        print()
+        status.end()
         if not interrupted and (filt.poll() not in (None, 0) or emu.poll() not in (None, 0)):
             _stop(procs, timeout_s=3.0)  # one side failed: the other is stopped at once
         emu_out, emu_err = emu.communicate(timeout=30)

@@ -86,6 +86,7 @@ def _record_serial(args: argparse.Namespace, spec: Any) -> int:
     writer = CaptureWriter(args.out, int(baud))
     lost = None
     start = last_status = time.monotonic()
+    status = None if args.quiet else StderrProgress()
     try:
         while True:
             now = time.monotonic()
@@ -99,16 +100,16 @@ def _record_serial(args: argparse.Namespace, spec: Any) -> int:
                 lost = str(exc)
                 break
             writer.write(data, t)
-            if not args.quiet and now - last_status > 0.5:
+            if status is not None and now - last_status > 0.5:
                 last_status = now
-                print(f"\r[record] {writer.bytes} bytes in {writer.records} reads", end="", file=sys.stderr, flush=True)
+                status.show(f"[record] {writer.bytes} bytes in {writer.records} reads")
     except KeyboardInterrupt:
         return 130
     finally:
         writer.close()
         reader.close()
-        if not args.quiet:
-            print(file=sys.stderr)
+        if status is not None:
+            status.end()
     print(f"wrote {writer.bytes} bytes in {writer.records} reads to {args.out}")
     if lost:
         print(f"sdins record: link lost: {lost}", file=sys.stderr)
