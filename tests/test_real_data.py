@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from pathlib import Path
 
 import can
@@ -21,14 +22,8 @@ from sdins.protocol.feeds import FeedEncoder, load_profile
 DATA = Path(__file__).parent / "data" / "broad"
 TRIALS = ("03_undisturbed_slow_rotation_C", "10_undisturbed_slow_translation_A")
 # the consumer IMU's grade and the table it lies on (the README of tests/data/broad)
-CONFIG = {
-    "latitude_deg": 52.5,
-    "sigma_drift_meru": 100_000.0,
-    "gyro_arw_deg_rt_h": 1.0,
-    "accel_vrw_mps_rt_h": 0.1,
-    "sigma_sway_mps": 0.001,
-    "sigma_misalignment_deg": 2.0,
-}
+CONSUMER = Path(__file__).parents[1] / "examples" / "consumer.toml"  # (the shipped example is the grade)
+CONFIG = tomllib.loads(CONSUMER.read_text(encoding="utf-8"))["erection"]
 BAR_DEG = 0.3  # the bar: the reference itself is good to about 0.1 deg
 REFERENCE_S = 1.0  # the reference is the mean of the last second of the rest
 

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_real_data import CONFIG, TRIALS, _angle_deg, load, reference_up
+from test_real_data import CONSUMER, TRIALS, _angle_deg, load, reference_up
 from timing import wall_s
 
 from sdins.emulator.recorded import RecordedImu, load_samples
@@ -130,8 +130,7 @@ def test_broad_played_through_stim300_and_j1939_levels_the_same(name: str, tmp_p
     src = DATA / f"{name}_rest.npz"
     ref = reference_up(load(name))
     n_rec = load_samples(src)
-    cfg = tmp_path / "consumer.toml"
-    cfg.write_text("".join(f"{k} = {v}\n" for k, v in CONFIG.items()))
+    cfg = CONSUMER  # examples/consumer.toml, as docs/feeds.md's example gives it
     # stim300 over the pty, paced
     link, stim = tmp_path / "imu", tmp_path / "stim.jsonl"
     emu = subprocess.Popen(
