@@ -56,7 +56,7 @@ def test_the_frames_path_names_what_its_modules_define() -> None:
 def _worked_example() -> list[list[str]]:
     """The README's worked example: the commands of the fenced block after its marker, in order."""
     readme = (ROOT / "README.md").read_text(encoding="utf-8")
-    block = readme[readme.index("<!-- worked-example:") :]
+    block = readme[readme.index("<!-- runnable: terminals") :]
     block = block[block.index("```sh") + len("```sh") : block.index("```", block.index("```sh") + 5)]
     return [shlex.split(line.split("#")[0]) for line in block.strip().splitlines() if line.strip()]
 

@@ -429,9 +429,11 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
             try:
                 size = {"width": 1600, "height": 900}
                 empty = browser.new_page(viewport=size)  # the viewer with nothing to show
+                empty.set_default_timeout(wall_s(30) * 1000)  # (every wait, a screenshot's too, through the slack)
                 empty.goto(url.split("?", 1)[0], timeout=wall_s(30) * 1000)
                 empty.wait_for_selector("canvas", timeout=wall_s(30) * 1000)
                 page = browser.new_page(viewport=size)
+                page.set_default_timeout(wall_s(30) * 1000)
                 console: list[str] = []
                 page.on("console", lambda m: console.append(m.text))
                 # (the sync API delivers events only inside its own calls: wait for the response in one)
