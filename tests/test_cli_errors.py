@@ -50,7 +50,8 @@ CASES: list[tuple[str, str]] = [
     ("filter --bus virtual:e --replay {d}/a.log", "give either --bus SPEC (live) or --replay FILE"),
     ("filter --bus nonsense", "argument --bus: bus spec 'nonsense'"),
     ("filter --bus frob:x", "unknown interface 'frob'"),
-    ("filter --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'" + NO_KERNEL_CAN),
+    # (an interface no box has: where vcan0 exists the service would open it and wait, #37)
+    ("filter --bus socketcan:nosuchcan0", "cannot open bus 'socketcan:nosuchcan0'" + NO_KERNEL_CAN),
     ("filter --bus kvaser:0", "cannot open bus 'kvaser:0': the kvaser driver is not usable on this machine"),
     ("filter --bus slcan:{d}/ttyNONE", "cannot open bus 'slcan:{d}/ttyNONE': slcan {d}/ttyNONE: no such serial port"),
     ("filter --bus slcan:/dev/ttyACM0@300000", "bitrate 300000 bit/s is not an SLCAN rate"),
@@ -290,7 +291,7 @@ DEMO_CASES: list[tuple[str, str]] = [
     ("demo --feed stim300 --rate 333", "stim300 runs at 125, 250, 500, 1000, 2000 Hz, not 333"),
     ("demo --feed stim300 --bus virtual:e", "--feed stim300 is a serial IMU: the demo runs it over a serial pty"),
     ("demo --feed j1939 --rate 50", "--rate 50 Hz: feed 'j1939' runs at 100 Hz (its period_s)"),
-    ("demo --bus socketcan:vcan0", "cannot open bus 'socketcan:vcan0'" + NO_KERNEL_CAN),
+    ("demo --bus socketcan:nosuchcan0", "cannot open bus 'socketcan:nosuchcan0'" + NO_KERNEL_CAN),
 ]
 
 
@@ -299,8 +300,6 @@ def test_a_bad_demo_input_is_one_line_and_no_folder(
     argv: str, expected: str, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The demo's default folder (results/demo) is relative: nothing may appear in the working folder."""
-    if argv.startswith("demo --bus socketcan") and os.path.exists("/sys/class/net/vcan0"):
-        pytest.skip("vcan0 exists on this machine: the bus opens (the demo's vcan run is in tests/vm)")
     monkeypatch.chdir(tmp_path)
     try:
         status = main(argv.split())
