@@ -19,9 +19,9 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 from sdins.emulator.scenario import SCENARIO_NAMES, STUCK_AXES, Scenario, Stuck, Window, load_scenario
-from sdins.tools.commands.filter import add_feed_arguments, with_feed_rate
 
 from ..cliutil import StderrProgress, add_bus_arguments, check_output_path, nonneg_int, positive_float
+from .feed_args import add_feed_arguments, with_feed_rate
 
 if TYPE_CHECKING:
     from sdins.emulator.emulate import Emulator
@@ -232,7 +232,8 @@ def _run_serial(
     """The serial IMU: its datagrams on a new pty (``serial-pty``) or a real port (``serial:``)."""
     from sdins.emulator.emulate import Emulator
     from sdins.protocol.serial.port import SerialPty, SerialWriter
-    from sdins.tools.commands.filter import check_serial_line
+
+    from .feed_args import check_serial_line
 
     line: Any
     if spec.interface == "sdins_serial_pty":

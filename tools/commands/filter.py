@@ -1,45 +1,39 @@
 """``sdins filter``: the real-time erection service on a bus, or a replay of a recording.
 
 ``sdins filter --bus SPEC [--preset NAME | --config FILE.toml] [--out FILE.jsonl] [--rerun FILE.rrd|web|serve|spawn]
-[--metrics [HOST:]PORT]
-[--reconnect]``; ``sdins filter --replay FILE.{log,asc,blf} --out FILE.jsonl`` (as fast as possible,
-deterministic). The run loops are :mod:`sdins.filter_service.live`; this module is the command line
-only (heavy imports inside :func:`run`, so that ``--help`` answers at once).
+[--metrics [HOST:]PORT] [--reconnect]``; ``sdins filter --replay FILE.{log,asc,blf,sdser} --out FILE.jsonl``
+(as fast as possible, deterministic). This module is the parser and the checks that make the service;
+:mod:`.filter_run` runs it, :mod:`.feed_args` and :mod:`.watch_args` hold the options it shares; the
+run loops are :mod:`sdins.filter_service.live` (heavy imports inside the functions, so that ``--help``
+answers at once).
 
 Exit status: 0 after a clean end (the emulator's end of stream, ``--epochs``, ``--idle-exit``, the end
-of a replay), 2 for bad input (a serial line at a baud rate that cannot carry the feed, or whose bytes
-carry none of its datagrams in the first second), 3 when the link was lost (without ``--reconnect``),
-4 when a replay, an idle exit or the end of stream came without a level (the feed never matched: FAULT
-``no_feed_frames``; the mounting never levelled: FAULT ``coarse_level``; one line says which), 130 on
-Ctrl-C.
+of a replay), 2 for input refused before the run starts (a serial line at a baud rate that cannot carry
+the feed among them), 3 when the link was lost (without ``--reconnect``), 4 when the run ended without a
+level (the feed never matched, or a serial line carried none of its datagrams in the first second or
+came at another rate: FAULT ``no_feed_frames``; the mounting never levelled: FAULT ``coarse_level``; one
+line says which), 5 when the filter failed during the run, 130 on Ctrl-C or SIGTERM.
 """
 
 from __future__ import annotations
 
 import argparse
-import itertools
-import math
-import shutil
-import signal
-import sys
-import threading
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sdins.filter_service.config import PRESETS, ErectionConfig, preset
 
 from ..cliutil import (
-    StderrProgress,
     add_bus_arguments,
-    check_output_path,
     control_id,
     positive_float,
     positive_int,
 )
 from .control import CONTROL_ID
+from .feed_args import add_feed_arguments, check_serial_line, feed_filter_config_of, feed_setup
+from .watch_args import add_watch_arguments
 
 if TYPE_CHECKING:
-    from sdins.filter_service.live import LiveResult
     from sdins.filter_service.service import ErectionService
 
 EXIT_LINK_LOST = 3
@@ -200,384 +194,6 @@ def _preset_keys(name: str) -> dict[str, Any]:
     return {k: v for k, v in chosen.items() if v != base[k]}
 
 
-def feed_filter_config_of(feed: Any) -> ErectionConfig:
-    from sdins.filter_service.feed_setup import feed_filter_config
-
-    return feed_filter_config(feed.profile)
-
-
-def feed_setup(args: argparse.Namespace) -> Any:
-    """The ``--feed``/``--mount``/``--heading-deg``/``--j1939-source`` arguments as a FeedSetup (None: native)."""
-    from sdins.protocol.feeds import NATIVE, parse_mount
-    from sdins.protocol.feeds.load import load_feed_profile
-
-    if args.feed in (None, NATIVE):
-        for flag, v in (
-            ("--mount", args.mount),
-            ("--heading-deg", args.heading_deg),
-            ("--j1939-source", args.j1939_source),
-            ("--rate", getattr(args, "rate", None)),
-        ):
-            if v is not None:
-                raise ValueError(f"{flag} needs --feed (the native feed's axes are the body's)")
-        return None
-    from sdins.filter_service.feed_setup import FeedSetup
-
-    h = args.heading_deg
-    if h is not None and not (math.isfinite(h) and -360.0 <= h <= 360.0):
-        raise ValueError(f"--heading-deg must be a finite angle in [-360, 360] deg, got {h!r}")
-    profile = with_feed_rate(load_feed_profile(args.feed), getattr(args, "rate", None))
-    mount = None if args.mount is None else parse_mount(args.mount, where="--mount")
-    if args.j1939_source is not None and getattr(profile, "ids", None) != "j1939":
-        raise ValueError(f"--j1939-source: feed {profile.name!r} is not J1939")
-    return FeedSetup(profile, mount=mount, heading_deg=args.heading_deg, j1939_source=args.j1939_source)
-
-
-def with_feed_rate(profile: Any, rate: float | None) -> Any:
-    """``--rate``: a serial profile at another of its rates; a CAN profile's must be its own."""
-    from sdins.protocol.serial.profile import SerialProfile, with_rate
-
-    if rate is None:
-        return profile
-    if isinstance(profile, SerialProfile):
-        return with_rate(profile, rate)
-    if not math.isclose(rate, 1.0 / profile.period_s, rel_tol=1e-9):
-        raise ValueError(
-            f"--rate {rate:g} Hz: feed {profile.name!r} runs at {1.0 / profile.period_s:g} Hz (its period_s)"
-        )
-    return profile
-
-
-def check_serial_line(spec: Any, profile: Any) -> int:
-    """The baud rate a serial spec reads ``profile`` at (its ``@baud``, or the profile's); ValueError
-    when that line cannot carry the datagram rate, or the feed is not a serial profile."""
-    from sdins.protocol.serial.profile import BITS_PER_BYTE_ON_THE_LINE, SerialProfile
-
-    if not isinstance(profile, SerialProfile):
-        raise ValueError(
-            f"--bus {spec.text}: a serial line carries a serial IMU's datagrams: give --feed stim300 "
-            "(or a serial profile)"
-        )
-    baud = int(spec.kwargs.get("baud", profile.baud))
-    need = profile.layout.length * profile.rate_hz
-    have = baud / BITS_PER_BYTE_ON_THE_LINE
-    if need > have:
-        raise ValueError(
-            f"--bus {spec.text}: {baud} bit/s carries {have:.0f} bytes/s, but {profile.name}'s "
-            f"{profile.layout.length}-byte datagrams at {profile.rate_hz:g} Hz need {need:.0f} (raise the baud rate "
-            f"or lower --rate; the profile's is {profile.baud})"
-        )
-    return baud
-
-
-def add_feed_arguments(p: argparse.ArgumentParser, *, receiver: bool) -> None:
-    from sdins.protocol.feeds.names import SERIAL_SHIPPED, SHIPPED
-
-    g = p.add_argument_group("feed (a real IMU's frames)")
-    g.add_argument(
-        "--feed",
-        default=None,
-        metavar="NAME|FILE.toml",
-        help=(
-            f"feed profile: native (default); CAN {', '.join(SHIPPED)}; serial {', '.join(SERIAL_SHIPPED)}; "
-            "or a profile file (docs/feeds.md)"
-        ),
-    )
-    g.add_argument(
-        "--mount",
-        default=None,
-        metavar="R11,...,R33",
-        help="rotation from the feed's sensor axes to the body's (body = R sensor, row-major; default: the profile's)",
-    )
-    if receiver:
-        g.add_argument(
-            "--heading-deg",
-            type=float,
-            default=None,
-            help="the body's heading (its z axis, clockwise from north), if known",
-        )
-        g.add_argument(
-            "--j1939-source",
-            type=lambda t: int(t, 0),
-            default=None,
-            metavar="SA",
-            help="J1939: take only this source address (default: lock the first seen)",
-        )
-        g.add_argument(
-            "--rate",
-            type=float,
-            default=None,
-            metavar="HZ",
-            help="a serial IMU's output rate, one its profile allows (default: the profile's)",
-        )
-
-
-def run(args: argparse.Namespace) -> int:
-    import can
-
-    from sdins.filter_service.live import End, is_serial_capture, run_live, run_replay, serial_capture
-    from sdins.filter_service.outputs import Outputs
-    from sdins.protocol.contract import State
-    from sdins.protocol.receive import format_counts
-    from sdins.protocol.record import SUFFIXES, replay
-    from sdins.protocol.transport import BusSpec, open_bus
-
-    if (args.bus is None) == (args.replay is None):
-        raise ValueError("give either --bus SPEC (live) or --replay FILE")
-    watch = watch_options(args)  # (addresses and ports checked before anything starts)
-    if "spawn" in (args.rerun or ()) and shutil.which("rerun") is None:
-        raise ValueError(
-            "--rerun spawn: no rerun viewer on PATH (the project's is .venv/bin/rerun: activate the "
-            "venv, or write --rerun FILE.rrd and open it with rerun later)"
-        )
-    service = _service_from_args(args)  # config errors before anything starts
-    if args.out is not None:
-        check_output_path(args.out, "--out")
-    for r in args.rerun or ():
-        if r.endswith(".rrd"):
-            check_output_path(r, "--rerun", suffixes=(".rrd",))
-    serial = service.feed is not None and service.feed.profile.link == "serial"
-    if args.record_input is not None:
-        check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
-    if args.replay is not None and (serial or is_serial_capture(args.replay)):
-        capture = serial_capture(service, args.replay)  # (a serial line carries no control frame: no notice)
-        replay_out = Outputs(service, out=args.out, status=None if args.quiet else StderrProgress(), **watch)
-        announce_watch(replay_out)
-        try:
-            n = run_replay(service, capture, replay_out, max_epochs=args.epochs, wrong_line_s=WRONG_LINE_S)
-        finally:
-            replay_out.close()
-        print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
-        return _no_level(service, n) or 0
-    if args.replay is not None:
-        frames = replay(args.replay)
-        first = next(frames, None)  # a recording that is not one is refused before any output is made
-        print(control_notice(service), file=sys.stderr, flush=True)
-        replay_out = Outputs(service, out=args.out, status=None if args.quiet else StderrProgress(), **watch)
-        announce_watch(replay_out)
-        try:
-            n = run_replay(
-                service, itertools.chain([] if first is None else [first], frames), replay_out, max_epochs=args.epochs
-            )
-        finally:
-            replay_out.close()
-        print(f"replayed {args.replay}: {n} epochs; frames {_frames_text(service)}")
-        return _no_level(service, n) or 0
-    spec: BusSpec = args.bus
-    if spec.is_serial and spec.interface != "sdins_serial":
-        raise ValueError(f"--bus {spec.text}: the service reads a serial line as serial:<port>[@baud]")
-    if serial and not spec.is_serial:
-        raise ValueError(f"--feed {service.feed.profile.name}: a serial IMU is read with --bus serial:<port>[@baud]")  # type: ignore[union-attr]
-    if spec.is_serial:
-        from sdins.protocol.serial.port import SerialReader
-
-        baud = check_serial_line(spec, service.feed.profile if service.feed is not None else None)
-        port = spec.channel or ""
-        open_link: Any = lambda: SerialReader(port, baud)  # noqa: E731
-    else:
-        open_link = lambda: open_bus(spec)  # noqa: E731
-    if spec.interface == "sdins_slcan" and spec.channel and spec.channel.startswith("/dev/pts/") and spec.kwargs:
-        print(
-            f"[filter] {spec.text}: a pseudo-terminal carries no CAN bit rate; the device is told "
-            f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it",
-            file=sys.stderr,
-        )
-    truth = None
-    if args.truth is not None:  # (the side channel first: its port in use is refused before the line opens)
-        from sdins.protocol.udp_frames import UdpFrameBus
-
-        if not spec.is_serial:
-            raise ValueError("--truth is a serial IMU's side channel: on a CAN bus the truth comes on the bus")
-        truth = UdpFrameBus(args.truth, listen=True)
-    try:
-        bus = open_link()
-    except (ValueError, OSError):
-        if truth is not None:
-            truth.shutdown()
-        raise
-    if not spec.is_serial:  # (a serial IMU's line carries no control frame)
-        print(control_notice(service), file=sys.stderr, flush=True)
-    print(f"{LISTENING} {spec.text}" + (f" (truth on {args.truth})" if truth else ""), file=sys.stderr, flush=True)
-    if args.wait_start:
-        print(waiting_hint(service, args.control_id), file=sys.stderr, flush=True)
-    holder = {"bus": bus}
-    stop = threading.Event()
-    previous: dict[signal.Signals, Any] = {}
-    outputs: Outputs | None = None
-    result = None
-    try:
-        total_s = args.epochs * service.config.dt_s if args.epochs else None
-        outputs = Outputs(
-            service,
-            bus=None if spec.is_serial else bus,
-            out=args.out,
-            status=None if args.quiet else StderrProgress(),
-            total_s=total_s,
-            live=True,
-            **watch,
-        )
-        announce_watch(outputs)
-
-        def on_bus(new: can.BusABC) -> None:
-            holder["bus"] = new
-            if outputs is not None and not spec.is_serial:
-                outputs.bus = new
-
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, lambda *_: stop.set())
-        result = run_live(
-            service,
-            bus,
-            outputs,
-            stop=stop,
-            max_epochs=args.epochs,
-            idle_exit_s=args.idle_exit,
-            record_input=args.record_input,
-            reopen=open_link if args.reconnect else None,
-            on_bus=on_bus,
-            wrong_line_s=WRONG_LINE_S if spec.is_serial else None,
-            side=[truth] if truth is not None else None,
-        )
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
-        if outputs is not None:
-            outputs.close()
-        if truth is not None:
-            truth.shutdown()
-        try:
-            holder["bus"].shutdown()
-        except (can.CanError, OSError) as exc:  # the link is gone already (the IMU side closed it)
-            print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
-    last = outputs.last if outputs is not None else None
-    state = last.state.name if last is not None else State.WAITING.name
-    link = getattr(holder["bus"], "stats", None)
-    if spec.is_serial and link is not None:
-        link_text = f"; line {link.bytes} bytes in {link.reads} reads"
-    else:
-        link_text = f"; link noise {link.noise_lines} lines ({format_counts(dict(link.noise))})" if link else ""
-    print(
-        f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; "
-        f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}"
-    )
-    if result is None or result.end is End.STOPPED:
-        return 130
-    if result.end is End.WRONG_LINE:  # (its FAULT no_feed_frames line said why)
-        return EXIT_NO_LEVEL
-    if result.end is End.LINK_LOST:
-        return EXIT_LINK_LOST
-    return _no_level(service, outputs.epochs if outputs else 0) or 0
-
-
-def _no_level(service: ErectionService, epochs: int) -> int | None:
-    """EXIT_NO_LEVEL, with one line saying why, when the run made no epoch for a feed's fault."""
-    faults = set(service.faults)
-    if epochs or not faults & {"no_feed_frames", "coarse_level"}:
-        return None
-    why = service.feed_problem or ", ".join(sorted(faults))
-    print(
-        f"sdins filter: no level: FAULT {', '.join(sorted(faults & {'no_feed_frames', 'coarse_level'}))}: {why}",
-        file=sys.stderr,
-    )
-    return EXIT_NO_LEVEL
-
-
-def _frames_text(service: ErectionService) -> str:
-    """The contract's frame classes, and a feed's own counts (its profile's frames, the other nodes')."""
-    from sdins.protocol.receive import format_counts
-
-    text = format_counts(service.rx.summary())
-    if service.front is not None:
-        text += (
-            f"; feed {service.front.profile.name}: {format_counts(service.front.summary()['frames'])}, "
-            f"other nodes' frames {service.front.other_frames}"
-        )
-        if service.feed_problem is not None:
-            text += f"; {service.feed_problem}"
-    return text
-
-
-def _end_text(service: ErectionService, result: LiveResult | None) -> str:
-    from sdins.filter_service.live import End
-
-    if result is None:
-        return "interrupted"
-    text = f"ended: {result.end.value}"
-    eos = service.end_of_stream
-    if result.end is End.END_OF_STREAM and eos is not None:
-        text += f" ({eos['reason'].lower()}: {eos['samples']} samples sent, {service.n_samples} processed)"
-    if result.link_lost:
-        text += f"; link lost {len(result.link_lost)}x ({result.link_lost[-1]}), reopened {result.reconnects}x"
-    for kind, n in service.native.status_problems.most_common(3):
-        text += f"; refused {n} IMU_Status ({kind}; the last: {service.native.last_status_problem[kind]})"
-    if result.reader_errors:
-        text += f"; reader errors {result.reader_errors} (last: {result.last_reader_error})"
-    return text
-
-
-def add_watch_arguments(p: argparse.ArgumentParser) -> None:
-    """``--rerun``, ``--metrics``, ``--allow-remote``: where a person or a machine watches the run."""
-    g = p.add_argument_group("watch it (rerun, Prometheus, status)")
-    g.add_argument(
-        "--rerun",
-        action="append",
-        default=None,
-        metavar="TARGET",
-        help="FILE.rrd (headless), web[:[HOST:]PORT] (rerun's web viewer for a browser, default port 9090), "
-        "serve[:PORT] (a native viewer's gRPC), or spawn; a file and one server may both be given",
-    )
-    g.add_argument(
-        "--rerun-memory-limit",
-        default=None,
-        metavar="SIZE",
-        help="what the rerun server keeps for viewers that connect late (default: 256MB; the oldest goes first)",
-    )
-    g.add_argument(
-        "--metrics",
-        default=None,
-        metavar="[HOST:]PORT",
-        help="serve /metrics (Prometheus) and /status (the last epoch's JSON line) on 127.0.0.1:PORT",
-    )
-    g.add_argument(
-        "--allow-remote",
-        action="store_true",
-        help="let --rerun web:HOST:PORT and --metrics HOST:PORT name an address other machines reach",
-    )
-
-
-def watch_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The :class:`~sdins.filter_service.outputs.Outputs` keywords of ``--rerun``/``--metrics``, checked
-    (a host that is not loopback without ``--allow-remote``, a port in use: ``ValueError``, status 2)."""
-    from sdins.filter_service.monitor import check_port_free, parse_listen
-    from sdins.filter_service.rerun_log import plan_targets
-
-    metrics = None
-    if args.metrics is not None:
-        metrics = parse_listen(args.metrics, "--metrics", allow_remote=args.allow_remote)
-        check_port_free(metrics, "--metrics")
-    if args.rerun:
-        plan_targets(args.rerun, allow_remote=args.allow_remote)
-    return {
-        "rerun": args.rerun,
-        "metrics": metrics,
-        "allow_remote": args.allow_remote,
-        "rerun_memory_limit": args.rerun_memory_limit,
-    }
-
-
-def announce_watch(outputs: Any) -> None:
-    """The URLs to open (one line each, on stderr, at once: a script waits for them)."""
-    if outputs.rerun is not None and outputs.rerun.viewer_url:
-        print(f"[filter] rerun web viewer: {outputs.rerun.viewer_url}", file=sys.stderr, flush=True)
-    elif outputs.rerun is not None and outputs.rerun.url.startswith("rerun+"):
-        print(
-            f"[filter] rerun: connect a viewer with: rerun --connect {outputs.rerun.url}", file=sys.stderr, flush=True
-        )
-    if outputs.monitor is not None:
-        u = outputs.monitor.url
-        print(f"[filter] metrics: {u}/metrics  status: {u}/status", file=sys.stderr, flush=True)
-
-
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = subparsers.add_parser("filter", help="the erection service: live on a bus, or a replay")
     src = p.add_argument_group("source (one of)")
@@ -639,4 +255,6 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "CAN frames over UDP on loopback (sdins emulate --truth sends them)",
     )
     add_feed_arguments(p, receiver=True)
+    from .filter_run import run  # (it imports this module: here, once the module is whole)
+
     p.set_defaults(func=run)
