@@ -18,11 +18,11 @@ from typing import Any
 
 from sdins.protocol.contract import TRUTH_SAMPLE_MODULO
 
-# truth samples kept: 25.6 s of pad time at the emulator's 10 Hz truth, for a truth that comes ahead of
-# its samples (a serial line's side channel: UDP is there at once, the datagrams queue in the pty behind
-# a loaded reader, up to its 64 KiB: 7 s of a 250 Hz STIM300). Below the modulo at every shipped rate:
-# 256 truths 200 samples apart (2000 Hz) span 51200 of TRUTH_SAMPLE_MODULO's 65536, so no key aliases.
-KEEP = 256
+# How far back truth is kept, in samples: half the TruthSample modulo (131 s at 250 Hz, 16 s at 2000 Hz),
+# so a key never aliases one kept. A serial line's truth comes beside it over UDP at once, while its
+# datagrams may queue behind a loaded reader for the whole of a short fast run (a 40 s demo at 8x on a
+# busy host: every truth had come before the 15th second's datagrams); on CAN it comes in the stream.
+KEEP_SAMPLES = TRUTH_SAMPLE_MODULO // 2
 MAX_LAG = 16  # samples the truth may be older than the epoch's last sample
 
 
@@ -36,10 +36,11 @@ class TruthStore:
     def add(self, name: str, v: dict[str, Any]) -> None:
         """One decoded ``EMU_Truth``, ``EMU_TruthAzimuth`` or ``EMU_TruthDrift``."""
         key = int(v["TruthSample"])
+        new = key not in self._by_sample
         entry = self._by_sample.setdefault(key, {})
-        if key not in self._order or not self._order:
+        if new:
             self._order.append(key)
-            while len(self._order) > KEEP:
+            while (key - self._order[0]) % TRUTH_SAMPLE_MODULO >= KEEP_SAMPLES:  # (a restart's jump back too)
                 self._by_sample.pop(self._order.popleft(), None)
         if name == "EMU_Truth":
             entry["beta"], entry["gamma"] = v["TRUE_BETA"], v["TRUE_GAMMA"]
