@@ -15,13 +15,14 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from sdins.filter_service.config import ServiceConfig
 from sdins.protocol.children import spawn
 from sdins.protocol.errors import SdinsError
-from sdins.protocol.transport import open_bus, parse_bus_spec
+from sdins.protocol.transport import BusSpec, open_bus, parse_bus_spec
 
 from .cliutil import StderrProgress, check_output_path
 from .commands.filter import LISTENING
@@ -169,6 +170,106 @@ def _checked(command: list[str]) -> None:
     importlib.import_module(f".commands.{args.command}", __package__).check(args)
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What the demo runs, checked: both children's commands (the service's without its link, known
+    once the emulator has made it), the files it writes, and the words for its lines."""
+
+    emu_cmd: list[str]
+    filter_args: list[str]
+    spec: BusSpec
+    serial: bool
+    files: tuple[Path, Path, Path, Path]  # jsonl, rrd, png, summary.md
+    link: str  # the link, said
+    what: str  # the run, said: scenario, feed, speed
+    title: str  # the summary's title
+    duration: float
+    speed: float
+
+    def filter_cmd(self, link: str) -> list[str]:
+        return ["filter", "--bus", link, *self.filter_args]
+
+
+def _plan(
+    *,
+    out: str | Path,
+    bus: str,
+    scenario: str,
+    seed: int,
+    duration: float,
+    speed: float,
+    preset: str,
+    rate_hz: float | None,
+    feed: str | None,
+    web: str | None,
+    metrics: str | None,
+    allow_remote: bool,
+) -> _Plan:
+    """Every input checked (by the children's own code, and the bus opened once where it is not a pty)
+    before a folder or a process is made; the plan of the run."""
+    from sdins.protocol.feeds.load import load_feed_profile
+
+    profile = None if feed is None else load_feed_profile(feed)
+    serial = profile is not None and profile.link == "serial"
+    if serial and rate_hz is None:
+        rate_hz = demo_rate(profile)
+    if serial and bus != "pty":
+        raise ValueError(f"--feed {feed} is a serial IMU: the demo runs it over a serial pty (leave --bus at pty)")
+    spec = parse_bus_spec(bus)
+    folder = check_output_path(out, "--out", directory=True)
+    watch: list[str] = []
+    if web is not None:  # (checked here too: a port in use is refused before the emulator starts)
+        from sdins.filter_service.rerun_log import plan_targets
+
+        plan_targets([f"web:{web}"], allow_remote=allow_remote, option="--web")
+        watch += ["--rerun", f"web:{web}"]
+    if metrics is not None:
+        from sdins.filter_service.monitor import check_port_free, parse_listen
+
+        check_port_free(parse_listen(metrics, "--metrics", allow_remote=allow_remote), "--metrics")
+        watch += ["--metrics", metrics]
+    if watch and allow_remote:
+        watch.append("--allow-remote")
+    feed_args = [] if feed is None else ["--feed", feed] + ([] if rate_hz is None else ["--rate", str(rate_hz)])
+    truth_args = ["--truth", f"udp:{_udp_port()}"] if serial else []
+    emu_args = ["--scenario", scenario, "--seed", str(seed), "--duration", str(duration), "--speed", str(speed)]
+    if rate_hz is not None and feed is None:
+        emu_args += ["--rate", str(rate_hz)]
+    files = tuple(folder / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
+    link = "a serial pty (truth on a loopback UDP port)" if serial else bus
+    plan = _Plan(
+        emu_cmd=["emulate", "--bus", "serial-pty" if serial else bus, *emu_args, *feed_args, *truth_args, "--quiet"],
+        filter_args=[
+            "--out",
+            str(files[0]),
+            "--rerun",
+            str(files[1]),
+            "--idle-exit",
+            "5",
+            "--preset",
+            preset,
+            *feed_args,
+            *truth_args,
+            "--quiet",
+            *watch,
+        ],
+        spec=spec,
+        serial=serial,
+        files=files,  # type: ignore[arg-type]
+        link=link,
+        what=f"{scenario}{', ' + feed if feed else ''}, {speed:g}x real time",
+        title=f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {link}, "
+        f"feed {feed or 'native'}, filter {preset}",
+        duration=duration,
+        speed=speed,
+    )
+    _checked(plan.emu_cmd)
+    _checked(plan.filter_cmd("serial:/dev/null" if serial else "slcan:/dev/null" if spec.is_pty else bus))
+    if not spec.is_pty:  # a bus this machine cannot open is refused before any file or folder is made
+        open_bus(spec).shutdown()
+    return plan
+
+
 def run_demo(
     *,
     out: str | Path,
@@ -192,107 +293,110 @@ def run_demo(
     ``metrics`` serves its ``/metrics`` and ``/status``; their URLs are printed as the service has them.
     Every input is checked (by the children's own code) before a folder or a process is made.
     """
-    from sdins.protocol.feeds.load import load_feed_profile
-
-    profile = None if feed is None else load_feed_profile(feed)
-    serial = profile is not None and profile.link == "serial"
-    if serial and rate_hz is None:
-        rate_hz = demo_rate(profile)
-    if serial and bus != "pty":
-        raise ValueError(f"--feed {feed} is a serial IMU: the demo runs it over a serial pty (leave --bus at pty)")
-    spec = parse_bus_spec(bus)
-    out = check_output_path(out, "--out", directory=True)
-    watch: list[str] = []
-    if web is not None:  # (checked here too: a port in use is refused before the emulator starts)
-        from sdins.filter_service.rerun_log import plan_targets
-
-        plan_targets([f"web:{web}"], allow_remote=allow_remote, option="--web")
-        watch += ["--rerun", f"web:{web}"]
-    if metrics is not None:
-        from sdins.filter_service.monitor import check_port_free, parse_listen
-
-        check_port_free(parse_listen(metrics, "--metrics", allow_remote=allow_remote), "--metrics")
-        watch += ["--metrics", metrics]
-    if watch and allow_remote:
-        watch.append("--allow-remote")
-    feed_args = [] if feed is None else ["--feed", feed] + ([] if rate_hz is None else ["--rate", str(rate_hz)])
-    truth_args = ["--truth", f"udp:{_udp_port()}"] if serial else []
-    emu_args = ["--scenario", scenario, "--seed", str(seed), "--duration", str(duration), "--speed", str(speed)]
-    if rate_hz is not None and feed is None:
-        emu_args += ["--rate", str(rate_hz)]
-    emu_cmd = ["emulate", "--bus", "serial-pty" if serial else bus, *emu_args, *feed_args, *truth_args, "--quiet"]
-    jsonl, rrd, png, summary_md = (out / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
-
-    def filter_cmd(link: str) -> list[str]:
-        return ["filter", "--bus", link, "--out", str(jsonl), "--rerun", str(rrd), "--idle-exit", "5",
-                "--preset", preset, *feed_args, *truth_args, "--quiet", *watch]  # fmt: skip
-
-    _checked(emu_cmd)
-    _checked(filter_cmd("serial:/dev/null" if serial else "slcan:/dev/null" if spec.is_pty else bus))
-    if not spec.is_pty:  # a bus this machine cannot open is refused before any file or folder is made
-        open_bus(spec).shutdown()
-    out.mkdir(parents=True, exist_ok=True)
-    for path in (jsonl, rrd, png, summary_md):
+    plan = _plan(
+        out=out, bus=bus, scenario=scenario, seed=seed, duration=duration, speed=speed, preset=preset,
+        rate_hz=rate_hz, feed=feed, web=web, metrics=metrics, allow_remote=allow_remote,
+    )  # fmt: skip
+    plan.files[0].parent.mkdir(parents=True, exist_ok=True)
+    for path in plan.files:
         path.unlink(missing_ok=True)
     threading.Thread(target=_import_plotting, daemon=True).start()  # ready for the PNG, even after Ctrl-C
     start = time.monotonic()
     procs: list[subprocess.Popen[str]] = []
-    interrupted = False
-    emu_out = ""
     try:
-        if spec.is_pty:  # the emulator makes the link, then waits for its peer
-            emu = spawn([*CLI, *emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            procs.append(emu)
-            line = emu.stdout.readline() if emu.stdout else ""
-            if not line.startswith("pty: "):
-                emu.wait(timeout=10)
-                raise ChildFailedError(
-                    f"the emulator did not open a pty: {line.strip()!r} {emu.stderr.read() if emu.stderr else ''}"
-                )
-            filter_bus = f"{'serial' if serial else 'slcan'}:{line.split()[1]}"
-        else:
-            filter_bus = bus
-        filt = spawn([*CLI, *filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        procs.append(filt)
-        relay = _Relay(filt)
-        if not relay.listening(filt):  # (its own line: the service has opened the link)
-            raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
-        if not spec.is_pty:  # the service listens before the IMU starts talking
-            emu = spawn([*CLI, *emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            procs.append(emu)
-        link = "a serial pty (truth on a loopback UDP port)" if serial else bus
+        emu, filt, relay = _start(plan, procs)
         print(
-            f"[demo] emulator ({scenario}{', ' + feed if feed else ''}, {speed:g}x real time) -> {link} -> service "
+            f"[demo] emulator ({plan.what}) -> {plan.link} -> service "
             f"({duration:g} s of pad time in about {duration / speed:.0f} s)",
             flush=True,
         )
-        status = StderrProgress(sys.stdout)  # (a terminal: one line over itself; a log: a line every 10 s)
-        try:
-            while filt.poll() is None:
-                if emu.poll() not in (None, 0):  # the emulator failed: its message now, not at the end
-                    break
-                rows = _rows(jsonl)
-                if rows:
-                    status.show(_progress(rows, duration, speed, start))
-                time.sleep(0.5)
-        except KeyboardInterrupt:
-            interrupted = True
-            status.end()
-            print("[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
-            _stop(procs)
-        status.end()
-        if not interrupted and (filt.poll() not in (None, 0) or emu.poll() not in (None, 0)):
-            _stop(procs, timeout_s=3.0)  # one side failed: the other is stopped at once
-        emu_out, emu_err = emu.communicate(timeout=30)
-        filt.wait(timeout=30)
-        f_err = relay.text()
-        if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
-            raise ChildFailedError(
-                f"a process failed: emulator status {emu.returncode} {emu_err.strip()[-400:]}; "
-                f"service status {filt.returncode} {f_err.strip()[-400:]}"
-            )
+        interrupted = _follow(plan, emu, filt, procs, start)
+        emu_out = _finish(emu, filt, relay, procs, interrupted)
     finally:
         _stop(procs, timeout_s=1.0)
+    return _report(plan, emu_out, interrupted, start)
+
+
+def _start(
+    plan: _Plan, procs: list[subprocess.Popen[str]]
+) -> tuple[subprocess.Popen[str], subprocess.Popen[str], _Relay]:
+    """Both children, in the order their link needs (a pty's maker first; else the service listening
+    before the IMU talks), each in ``procs`` as soon as it runs; the emulator, the service, its relay."""
+    spec = plan.spec
+    if spec.is_pty:  # the emulator makes the link, then waits for its peer
+        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(emu)
+        line = emu.stdout.readline() if emu.stdout else ""
+        if not line.startswith("pty: "):
+            emu.wait(timeout=10)
+            raise ChildFailedError(
+                f"the emulator did not open a pty: {line.strip()!r} {emu.stderr.read() if emu.stderr else ''}"
+            )
+        filter_bus = f"{'serial' if plan.serial else 'slcan'}:{line.split()[1]}"
+    else:
+        filter_bus = spec.text
+    filt = spawn([*CLI, *plan.filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs.append(filt)
+    relay = _Relay(filt)
+    if not relay.listening(filt):  # (its own line: the service has opened the link)
+        raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
+    if not spec.is_pty:  # the service listens before the IMU starts talking
+        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(emu)
+    return emu, filt, relay
+
+
+def _follow(
+    plan: _Plan,
+    emu: subprocess.Popen[str],
+    filt: subprocess.Popen[str],
+    procs: list[subprocess.Popen[str]],
+    start: float,
+) -> bool:
+    """The status line until the service ends (or the emulator fails); True when Ctrl-C stopped it."""
+    status = StderrProgress(sys.stdout)  # (a terminal: one line over itself; a log: a line every 10 s)
+    try:
+        while filt.poll() is None:
+            if emu.poll() not in (None, 0):  # the emulator failed: its message now, not at the end
+                break
+            rows = _rows(plan.files[0])
+            if rows:
+                status.show(_progress(rows, plan.duration, plan.speed, start))
+            time.sleep(0.5)  # (the status line's pace, not a synchronisation)
+    except KeyboardInterrupt:
+        status.end()
+        print("[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
+        _stop(procs)
+        return True
+    status.end()
+    return False
+
+
+def _finish(
+    emu: subprocess.Popen[str],
+    filt: subprocess.Popen[str],
+    relay: _Relay,
+    procs: list[subprocess.Popen[str]],
+    interrupted: bool,
+) -> str:
+    """Both children ended (one that failed stops the other at once); the emulator's stdout, or
+    :class:`ChildFailedError` with both messages."""
+    if not interrupted and (filt.poll() not in (None, 0) or emu.poll() not in (None, 0)):
+        _stop(procs, timeout_s=3.0)
+    emu_out, emu_err = emu.communicate(timeout=30)
+    filt.wait(timeout=30)
+    f_err = relay.text()
+    if not interrupted and (filt.returncode != 0 or emu.returncode != 0):
+        raise ChildFailedError(
+            f"a process failed: emulator status {emu.returncode} {emu_err.strip()[-400:]}; "
+            f"service status {filt.returncode} {f_err.strip()[-400:]}"
+        )
+    return emu_out
+
+
+def _report(plan: _Plan, emu_out: str, interrupted: bool, start: float) -> int:
+    """The summary and the PNG of what ran, printed and written; the demo's status."""
+    jsonl, rrd, png, summary_md = plan.files
     rows = _rows(jsonl)
     if not rows:
         if interrupted:
@@ -303,12 +407,7 @@ def run_demo(
     timelines_png(rows, png)
     table = summary_markdown(s)
     emu_line = emu_out.strip().splitlines()[-1] if emu_out.strip() else ""
-    title = (
-        f"# sdins demo: {scenario}, seed {seed}, {duration:g} s at {speed:g}x over {link}, "
-        f"feed {feed or 'native'}, filter {preset}"
-    )
-    if interrupted:
-        title += f" (interrupted at t = {rows[-1]['t_s']:g} s)"
+    title = plan.title + (f" (interrupted at t = {rows[-1]['t_s']:g} s)" if interrupted else "")
     text = f"{title}\n\n{table}\n\nemulator: {emu_line}\n"
     summary_md.write_text(text, encoding="utf-8")
     print(text)
