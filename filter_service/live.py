@@ -32,15 +32,15 @@ import can
 from sdins.protocol.errors import LinkError
 from sdins.protocol.record import replay
 from sdins.protocol.serial.port import Chunk
-from sdins.protocol.slcan import LinkLostError
 
+from .live_listeners import Forward, ServiceListener
+from .live_serial import ByteNotifier, CaptureListener, is_serial_capture, is_serial_link, serial_capture
 from .outputs import Outputs
 from .realtime import PacedCollector
 from .service import ErectionService
 
 log = logging.getLogger(__name__)
 
-READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
 BACKOFF_S = (0.25, 5.0)  # reopening a lost link: first wait, longest wait (doubling in between)
 TICK_S = 0.1  # the stale-input check runs at least this often, however busy the bus
 COLLECT_EVERY_S = 0.5  # garbage collections after epochs: at most this often
@@ -58,160 +58,9 @@ class End(enum.Enum):
     WRONG_LINE = "wrong_line"  # a serial line not the feed's: no datagram in the first second, or another rate (4)
 
 
-class ServiceListener(can.Listener):
-    """Hands each frame to ``handle`` on the Notifier's thread, under :attr:`lock` (the caller's thread
-    takes it for the service's ticks); never raises, counts the reader's errors and notices a lost link.
-
-    A frame is handled on the thread that read it: waking another thread for it costs 0.3 ms, at worst
-    1.5 ms, on a 2-core VM, more than an epoch's work. Without ``handle`` (or once it raised, kept in
-    :attr:`failure` for the caller to raise) frames are queued instead (:attr:`queue`).
-    """
-
-    def __init__(self, handle: Callable[[can.Message], None] | None = None) -> None:
-        self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
-        self.lock = threading.Lock()
-        self.handle = handle
-        self.failure: BaseException | None = None
-        self.frames = 0
-        self.last_frame = 0.0  # time.monotonic() of the last frame
-        self.errors = 0
-        self.last_error: str | None = None
-        self.link_lost: str | None = None
-        self._failing_since: float | None = None
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self._failing_since = None
-        self.frames += 1
-        self.last_frame = time.monotonic()
-        if self.handle is None or self.failure is not None:
-            self.queue.put(msg)
-            return
-        try:
-            with self.lock:
-                self.handle(msg)
-        except Exception as exc:  # the service's, not the reader's: the caller's thread raises it
-            self.failure = exc
-
-    def on_error(self, exc: Exception) -> None:
-        # python-can's Notifier ends its thread on an exception unless a listener handles it
-        # (python-can issues #907, #1667): count it, back off a little, and keep reading.
-        now = time.monotonic()
-        if isinstance(exc, LinkLostError):  # not a reader error: the link's end (reported as such)
-            self.link_lost = str(exc)
-            time.sleep(0.05)
-            return
-        self.errors += 1
-        self.last_error = f"{type(exc).__name__}: {exc}"
-        if self._failing_since is None:
-            self._failing_since = now
-        elif now - self._failing_since >= READER_FAILING_S and self.link_lost is None:
-            self.link_lost = f"the reader failed for {now - self._failing_since:.1f} s: {self.last_error}"
-        time.sleep(0.05 if self.link_lost else 0.01)
-
-    def stop(self) -> None:
-        pass
-
-
-class ByteNotifier:
-    """A serial line's reader on its own thread: each read's ``(time, bytes)`` to the listeners, as a
-    python-can ``Notifier`` gives frames (one way); a read that fails goes to their ``on_error``.
-
-    Parameters
-    ----------
-    reader : SerialReader
-        What :meth:`~sdins.protocol.serial.port.SerialReader.read` returns the bytes of.
-    listeners : list of can.Listener
-    """
-
-    def __init__(self, reader: Any, listeners: list[can.Listener]) -> None:
-        self.reader = reader
-        self.listeners = listeners
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="serial-reader", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            try:
-                data, t = self.reader.read()
-            except Exception as exc:  # (the listeners count it, notice a lost link, back off)
-                for listener in self.listeners:
-                    on_error = getattr(listener, "on_error", None)
-                    if isinstance(listener, ServiceListener) and on_error is not None:
-                        on_error(exc)
-                continue
-            if data:
-                for listener in self.listeners:
-                    listener.on_message_received(Chunk(t, data))  # type: ignore[arg-type]
-
-    def stop(self, timeout: float = 1.0) -> None:
-        self._stop.set()
-        self._thread.join(timeout)
-
-
-class _CaptureListener(can.Listener):
-    """``--record-input`` of a serial line: each read to a ``.sdser`` file."""
-
-    def __init__(self, path: str, baud: int) -> None:
-        from sdins.protocol.serial.capture import CaptureWriter
-
-        self.writer = CaptureWriter(path, baud)
-
-    def on_message_received(self, msg: Any) -> None:
-        t, data = msg
-        self.writer.write(data, t)
-
-    def stop(self) -> None:
-        self.writer.close()
-
-
 def _handle_item(service: ErectionService, item: Any) -> list[Any]:
     """An item of the link (a frame, a serial line's read) through the service."""
     return service.handle(item)
-
-
-def _is_serial(bus: Any) -> bool:
-    from sdins.protocol.serial.port import SerialReader
-
-    return isinstance(bus, SerialReader)
-
-
-class _Forward(can.Listener):
-    """A listener that outlives its Notifier (a recording kept across reconnects)."""
-
-    def __init__(self, inner: can.Listener) -> None:
-        self.inner = inner
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self.inner.on_message_received(msg)
-
-    def stop(self) -> None:
-        pass
-
-
-def is_serial_capture(path: str | Path) -> bool:
-    """True for a serial line's recording (``.sdser``, ``.bin``, ``.raw``: :mod:`sdins.protocol.serial.capture`)."""
-    from sdins.protocol.serial.capture import SUFFIXES as SERIAL_SUFFIXES
-
-    return Path(path).suffix.lower() in SERIAL_SUFFIXES
-
-
-def serial_capture(service: ErectionService, path: str | Path) -> Iterable[tuple[float, bytes]]:
-    """A serial recording's reads, for ``service``'s serial feed (a raw one timed as the profile's
-    datagrams at its rate come).
-
-    Raises
-    ------
-    ValueError
-        When the service's feed is not a serial profile, or the file is not a recording.
-    """
-    from sdins.protocol.serial.capture import CaptureReader
-    from sdins.protocol.serial.profile import SerialProfile
-
-    p = service.feed.profile if service.feed is not None else None
-    if not isinstance(p, SerialProfile):
-        raise ValueError(f"--replay {path}: a serial line's recording needs a serial --feed (stim300, ...)")
-    return CaptureReader(path, p.baud, bytes_per_s=p.layout.length * p.rate_hz)
 
 
 def run_replay(
@@ -311,8 +160,8 @@ def run_live(
     listener = ServiceListener()
     logger: can.Listener | None = None
     if record_input is not None:
-        serial_baud = getattr(bus, "baud", None) if _is_serial(bus) else None
-        logger = _CaptureListener(record_input, serial_baud) if serial_baud else can.Logger(record_input)
+        serial_baud = getattr(bus, "baud", None) if is_serial_link(bus) else None
+        logger = CaptureListener(record_input, serial_baud) if serial_baud else can.Logger(record_input)
     result = LiveResult(End.STOPPED)
     outputs.link = functools.partial(_link_stats, bus)
     collector = PacedCollector(COLLECT_EVERY_S)
@@ -335,37 +184,14 @@ def run_live(
                 if end is not End.LINK_LOST:
                     result.end = end
                     if end is End.WRONG_LINE:
-                        why = service.wrong_line(time.time(), 0.0) or "the line is not the feed's"
-                        result.wrong_line = why
-                        if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
-                            service.refuse_line(why)
-                            outputs.event("no_feed_frames", why)
+                        result.wrong_line = _refuse_line(service, outputs)
                     break
-                why = listener.link_lost or "the link is gone"
-                result.link_lost.append(why)
-                service.lose_link(why)
-                outputs.event("link_lost", why)
-                if reopen is None:
-                    outputs.emit(service.finish())
-                    result.end = End.LINK_LOST
-                    break
-                try:  # the dead link's port goes before it is opened again
-                    bus.shutdown()
-                except (can.CanError, OSError):
-                    pass
-                new_bus = _reopen(reopen, stop, outputs)
-                if new_bus is None:  # stopped while waiting for the link
-                    outputs.emit(service.finish())
-                    result.end = End.STOPPED
+                new_bus = _after_loss(service, bus, outputs, listener, result, stop, reopen)
+                if new_bus is None:
                     break
                 bus = new_bus
-                outputs.link = functools.partial(_link_stats, bus)
                 if on_bus is not None:
                     on_bus(bus)
-                listener.link_lost = None
-                result.reconnects += 1
-                service.restore_link()
-                outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
     finally:
         result.reader_errors = listener.errors
         result.last_reader_error = listener.last_error
@@ -373,6 +199,51 @@ def run_live(
         if logger is not None:
             logger.stop()
     return result
+
+
+def _refuse_line(service: ErectionService, outputs: Outputs) -> str:
+    """A serial line that is not the feed's: FAULT ``no_feed_frames`` (said once) and why."""
+    why = service.wrong_line(time.time(), 0.0) or "the line is not the feed's"
+    if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
+        service.refuse_line(why)
+        outputs.event("no_feed_frames", why)
+    return why
+
+
+def _after_loss(
+    service: ErectionService,
+    bus: can.BusABC,
+    outputs: Outputs,
+    listener: ServiceListener,
+    result: LiveResult,
+    stop: threading.Event,
+    reopen: Callable[[], can.BusABC] | None,
+) -> can.BusABC | None:
+    """A lost link said and counted; the link reopened (``reopen``, the service's state kept), or None
+    and ``result.end`` set when the run ends here (no ``reopen``, or stopped while waiting)."""
+    why = listener.link_lost or "the link is gone"
+    result.link_lost.append(why)
+    service.lose_link(why)
+    outputs.event("link_lost", why)
+    if reopen is None:
+        outputs.emit(service.finish())
+        result.end = End.LINK_LOST
+        return None
+    try:  # the dead link's port goes before it is opened again
+        bus.shutdown()
+    except (can.CanError, OSError):
+        pass
+    new_bus = _reopen(reopen, stop, outputs)
+    if new_bus is None:  # stopped while waiting for the link
+        outputs.emit(service.finish())
+        result.end = End.STOPPED
+        return None
+    outputs.link = functools.partial(_link_stats, new_bus)
+    listener.link_lost = None
+    result.reconnects += 1
+    service.restore_link()
+    outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
+    return new_bus
 
 
 def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Outputs) -> can.BusABC | None:
@@ -433,8 +304,8 @@ def _pump(
             collector.collect()
 
     listener.handle = handle
-    listeners: list[can.Listener] = [listener] + ([_Forward(logger)] if logger is not None else [])
-    notifier: Any = ByteNotifier(bus, listeners) if _is_serial(bus) else can.Notifier(bus, listeners, timeout=0.05)
+    listeners: list[can.Listener] = [listener] + ([Forward(logger)] if logger is not None else [])
+    notifier: Any = ByteNotifier(bus, listeners) if is_serial_link(bus) else can.Notifier(bus, listeners, timeout=0.05)
     beside = [can.Notifier(b, [listener], timeout=0.05) for b in side or ()]  # (into the same service, one way)
     frames_before = listener.frames
     started = time.monotonic()

@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
 def run(args: argparse.Namespace) -> int:
     """``sdins filter``: every input checked before anything opens, then the replay or the live run."""
-    from sdins.filter_service.live import is_serial_capture
+    from sdins.filter_service.live_serial import is_serial_capture
     from sdins.protocol.record import SUFFIXES
 
     if (args.bus is None) == (args.replay is None):
@@ -65,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
 def _replay(args: argparse.Namespace, service: ErectionService, watch: dict[str, Any], serial: bool) -> int:
     """``--replay FILE``: a serial capture (its reads, at their times) or a CAN recording, as fast as
     possible; status 0, or 4 without a level."""
-    from sdins.filter_service.live import run_replay, serial_capture
+    from sdins.filter_service.live import run_replay
+    from sdins.filter_service.live_serial import serial_capture
     from sdins.filter_service.outputs import Outputs
     from sdins.protocol.record import replay
 
@@ -118,7 +119,7 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     """``--bus SPEC``: the live run until its end; the status from how it ended."""
     import can
 
-    from sdins.filter_service.live import End, run_live
+    from sdins.filter_service.live import run_live
     from sdins.filter_service.outputs import Outputs
 
     spec: BusSpec = args.bus
@@ -189,8 +190,15 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
             holder["bus"].shutdown()
         except (can.CanError, OSError) as exc:  # the link is gone already (the IMU side closed it)
             print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
-    epochs = outputs.epochs if outputs is not None else 0
     print(_live_summary(service, outputs, holder["bus"], spec, result))
+    return _live_status(service, result, outputs.epochs if outputs is not None else 0)
+
+
+def _live_status(service: ErectionService, result: LiveResult | None, epochs: int) -> int:
+    """The exit status of a live run from how it ended: 130 stopped, 4 a wrong line or no level, 3 the
+    link lost, else 0."""
+    from sdins.filter_service.live import End
+
     if result is None or result.end is End.STOPPED:
         return 130
     if result.end is End.WRONG_LINE:  # (its FAULT no_feed_frames line said why)

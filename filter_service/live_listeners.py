@@ -1,0 +1,83 @@
+"""The live loop's listeners (python-can's ``Listener``, pushed to one way by a ``Notifier``): the
+service's, which handles each frame on the reader's thread and notices a lost link, and one that
+outlives its Notifier (a recording kept across reconnects)."""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+
+import can
+
+from sdins.protocol.slcan import LinkLostError
+
+READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
+
+
+class ServiceListener(can.Listener):
+    """Hands each frame to ``handle`` on the Notifier's thread, under :attr:`lock` (the caller's thread
+    takes it for the service's ticks); never raises, counts the reader's errors and notices a lost link.
+
+    A frame is handled on the thread that read it: waking another thread for it costs 0.3 ms, at worst
+    1.5 ms, on a 2-core VM, more than an epoch's work. Without ``handle`` (or once it raised, kept in
+    :attr:`failure` for the caller to raise) frames are queued instead (:attr:`queue`).
+    """
+
+    def __init__(self, handle: Callable[[can.Message], None] | None = None) -> None:
+        self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        self.lock = threading.Lock()
+        self.handle = handle
+        self.failure: BaseException | None = None
+        self.frames = 0
+        self.last_frame = 0.0  # time.monotonic() of the last frame
+        self.errors = 0
+        self.last_error: str | None = None
+        self.link_lost: str | None = None
+        self._failing_since: float | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._failing_since = None
+        self.frames += 1
+        self.last_frame = time.monotonic()
+        if self.handle is None or self.failure is not None:
+            self.queue.put(msg)
+            return
+        try:
+            with self.lock:
+                self.handle(msg)
+        except Exception as exc:  # the service's, not the reader's: the caller's thread raises it
+            self.failure = exc
+
+    def on_error(self, exc: Exception) -> None:
+        # python-can's Notifier ends its thread on an exception unless a listener handles it
+        # (python-can issues #907, #1667): count it, back off a little, and keep reading.
+        now = time.monotonic()
+        if isinstance(exc, LinkLostError):  # not a reader error: the link's end (reported as such)
+            self.link_lost = str(exc)
+            time.sleep(0.05)
+            return
+        self.errors += 1
+        self.last_error = f"{type(exc).__name__}: {exc}"
+        if self._failing_since is None:
+            self._failing_since = now
+        elif now - self._failing_since >= READER_FAILING_S and self.link_lost is None:
+            self.link_lost = f"the reader failed for {now - self._failing_since:.1f} s: {self.last_error}"
+        time.sleep(0.05 if self.link_lost else 0.01)
+
+    def stop(self) -> None:
+        pass
+
+
+class Forward(can.Listener):
+    """A listener that outlives its Notifier (a recording kept across reconnects)."""
+
+    def __init__(self, inner: can.Listener) -> None:
+        self.inner = inner
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self.inner.on_message_received(msg)
+
+    def stop(self) -> None:
+        pass
