@@ -22,13 +22,14 @@ from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+from .exposition import epoch_families
+
 log = logging.getLogger(__name__)
 
 LOOPBACK_HOST = "127.0.0.1"
 REMOTE_OPTION = "--allow-remote"
 # the epoch latency's buckets, s: from the SLCAN link's sub-millisecond path to a stalled host
 LATENCY_BUCKETS_S = (0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
-STATES = ("WAITING", "ALIGNING", "CONVERGED", "FAULT")
 
 
 @dataclass(frozen=True)
@@ -204,106 +205,6 @@ class MonitorServer:
         self._httpd.server_close()
 
 
-def _families(record: dict[str, Any], epochs_seen: int, raised: dict[str, int]) -> Iterator[Any]:
-    """The metric families of one epoch's JSON line (what ``/metrics`` says of the last epoch)."""
-    from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
-
-    epochs = CounterMetricFamily("sdins_epochs", "Epochs closed (one JSON line each)")
-    epochs.add_metric([], float(epochs_seen))
-    last = GaugeMetricFamily("sdins_epoch", "The last epoch's number")
-    last.add_metric([], float(record["epoch"]))
-    yield last
-    yield epochs
-    t = GaugeMetricFamily("sdins_time_seconds", "The last epoch's time on the IMU's clock, s")
-    t.add_metric([], float(record["t_s"]))
-    yield t
-    state = GaugeMetricFamily("sdins_state", "The service's state (1 for the one it is in)", labels=["state"])
-    for name in STATES:
-        state.add_metric([name], 1.0 if record["state"] == name else 0.0)
-    yield state
-    for key, metric, text in (
-        ("est_arcsec", "sdins_estimate_arcsec", "The body's estimated angle, arcsec"),
-        ("sigma_arcsec", "sdins_sigma_arcsec", "The estimate's 1-sigma, arcsec (alpha: azimuth; beta, gamma: level)"),
-        ("truth_arcsec", "sdins_truth_arcsec", "The emulator's truth, arcsec (only when it sends one)"),
-    ):
-        values = record.get(key)
-        if values:
-            g = GaugeMetricFamily(metric, text, labels=["angle"])
-            for angle, v in values.items():
-                g.add_metric([angle], float(v))
-            yield g
-    if record.get("nis") is not None:
-        nis = GaugeMetricFamily("sdins_nis", "The last update's normalised innovation squared (2 dof)")
-        nis.add_metric([], float(record["nis"]))
-        yield nis
-    frames = CounterMetricFamily("sdins_frames", "Frames received, by class", labels=["class"])
-    for cls, n in record["frames"].items():
-        frames.add_metric([cls], float(n))
-    yield frames
-    faults = CounterMetricFamily("sdins_faults", "Times each fault was raised, by reason", labels=["reason"])
-    active = GaugeMetricFamily("sdins_fault_active", "Faults active at the last epoch, by reason", labels=["reason"])
-    now = set(record["faults"])
-    for reason in sorted(raised):
-        faults.add_metric([reason], float(raised[reason]))
-        active.add_metric([reason], 1.0 if reason in now else 0.0)
-    yield faults
-    yield active
-    imputed = CounterMetricFamily("sdins_imputed", "Samples imputed for losses, by kind", labels=["kind"])
-    for kind, n in record["imputed"].items():
-        imputed.add_metric([kind], float(n))
-    yield imputed
-    link = record.get("link")
-    if link:
-        for key in ("frames", "acks", "naks", "noise_lines", "noise_bytes"):
-            if isinstance(link.get(key), int | float):
-                c = CounterMetricFamily(f"sdins_link_{key}", f"The SLCAN link's {key.replace('_', ' ')}")
-                c.add_metric([], float(link[key]))
-                yield c
-        lost = GaugeMetricFamily("sdins_link_lost", "1 while the link is lost")
-        lost.add_metric([], 1.0 if link.get("lost") else 0.0)
-        yield lost
-    feed = record.get("feed")
-    if feed:
-        g = GaugeMetricFamily(
-            "sdins_feed", "The feed's numeric counters (the JSON line's feed object)", labels=["field"]
-        )
-        for key, v in feed.items():
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                g.add_metric([key], float(v))
-        yield g
-        samples = feed.get("samples") or {}
-        c = CounterMetricFamily(
-            "sdins_feed_samples",
-            "The feed's samples of its time base by kind (lost, imputed, bridged, ...)",
-            labels=["kind"],
-        )
-        for key, v in samples.items():
-            if isinstance(v, int | float) and not isinstance(v, bool):
-                c.add_metric([key], float(v))
-        yield c
-        gaps = samples.get("gaps") or {}
-        if gaps:
-            c = CounterMetricFamily(
-                "sdins_feed_gaps", "Runs of bridged samples, by length (samples)", labels=["length"]
-            )
-            for key, v in gaps.items():
-                c.add_metric([key], float(v))
-            yield c
-        share = samples.get("sigma_share") or {}
-        if share:
-            g = GaugeMetricFamily(
-                "sdins_loss_sigma_share", "The share of the level's sigma the feed's losses added", labels=["angle"]
-            )
-            for key, v in share.items():
-                g.add_metric([key], float(v))
-            yield g
-    az = record.get("azimuth")
-    if az:
-        conv = GaugeMetricFamily("sdins_azimuth_converged", "1 when the azimuth is converged")
-        conv.add_metric([], 1.0 if az.get("converged") else 0.0)
-        yield conv
-
-
 class ServiceMonitor:
     """The erection service's ``/metrics`` and ``/status``: each epoch's JSON line goes in
     (:meth:`epoch`), and the epoch latency (:meth:`latency`) into a histogram.
@@ -329,7 +230,7 @@ class ServiceMonitor:
                 with monitor._lock:
                     record, n, raised = monitor._last, monitor._epochs, dict(monitor._raised)
                 if record is not None:
-                    yield from _families(record, n, raised)
+                    yield from epoch_families(record, n, raised)
 
         self.registry.register(Collector())
         self.latency_s = Histogram(
