@@ -23,6 +23,33 @@ def _ratio(a: float, b: float) -> str:
 def render_markdown(r: dict[str, Any]) -> str:
     """The table, from the JSON that :func:`tools.bench.run` writes."""
     m = r["machine"]
+    rows = [
+        row
+        for part in (
+            _filter_rows,
+            _codec_rows,
+            _emulator_service_rows,
+            _adaptive_rows,
+            _campaign_rows,
+            _link_rows,
+            _auth_cli_rows,
+        )
+        for row in part(r)
+    ]
+    lines = [
+        f"Measured by `make bench` on {m['date']}: {m['cpus']} CPUs, Python {r['python']}, numpy {r['numpy']}, "
+        f"numba {m['numba']}. Ratios are side by side in the same run.",
+        "",
+        "| benchmark | result |",
+        "|---|---|",
+        *(f"| {a} | {b} |" for a, b in rows),
+    ]
+    return "\n".join(lines)
+
+
+def _filter_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The plain filter: one step beside filterpy, the batch Monte Carlo."""
+    m = r["machine"]
     rows: list[tuple[str, str]] = []
     st = r["step"]
     if "speedup_min" in st:  # the median ratio over several rounds, with its range
@@ -52,6 +79,12 @@ def render_markdown(r: dict[str, Any]) -> str:
             f"{big['filter_s']:.2f} s ({big['runs'] * big['epochs'] / big['filter_s'] / 1e6:.1f} million run-epochs/s)",
         )
     )
+    return rows
+
+
+def _codec_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The codec and the CRC beside cantools and crccheck."""
+    rows: list[tuple[str, str]] = []
     cd = r["codec"]
     names = [n for n in cd if n != "crc"]
     dec = [cd[n]["cantools_decode_us"] / cd[n]["ours_decode_us"] for n in names]
@@ -70,6 +103,12 @@ def render_markdown(r: dict[str, Any]) -> str:
     c = cd["crc"]
     crc = f"{c['ours_us']:.2f} us vs {c['crccheck_us']:.2f} us ({_ratio(c['crccheck_us'], c['ours_us'])})"
     rows.append(("E2E CRC-8 of one frame, ours beside crccheck", crc))
+    return rows
+
+
+def _emulator_service_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The emulator, the service on a virtual bus and two processes, rerun."""
+    rows: list[tuple[str, str]] = []
     if "emulator_fast" in r:
         ef, eb = r["emulator_fast"], r["emulator_bus"]
         rows.append(
@@ -119,6 +158,13 @@ def render_markdown(r: dict[str, Any]) -> str:
                 f"of a 1 s epoch)",
             )
         )
+    return rows
+
+
+def _adaptive_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The adaptive filter: its Monte Carlo and its latency."""
+    m = r["machine"]
+    rows: list[tuple[str, str]] = []
     if "adaptive_monte_carlo" in r:
         a, al = r["adaptive_monte_carlo"], r["adaptive_latency_100hz_two_processes"]
         when = f" (measured {a['measured']})" if "measured" in a and a["measured"] != m["date"] else ""
@@ -146,6 +192,13 @@ def render_markdown(r: dict[str, Any]) -> str:
         if "cpus" in al:
             pinned = f", each process on its own CPU ({al['cpus'][0]}: emulator, {al['cpus'][1]}: service)"
         rows.append((f"adaptive service latency, 100 Hz, emulator in its own process (pty SLCAN){pinned}{when}", text))
+    return rows
+
+
+def _campaign_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """Sdins campaign."""
+    m = r["machine"]
+    rows: list[tuple[str, str]] = []
     if "campaign" in r:
         c = r["campaign"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
@@ -169,6 +222,13 @@ def render_markdown(r: dict[str, Any]) -> str:
                     f"{mm['wall_s']:.0f} s from the spec to results.csv ({mm['run_epochs_per_s']:,.0f} run-epochs/s)",
                 )
             )
+    return rows
+
+
+def _link_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The links across processes: SLCAN beside python-can, the serial pty."""
+    m = r["machine"]
+    rows: list[tuple[str, str]] = []
     if "slcan_two_processes_sdins" in r:
         ours, theirs = r["slcan_two_processes_sdins"], r.get("slcan_two_processes_python_can")
         when = f" (measured {ours['measured']})" if "measured" in ours and ours["measured"] != m["date"] else ""
@@ -202,6 +262,13 @@ def render_markdown(r: dict[str, Any]) -> str:
                 f"{se['decoder_alone_per_s']:,.0f}/s",
             )
         )
+    return rows
+
+
+def _auth_cli_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """Authentication per frame, and the command line start."""
+    m = r["machine"]
+    rows: list[tuple[str, str]] = []
     if "auth_checks" in r:
         a, lat = r["auth_checks"], r.get("auth_epoch_latency")
         when = f" (measured {a['measured']})" if "measured" in a and a["measured"] != m["date"] else ""
@@ -230,15 +297,7 @@ def render_markdown(r: dict[str, Any]) -> str:
                 f"median {c['median_s'] * 1e3:.0f} ms, max {c['max_s'] * 1e3:.0f} ms over {c['repeats']} starts",
             )
         )
-    lines = [
-        f"Measured by `make bench` on {m['date']}: {m['cpus']} CPUs, Python {r['python']}, numpy {r['numpy']}, "
-        f"numba {m['numba']}. Ratios are side by side in the same run.",
-        "",
-        "| benchmark | result |",
-        "|---|---|",
-        *(f"| {a} | {b} |" for a, b in rows),
-    ]
-    return "\n".join(lines)
+    return rows
 
 
 def update_readme(readme: Path, results: dict[str, Any]) -> None:
