@@ -236,6 +236,44 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
     for table, keys in tables.items():
         if table in data:
             _known_keys(name, f"[{table}]", data[table], keys)
+    kw.update(_time_and_counter(name, data, db, time, group))
+    if "crc" in data:
+        kw["crc"] = _crc(name, data["crc"])
+    messages = {r.message for r in (*gyro.signals, *accel.signals)}
+    for extra in ("counter_signal",):
+        sig = kw.get(extra)
+        if sig is not None:
+            for msg in messages:
+                if sig not in [s.name for s in db.get_message_by_name(msg).signals]:
+                    raise ValueError(f"{_where(name, '[counter] signal')}: message {msg} has no signal {sig!r}")
+    if ids == "j1939":
+        j = data.get("j1939", {})
+        kw["j1939_source"] = int(_number(name, "[j1939] source_address", j.get("source_address", 0x80), ge=0.0))
+        kw["j1939_priority"] = {str(k): int(v) for k, v in dict(j.get("priority", {})).items()}
+    kw.update(_grade_limits_invalid(name, data, db))
+    return FeedProfile(
+        name=name,
+        path=path,
+        description=str(data.get("description", "")),
+        db=db,
+        ids=ids,
+        period_s=period,
+        time=time,
+        arrival_jitter_s=jitter,
+        group=group,
+        axes=str(data.get("axes", "")),
+        mount=mount,
+        gyro=gyro,
+        accel=accel,
+        link=link,
+        **kw,
+    )
+
+
+def _time_and_counter(name: str, data: dict[str, Any], db: Any, time: str, group: str) -> dict[str, Any]:
+    """``[time_signal]`` (a device time, or timestamps to group by) and ``[counter]``, as the keywords
+    of :class:`FeedProfile`."""
+    kw: dict[str, Any] = {}
     ts = data.get("time_signal")
     if time == "device" or group == "timestamp":
         if not isinstance(ts, dict) or "signal" not in ts:
@@ -252,30 +290,27 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
             raise ValueError(f"{_where(name, '[counter]')} (signal, modulo) is needed for group = 'counter'")
         kw["counter_signal"] = c["signal"]
         kw["counter_modulo"] = int(_number(name, "[counter] modulo", c.get("modulo", 16), gt=1.0))
-    if "crc" in data:
-        c = data["crc"]
-        if not isinstance(c, dict):
-            raise ValueError(f"{_where(name, '[crc]')} must be a table (signal, poly, init, xorout)")
-        byte = {
-            k: _number(name, f"[crc] {k}", c.get(k, d), ge=0.0)
-            for k, d in (("poly", 0x1D), ("init", 0xFF), ("xorout", 0xFF))
-        }
-        for k, v in byte.items():
-            low = 1 if k == "poly" else 0
-            if v != int(v) or not low <= v <= 0xFF:
-                raise ValueError(f"{_where(name, f'[crc] {k}')} must be a byte ({low}..255), got {c.get(k)!r}")
-        kw["crc"] = Crc(str(c.get("signal", "CRC")), int(byte["poly"]), int(byte["init"]), int(byte["xorout"]))
-    messages = {r.message for r in (*gyro.signals, *accel.signals)}
-    for extra in ("counter_signal",):
-        sig = kw.get(extra)
-        if sig is not None:
-            for msg in messages:
-                if sig not in [s.name for s in db.get_message_by_name(msg).signals]:
-                    raise ValueError(f"{_where(name, '[counter] signal')}: message {msg} has no signal {sig!r}")
-    if ids == "j1939":
-        j = data.get("j1939", {})
-        kw["j1939_source"] = int(_number(name, "[j1939] source_address", j.get("source_address", 0x80), ge=0.0))
-        kw["j1939_priority"] = {str(k): int(v) for k, v in dict(j.get("priority", {})).items()}
+    return kw
+
+
+def _crc(name: str, c: Any) -> Crc:
+    """``[crc]``: the signal and its CRC-8's polynomial, initial value and final XOR (bytes)."""
+    if not isinstance(c, dict):
+        raise ValueError(f"{_where(name, '[crc]')} must be a table (signal, poly, init, xorout)")
+    byte = {
+        k: _number(name, f"[crc] {k}", c.get(k, d), ge=0.0)
+        for k, d in (("poly", 0x1D), ("init", 0xFF), ("xorout", 0xFF))
+    }
+    for k, v in byte.items():
+        low = 1 if k == "poly" else 0
+        if v != int(v) or not low <= v <= 0xFF:
+            raise ValueError(f"{_where(name, f'[crc] {k}')} must be a byte ({low}..255), got {c.get(k)!r}")
+    return Crc(str(c.get("signal", "CRC")), int(byte["poly"]), int(byte["init"]), int(byte["xorout"]))
+
+
+def _grade_limits_invalid(name: str, data: dict[str, Any], db: Any) -> dict[str, Any]:
+    """``[grade]``, ``[limits]`` and ``[invalid]``, as the keywords of :class:`FeedProfile`."""
+    kw: dict[str, Any] = {}
     grade = data.get("grade", {})
     bad = sorted(set(grade) - GRADE_KEYS)
     if bad:
@@ -304,23 +339,7 @@ def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> Feed
         if not isinstance(values, list) or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
             raise ValueError(f"{_where(name, f'[invalid] {key}')} must be a list of raw integers, got {values!r}")
         kw["invalid"][ref] = frozenset(values)
-    return FeedProfile(
-        name=name,
-        path=path,
-        description=str(data.get("description", "")),
-        db=db,
-        ids=ids,
-        period_s=period,
-        time=time,
-        arrival_jitter_s=jitter,
-        group=group,
-        axes=str(data.get("axes", "")),
-        mount=mount,
-        gyro=gyro,
-        accel=accel,
-        link=link,
-        **kw,
-    )
+    return kw
 
 
 def load_profile(name_or_path: str | Path) -> FeedProfile:
