@@ -150,57 +150,86 @@ def run_campaign(
     tasks = plan(spec, cells)
     store = ChunkStore(out, spec)
     todo = [t for t in tasks if not store.done(t)]
-    left_by_truth: dict[str, int] = {}
-    for t in todo:
-        left_by_truth[t.truth_digest] = left_by_truth.get(t.truth_digest, 0) + 1
-    done_cells = {i for t in tasks if t.truth_digest not in left_by_truth for i, _ in t.cells}
     if monitor is not None:
         monitor.start(len(tasks), len(tasks) - len(todo), sum(t.run_epochs for t in todo))
-    bar = None
     engine = Engine(scheduler, workers, connect_timeout_s)
     seconds = 0.0
     with ExitStack() as stack:
+        shown = None
         try:
             if todo:  # a scheduler that does not answer fails here, before any file is written
                 stack.enter_context(engine)
             store.create()
-            if progress:
-                from tqdm import tqdm
-
-                bar = tqdm(
-                    total=len(tasks),
-                    initial=len(tasks) - len(todo),
-                    unit="chunk",
-                    desc="campaign",
-                    file=sys.stderr,
-                    dynamic_ncols=True,
-                )
-                bar.set_postfix_str(f"cells {len(done_cells)}/{len(cells)}")
+            shown = _Progress(tasks, todo, len(cells), monitor, bar=progress)
 
             def on_done(task: Task, sums: dict[int, CellSums]) -> None:
                 store.save(task, sums)
-                left_by_truth[task.truth_digest] -= 1
-                if left_by_truth[task.truth_digest] == 0:
-                    done_cells.update(i for i, _ in task.cells)
-                if monitor is not None:
-                    monitor.chunk_done(task.run_epochs)
-                if bar is not None:
-                    bar.update(1)
-                    bar.set_postfix_str(f"cells {len(done_cells)}/{len(cells)}")
+                shown.done(task)
 
             if todo:
                 seconds = engine.run(todo, f"sdins-campaign-{spec.digest()}", on_done)
         except (KeyboardInterrupt, ChunkFailedError) as exc:
-            if bar is not None:
-                bar.close()
-                bar = None
+            if shown is not None:
+                shown.close()
             kept = sum(store.done(t) for t in tasks)
             why = "stopped" if isinstance(exc, KeyboardInterrupt) else "stopped on a failed chunk"
             log.warning("%s: %d of %d chunks kept in %s; the same command resumes", why, kept, len(tasks), store.dir)
             raise
         finally:
-            if bar is not None:
-                bar.close()
+            if shown is not None:
+                shown.close()
+    told, info = _account(store, engine, tasks, todo, seconds)
+    stats = aggregate(spec, cells, tasks, store)
+    info.written = [CAMPAIGN_FILE, *write_report(out, spec, stats, told)]
+    return stats, info
+
+
+class _Progress:
+    """A campaign's progress: the chunks done (a tqdm bar on stderr, with the cells whose every chunk
+    is in) and its monitor told each one."""
+
+    def __init__(self, tasks: list[Task], todo: list[Task], n_cells: int, monitor: Any, *, bar: bool) -> None:
+        self.left_by_truth: dict[str, int] = {}
+        for t in todo:
+            self.left_by_truth[t.truth_digest] = self.left_by_truth.get(t.truth_digest, 0) + 1
+        self.done_cells = {i for t in tasks if t.truth_digest not in self.left_by_truth for i, _ in t.cells}
+        self.n_cells = n_cells
+        self.monitor = monitor
+        self.bar: Any = None
+        if bar:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=len(tasks),
+                initial=len(tasks) - len(todo),
+                unit="chunk",
+                desc="campaign",
+                file=sys.stderr,
+                dynamic_ncols=True,
+            )
+            self.bar.set_postfix_str(f"cells {len(self.done_cells)}/{n_cells}")
+
+    def done(self, task: Task) -> None:
+        self.left_by_truth[task.truth_digest] -= 1
+        if self.left_by_truth[task.truth_digest] == 0:
+            self.done_cells.update(i for i, _ in task.cells)
+        if self.monitor is not None:
+            self.monitor.chunk_done(task.run_epochs)
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix_str(f"cells {len(self.done_cells)}/{self.n_cells}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _account(
+    store: ChunkStore, engine: Engine, tasks: list[Task], todo: list[Task], seconds: float
+) -> tuple[RunInfo, RunInfo]:
+    """The account of this call's computing (saved when it computed), and what the summary says of
+    it: this call's, or (nothing left) the run's that did it."""
     account = store.dir / RUN_INFO
     info = RunInfo(
         engine.name if todo else "nothing left to compute",
@@ -210,11 +239,9 @@ def run_campaign(
         sum(t.run_epochs for t in todo),
         seconds,
     )
-    told = info  # what the summary says of the computing: this call's, or (nothing left) the run's that did it
+    told = info
     if todo:
         info.save(account)
     elif (earlier := RunInfo.load(account)) is not None:
         told = earlier
-    stats = aggregate(spec, cells, tasks, store)
-    info.written = [CAMPAIGN_FILE, *write_report(out, spec, stats, told)]
-    return stats, info
+    return told, info
