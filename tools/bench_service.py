@@ -386,7 +386,6 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
 
     from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
     from sdins.protocol.feeds.load import load_feed_profile
-    from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
     from sdins.protocol.serial.port import SerialReader
     from sdins.protocol.serial.profile import SerialProfile, with_rate
 
@@ -434,15 +433,6 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
     sent = int(m.group(1)) if m else -1
     counts = service.front.decoder.counts  # type: ignore[union-attr]
     decoded = counts["datagrams"]
-    enc = SerialEncoder(p)
-    rng = np.random.default_rng(1)
-    n = 20_000
-    stream = b"".join(enc.datagrams(rng.normal(0, 1e-6, (n, 3)), rng.normal(0, 1e-4, (n, 3))))
-    dec = SerialDecoder(p)
-    t0 = time.perf_counter()
-    for i in range(0, len(stream), 4096):  # (a port's reads)
-        dec.feed(stream[i : i + 4096], 0.0)
-    decoder_s = time.perf_counter() - t0
     return {
         "feed": feed,
         "rate_hz": rate_hz,
@@ -452,6 +442,20 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
         "noise_bytes": counts["noise_bytes"],
         "seconds": last - first,
         "datagrams_per_s": decoded / (last - first) if last > first else 0.0,
-        "decoder_alone_per_s": n / decoder_s,
+        "decoder_alone_per_s": _serial_decoder_alone_per_s(p),
         "end": result.end.value,
     }
+
+
+def _serial_decoder_alone_per_s(p: Any, n: int = 20_000) -> float:
+    """Datagrams per second through the serial decoder alone (framer and scaling, no filter): ``n``
+    datagrams of profile ``p`` in memory, fed as a port's 4096-byte reads."""
+    from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
+
+    rng = np.random.default_rng(1)
+    stream = b"".join(SerialEncoder(p).datagrams(rng.normal(0, 1e-6, (n, 3)), rng.normal(0, 1e-4, (n, 3))))
+    dec = SerialDecoder(p)
+    t0 = time.perf_counter()
+    for i in range(0, len(stream), 4096):  # (a port's reads)
+        dec.feed(stream[i : i + 4096], 0.0)
+    return n / (time.perf_counter() - t0)
