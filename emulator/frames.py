@@ -32,6 +32,7 @@ from .recorded import RecordedImu, RecordedSamples
 from .scenario import STUCK_AXES, Faults, Scenario
 from .wire import FaultLog, Frame, LineFaults, WireFaults
 
+IntArray = NDArray[np.int64]
 RESTART_FLAG_SAMPLES = 10  # samples that carry Restarted after an IMU restart
 
 
@@ -79,18 +80,7 @@ class FrameBuilder:
         """The frames of a chunk of samples, in sending order."""
         k = s.k
         m = k.size
-        gyro, accel = s.gyro_counts.copy(), s.accel_counts.copy()
-        for i, (axis, start, stop) in enumerate(self.stuck):
-            inside = (k >= start) & (k < stop)
-            if not inside.any():
-                continue
-            counts = accel if axis < 3 else gyro
-            col = axis % 3
-            if i not in self._stuck_value:
-                first = int(np.flatnonzero(inside)[0])
-                self._stuck_value[i] = counts[first - 1, col] if first > 0 else counts[first, col]
-            counts[inside, col] = self._stuck_value[i]
-            self.log.stuck_samples += int(inside.sum())
+        gyro, accel = self._held(k, s.gyro_counts.copy(), s.accel_counts.copy())
         base = self._base(k)
         self.log.restarts += sum(1 for r in self.restart_k if k[0] <= r <= k[-1] and r > 0)
         index = k - base
@@ -117,7 +107,43 @@ class FrameBuilder:
             {"SampleTag": tag, "DTH_X": gyro[:, 0] * qg, "DTH_Y": gyro[:, 1] * qg, "DTH_Z": gyro[:, 2] * qg},
             counters,
         )
-        # running count sums (reset at an IMU restart), sent every accum_every samples
+        cum_a, cum_g = self._running_sums(k, accel, gyro)
+        accum = self._accum_by_row(index, tag, cum_a, cum_g)
+        truth = self._truth_by_row(s, index)
+        frames: list[Frame] = []
+        sid, vid, aid = self.status.frame_id, self.dv.frame_id, self.dth.frame_id
+        tid, taid, tdid = self.truth.frame_id, self.truth_az.frame_id, self.truth_drift.frame_id
+        for j in range(m):
+            kj = int(k[j])
+            if j in truth:  # the truth first: it is there when the sample's last frame closes an epoch
+                a, b, c = truth[j]
+                frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
+            if j in accum:  # the sums through this sample, before its own frames
+                av, aa = accum[j]
+                frames += [Frame(kj, self.acc_v.frame_id, av), Frame(kj, self.acc_a.frame_id, aa)]
+            frames.append(Frame(kj, sid, status[j].tobytes()))
+            frames.append(Frame(kj, vid, dv[j].tobytes()))
+            frames.append(Frame(kj, aid, dth[j].tobytes()))
+        return frames
+
+    def _held(self, k: IntArray, gyro: IntArray, accel: IntArray) -> tuple[IntArray, IntArray]:
+        """The counts with each stuck axis held at its last value before the fault (in place)."""
+        for i, (axis, start, stop) in enumerate(self.stuck):
+            inside = (k >= start) & (k < stop)
+            if not inside.any():
+                continue
+            counts = accel if axis < 3 else gyro
+            col = axis % 3
+            if i not in self._stuck_value:
+                first = int(np.flatnonzero(inside)[0])
+                self._stuck_value[i] = counts[first - 1, col] if first > 0 else counts[first, col]
+            counts[inside, col] = self._stuck_value[i]
+            self.log.stuck_samples += int(inside.sum())
+        return gyro, accel
+
+    def _running_sums(self, k: IntArray, accel: IntArray, gyro: IntArray) -> tuple[IntArray, IntArray]:
+        """The running count sums through each sample (reset at an IMU restart), carried across chunks."""
+        m = k.size
         restart_rows = [int(np.searchsorted(k, r)) for r in self.restart_k if k[0] <= r <= k[-1]]
         cum_a = np.empty_like(accel)
         cum_g = np.empty_like(gyro)
@@ -131,6 +157,13 @@ class FrameBuilder:
                 self._cum_accel = np.zeros(3, dtype=np.int64)
                 self._cum_gyro = np.zeros(3, dtype=np.int64)
             start = stop
+        return cum_a, cum_g
+
+    def _accum_by_row(
+        self, index: IntArray, tag: IntArray, cum_a: IntArray, cum_g: IntArray
+    ) -> dict[int, tuple[bytes, bytes]]:
+        """The accumulated-count frames (sent every ``accum_every`` samples), by the row they follow."""
+        qa, qg = self.sc.imu.accel_quantum_mps, self.sc.imu.gyro_quantum_rad
         acc_rows = np.flatnonzero((index + 1) % self.sc.accum_every == 0)
         accum: dict[int, tuple[bytes, bytes]] = {}
         if acc_rows.size:
@@ -156,8 +189,11 @@ class FrameBuilder:
             )
             for j, row in enumerate(acc_rows):
                 accum[int(row)] = (fv[j].tobytes(), fa[j].tobytes())
-        every = self.sc.truth_every
-        truth_rows = np.flatnonzero((index + 1) % every == 0)
+        return accum
+
+    def _truth_by_row(self, s: ImuSamples, index: IntArray) -> dict[int, tuple[bytes, bytes, bytes]]:
+        """The truth frames (every ``truth_every`` samples), by the row they come before."""
+        truth_rows = np.flatnonzero((index + 1) % self.sc.truth_every == 0)
         truth: dict[int, tuple[bytes, bytes, bytes]] = {}
         if truth_rows.size:
             ang = s.truth_angles_rad[truth_rows] * RAD_TO_ARCSEC
@@ -170,21 +206,7 @@ class FrameBuilder:
             )
             for j, row in enumerate(truth_rows):
                 truth[int(row)] = (t1[j].tobytes(), t2[j].tobytes(), t3[j].tobytes())
-        frames: list[Frame] = []
-        sid, vid, aid = self.status.frame_id, self.dv.frame_id, self.dth.frame_id
-        tid, taid, tdid = self.truth.frame_id, self.truth_az.frame_id, self.truth_drift.frame_id
-        for j in range(m):
-            kj = int(k[j])
-            if j in truth:  # the truth first: it is there when the sample's last frame closes an epoch
-                a, b, c = truth[j]
-                frames += [Frame(kj, tid, a, False), Frame(kj, taid, b, False), Frame(kj, tdid, c, False)]
-            if j in accum:  # the sums through this sample, before its own frames
-                av, aa = accum[j]
-                frames += [Frame(kj, self.acc_v.frame_id, av), Frame(kj, self.acc_a.frame_id, aa)]
-            frames.append(Frame(kj, sid, status[j].tobytes()))
-            frames.append(Frame(kj, vid, dv[j].tobytes()))
-            frames.append(Frame(kj, aid, dth[j].tobytes()))
-        return frames
+        return truth
 
 
 class FeedFrameBuilder:
