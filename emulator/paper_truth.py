@@ -149,6 +149,65 @@ def _sway_velocity(n: FloatArray, wn_t: float) -> FloatArray:
     return np.stack([n[..., 0] * c + n[..., 1] * s, n[..., 2] * c + n[..., 3] * s], axis=-1)
 
 
+def _integrate(
+    theta: FloatArray,
+    drift: FloatArray,
+    n: FloatArray,
+    T: int,
+    w_ie_0: FloatArray,
+    K: int,
+    h: float,
+    *,
+    wiener: bool,
+    walk_sd: float,
+    arw_sd: float,
+    vrw_sd: float,
+    ou: tuple[float, float],
+    rngs: tuple[np.random.Generator, ...],
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """The tilt (eq. 15), the gravity integrals (eq. 25), the drift and the sway's shaping states over
+    ``T`` readout instants, ``K`` RK4 substeps of ``h`` s each: arrays of shape (runs, T, 3 or 2 or 4)."""
+    rng_walk, rng_arw, rng_vrw, rng_sway = rngs
+    ou_a, ou_b = ou
+    n_runs = theta.shape[0]
+    g = GRAVITY_MPS2
+    grav = np.zeros((n_runs, 2))  # int_0^t (g beta, -g gamma) dt
+    walk_v = np.zeros((n_runs, 2))  # the velocity random walk so far, on (z1, y1)
+    # -w x theta as a row product, theta @ [w x] (the skew matrix is antisymmetric): one small matmul
+    w_cross = np.array([[0.0, -w_ie_0[2], w_ie_0[1]], [w_ie_0[2], 0.0, -w_ie_0[0]], [-w_ie_0[1], w_ie_0[0], 0.0]])
+    g_level = np.array([g, -g])
+
+    def rates(th: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
+        dth = th @ w_cross - d  # eq. 15: -w_ie x theta - d
+        dgrav = th[:, 1:3] * g_level  # eq. 25: (g beta, -g gamma)
+        return dth, dgrav
+
+    out_theta = np.empty((n_runs, T, 3))
+    out_drift = np.empty((n_runs, T, 3))
+    out_grav = np.empty((n_runs, T, 2))
+    out_n = np.empty((n_runs, T, 4))
+    out_theta[:, 0], out_drift[:, 0], out_grav[:, 0], out_n[:, 0] = theta, drift, grav, n
+    for i in range(1, T):
+        for _ in range(K):
+            d0 = drift
+            d1 = drift + walk_sd * rng_walk.standard_normal((n_runs, 3)) if wiener else drift
+            dmid = 0.5 * (d0 + d1)
+            k1t, k1g = rates(theta, d0)
+            k2t, k2g = rates(theta + 0.5 * h * k1t, dmid)
+            k3t, k3g = rates(theta + 0.5 * h * k2t, dmid)
+            k4t, k4g = rates(theta + h * k3t, d1)
+            theta = theta + h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
+            grav = grav + h / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g)
+            drift = d1
+            if arw_sd:  # white rate noise: its integral over the step, dtheta = -w dt
+                theta = theta - arw_sd * rng_arw.standard_normal((n_runs, 3))
+            if vrw_sd:
+                walk_v = walk_v + vrw_sd * rng_vrw.standard_normal((n_runs, 2))
+            n = ou_a * n + ou_b * rng_sway.standard_normal((n_runs, 4))
+        out_theta[:, i], out_drift[:, i], out_grav[:, i], out_n[:, i] = theta, drift, grav + walk_v, n
+    return out_theta, out_drift, out_grav, out_n
+
+
 def simulate_paper_truth(
     params: PaperTruthParams,
     n_runs: int,
@@ -181,7 +240,6 @@ def simulate_paper_truth(
 
     lat = params.latitude_deg * DEG_TO_RAD
     w_ie_0 = earth_rate_0(lat)
-    g = GRAVITY_MPS2
     wn = TWO_PI * params.sway_freq_hz
     tau = params.sway_tau_s
     sigma_v = params.sigma_sway_mps
@@ -195,7 +253,6 @@ def simulate_paper_truth(
         theta = np.tile(np.asarray(params.theta0_deg, dtype=float) * DEG_TO_RAD, (n_runs, 1))
     drift = rng_drift0.normal(0.0, sigma_d, (n_runs, 3))
     n = rng_sway.normal(0.0, sigma_v, (n_runs, 4))  # stationary start
-    grav = np.zeros((n_runs, 2))  # int_0^t (g beta, -g gamma) dt
     ou_a = math.exp(-h / tau)
     ou_b = sigma_v * math.sqrt(-math.expm1(-2.0 * h / tau))
     walk_sd = math.sqrt(WIENER_DRIFT_FRACTION * sigma_d**2 * h)
@@ -203,42 +260,12 @@ def simulate_paper_truth(
     arw_sd = params.gyro_arw_deg_rt_h * DEG_TO_RAD / SQRT_SECONDS_PER_HOUR * math.sqrt(h)  # rad per step
     vrw_sd = params.accel_vrw_mps_rt_h / SQRT_SECONDS_PER_HOUR * math.sqrt(h)  # m/s per step
     bias = rng_bias.normal(0.0, params.accel_bias_ug * MICRO_G_TO_MPS2, (n_runs, 2)) if params.accel_bias_ug else None
-    walk_v = np.zeros((n_runs, 2))  # the velocity random walk so far, on (z1, y1)
-
-    # -w x theta as a row product, theta @ [w x] (the skew matrix is antisymmetric): one small matmul
-    w_cross = np.array([[0.0, -w_ie_0[2], w_ie_0[1]], [w_ie_0[2], 0.0, -w_ie_0[0]], [-w_ie_0[1], w_ie_0[0], 0.0]])
-    g_level = np.array([g, -g])
-
-    def rates(th: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray]:
-        dth = th @ w_cross - d  # eq. 15: -w_ie x theta - d
-        dgrav = th[:, 1:3] * g_level  # eq. 25: (g beta, -g gamma)
-        return dth, dgrav
 
     T = n_epochs + 1
-    out_theta = np.empty((n_runs, T, 3))
-    out_drift = np.empty((n_runs, T, 3))
-    out_grav = np.empty((n_runs, T, 2))
-    out_n = np.empty((n_runs, T, 4))
-    out_theta[:, 0], out_drift[:, 0], out_grav[:, 0], out_n[:, 0] = theta, drift, grav, n
-    for i in range(1, T):
-        for _ in range(K):
-            d0 = drift
-            d1 = drift + walk_sd * rng_walk.standard_normal((n_runs, 3)) if wiener else drift
-            dmid = 0.5 * (d0 + d1)
-            k1t, k1g = rates(theta, d0)
-            k2t, k2g = rates(theta + 0.5 * h * k1t, dmid)
-            k3t, k3g = rates(theta + 0.5 * h * k2t, dmid)
-            k4t, k4g = rates(theta + h * k3t, d1)
-            theta = theta + h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
-            grav = grav + h / 6.0 * (k1g + 2 * k2g + 2 * k3g + k4g)
-            drift = d1
-            if arw_sd:  # white rate noise: its integral over the step, dtheta = -w dt
-                theta = theta - arw_sd * rng_arw.standard_normal((n_runs, 3))
-            if vrw_sd:
-                walk_v = walk_v + vrw_sd * rng_vrw.standard_normal((n_runs, 2))
-            n = ou_a * n + ou_b * rng_sway.standard_normal((n_runs, 4))
-        out_theta[:, i], out_drift[:, i], out_grav[:, i], out_n[:, i] = theta, drift, grav + walk_v, n
-
+    out_theta, out_drift, out_grav, out_n = _integrate(
+        theta, drift, n, T, w_ie_0, K, h, wiener=wiener, walk_sd=walk_sd, arw_sd=arw_sd, vrw_sd=vrw_sd,
+        ou=(ou_a, ou_b), rngs=(rng_walk, rng_arw, rng_vrw, rng_sway),
+    )  # fmt: skip
     t = np.arange(T) * params.dt_s
     v = np.stack([_sway_velocity(out_n[:, i], wn * t[i]) for i in range(T)], axis=1)
     m = out_grav + v - v[:, :1]  # eq. 26-27 summed from t_0, m(t_0) = 0
