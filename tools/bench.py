@@ -164,7 +164,7 @@ def _latency(args: BenchOptions) -> dict[str, Any]:
 
 
 def _slcan(args: BenchOptions) -> dict[str, Any]:
-    from .bench_service import bench_slcan_two_processes
+    from .bench_links import bench_slcan_two_processes
 
     out: dict[str, Any] = {}
     for receiver in ("sdins", "python-can"):
@@ -181,7 +181,7 @@ SERIAL_TRIALS = 3
 
 
 def _serial(args: BenchOptions) -> dict[str, Any]:
-    from .bench_service import bench_serial_two_processes
+    from .bench_links import bench_serial_two_processes
 
     # (two processes on a shared host: the rate swings with how the reads fall; the median of three runs)
     runs = [bench_serial_two_processes(args.serial_seconds) for _ in range(SERIAL_TRIALS)]
