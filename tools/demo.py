@@ -24,7 +24,7 @@ from sdins.protocol.errors import SdinsError
 from sdins.protocol.transport import BusSpec, open_bus, parse_bus_spec
 
 from .cliutil import StderrProgress, check_output_path
-from .commands.filter import LISTENING
+from .commands.filter_setup import LISTENING
 from .demo_plot import import_plotting, read_rows, timelines_png
 from .summary import summarize, summary_markdown
 

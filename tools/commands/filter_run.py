@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 from ..cliutil import StderrProgress, check_output_path
 from .feed_args import check_serial_line
-from .filter import (
+from .filter_setup import (
     EXIT_LINK_LOST,
     EXIT_NO_LEVEL,
     LISTENING,
