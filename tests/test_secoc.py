@@ -27,15 +27,10 @@ from sdins.protocol.secoc import (
     RESYNC_WINDOWS,
     FreshnessCounter,
     FreshnessVerifier,
-    KeyFileError,
     Verdict,
-    authenticator,
-    cmac,
     control_frame,
-    key_check_value,
-    load_key,
-    write_key,
 )
+from sdins.protocol.secoc_keys import KeyFileError, authenticator, cmac, key_check_value, load_key, write_key
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "sdins.tools.cli"]

@@ -62,13 +62,8 @@ def _signed(args: argparse.Namespace) -> can.Message:
     import can
 
     from sdins.protocol.control import commands
-    from sdins.protocol.secoc import (
-        ERECT_CONTROL_SECURED_ID,
-        FreshnessCounter,
-        control_frame,
-        freshness_path,
-        load_key,
-    )
+    from sdins.protocol.secoc import ERECT_CONTROL_SECURED_ID, FreshnessCounter, control_frame, freshness_path
+    from sdins.protocol.secoc_keys import load_key
 
     if args.control_id != CONTROL_ID:
         raise ValueError(

@@ -66,14 +66,8 @@ def check(args: argparse.Namespace) -> ErectionService:
 def _output_signer(args: argparse.Namespace) -> Any:
     """The output key's signer (``--output-key``, or ``output_key`` in the config's ``[service]``), or
     None: the outputs unauthenticated (as they always were)."""
-    from sdins.protocol.secoc import (
-        OUTPUT_RESERVE,
-        FreshnessCounter,
-        OutputSigner,
-        check_writable,
-        freshness_path,
-        load_key,
-    )
+    from sdins.protocol.secoc import OUTPUT_RESERVE, FreshnessCounter, OutputSigner, check_writable, freshness_path
+    from sdins.protocol.secoc_keys import load_key
 
     key_path, fv_path = args.output_key, args.output_freshness
     if key_path is None and args.config is not None:
@@ -91,7 +85,8 @@ def _output_signer(args: argparse.Namespace) -> Any:
 def _control_verifier(args: argparse.Namespace) -> Any:
     """The control key's verifier (``--control-key``, or ``control_key`` in the config's ``[service]``),
     or None: control unauthenticated."""
-    from sdins.protocol.secoc import FreshnessVerifier, check_writable, freshness_path, load_key
+    from sdins.protocol.secoc import FreshnessVerifier, check_writable, freshness_path
+    from sdins.protocol.secoc_keys import load_key
 
     key_path, fv_path = args.control_key, args.control_freshness
     if key_path is None and args.config is not None:

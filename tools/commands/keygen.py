@@ -9,7 +9,7 @@ import argparse
 
 
 def run(args: argparse.Namespace) -> int:
-    from sdins.protocol.secoc import key_check_value, write_key
+    from sdins.protocol.secoc_keys import key_check_value, write_key
 
     key = write_key(args.file)
     print(f"wrote a new AES-128 key to {args.file} (mode 0600), check value {key_check_value(key)}")

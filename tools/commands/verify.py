@@ -22,7 +22,8 @@ def run(args: argparse.Namespace) -> int:
 
     import can
 
-    from sdins.protocol.secoc import OutputVerifier, freshness_path, key_check_value, load_key
+    from sdins.protocol.secoc import OutputVerifier, freshness_path
+    from sdins.protocol.secoc_keys import key_check_value, load_key
     from sdins.protocol.transport import open_bus
 
     key = load_key(args.key)
