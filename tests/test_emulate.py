@@ -230,7 +230,7 @@ def test_wire_quanta_must_match_the_dbc(tmp_path: Path) -> None:
 
 
 def test_lateness_histogram_percentiles_within_its_bins(rng: np.random.Generator) -> None:
-    from sdins.emulator.emulate import LatenessHistogram
+    from sdins.emulator.stats import LatenessHistogram
 
     x = rng.lognormal(8.0, 2.0, 50_000)  # microseconds to seconds
     h = LatenessHistogram()

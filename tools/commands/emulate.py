@@ -45,7 +45,7 @@ class Plan:
 def check(args: argparse.Namespace) -> Plan:
     """Every input of ``sdins emulate`` checked, before a bus or a file is opened (``ValueError``
     naming the option otherwise): what ``sdins demo`` asks first, so a bad input makes no folder."""
-    from sdins.emulator.emulate import check_wire_quanta
+    from sdins.emulator.stats import check_wire_quanta
     from sdins.protocol.codec import Codec
     from sdins.protocol.feeds import NATIVE, parse_mount
     from sdins.protocol.feeds.load import load_feed_profile
