@@ -75,15 +75,17 @@ def test_a_serial_run_with_its_truth_beside_ends_clean_and_is_scored(feed: str, 
             assert abs(err) < BOUND_SIGMA * e["sigma_arcsec"][axis], (feed, e["epoch"], axis, err)
 
 
-def test_a_recorded_imu_played_on_a_serial_line_ends_on_the_quiet_line(tmp_path: Path) -> None:
+@pytest.mark.parametrize("feed", RATES)
+def test_a_recorded_imu_played_on_a_serial_line_ends_on_the_quiet_line(feed: str, tmp_path: Path) -> None:
     out = tmp_path / "f.jsonl"
-    common = ["--feed", "stim300", "--rate", "250"]
+    rate = RATES[feed]
+    common = ["--feed", feed, "--rate", str(rate)]
     emulate = [*common, "--samples", str(BROAD_03), "--speed", "4"]
     done, emu_out, emu_status = _run(emulate, [*common, "--idle-exit", "2", "--out", str(out)], tmp_path)
     assert done.returncode == 0, done.stderr
     assert emu_status == 0, emu_out
     assert "ended: idle" in done.stdout, done.stdout
-    samples = int(45.696 * 250)  # (the recording's 45.696 s at the profile's rate)
+    samples = int(45.696 * rate)  # (the recording's 45.696 s at the profile's rate)
     assert f"samples {samples}," in done.stdout, done.stdout
     assert all(e["truth_arcsec"] is None for e in _epochs(out))  # (a recording has no truth)
 
