@@ -72,7 +72,7 @@ def _kill_and_check(proc: subprocess.Popen[str], sig: signal.Signals, expect: in
     kids |= _descendants(proc.pid)  # (and any a child started meanwhile)
     while (any(_alive(k) for k in kids) or any(listeners(p) for p in ports)) and time.monotonic() < deadline:
         kids |= {g for k in list(kids) for g in _descendants(k)}
-        time.sleep(0.05)
+        time.sleep(0.05)  # (a poll's pace: it ends once they are gone, at most wall_s(GONE_S))
     left = sorted(k for k in kids if _alive(k))
     for k in left:  # (a failure leaves nothing either)
         os.kill(k, signal.SIGKILL)
