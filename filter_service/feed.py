@@ -40,8 +40,9 @@ from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.arrival import MeanStep
 from sdins.protocol.feeds.profile import Profile
 
-from .arrival_clock import PERIOD_RANGE, ArrivalClock
+from .arrival_clock import ArrivalClock
 from .bridge import Bridge, bridge_floor
+from .clock_line import PERIOD_RANGE
 from .rounding import rounding_kind, rounding_time_s
 from .samples import Sample
 from .sums import RunningSums
