@@ -36,8 +36,9 @@ from numpy.typing import NDArray
 from ..crc import crc8
 from .arrival import FASTEST_PACE, LeaderLearner, MeanStep
 from .judge import FrameJudge
-from .profile import FeedProfile, Instrument
-from .reading import Reading, quaternion_to_rotvec
+from .profile import FeedProfile
+from .reading import Reading
+from .values import SampleValues
 
 FloatArray = NDArray[np.floating[Any]]
 #: The classes every frame the decoder is given falls in, one each (:attr:`FeedDecoder.counts` has also
@@ -119,8 +120,7 @@ class FeedDecoder:
         self._gap_in: dict[str, float] = {}  # ... the gap before each frame of the sample being assembled
         self._steps = MeanStep(STEP_SAMPLES)  # ... each message's mean step between samples
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
-        self._ticks: int | None = None  # last raw device time
-        self._device_s = 0.0
+        self._values = SampleValues(profile, self.counts)  # a sample's frames' values to its reading
         crc = profile.crc
         self._crc_byte = None
         if crc is not None:
@@ -207,11 +207,13 @@ class FeedDecoder:
             if name == p.time_signal.message:
                 own = self._group.get(name)
                 quick = t - self._last_arrival < DUPLICATE_PERIODS * p.period_s
-                if own is not None and (self._group.keys() == {name} or (quick and not self._follows(values, own))):
+                if own is not None and (
+                    self._group.keys() == {name} or (quick and not self._values.follows(values, own))
+                ):
                     # two times for one sample (a junk time frame among its frames): the one that follows the last
                     self.counts["frames"] -= 1
                     self.counts["time_conflict"] += 1
-                    if self._closer_time(values, own):
+                    if self._values.closer_time(values, own):
                         self._group[name] = values
                     return out
                 if self._group:
@@ -219,7 +221,9 @@ class FeedDecoder:
             elif name in self._group and t - self._arrivals[name] >= DUPLICATE_PERIODS * p.period_s:
                 out += self._emit()  # a sample's data a period on: the next sample's, its time frame lost
             elif p.time_signal.message not in self._group:
-                if not self._group and (self._ticks is None or t - self._last_arrival < DUPLICATE_PERIODS * p.period_s):
+                if not self._group and (
+                    self._values.ticks is None or t - self._last_arrival < DUPLICATE_PERIODS * p.period_s
+                ):
                     self.counts["frames"] -= 1
                     self.counts["no_time"] += 1  # data before any time frame, or at once after a whole sample
                     return out
@@ -282,31 +286,6 @@ class FeedDecoder:
 
         return _off(new, last) < _off(old, last)
 
-    def _follows(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
-        """True when the time frame ``new`` is the sample after ``old``'s (its time a period on, within
-        half a period): a new sample, however soon it came (a burst), not a second time for this one."""
-        p = self.profile
-        assert p.time_signal is not None
-        sig = p.time_signal.signal
-        step = (int(new[sig]) - int(old[sig])) % p.time_modulo
-        per = p.period_s / p.tick_s
-        return abs(step - per) <= 0.5 * per
-
-    def _closer_time(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
-        """True when the time frame ``new`` is nearer the next sample's time than ``old`` (the last
-        sample's time plus a period; without one, the first is kept)."""
-        p = self.profile
-        assert p.time_signal is not None
-        if self._ticks is None:
-            return False
-        due = self._ticks + p.period_s / p.tick_s
-
-        def off(v: dict[str, Any]) -> float:
-            d = (int(v[p.time_signal.signal]) - due) % p.time_modulo  # type: ignore[union-attr]
-            return min(d, p.time_modulo - d)
-
-        return off(new) < off(old)
-
     @property
     def leader(self) -> str | None:
         """group = "arrival": the message a sample starts with, once learnt (:class:`~.arrival.LeaderLearner`)."""
@@ -354,7 +333,7 @@ class FeedDecoder:
             self.counts["incomplete"] += 1
             return []
         self._counter_out = key
-        return self._reading(group, t, key)
+        return self._values.reading(group, t, key)
 
     def flush(self) -> list[Reading]:
         """The end of the stream: the samples being assembled, as far as they came."""
@@ -371,79 +350,4 @@ class FeedDecoder:
                 if last is not None:
                     self._steps.add(name, _off(values, last))
         self._last_values.update(group)
-        return self._reading(group, self._last_arrival, None)
-
-    def _reading(self, group: dict[str, dict[str, Any]], arrival_s: float, counter: int | None) -> list[Reading]:
-        p = self.profile
-        device_s = None
-        if p.time_signal is not None:
-            tv = group.get(p.time_signal.message)
-            if tv is None and self._ticks is None:
-                self.counts["no_time"] += 1
-                return []
-            # (None: a sample whose time frame was lost; the sampler places it between its neighbours)
-            device_s = None if tv is None else self._unwrap(int(tv[p.time_signal.signal]))
-        gyro = self._vector(p.gyro, group)
-        accel = self._vector(p.accel, group)
-        if gyro is None and accel is None:  # not one instrument whole: nothing to place, counted
-            self.counts["incomplete"] += 1
-            return []
-        if gyro is None or accel is None or _partial(gyro) or _partial(accel):
-            self.counts["incomplete"] += 1
-        self.counts["samples"] += 1
-        return [Reading(arrival_s, device_s, gyro, accel, counter)]
-
-    def _unwrap(self, ticks: int) -> float:
-        """The device time unwrapped, s: each step taken as the signed one within half the counter's
-        cycle, so that one corrupted time (a step of anything) is undone by the next true one (the
-        same step back) instead of carrying the stream's time away with it."""
-        p = self.profile
-        if self._ticks is None:
-            self._device_s = ticks * p.tick_s
-        else:
-            half = p.time_modulo // 2
-            self._device_s += ((ticks - self._ticks + half) % p.time_modulo - half) * p.tick_s
-        self._ticks = ticks
-        return self._device_s
-
-    def _vector(self, inst: Instrument, group: dict[str, dict[str, Any]]) -> FloatArray | None:
-        """An instrument's value in SI (sensor axes); None when none of its frames came, NaN on the axes
-        whose frame did not (an instrument spread over several frames keeps the axes that came)."""
-        try:
-            scale = 1.0
-            if inst.exponent is not None:
-                scale = 2.0 ** -float(group[inst.exponent.message][inst.exponent.signal])
-        except KeyError:
-            return None
-        if inst.quantity != "delta_quaternion" and any(r.message not in group for r in inst.signals):
-            if not any(r.message in group for r in inst.signals):
-                return None
-            part = np.array(
-                [float(group[r.message][r.signal]) if r.message in group else math.nan for r in inst.signals]
-            )
-            came = np.array([r.message in group for r in inst.signals])
-            if not np.all(np.isfinite(part[came])):
-                self.counts["bad_value"] += 1
-                return None
-            out: FloatArray = part * (inst.to_si * scale)
-            return out
-        try:
-            raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
-        except KeyError:
-            return None
-        if inst.quantity == "delta_quaternion":
-            norm = float(np.linalg.norm(raw))
-            if not abs(norm - 1.0) < 1e-3:  # 4 counts of 1/32767 at most: not a unit quaternion
-                self.counts["bad_value"] += 1
-                return None
-            return quaternion_to_rotvec(raw)
-        value = raw * (inst.to_si * scale)
-        if not np.all(np.isfinite(value)):
-            self.counts["bad_value"] += 1
-            return None
-        return value
-
-
-def _partial(v: FloatArray) -> bool:
-    """An instrument's value with some axes missing (NaN)."""
-    return bool(np.isnan(v).any())
+        return self._values.reading(group, self._last_arrival, None)
