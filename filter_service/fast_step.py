@@ -72,6 +72,104 @@ def _sparse_rows_times(phi: FloatArray, nz: IntArray, B: FloatArray, out: FloatA
 
 
 @njit(cache=True)
+def _predict(
+    x: FloatArray, P: FloatArray, buf: FloatArray, nz: IntArray, xp: FloatArray, Pp: FloatArray, i_epoch: int
+) -> None:  # pragma: no cover - compiled
+    """Epoch ``i_epoch - 1 -> i_epoch``'s prediction into ``xp, Pp`` (eq. 48, 50)."""
+    n = x.shape[0]
+    phi = buf[_PHI : _PHI + n * n].reshape((n, n))
+    q = buf[_Q : _Q + n * n].reshape((n, n))
+    A = buf[_WORK : _WORK + n * n].reshape((n, n))
+    K2 = buf[_WORK2 : _WORK2 + n * n].reshape((n, n))
+    a, qs, wn, dt = buf[_A], buf[_QS], buf[_WN], buf[_DT]
+    c, s = math.cos(wn * (i_epoch * dt)), math.sin(wn * (i_epoch * dt))
+    cp, sp = math.cos(wn * ((i_epoch - 1) * dt)), math.sin(wn * ((i_epoch - 1) * dt))
+    # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34), Phi44 = a I4
+    phi[M1, N1] = a * c - cp
+    phi[M1, N2] = a * s - sp
+    phi[M2, N3] = a * c - cp
+    phi[M2, N4] = a * s - sp
+    for i in range(n):  # x = Phi x  (eq. 48), over the non-zeros of each row of Phi
+        acc = 0.0
+        for t in range(1, nz[i, 0] + 1):
+            k = nz[i, t]
+            acc += phi[i, k] * x[k]
+        xp[i] = acc
+    _sparse_rows_times(phi, nz, P, A)  # A = Phi P
+    for i in range(n):  # At = A'
+        for j in range(n):
+            K2[i, j] = A[j, i]
+    _sparse_rows_times(phi, nz, K2, Pp)  # Pp = Phi A' = (A Phi')' = Phi P Phi'
+    for i in range(n):  # P = Phi P Phi' + G Q G'  (eq. 50), symmetrised from the upper triangle
+        Pp[i, i] += q[i, i] + buf[_QX + i]
+        for j in range(i + 1, n):
+            v = Pp[i, j] + q[i, j]
+            Pp[i, j] = v
+            Pp[j, i] = v
+    # G Q G' gains C Q44 (m-n blocks) and C Q44 C' (m-m block), Q44 = qs I4
+    Pp[M1, N1] += qs * c
+    Pp[M1, N2] += qs * s
+    Pp[M2, N3] += qs * c
+    Pp[M2, N4] += qs * s
+    Pp[N1, M1] = Pp[M1, N1]
+    Pp[N2, M1] = Pp[M1, N2]
+    Pp[N3, M2] = Pp[M2, N3]
+    Pp[N4, M2] = Pp[M2, N4]
+    Pp[M1, M1] += qs * (c * c + s * s)
+    Pp[M2, M2] += qs * (c * c + s * s)
+
+
+@njit(cache=True)
+def _correct(
+    xp: FloatArray,
+    Pp: FloatArray,
+    buf: FloatArray,
+    y_out: FloatArray,
+    S_out: FloatArray,
+    z1: float,
+    z2: float,
+    r_extra1: float,
+    r_extra2: float,
+) -> float:  # pragma: no cover - compiled
+    """The update of ``xp, Pp`` in place by the two levels ``z1, z2`` (Joseph form); returns the NIS."""
+    n = xp.shape[0]
+    A = buf[_WORK : _WORK + n * n].reshape((n, n))
+    K = buf[_K : _K + 2 * n].reshape((n, 2))
+    s11 = Pp[M1, M1] + buf[_R11] + r_extra1  # S = H P H' + R
+    s12 = Pp[M1, M2] + buf[_R12]
+    s22 = Pp[M2, M2] + buf[_R22] + r_extra2
+    det = s11 * s22 - s12 * s12
+    i11, i12, i22 = s22 / det, -s12 / det, s11 / det  # S^-1
+    y1 = z1 - xp[M1]  # y = z - H x
+    y2 = z2 - xp[M2]
+    for i in range(n):  # K = P H' S^-1  (eq. 51)
+        h1, h2 = Pp[i, M1], Pp[i, M2]
+        K[i, 0] = h1 * i11 + h2 * i12
+        K[i, 1] = h1 * i12 + h2 * i22
+    for i in range(n):  # x = x + K y  (eq. 49)
+        xp[i] += K[i, 0] * y1 + K[i, 1] * y2
+    for i in range(n):  # Joseph (eq. 52): P - K H P - (K H P)' + K S K'
+        ki1, ki2 = K[i, 0], K[i, 1]
+        ksi1 = ki1 * s11 + ki2 * s12
+        ksi2 = ki1 * s12 + ki2 * s22
+        hi1, hi2 = Pp[i, M1], Pp[i, M2]
+        for j in range(i, n):
+            A[i, j] = (
+                Pp[i, j]
+                - (ki1 * Pp[j, M1] + ki2 * Pp[j, M2])
+                - (hi1 * K[j, 0] + hi2 * K[j, 1])
+                + (ksi1 * K[j, 0] + ksi2 * K[j, 1])
+            )
+    for i in range(n):
+        for j in range(i, n):
+            Pp[i, j] = A[i, j]
+            Pp[j, i] = A[i, j]
+    y_out[0], y_out[1] = y1, y2
+    S_out[0, 0], S_out[0, 1], S_out[1, 0], S_out[1, 1] = s11, s12, s12, s22
+    return (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / det  # y' S^-1 y
+
+
+@njit(cache=True)
 def _kernel(
     x: FloatArray,
     P: FloatArray,
@@ -91,89 +189,16 @@ def _kernel(
     """Epoch ``i_epoch - 1 -> i_epoch`` into ``x_out, P_out`` (and ``y_out, S_out`` when
     ``update``); returns ``(nis, finite)``. ``nz[i, 0]`` is the count and ``nz[i, 1:]`` the columns
     of the non-zeros of row i of Phi."""
-    n = x.shape[0]
-    phi = buf[_PHI : _PHI + n * n].reshape((n, n))
-    q = buf[_Q : _Q + n * n].reshape((n, n))
-    A = buf[_WORK : _WORK + n * n].reshape((n, n))
-    K = buf[_K : _K + 2 * n].reshape((n, 2))
-    K2 = buf[_WORK2 : _WORK2 + n * n].reshape((n, n))
-    a, qs, wn, dt = buf[_A], buf[_QS], buf[_WN], buf[_DT]
-    c, s = math.cos(wn * (i_epoch * dt)), math.sin(wn * (i_epoch * dt))
-    cp, sp = math.cos(wn * ((i_epoch - 1) * dt)), math.sin(wn * ((i_epoch - 1) * dt))
-    # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34), Phi44 = a I4
-    phi[M1, N1] = a * c - cp
-    phi[M1, N2] = a * s - sp
-    phi[M2, N3] = a * c - cp
-    phi[M2, N4] = a * s - sp
-    xp = x_out
-    for i in range(n):  # x = Phi x  (eq. 48), over the non-zeros of each row of Phi
-        acc = 0.0
-        for t in range(1, nz[i, 0] + 1):
-            k = nz[i, t]
-            acc += phi[i, k] * x[k]
-        xp[i] = acc
-    _sparse_rows_times(phi, nz, P, A)  # A = Phi P
-    for i in range(n):  # At = A'
-        for j in range(n):
-            K2[i, j] = A[j, i]
-    Pp = P_out
-    _sparse_rows_times(phi, nz, K2, Pp)  # Pp = Phi A' = (A Phi')' = Phi P Phi'
-    for i in range(n):  # P = Phi P Phi' + G Q G'  (eq. 50), symmetrised from the upper triangle
-        Pp[i, i] += q[i, i] + buf[_QX + i]
-        for j in range(i + 1, n):
-            v = Pp[i, j] + q[i, j]
-            Pp[i, j] = v
-            Pp[j, i] = v
-    # G Q G' gains C Q44 (m-n blocks) and C Q44 C' (m-m block), Q44 = qs I4
-    Pp[M1, N1] += qs * c
-    Pp[M1, N2] += qs * s
-    Pp[M2, N3] += qs * c
-    Pp[M2, N4] += qs * s
-    Pp[N1, M1] = Pp[M1, N1]
-    Pp[N2, M1] = Pp[M1, N2]
-    Pp[N3, M2] = Pp[M2, N3]
-    Pp[N4, M2] = Pp[M2, N4]
-    Pp[M1, M1] += qs * (c * c + s * s)
-    Pp[M2, M2] += qs * (c * c + s * s)
+    _predict(x, P, buf, nz, x_out, P_out, i_epoch)
     nis = math.nan
     if update:
-        s11 = Pp[M1, M1] + buf[_R11] + r_extra1  # S = H P H' + R
-        s12 = Pp[M1, M2] + buf[_R12]
-        s22 = Pp[M2, M2] + buf[_R22] + r_extra2
-        det = s11 * s22 - s12 * s12
-        i11, i12, i22 = s22 / det, -s12 / det, s11 / det  # S^-1
-        y1 = z1 - xp[M1]  # y = z - H x
-        y2 = z2 - xp[M2]
-        for i in range(n):  # K = P H' S^-1  (eq. 51)
-            h1, h2 = Pp[i, M1], Pp[i, M2]
-            K[i, 0] = h1 * i11 + h2 * i12
-            K[i, 1] = h1 * i12 + h2 * i22
-        for i in range(n):  # x = x + K y  (eq. 49)
-            xp[i] += K[i, 0] * y1 + K[i, 1] * y2
-        for i in range(n):  # Joseph (eq. 52): P - K H P - (K H P)' + K S K'
-            ki1, ki2 = K[i, 0], K[i, 1]
-            ksi1 = ki1 * s11 + ki2 * s12
-            ksi2 = ki1 * s12 + ki2 * s22
-            hi1, hi2 = Pp[i, M1], Pp[i, M2]
-            for j in range(i, n):
-                A[i, j] = (
-                    Pp[i, j]
-                    - (ki1 * Pp[j, M1] + ki2 * Pp[j, M2])
-                    - (hi1 * K[j, 0] + hi2 * K[j, 1])
-                    + (ksi1 * K[j, 0] + ksi2 * K[j, 1])
-                )
-        for i in range(n):
-            for j in range(i, n):
-                Pp[i, j] = A[i, j]
-                Pp[j, i] = A[i, j]
-        nis = (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / det  # y' S^-1 y
-        y_out[0], y_out[1] = y1, y2
-        S_out[0, 0], S_out[0, 1], S_out[1, 0], S_out[1, 1] = s11, s12, s12, s22
+        nis = _correct(x_out, P_out, buf, y_out, S_out, z1, z2, r_extra1, r_extra2)
+    n = x.shape[0]
     total = 0.0  # any NaN or inf makes the sum non-finite
     for i in range(n):
-        total += xp[i]
+        total += x_out[i]
         for j in range(n):
-            total += Pp[i, j]
+            total += P_out[i, j]
     return nis, math.isfinite(total)
 
 
