@@ -39,6 +39,7 @@ from .feed_setup import FeedSetup, with_wire_noise
 from .filters import OneRunFilter, erection_filter, sway_in_use
 from .front_native import IMU_MESSAGES, NativeFront
 from .fronts import FrontEnd, front_end
+from .health import InputHealth
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
 from .results import EpochResult
@@ -51,7 +52,7 @@ from .strapdown import Strapdown
 FloatArray = NDArray[np.floating[Any]]
 
 
-class ErectionService:
+class ErectionService(InputHealth):
     """The erection service without I/O.
 
     Parameters
@@ -291,20 +292,6 @@ class ErectionService:
         self._event("control", f"{cmd.name} obeyed, {how}")
         return []
 
-    def control_summary(self) -> dict[str, Any]:
-        """The JSON's ``control`` (:meth:`~.control.ControlReader.summary`)."""
-        return self.control.summary()
-
-    @property
-    def control_frames(self) -> int:
-        """Frames on the control ID (taken before the classifier)."""
-        return self.control.frames
-
-    @property
-    def control_rejected(self) -> int:
-        """Control frames refused: on the control ID, and E2E-valid ones from another ID."""
-        return self.control.rejected_total
-
     # -- the stream's start -------------------------------------------------------------------------
     def _start_counted(self) -> None:
         """The contract's stream: its period known, epochs of N samples, frame (1) on frame 0."""
@@ -389,9 +376,9 @@ class ErectionService:
             heading_known=heading_known,
             link_down=self.link_down is not None,
             frames=self.rx.summary(),
-            rx_counts=self.rx.counters(self.control_rejected),
+            rx_counts=self.rx.counters(self.control.rejected_total),
             feed=None if self.front is None else feed_summary(self.front, self.levelled),
-            control=self.control_summary() if self.control.authenticated or self.control.frames else None,
+            control=self.control.summary() if self.control.authenticated or self.control.frames else None,
         )
         result, self._faults = self.closer.result(stepped, counts, self.filter, ctx)
         if self.shadow.filter is not None:
@@ -407,58 +394,3 @@ class ErectionService:
         self.events.append((kind, detail))
         if self.sink is not None:
             self.sink.event(kind, detail)
-
-    # -- time ---------------------------------------------------------------------------------------
-    def tick(self, now: float) -> bool:
-        """Stale-input check at time ``now`` (the frames' time base); True when the state changed.
-
-        Before any sample came, ``stale_s`` after the first tick without one is a FAULT ``stale_input``
-        too (and :attr:`no_input_reported` is set once), so that a service on a silent bus says so.
-        """
-        if not self.running:
-            return False
-        if self._last_sample_time is None:
-            if self._first_tick is None:
-                self._first_tick = now
-            if not self.no_input_reported and now - self._first_tick > self.settings.stale_s:
-                self.no_input_reported = True
-                self.state = State.FAULT
-                self._faults.add(Fault.STALE_INPUT)
-                seen = 0 if self.front is None else self.front.seen() + self.ledger.counts.frames_total
-                if self.front is not None and seen > 0:
-                    self._faults.add(Fault.NO_FEED_FRAMES)
-                    self.feed_problem = self.front.no_frames_text(seen)
-                return True
-            return False
-        if now - self._last_sample_time > self.settings.stale_s and self.state is not State.FAULT:
-            self.state = State.FAULT
-            self._faults.add(Fault.STALE_INPUT)
-            return True
-        return False
-
-    def refuse_line(self, why: str) -> None:
-        """The link is not the feed's (:meth:`wrong_line` said why): FAULT ``no_feed_frames``, and the
-        run ends without a level (its caller ends it)."""
-        self._faults.add(Fault.NO_FEED_FRAMES)
-        self.feed_problem = why
-        self.state = State.FAULT
-
-    def wrong_line(self, now: float, after_s: float) -> str | None:
-        """Why the link is not the feed's (its front end's :meth:`~.front_end.FrontEnd.line_problem`:
-        a serial line's bytes for ``after_s`` and not one good datagram), or None."""
-        return None if self.front is None else self.front.line_problem(now, after_s)
-
-    @property
-    def faults(self) -> list[str]:
-        """The faults in force: the last epoch's, and those raised between epochs."""
-        faults = self._faults | ({Fault.LINK_LOST} if self.link_down is not None else set())
-        return sorted(f.value for f in faults)
-
-    def lose_link(self, why: str) -> None:
-        """The link is gone (FAULT link_lost until :meth:`restore_link`); the state is kept."""
-        self.link_down = why
-        self.state = State.FAULT
-
-    def restore_link(self) -> None:
-        """The link is back: the next epochs say whether the stream is sound again."""
-        self.link_down = None

@@ -169,7 +169,7 @@ def _fuzz(plan: Plan, n: int) -> None:
     for r in service.finish():
         _check_epoch(r, service)
     rx = service.rx
-    assert rx.total + service.control_frames == n, "a frame went uncounted"
+    assert rx.total + service.control.frames == n, "a frame went uncounted"
     assert sum(rx.counts.values()) == rx.total
     assert rx.counts[FrameClass.MALFORMED] == 0
     P = np.asarray(service.filter.P)

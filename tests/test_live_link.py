@@ -386,7 +386,7 @@ def test_sdins_control_start_releases_wait_start() -> None:
         tx.shutdown()
     assert result and result[0].end is End.END_OF_STREAM
     assert outputs.epochs == 3 and service.state is State.ALIGNING  # the 3 s after START
-    assert service.control_rejected == 0
+    assert service.control.rejected_total == 0
 
 
 def test_frames_are_handled_on_the_notifiers_thread_and_a_service_error_is_raised_not_counted() -> None:
@@ -444,5 +444,5 @@ def test_control_dry_run_prints_the_frame_for_cansend() -> None:
     msg = can.Message(arbitration_id=int(ident, 16), data=bytes.fromhex(data), is_extended_id=False)
     service = ErectionService()  # running, WAITING for its first sample
     service.handle(msg)
-    assert service.control_frames == 1 and service.control_rejected == 0
+    assert service.control.frames == 1 and service.control.rejected_total == 0
     assert service.state is State.ALIGNING  # RESET obeyed: the filter back to its prior, aligning

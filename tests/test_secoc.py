@@ -111,7 +111,7 @@ def test_forged_frames_are_never_obeyed_and_every_valid_one_replayed_is_refused(
         svc.handle(_secured(bytes([c]) + low.to_bytes(2, "little") + mac.tobytes()))
     a = svc.control.auth
     assert svc.state is State.WAITING and not svc.running and a["obeyed"] == 0, a
-    assert a["auth_failed"] == n and svc.control_rejected == n, a  # (2^-40 per try: a forgery would be news)
+    assert a["auth_failed"] == n and svc.control.rejected_total == n, a  # (2^-40 per try: a forgery would be news)
     events = [d for k, d in svc.events if k == "control_refused"]
     assert len(events) == len(str(n)) and f"({n} auth_failed so far)" in events[-1], events  # 1, 10, ..., n: told
     sender = FreshnessCounter(tmp_path / "tx.fv")
@@ -136,9 +136,9 @@ def test_an_unauthenticated_control_frame_is_refused_with_a_key_and_obeyed_witho
     keyed, open_ = _service(FreshnessVerifier(key)), _service(None)
     keyed.handle(start)
     open_.handle(start)
-    assert not keyed.running and keyed.control.auth["auth_failed"] == 1 and keyed.control_summary()["rejected"] == 1
+    assert not keyed.running and keyed.control.auth["auth_failed"] == 1 and keyed.control.summary()["rejected"] == 1
     assert keyed.events == [("control_refused", "auth_failed: 080#3510000000000000 not obeyed (1 auth_failed so far)")]
-    assert open_.running and open_.control_summary() == {"authenticated": False, "frames": 1, "rejected": 0}
+    assert open_.running and open_.control.summary() == {"authenticated": False, "frames": 1, "rejected": 0}
     signed = _secured(control_frame(key, int(Command.START), 1))
     open_.handle(signed)  # (no key: a secured frame is no control frame of this service; ignored)
     assert open_.control.frames == 1

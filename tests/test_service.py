@@ -143,7 +143,7 @@ def test_control_from_the_configured_id_only() -> None:
     frames = _frames(6.0)
     assert sum(len(svc.handle(m)) for m in frames[:600]) == 0 and svc.state is State.WAITING
     svc.handle(_ctrl(Command.START, 0))  # the DBC's ID, not the configured one: ignored
-    assert not svc.running and svc.control_rejected == 1
+    assert not svc.running and svc.control.rejected_total == 1
     svc.handle(_ctrl(Command.START, 0, arb=0x081))
     assert svc.running
     n = sum(len(svc.handle(m)) for m in frames[600:])
@@ -155,7 +155,7 @@ def test_control_from_the_configured_id_only() -> None:
     bad = _ctrl(Command.START, 3, arb=0x081)
     bad.data[0] ^= 0xFF  # wrong CRC: refused
     svc.handle(bad)
-    assert not svc.running and svc.control_rejected == 2
+    assert not svc.running and svc.control.rejected_total == 2
 
 
 def test_bad_frames_are_counted_never_raised_and_good_data_goes_on() -> None:
