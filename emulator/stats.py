@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
 from sdins.protocol.codec import Codec
+from sdins.protocol.json_types import JsonObject
 
 from .scenario import Scenario
 from .wire import FaultLog
@@ -74,7 +74,7 @@ class EmulatorStats:
     faults: FaultLog = field(default_factory=FaultLog)
     stopped_early: bool = False
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         late = self.lateness
         return {
             "samples": self.samples,
@@ -87,7 +87,7 @@ class EmulatorStats:
             "late_p50_us": late.percentile(50),
             "late_p99_us": late.percentile(99),
             "late_max_us": round(late.max_us, 1),
-            "faults": self.faults.as_dict(),
+            "faults": {**self.faults.as_dict()},
             "stopped_early": self.stopped_early,
         }
 

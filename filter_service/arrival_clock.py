@@ -48,7 +48,8 @@ import bisect
 import logging
 import math
 from collections import deque
-from typing import Any
+
+from sdins.protocol.json_types import JsonObject
 
 from .clock_line import (
     MIN_SPAN_SAMPLES,
@@ -333,7 +334,7 @@ class ArrivalClock(ClockLine):
             self._confirm(now + self.window_s, end=now)
         return self.losses
 
-    def state(self) -> dict[str, Any]:
+    def state(self) -> JsonObject:
         """The clock for the JSON's ``feed``: the first sample's due time (the first arrival's clock),
         the period and its difference from the nominal one, the largest and the last delay seen (s), the
         losses it found (in units) and the readings whose losses are not final yet."""

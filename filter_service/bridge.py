@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
 from .bridge_law import GAP_BUCKETS, MIN_POSITIONS, History, gap_bucket, interpolated
@@ -152,7 +153,7 @@ class Bridge:
         self.bridged = 0  # stream samples bridged (something of them filled in)
         self.gaps: Counter[str] = Counter()  # runs of them, by length class (:func:`gap_bucket`)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """What the bridge did, for the JSON's ``feed.samples`` (nothing on a clean stream): samples
         bridged, and the runs of them by length."""
         if not self.bridged:

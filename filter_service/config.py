@@ -159,9 +159,10 @@ class ErectionConfig:
             extra = sorted(set(data) - {"erection"})
             if extra:
                 raise ValueError(f"unknown key(s) {', '.join(map(repr, extra))} in {path}")
-            data = data["erection"]
-            if not isinstance(data, dict):
+            table = data["erection"]
+            if not isinstance(table, dict):
                 raise ValueError(f"{path}: [erection] must be a table")
+            data = table
         data = dict(data)
         base = cls() if base is None else base
         if "preset" in data:

@@ -17,6 +17,7 @@ import can
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import Command
 from sdins.protocol.e2e import e2e_crc
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.secoc import COMMAND_MASK, FreshnessVerifier, Verdict
 
 COMMANDS = (Command.START, Command.RESET, Command.STOP)
@@ -99,7 +100,7 @@ class ControlReader:
         """Control frames refused: on the control ID, and E2E-valid ones from another ID."""
         return self.rejected + self.elsewhere
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """The JSON's ``control``: whether control is authenticated, the frames on the control IDs, and
         with a key what was obeyed and what refused, by verdict."""
         out: dict[str, Any] = {

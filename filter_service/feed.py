@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.arrival import MeanStep
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.json_types import JsonObject
 
 from .arrival_clock import ArrivalClock
 from .bridge import Bridge, bridge_floor
@@ -169,7 +170,7 @@ class FeedSampler:
         inst = self.profile.gyro if kind == "gyro" else self.profile.accel
         return rounding_time_s(np.asarray(self._first[kind]), inst.resolution_si, self.period_s, self.mount, up_b)
 
-    def clock_state(self) -> dict[str, Any]:
+    def clock_state(self) -> JsonObject:
         """The arrival clock (:meth:`ArrivalClock.state`): offset, period, the largest delay, s."""
         return self.clock.state()
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.json_types import JsonObject
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -94,6 +95,6 @@ class FrontEnd(Protocol):
         """Why no sample came although ``received`` frames did (FAULT no_feed_frames)."""
         ...
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """The front end's part of the JSON's ``feed``."""
         ...

@@ -15,6 +15,7 @@ from typing import Any
 import can
 
 from sdins.protocol.feeds import FeedDecoder, FeedProfile, Reading
+from sdins.protocol.json_types import JsonObject
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
@@ -96,7 +97,7 @@ class CanFeedFront:
             f"{received} frames received ({self.other_frames} of other nodes; of its own refused: {why or 'none'})"
         )
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """The front end's part of the JSON's ``feed``: the frames by kind, the samples' time base, the
         clock, the J1939 source locked and the frame a sample starts with."""
         out: dict[str, Any] = {

@@ -14,9 +14,8 @@ content (an invalid status on both groups, a value beyond the profile's limits).
 
 from __future__ import annotations
 
-from typing import Any
-
 from sdins.protocol.feeds import Reading
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.serial.codec import SerialDecoder
 from sdins.protocol.serial.profile import SerialProfile
 
@@ -116,7 +115,7 @@ class SerialFeedFront:
             f"{self.profile.layout.length} bytes) in what came: {seen} (a wrong --feed, --rate or baud rate?)"
         )
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> JsonObject:
         """The front end's part of the JSON's ``feed``: the bytes and datagrams by kind, the samples'
         time base and the clock."""
         return {

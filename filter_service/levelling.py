@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD, EARTH_RATE_RAD_S, MERU_TO_RAD_S, RAD_TO_DEG
 
 from .config import ErectionConfig
@@ -127,7 +128,7 @@ class CoarseWindow:
         return level(window, self.feed_config, self.setup, self.front), window
 
 
-def feed_summary(front: FrontEnd, levelled: Levelled | None) -> dict[str, Any]:
+def feed_summary(front: FrontEnd, levelled: Levelled | None) -> JsonObject:
     """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
     out = front.summary()
     c = None if levelled is None else levelled.coarse

@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+from sdins.protocol.json_types import JsonObject
+
 from .exposition import epoch_families
 
 log = logging.getLogger(__name__)
@@ -309,7 +311,7 @@ class CampaignMonitor:
             self.rate.set(rate)
             self.eta.set(s["run_epochs_left"] / rate if rate > 0 else -1)
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> JsonObject:
         with self._lock:
             s = dict(self._state)
         elapsed = time.monotonic() - self._started

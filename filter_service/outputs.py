@@ -16,7 +16,7 @@ import can
 
 from sdins.protocol.progress import Progress
 
-from .results import EpochResult, ErectFrames
+from .results import EpochResult, ErectFrames, angles_arcsec
 from .service import ErectionService
 
 if TYPE_CHECKING:
@@ -187,8 +187,9 @@ class Outputs:
         """Epoch ``r`` on the status line (when there is one)."""
         if self.status is None:
             return
-        arc = r.to_json()
-        est, sig = arc["est_arcsec"], arc["sigma_arcsec"]
+        est, sig = angles_arcsec(r.est_body_rad), angles_arcsec(r.sigma_body_rad)
+        if est is None or sig is None:  # (every closed epoch has both)
+            return
         rx = self.service.rx
         total = f"/{self.total_s:g}" if self.total_s else ""
         self.status.show(

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from sdins.protocol.codec import Codec
 from sdins.protocol.contract import EPOCH_MODULO, EPOCH_TAG_MODULO, REJECTED_MAX, RX_COUNTER_MODULO, State
 from sdins.protocol.e2e import E2ESender
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.secoc import OutputSigner
 from sdins.protocol.units import MERU_TO_RAD_S, RAD_TO_ARCSEC
 
@@ -61,13 +62,9 @@ class EpochResult:
     rx_counts: tuple[int, int, int, int] = (0, 0, 0, 0)
     estimate_sent: bool = False  # its ERECT_Estimate went out at once, to the sink (the rest follow)
 
-    def to_json(self) -> dict[str, Any]:
-        def arcsec(v: FloatArray | None) -> dict[str, float] | None:
-            if v is None:
-                return None
-            return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
-
-        out = {
+    def to_json(self) -> JsonObject:
+        arcsec = angles_arcsec
+        out: JsonObject = {
             "epoch": self.epoch,
             "t_s": self.t_s,
             "sample_index": self.sample_index,
@@ -106,6 +103,13 @@ class EpochResult:
         if self.sway is not None:
             out["sway"] = self.sway
         return out
+
+
+def angles_arcsec(v: FloatArray | None) -> dict[str, float] | None:
+    """The body's angles (alpha, beta, gamma) ``v``, rad, by name in arcsec (the JSON's); None for None."""
+    if v is None:
+        return None
+    return {n: float(a * RAD_TO_ARCSEC) for n, a in zip(ANGLE_NAMES, v, strict=True)}
 
 
 def estimate_signals(epoch: int, est_body_rad: FloatArray) -> dict[str, float | int]:

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import Any
 
 
-def read_toml(path: str | Path, what: str) -> dict[str, Any]:
+def read_toml(path: str | Path, what: str) -> dict[str, object]:
     """A TOML file's content; ``ValueError`` naming the file and ``what`` it was to be otherwise.
 
     >>> read_toml("/nonexistent.toml", "the config")

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import can
@@ -136,7 +137,7 @@ class ReceiveClassifier:
         return self.rejected + also_rejected, c[FrameClass.WRONG_CRC], c[FrameClass.WRONG_SEQUENCE], self.e2e.lost
 
 
-def format_counts(counts: dict[str, int]) -> str:
+def format_counts(counts: Mapping[str, object]) -> str:
     """Non-zero counts as ``OK 9601, UNPROTECTED 900`` (or ``none``).
 
     >>> format_counts({"OK": 3, "WRONG_CRC": 0, "UNPROTECTED": 1})

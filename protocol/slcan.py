@@ -33,6 +33,7 @@ from typing import Any
 import can
 from can import BusABC, CanInitializationError, CanOperationError, Message
 
+from .json_types import JsonObject
 from .slcan_lines import BITRATE_CODES, MAX_LINE, LineSplitter, frame_to_line, parse_line
 
 __all__ = [
@@ -72,7 +73,7 @@ class LinkStats:
     def noise_lines(self) -> int:
         return sum(self.noise.values())
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> JsonObject:
         return {
             "frames": self.frames,
             "acks": self.acks,

@@ -10,6 +10,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from sdins.protocol.json_types import JsonObject
+
 from ..config import ErectionConfig
 
 FloatArray = NDArray[np.floating[Any]]
@@ -106,7 +108,7 @@ class SwayIdentified(NamedTuple):
     models_alive: int
     at_edge: bool
 
-    def as_dict(self) -> dict[str, Any]:
+    def as_dict(self) -> JsonObject:
         return {k: (round(v, 6) if isinstance(v, float) else v) for k, v in self._asdict().items()}
 
 

@@ -11,7 +11,7 @@ import shutil
 import signal
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from ..cliutil import StderrProgress, check_output_path
@@ -245,8 +245,9 @@ def _frames_text(service: ErectionService) -> str:
 
     text = format_counts(service.rx.summary())
     if service.front is not None:
+        frames = service.front.summary()["frames"]  # (a front end's frames by kind)
         text += (
-            f"; feed {service.front.profile.name}: {format_counts(service.front.summary()['frames'])}, "
+            f"; feed {service.front.profile.name}: {format_counts(frames if isinstance(frames, Mapping) else {})}, "
             f"other nodes' frames {service.front.other_frames}"
         )
         if service.feed_problem is not None:
