@@ -283,6 +283,22 @@ def _bridge(args: BenchOptions) -> dict[str, Any]:
     return {"bridge_cost": c}
 
 
+def _replay(args: BenchOptions) -> dict[str, Any]:
+    from .bench_replay import DURATION_S, bench_replay
+
+    rows = bench_replay(DURATION_S)
+    for r in rows:
+        unit = "frames" if r["feed"] != "stim300" else "datagrams"
+        reader = "python-can's LogReader" if unit == "frames" else "the capture's plain read"
+        print(
+            f"  sdins filter --replay, {DURATION_S:g} s of {r['feed']} at {r['rate_hz']:g} Hz "
+            f"({r['items']:,} {unit}): {r['service_s']:.2f} s, start-up {r['startup_s']:.2f} s, "
+            f"{r['service_per_s']:,.0f} {unit}/s at the margin; {reader} {r['reader_s']:.3f} s "
+            f"({r['reader_per_s']:,.0f}/s): the service {r['ratio_to_reader']:.1f}x its time"
+        )
+    return {"replay": rows}
+
+
 def _campaign(args: BenchOptions) -> dict[str, Any]:
     return {"campaign": bench_campaign()}
 
@@ -320,6 +336,7 @@ PARTS: tuple[Part, ...] = (
     Part("auth", _auth),
     Part("adaptive", _adaptive, service=True),
     Part("campaign", _campaign, service=True),
+    Part("replay", _replay, service=True),
     Part("bridge", _bridge),
     Part("loss", _loss, service=True),
     Part("cli", _cli),
