@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
@@ -244,7 +245,7 @@ class ServiceConfig:
 
     @functools.cached_property
     def nis_bound(self) -> float:
-        """The NIS's chi-square(2) quantile at ``nis_probability``."""
-        from scipy import stats
-
-        return float(stats.chi2.ppf(self.nis_probability, 2))
+        """The NIS's chi-square(2) quantile at ``nis_probability``: ``-2 ln(1 - p)``, chi-square with two
+        degrees of freedom being the exponential of mean 2 (no scipy.stats on the start-up's path: it
+        took 0.5-1.6 s to import; tests/test_config.py checks it against scipy's ``chi2.ppf``)."""
+        return -2.0 * math.log1p(-self.nis_probability)

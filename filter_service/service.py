@@ -112,7 +112,6 @@ class ErectionService(InputHealth):
         self.running = self.settings.autostart
         self.state = State.WAITING
         self._prepare_next = False
-        _ = self.settings.nis_bound  # scipy.stats is imported now, not at the first epoch's close
         self._level_floor = self.config.accel_bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2  # rad (b/g)
         self._reset_stream()
 

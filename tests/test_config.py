@@ -86,3 +86,15 @@ def test_presets_are_the_paper_cases() -> None:
     assert preset("large-tilt") == ErectionConfig()  # only the truth differs
     with pytest.raises(ValueError, match="expected one of"):
         preset("tau-2")
+
+
+@pytest.mark.parametrize("p", [0.6, 0.9, 0.95, 0.99, 0.999, 0.9999])
+def test_the_nis_bound_is_scipys_chi2_quantile_with_two_degrees_of_freedom(p: float) -> None:
+    """The closed form ``-2 ln(1 - p)`` against scipy's ``chi2.ppf(p, 2)``: equal to 4 ulps (1e-15
+    relative; the two round differently in the last bit), for the bound the NIS is judged by."""
+    from scipy import stats
+
+    from sdins.filter_service.config import ServiceConfig
+
+    got = ServiceConfig(nis_probability=p).nis_bound
+    assert got == pytest.approx(float(stats.chi2.ppf(p, 2)), rel=1e-15, abs=0.0), p
