@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from sdins.protocol.codec import Codec
+from sdins.protocol.codec import Codec, MessageCodec
 from sdins.protocol.contract import (
     TRUTH_SAMPLE_MODULO,
 )
@@ -74,7 +74,9 @@ class FeedFrameBuilder:
         return frames
 
 
-def truth_frames(truth: Any, truth_az: Any, truth_drift: Any, s: ImuSamples, j: int) -> list[Frame]:
+def truth_frames(
+    truth: MessageCodec, truth_az: MessageCodec, truth_drift: MessageCodec, s: ImuSamples, j: int
+) -> list[Frame]:
     """The contract's truth side channel for sample ``j`` of ``s`` (``EMU_Truth``, ``EMU_TruthAzimuth``,
     ``EMU_TruthDrift``; never faulted): a feed's frames carry it beside the IMU's on a CAN bus, a
     serial feed's in-process runs for scoring (a serial line has none)."""

@@ -236,7 +236,7 @@ class StepKernel:
         return int(self._nz[:, 0].sum())
 
     @property
-    def buffers(self) -> tuple[FloatArray, Any]:
+    def buffers(self) -> tuple[FloatArray, IntArray]:
         """The kernel's constants and work area, and Phi's sparsity pattern: the arguments
         :func:`epoch_kernel` takes after ``x`` and ``P`` (for a caller that calls it directly)."""
         return self._buf, self._nz

@@ -60,7 +60,7 @@ class CaptureListener(can.Listener):
 
         self.writer = CaptureWriter(path, baud)
 
-    def on_message_received(self, msg: Any) -> None:
+    def on_message_received(self, msg: tuple[float, bytes]) -> None:  # type: ignore[override]
         t, data = msg
         self.writer.write(data, t)
 
@@ -68,7 +68,7 @@ class CaptureListener(can.Listener):
         self.writer.close()
 
 
-def is_serial_link(bus: Any) -> bool:
+def is_serial_link(bus: object) -> bool:
     from sdins.protocol.serial.port import SerialReader
 
     return isinstance(bus, SerialReader)

@@ -244,9 +244,10 @@ class ServiceMonitor:
         self.server = MonitorServer(listen, self.registry, self.status, option)
         self.url = self.server.url
 
-    def epoch(self, record: dict[str, Any]) -> None:
+    def epoch(self, record: JsonObject) -> None:
         """One epoch's JSON line (the object written to ``--out``)."""
-        now = set(record.get("faults") or ())
+        faults = record.get("faults") or ()
+        now = {str(f) for f in faults} if isinstance(faults, list) else set()
         with self._lock:
             for reason in now - self._active:
                 self._raised[reason] = self._raised.get(reason, 0) + 1
@@ -257,7 +258,7 @@ class ServiceMonitor:
     def latency(self, seconds: float) -> None:
         self.latency_s.observe(seconds)
 
-    def status(self) -> dict[str, Any] | None:
+    def status(self) -> JsonObject | None:
         with self._lock:
             return self._last
 

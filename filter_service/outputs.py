@@ -16,7 +16,7 @@ import can
 
 from sdins.protocol.progress import Progress
 
-from .results import EpochResult, ErectFrames, angles_arcsec
+from .results import EpochResult, ErectFrames, FloatArray, angles_arcsec
 from .service import ErectionService
 
 if TYPE_CHECKING:
@@ -123,7 +123,7 @@ class Outputs:
         except can.CanError:
             self.send_failed += 1
 
-    def estimate(self, epoch: int, est_body_rad: Any) -> None:
+    def estimate(self, epoch: int, est_body_rad: FloatArray) -> None:
         """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the sink's estimate)."""
         if self.bus is None:
             return

@@ -14,7 +14,7 @@ the estimate in the outputs; estimation never reads it.
 from __future__ import annotations
 
 from collections import deque
-from typing import Any
+from collections.abc import Mapping
 
 from sdins.protocol.contract import TRUTH_SAMPLE_MODULO
 
@@ -33,7 +33,7 @@ class TruthStore:
         self._by_sample: dict[int, dict[str, float]] = {}
         self._order: deque[int] = deque()
 
-    def add(self, name: str, v: dict[str, Any]) -> None:
+    def add(self, name: str, v: Mapping[str, float]) -> None:
         """One decoded ``EMU_Truth``, ``EMU_TruthAzimuth`` or ``EMU_TruthDrift``."""
         key = int(v["TruthSample"])
         new = key not in self._by_sample

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -16,6 +17,8 @@ from .profile import FeedProfile, Instrument
 from .reading import Reading, quaternion_to_rotvec
 
 FloatArray = NDArray[np.floating[Any]]
+#: A frame's values by signal, physical units (cantools' ``decode``, choices not decoded)
+Values = Mapping[str, float]
 
 
 class SampleValues:
@@ -34,7 +37,7 @@ class SampleValues:
         self.ticks: int | None = None  # the last raw device time (None before the first)
         self._device_s = 0.0
 
-    def follows(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
+    def follows(self, new: Values, old: Values) -> bool:
         """True when the time frame ``new`` is the sample after ``old``'s (its time a period on, within
         half a period): a new sample, however soon it came (a burst), not a second time for this one."""
         p = self.profile
@@ -44,7 +47,7 @@ class SampleValues:
         per = p.period_s / p.tick_s
         return abs(step - per) <= 0.5 * per
 
-    def closer_time(self, new: dict[str, Any], old: dict[str, Any]) -> bool:
+    def closer_time(self, new: Values, old: Values) -> bool:
         """True when the time frame ``new`` is nearer the next sample's time than ``old`` (the last
         sample's time plus a period; without one, the first is kept)."""
         p = self.profile
@@ -53,13 +56,13 @@ class SampleValues:
             return False
         due = self.ticks + p.period_s / p.tick_s
 
-        def off(v: dict[str, Any]) -> float:
+        def off(v: Values) -> float:
             d = (int(v[p.time_signal.signal]) - due) % p.time_modulo  # type: ignore[union-attr]
             return min(d, p.time_modulo - d)
 
         return off(new) < off(old)
 
-    def reading(self, group: dict[str, dict[str, Any]], arrival_s: float, counter: int | None) -> list[Reading]:
+    def reading(self, group: Mapping[str, Values], arrival_s: float, counter: int | None) -> list[Reading]:
         p = self.profile
         device_s = None
         if p.time_signal is not None:
@@ -92,7 +95,7 @@ class SampleValues:
         self.ticks = ticks
         return self._device_s
 
-    def _vector(self, inst: Instrument, group: dict[str, dict[str, Any]]) -> FloatArray | None:
+    def _vector(self, inst: Instrument, group: Mapping[str, Values]) -> FloatArray | None:
         """An instrument's value in SI (sensor axes); None when none of its frames came, NaN on the axes
         whose frame did not (an instrument spread over several frames keeps the axes that came)."""
         try:
