@@ -350,17 +350,19 @@ def load_profile(name_or_path: str | Path) -> FeedProfile:
     ValueError
         Unknown name, unreadable or invalid file (the message names the key and what it expected).
     """
-    text = str(name_or_path)
-    if text in SHIPPED:
-        path = Path(str(resources.files("sdins.protocol.feeds").joinpath(f"{text}.toml")))
-        name = text
-    elif text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        name = path.stem
-    else:
-        raise ValueError(
-            f"unknown feed {text!r}: expected {NATIVE}, one of {', '.join(SHIPPED + SERIAL_SHIPPED)}, "
-            "or a path to a .toml profile"
-        )
+    expected = f"expected {NATIVE}, one of {', '.join(SHIPPED + SERIAL_SHIPPED)}, or a path to a .toml profile"
+    path, name = profile_file(name_or_path, SHIPPED, f"unknown feed {{!r}}: {expected}")
     data = read_toml(path, "the feed profile")
     return profile_from_mapping(data, name=name, path=path)
+
+
+def profile_file(name_or_path: str | Path, shipped: tuple[str, ...], unknown: str) -> tuple[Path, str]:
+    """The file of a shipped profile (one of ``shipped``, by name) or of a user's ``.toml`` (by path),
+    and the profile's name (a user's: the file's stem); ``ValueError(unknown.format(text))`` else."""
+    text = str(name_or_path)
+    if text in shipped:
+        return Path(str(resources.files("sdins.protocol.feeds").joinpath(f"{text}.toml"))), text
+    if text.endswith(".toml") or "/" in text:
+        path = Path(text)
+        return path, path.stem
+    raise ValueError(unknown.format(text))

@@ -15,13 +15,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any, cast
 
 from ..feeds.names import SERIAL_SHIPPED
 from ..feeds.profile import DEFAULT_LIMITS, QUANTITIES, UNITS, FloatArray, Instrument, SignalRef
-from ..feeds.profile_toml import GRADE_KEYS, LIMIT_KEYS, _choice, _number, _where, _wrap, parse_mount
+from ..feeds.profile_toml import GRADE_KEYS, LIMIT_KEYS, _choice, _number, _where, _wrap, parse_mount, profile_file
 from ..fields import read_toml
 from ..units import DEG_TO_RAD
 from .layout import FIELD_TYPES, ByteOrder, Checksum, Field, Layout
@@ -86,15 +85,8 @@ def load_serial_profile(name_or_path: str | Path) -> SerialProfile:
     ValueError
         Unknown name, unreadable or invalid file (the message names the key and what it expected).
     """
-    text = str(name_or_path)
-    if text in SERIAL_SHIPPED:
-        path = Path(str(resources.files("sdins.protocol.feeds").joinpath(f"{text}.toml")))
-        name = text
-    elif text.endswith(".toml") or "/" in text:
-        path = Path(text)
-        name = path.stem
-    else:
-        raise ValueError(f"unknown serial feed {text!r}: expected one of {', '.join(SERIAL_SHIPPED)} or a .toml path")
+    unknown = f"unknown serial feed {{!r}}: expected one of {', '.join(SERIAL_SHIPPED)} or a .toml path"
+    path, name = profile_file(name_or_path, SERIAL_SHIPPED, unknown)
     return serial_profile_from_mapping(read_toml(path, "the serial feed profile"), name=name, path=path)
 
 
