@@ -23,8 +23,10 @@ False
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import os
+import tty
 
 
 class PtyNameHeldError(ValueError):
@@ -114,6 +116,25 @@ class PtyLink:
                 pass
             os.close(self._fd)  # (the flock goes with it)
             self._fd = -1
+
+
+def open_raw_pty(link: str | None) -> tuple[int, int, str, PtyLink | None]:
+    """A pseudo-terminal in raw mode (no echo, no CR/LF translation before the peer sets its own): its
+    master and slave descriptors, the slave's path, and, with ``link``, the stable name it holds
+    (:class:`PtyLink`; both descriptors closed when the name cannot be taken, and the error raised)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    name = None
+    if link is not None:
+        try:
+            name = PtyLink(link, path)
+        except (OSError, ValueError):
+            for fd in (master, slave):
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+            raise
+    return master, slave, path, name
 
 
 def _pid_in(fd: int) -> int | None:

@@ -36,14 +36,13 @@ import sys
 import termios
 import threading
 import time
-import tty
 from collections import deque
 from typing import Any
 
 import can
 from can import BusABC, CanOperationError, Message
 
-from .pty_link import PtyLink
+from .pty_link import open_raw_pty
 from .slcan_lines import BITRATE_CODES, LineSplitter, frame_to_line, parse_line
 
 log = logging.getLogger(__name__)
@@ -80,9 +79,7 @@ class PtySlcanBus(BusABC):
         if bitrate is not None and bitrate not in BITRATE_CODES:
             known = ", ".join(map(str, BITRATE_CODES))
             raise ValueError(f"pty: bit rate {bitrate} bit/s is not an SLCAN rate ({known})")
-        self._master, self._slave = os.openpty()
-        tty.setraw(self._slave)  # no echo, no CR/LF translation before the peer sets it
-        self._path = os.ttyname(self._slave)
+        self._master, self._slave, self._path, self._name = open_raw_pty(link)
         os.set_blocking(self._master, False)
         self._write_timeout = float(write_timeout)
         self._splitter = LineSplitter()
@@ -96,17 +93,6 @@ class PtySlcanBus(BusABC):
         self.required_bitrate = bitrate
         self.bitrate: int | None = None
         self.link = link
-        self._name: PtyLink | None = None
-        if link is not None:
-            try:
-                self._name = PtyLink(link, self._path)
-            except (OSError, ValueError):
-                for fd in (self._master, self._slave):
-                    try:
-                        os.close(fd)
-                    except OSError:
-                        pass
-                raise
         self.channel_info = self._path
         self._is_shutdown = False
         super().__init__(channel=self._path, **kwargs)

@@ -22,12 +22,11 @@ import select
 import sys
 import termios
 import time
-import tty
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 from ..errors import LinkError
-from ..pty_link import PtyLink
+from ..pty_link import open_raw_pty
 from ..slcan import LinkLostError
 
 log = logging.getLogger(__name__)
@@ -171,12 +170,10 @@ class SerialPty:
     """
 
     def __init__(self, link: str | None = None, write_timeout: float = 1.0) -> None:
-        self._master, slave = os.openpty()
-        tty.setraw(slave)  # no echo, no CR/LF translation: the line carries bytes
+        self._master, slave, self.path, self._name = open_raw_pty(link)  # (the line carries bytes)
         attrs = termios.tcgetattr(slave)
         attrs[3] &= ~termios.ECHO
         termios.tcsetattr(slave, termios.TCSANOW, attrs)
-        self.path = os.ttyname(slave)
         os.close(slave)  # (only a reader holds it: the master sees when none does)
         os.set_blocking(self._master, False)
         self._poll = select.poll()
@@ -188,13 +185,6 @@ class SerialPty:
         self._ever_open = False
         self._gone_since: float | None = None
         self.link = link
-        self._name: PtyLink | None = None
-        if link is not None:
-            try:
-                self._name = PtyLink(link, self.path)
-            except (OSError, ValueError):
-                os.close(self._master)
-                raise
         self.channel_info = self.path
 
     @property
