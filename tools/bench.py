@@ -296,7 +296,7 @@ def _replay(args: BenchOptions) -> dict[str, Any]:
             f"{r['service_per_s']:,.0f} {unit}/s at the margin; {reader} {r['reader_s']:.3f} s "
             f"({r['reader_per_s']:,.0f}/s): the service {r['ratio_to_reader']:.1f}x its time"
         )
-    return {"replay": rows}
+    return {"replay": {"duration_s": DURATION_S, "rows": rows}}
 
 
 def _campaign(args: BenchOptions) -> dict[str, Any]:

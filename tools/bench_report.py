@@ -288,6 +288,21 @@ def _auth_cli_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
                 text,
             )
         )
+    if "replay" in r:
+        rp = r["replay"]
+        when = f" (measured {rp['measured']})" if "measured" in rp and rp["measured"] != m["date"] else ""
+        for row in rp["rows"]:
+            unit = "frames" if row["feed"] != "stim300" else "datagrams"
+            reader = "python-can's `LogReader`" if unit == "frames" else "the capture's plain read"
+            rows.append(
+                (
+                    f"`sdins filter --replay` of {rp['duration_s']:g} s of {row['feed']} at {row['rate_hz']:g} Hz "
+                    f"({row['items']:,} {unit}), its own process, beside {reader} of the same file{when}",
+                    f"{row['service_s']:.2f} s, start-up {row['startup_s']:.2f} s, {row['service_per_s']:,.0f} "
+                    f"{unit}/s at the margin; the reader {row['reader_s']:.3f} s ({row['reader_per_s']:,.0f}/s): "
+                    f"the service **x{row['ratio_to_reader']:.1f}** its time",
+                )
+            )
     if "cli_help" in r:
         c = r["cli_help"]
         when = f" (measured {c['measured']})" if "measured" in c and c["measured"] != m["date"] else ""
