@@ -9,9 +9,10 @@ it, and never asks which kind it is (the registry: :mod:`.fronts`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Generic, Protocol, TypeVar
 
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.feeds.reading import Reading
 from sdins.protocol.json_types import JsonObject
 
 from .feed import FeedSampler
@@ -98,3 +99,37 @@ class FrontEnd(Protocol):
     def summary(self) -> JsonObject:
         """The front end's part of the JSON's ``feed``."""
         ...
+
+
+class Decoder(Protocol):
+    """What a feed front end's decoder gives at the stream's end: the readings it still assembles."""
+
+    def flush(self) -> list[Reading]: ...
+
+
+D = TypeVar("D", bound=Decoder)
+
+
+class SampledFront(Generic[D]):
+    """What a feed profile's front ends share (CAN, serial): their ``decoder``'s readings placed on
+    the ``sampler``'s time base, and the stream's end. Each sets both and its own profile."""
+
+    setup: FeedSetup
+    decoder: D
+    sampler: FeedSampler
+
+    def samples(self, readings: list[Reading]) -> list[Sample]:
+        """The readings on the IMU's time base (an imputed sample first where some were lost)."""
+        return self.sampler.add_many(readings)
+
+    def reset(self) -> None:
+        """A new stream (RESET): the time base starts again; the counts go on."""
+        self.sampler = FeedSampler(self.sampler.profile, self.setup.mount)
+
+    def flush_readings(self) -> list[Sample]:
+        """The end of the stream: the readings still being assembled, as far as they came."""
+        return self.samples(self.decoder.flush())
+
+    def flush_losses(self) -> list[Sample]:
+        """... then the last losses, found now (an arrival-timed feed's)."""
+        return self.sampler.flush()

@@ -14,16 +14,15 @@ from typing import Any
 
 import can
 
-from sdins.protocol.feeds import FeedDecoder, FeedProfile, Reading
+from sdins.protocol.feeds import FeedDecoder, FeedProfile
 from sdins.protocol.json_types import JsonObject
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
-from .front_end import Read
-from .samples import Sample
+from .front_end import Read, SampledFront
 
 
-class CanFeedFront:
+class CanFeedFront(SampledFront[FeedDecoder]):
     """The front end of a CAN feed profile.
 
     Parameters
@@ -50,10 +49,6 @@ class CanFeedFront:
             bool(item.is_extended_id) or item.arbitration_id not in self._native_ids
         )
 
-    def reset(self) -> None:
-        """A new stream (RESET): the time base starts again; the frame counts go on."""
-        self.sampler = FeedSampler(self.profile, self.setup.mount)
-
     def read(self, item: object) -> Read:
         """One frame: the readings it completed; refused when it was the profile's own frame and not
         taken (a wrong DLC, CRC, source or value; the decoder counts why)."""
@@ -75,18 +70,6 @@ class CanFeedFront:
     def line_problem(self, now: float, after_s: float) -> str | None:
         """None: a CAN bus carries other nodes' frames too, and its own are found by ID."""
         return None
-
-    def samples(self, readings: list[Reading]) -> list[Sample]:
-        """The readings on the IMU's time base (an imputed sample first where some were lost)."""
-        return self.sampler.add_many(readings)
-
-    def flush_readings(self) -> list[Sample]:
-        """The end of the stream: the readings still being assembled, as far as they came."""
-        return self.samples(self.decoder.flush())
-
-    def flush_losses(self) -> list[Sample]:
-        """... then the last losses, found now (an arrival-timed feed's)."""
-        return self.sampler.flush()
 
     def no_frames_text(self, received: int) -> str:
         """Why no sample came although ``received`` frames did (FAULT no_feed_frames)."""

@@ -14,18 +14,16 @@ content (an invalid status on both groups, a value beyond the profile's limits).
 
 from __future__ import annotations
 
-from sdins.protocol.feeds import Reading
 from sdins.protocol.json_types import JsonObject
 from sdins.protocol.serial.codec import SerialDecoder
 from sdins.protocol.serial.profile import SerialProfile
 
 from .feed import FeedSampler
 from .feed_setup import FeedSetup
-from .front_end import Read
-from .samples import Sample
+from .front_end import Read, SampledFront
 
 
-class SerialFeedFront:
+class SerialFeedFront(SampledFront[SerialDecoder]):
     """The front end of a serial feed profile.
 
     Parameters
@@ -52,10 +50,6 @@ class SerialFeedFront:
         """True for a read of the line (a :class:`~sdins.protocol.serial.port.Chunk`, or a
         ``(time, bytes)`` pair); a CAN frame never is (a serial line carries none)."""
         return isinstance(item, tuple) and len(item) == 2 and isinstance(item[1], bytes | bytearray | memoryview)
-
-    def reset(self) -> None:
-        """A new stream (RESET): the time base starts again; the byte counts go on."""
-        self.sampler = FeedSampler(self.profile, self.setup.mount)
 
     def read(self, item: object) -> Read:
         """One read's bytes (module docstring): the readings they completed, the datagrams found
@@ -93,18 +87,6 @@ class SerialFeedFront:
         if self.first_s is None or now - self.first_s < after_s or self.decoder.counts["datagrams"]:
             return None
         return self.no_frames_text(0)
-
-    def samples(self, readings: list[Reading]) -> list[Sample]:
-        """The readings on the IMU's time base (an imputed sample first where some were lost)."""
-        return self.sampler.add_many(readings)
-
-    def flush_readings(self) -> list[Sample]:
-        """The end of the stream: what the framer holds is a datagram cut short (counted)."""
-        return self.samples(self.decoder.flush())
-
-    def flush_losses(self) -> list[Sample]:
-        """... then the last losses, found now (an arrival-timed feed's)."""
-        return self.sampler.flush()
 
     def no_frames_text(self, received: int) -> str:
         """Why no sample came although ``received`` datagrams (or none) did (FAULT no_feed_frames)."""
