@@ -65,7 +65,7 @@ def _handle_item(service: ErectionService, item: Any) -> list[Any]:
 
 def run_replay(
     service: ErectionService,
-    source: str | Path | Iterable[can.Message] | Iterable[tuple[float, bytes]],
+    source: str | Path | Iterable[can.Message | tuple[float, bytes]],
     outputs: Outputs,
     max_epochs: int | None = None,
     wrong_line_s: float | None = None,

@@ -2,14 +2,16 @@
 
 ``via="virtual"`` sends the emulator's frames over a python-can virtual bus and receives them through
 the service's Notifier and Listener (:func:`filter_service.live.run_live`); ``via="direct"`` hands the
-same frames to the service without a bus (for Monte Carlo over the estimation, where the bus only costs
-time).
+same frames to the service without a bus, through the replay's loop and the same sinks as every run
+(:func:`filter_service.live.run_replay`: the early estimate, the stale-input check on the frames' time;
+for Monte Carlo over the estimation, where the bus only costs time).
 """
 
 from __future__ import annotations
 
 import itertools
 import threading
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -21,10 +23,11 @@ from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
 from sdins.filter_service.config import ErectionConfig, ServiceConfig
 from sdins.filter_service.feed_setup import FeedSetup
-from sdins.filter_service.live import run_live
+from sdins.filter_service.live import run_live, run_replay
 from sdins.filter_service.outputs import Outputs
-from sdins.filter_service.results import EpochResult
+from sdins.filter_service.results import EpochResult, FloatArray
 from sdins.filter_service.service import ErectionService
+from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.serial.port import Chunk
 from sdins.protocol.transport import open_bus
 
@@ -71,33 +74,17 @@ def run_scenario(
     arrival jitter).
     """
     service = ErectionService(config, settings, feed=feed)
-    epochs: list[EpochResult] = []
     profile = None if feed is None else feed.profile
     mount = None if feed is None else feed.mount
     serial = profile is not None and profile.link == "serial"
-    if via == "direct":
-        source = FrameSource(scenario, service.codec, seed, feed=profile, mount=mount)
-        n = round(duration_s * scenario.rate_hz)
-        chunk = max(1, round(scenario.rate_hz))
-        jitter = np.random.default_rng(np.random.SeedSequence([seed, 0x717])) if jitter_s > 0 else None
-        T = scenario.period_s
-        done = 0
-        last = 0.0
-        while done < n:
-            m = min(chunk, n - done)
-            for fr in source.next(m):
-                t = (fr.k + 1) * T + (float(jitter.uniform(0.0, jitter_s)) if jitter is not None else 0.0)
-                last = max(last, t)  # frames keep their order on a bus
-                if serial and fr.imu:  # a serial IMU's datagram: the line's bytes, read at once
-                    epochs += service.handle(Chunk(last, fr.data))
-                    continue
-                msg = can.Message(
-                    arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended, timestamp=last
-                )
-                epochs += service.handle(msg)
-            done += m
-        epochs += service.finish()
-        return RunResult(epochs, service)
+    if via == "direct":  # the replay's loop and sinks (the stale check on the frames' time, the early estimate)
+        items = _direct_items(scenario, service, seed, duration_s, profile, mount, serial, jitter_s)
+        direct = _Collect(service, None, out)
+        try:
+            run_replay(service, items, direct)
+        finally:
+            direct.close()
+        return RunResult(direct.results, service)
     if via != "virtual":
         raise ValueError(f"via must be 'direct' or 'virtual', got {via!r}")
     if serial:
@@ -120,8 +107,41 @@ def run_scenario(
     return RunResult(outputs.results, service)
 
 
+def _direct_items(
+    scenario: Scenario,
+    service: ErectionService,
+    seed: int,
+    duration_s: float,
+    profile: Profile | None,
+    mount: FloatArray | None,
+    serial: bool,
+    jitter_s: float,
+) -> Iterator[can.Message | Chunk]:
+    """The emulator's frames as the service would receive them, one at a time (a serial IMU's
+    datagrams as the line's reads), each stamped with its sample's end plus the seeded jitter."""
+    source = FrameSource(scenario, service.codec, seed, feed=profile, mount=mount)
+    n = round(duration_s * scenario.rate_hz)
+    chunk = max(1, round(scenario.rate_hz))
+    jitter = np.random.default_rng(np.random.SeedSequence([seed, 0x717])) if jitter_s > 0 else None
+    T = scenario.period_s
+    done = 0
+    last = 0.0
+    while done < n:
+        m = min(chunk, n - done)
+        for fr in source.next(m):
+            t = (fr.k + 1) * T + (float(jitter.uniform(0.0, jitter_s)) if jitter is not None else 0.0)
+            last = max(last, t)  # frames keep their order on a bus
+            if serial and fr.imu:  # a serial IMU's datagram: the line's bytes, read at once
+                yield Chunk(last, fr.data)
+                continue
+            yield can.Message(
+                arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended, timestamp=last
+            )
+        done += m
+
+
 class _Collect(Outputs):
-    def __init__(self, service: ErectionService, bus: can.BusABC, out: str | None) -> None:
+    def __init__(self, service: ErectionService, bus: can.BusABC | None, out: str | None) -> None:
         super().__init__(service, bus=bus, out=out)
         self.results: list[EpochResult] = []
 
