@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
@@ -257,7 +258,7 @@ class Scenario(_Section):
         )
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any], *, name: str = "custom", where: str = "scenario") -> Scenario:
+    def from_mapping(cls, data: Mapping[str, object], *, name: str = "custom", where: str = "scenario") -> Scenario:
         """Build a scenario from parsed TOML, refusing unknown keys (named with their table)."""
         data = dict(data)
 

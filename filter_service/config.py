@@ -16,9 +16,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from sdins.protocol.contract import ERECT_CONTROL_ID
 from sdins.protocol.fields import check_fields, num, read_toml
@@ -129,7 +130,7 @@ class ErectionConfig:
         return dataclasses.replace(self, **changes)
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any], *, where: str = "config") -> ErectionConfig:
+    def from_mapping(cls, data: Mapping[str, object], *, where: str = "config") -> ErectionConfig:
         """Build a config from a mapping, refusing unknown keys.
 
         Raises
@@ -144,7 +145,7 @@ class ErectionConfig:
                 f"unknown key(s) {', '.join(map(repr, unknown))} in {where}; "
                 f"expected some of: {', '.join(sorted(known))}"
             )
-        return cls(**data)
+        return cls(**cast("dict[str, Any]", data))  # (each value checked by the fields: check_fields)
 
     @classmethod
     def from_toml(cls, path: str | Path, base: ErectionConfig | None = None) -> ErectionConfig:

@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,7 +74,7 @@ class FeedSetup:
             raise ValueError(f"heading_sigma_deg must be in (0, 180] deg, got {self.heading_sigma_deg!r}")
 
 
-def feed_filter_config(profile: Profile, overrides: dict[str, Any] | None = None) -> ErectionConfig:
+def feed_filter_config(profile: Profile, overrides: Mapping[str, object] | None = None) -> ErectionConfig:
     """The filter's configuration for a feed: the profile's ``[grade]``, then the user's keys over it."""
     base = {**profile.grade, **(overrides or {})}
     return ErectionConfig.from_mapping(base, where=f"feed {profile.name!r} config")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Mapping
 from typing import Any
 
 from sdins.protocol.codec import Codec
@@ -71,7 +72,7 @@ class NativeFront:
         """The stream's sample period, s (None until an ``IMU_Status`` said it)."""
         return self.pairer.period_s
 
-    def frame(self, name: str, v: dict[str, Any]) -> tuple[list[Sample], str | None]:
+    def frame(self, name: str, v: Mapping[str, float]) -> tuple[list[Sample], str | None]:
         """One E2E-valid IMU frame's values: the samples it completed, and what became of it when it was
         an ``IMU_Status``: the kind of problem when it cannot be used (then refused, counted here, and no
         sample), ``"restarted"`` when the IMU restarted behind the last sample (the E2E sequence begins
@@ -102,7 +103,7 @@ class NativeFront:
         """The end of the stream: the samples still waiting for frames (imputed)."""
         return self.pairer.flush()
 
-    def _status_problem(self, v: dict[str, Any]) -> tuple[str, str] | None:
+    def _status_problem(self, v: Mapping[str, float]) -> tuple[str, str] | None:
         """Why an E2E-valid ``IMU_Status`` cannot be used (a kind and a sentence), or None.
 
         Before the stream starts its period must divide the epoch; once it runs the period must stay

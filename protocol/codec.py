@@ -26,7 +26,7 @@ from typing import Any
 
 import can
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from .crc import crc8_many
 from .dbc import E2E_COUNTER_SIGNAL, E2E_CRC_SIGNAL, Contract, MessageSpec, SignalSpec, load_contract
@@ -132,7 +132,7 @@ class MessageCodec:
         """Whether byte 0 holds the E2E CRC of the frame (True for an unprotected message)."""
         return not self.e2e or data[0] == e2e_crc(self.frame_id, data)
 
-    def decode_many(self, payloads: NDArray[np.uint8]) -> dict[str, NDArray[Any]]:
+    def decode_many(self, payloads: NDArray[np.uint8]) -> dict[str, NDArray[np.int64] | NDArray[np.float64]]:
         """Decode N frames at once.
 
         Parameters
@@ -224,9 +224,7 @@ class MessageCodec:
             v |= (self._raw(s, values[s.name], saturate) & ((1 << s.length) - 1)) << s.start
         return v
 
-    def encode_many(
-        self, values: Mapping[str, NDArray[Any]], counters: NDArray[np.integer[Any]] | None = None
-    ) -> NDArray[np.uint8]:
+    def encode_many(self, values: Mapping[str, ArrayLike], counters: ArrayLike | None = None) -> NDArray[np.uint8]:
         """Encode N frames at once (values already in range); returns shape (N, length) uint8."""
         arrays = {k: np.asarray(v) for k, v in values.items()}
         missing = self._names - arrays.keys()

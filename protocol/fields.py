@@ -35,7 +35,7 @@ import dataclasses
 import math
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import TypeVar
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, object]:
@@ -55,20 +55,24 @@ def read_toml(path: str | Path, what: str) -> dict[str, object]:
         raise ValueError(f"{path}: not valid TOML ({what}): {exc}") from exc
 
 
+Number = TypeVar("Number", int, float)  # a num field's type: its default's
+
+
 def num(
-    default: float,
+    default: Number,
     unit: str = "",
     *,
     gt: float | None = None,
     ge: float | None = None,
     le: float | None = None,
     integer: bool = False,
-) -> Any:
-    """A numeric dataclass field with its unit and bounds (``gt``: >, ``ge``: >=, ``le``: <=)."""
+) -> Number:
+    """A numeric dataclass field with its unit and bounds (``gt``: >, ``ge``: >=, ``le``: <=); typed as
+    its default, as :func:`dataclasses.field` is."""
     return dataclasses.field(default=default, metadata={"unit": unit, "gt": gt, "ge": ge, "le": le, "integer": integer})
 
 
-def check_fields(obj: Any, where: str = "") -> None:
+def check_fields(obj: object, where: str = "") -> None:
     """Check every :func:`num` field of a dataclass instance (floats stored as ``float``).
 
     Parameters
@@ -83,6 +87,8 @@ def check_fields(obj: Any, where: str = "") -> None:
         Not a number (or not an integer), not finite, or out of bounds: one line naming the field,
         the bound with its unit, and the value.
     """
+    if not dataclasses.is_dataclass(obj):
+        raise ValueError(f"{where}check_fields takes a dataclass instance, got {type(obj).__name__}")
     for f in dataclasses.fields(obj):
         m = f.metadata
         if "unit" not in m:

@@ -26,11 +26,12 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from typing import Any
+from typing import Any, cast
 
 import can
 import cantools.j1939
 import numpy as np
+from cantools.database.can import Message
 from numpy.typing import NDArray
 
 from ..crc import crc8
@@ -102,7 +103,7 @@ class FeedDecoder:
         self.profile = profile
         self.source = source
         self.counts: Counter[str] = Counter()
-        self._by_key: dict[int, Any] = {}
+        self._by_key: dict[int, Message] = {}
         for m in profile.db.messages:
             key = cantools.j1939.pgn_from_frame_id(m.frame_id) if profile.ids == "j1939" else m.frame_id
             self._by_key[key] = m
@@ -132,7 +133,7 @@ class FeedDecoder:
     def extended(self) -> bool:
         return self.profile.ids != "standard"
 
-    def message_for(self, msg: can.Message) -> Any | None:
+    def message_for(self, msg: can.Message) -> Message | None:
         """The profile's message for a frame's ID, or None (an ID this profile does not know)."""
         if bool(msg.is_extended_id) != self.extended:
             return None
@@ -163,7 +164,8 @@ class FeedDecoder:
                 self.counts["bad_crc"] += 1
                 return []
         try:
-            values = m.decode(data, decode_choices=False)
+            # (numbers only: choices not decoded, and a feed profile's messages are not containers)
+            values = cast("dict[str, float]", m.decode(data, decode_choices=False))
         except Exception:  # cantools' own errors: a payload its layout cannot take
             self.counts["bad_value"] += 1
             return []

@@ -10,7 +10,10 @@ reading may take (each refusal a kind the decoder counts).
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, cast
+
+from cantools.database.can import Message
 
 from .profile import FeedProfile
 
@@ -47,16 +50,16 @@ class FrameJudge:
             self._checks[m.name] = checks
         return checks
 
-    def why(self, m: Any, data: bytes, values: dict[str, Any]) -> str | None:
+    def why(self, m: Message, data: bytes, values: Mapping[str, float]) -> str | None:
         """Why a decoded frame of the profile's is no reading, or None: a J1939 parameter in its
         reserved ranges (SAE J1939-71: ``error_indicator``, ``not_available``, ``reserved_value``), one
         of the profile's ``[invalid]`` raw values (``invalid_value``), or a value beyond what an IMU on
         a pad can read (``[limits]``: ``beyond_limits``)."""
         p = self.profile
         checks = self._checks_for(m)
-        raw: dict[str, Any] | None = None
-        if p.ids == "j1939" or p.invalid:
-            raw = m.decode(data, decode_choices=False, scaling=False)
+        raw: dict[str, float] | None = None
+        if p.ids == "j1939" or p.invalid:  # (raw integers: not scaled, choices not decoded)
+            raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
         if p.ids == "j1939" and raw is not None:
             for sig, length, *_ in checks:
                 if length in J1939_VALID_MAX and int(raw[sig]) > J1939_VALID_MAX[length]:

@@ -15,6 +15,7 @@ ValueError: unknown feed 'nonesuch': expected native, one of bosch-mm7, j1939, .
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -77,7 +78,7 @@ def _choice(name: str, key: str, v: Any, options: tuple[str, ...]) -> str:
     return str(v)
 
 
-def parse_mount(values: Any, where: str = "mount") -> FloatArray:
+def parse_mount(values: object, where: str = "mount") -> FloatArray:
     """Nine numbers, row-major, a rotation (orthonormal, determinant +1 within 1e-6): shape (3, 3).
 
     >>> parse_mount("0,0,1, 1,0,0, 0,1,0")[0].tolist()
@@ -195,8 +196,12 @@ def _load_dbc(name: str, base: Path, dbc: Any) -> Any:
         raise ValueError(f"{_where(name, 'dbc')}: {path} is not a valid DBC: {exc}") from exc
 
 
-def profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> FeedProfile:
+def profile_from_mapping(data: Mapping[str, object], *, name: str, path: Path) -> FeedProfile:
     """Validate a profile's TOML content (``path``: where it came from; its DBC is next to it)."""
+    return _profile_from_toml(dict(data), name, path)
+
+
+def _profile_from_toml(data: dict[str, Any], name: str, path: Path) -> FeedProfile:
     unknown = sorted(set(data) - TOP_KEYS)
     if unknown:
         raise ValueError(

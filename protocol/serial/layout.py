@@ -16,14 +16,18 @@ only; what a field means and its scale are the profile's).
 from __future__ import annotations
 
 import struct
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..crc import Crc
 from ..errors import DecodeError
+
+#: A datagram's fields' raw values by name: an int, or a float for a float type
+RawValues = dict[str, int | float]
 
 #: type name: (size in bytes, struct code or None for 24-bit integers, signed)
 FIELD_TYPES: dict[str, tuple[int, str | None, bool]] = {
@@ -118,9 +122,9 @@ class FieldReader:
         """The fields read, in the datagram's order."""
         return tuple(x[0] for x in self._plan)
 
-    def one(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+    def one(self, datagram: bytes | bytearray | memoryview) -> RawValues:
         """The fields' raw values of one datagram (an int, or a float for a float type)."""
-        out: dict[str, Any] = {}
+        out: RawValues = {}
         for name, at, size, fmt, signed, order in self._plan:
             if fmt is None:
                 out[name] = int.from_bytes(datagram[at : at + size], order, signed=signed)
@@ -245,7 +249,7 @@ class Layout:
             return False
         return not self.terminator or bytes(datagram[self.length - len(self.terminator) :]) == self.terminator
 
-    def unpack(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+    def unpack(self, datagram: bytes | bytearray | memoryview) -> RawValues:
         """The fields' raw values of one whole datagram."""
         if len(datagram) != self.length:
             raise DecodeError(f"expected a datagram of {self.length} bytes, got {len(datagram)}")
@@ -260,11 +264,11 @@ class Layout:
                 raise DecodeError(f"expected {c.kind} {want:#0{2 + 2 * c.size}x}, got {got:#0{2 + 2 * c.size}x}")
         return self.unpack_unchecked(datagram)
 
-    def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+    def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> RawValues:
         """The fields' raw values of a datagram already checked (a framer's): no header or checksum check."""
         return self._all.one(datagram)
 
-    def pack(self, values: dict[str, Any]) -> bytes:
+    def pack(self, values: Mapping[str, float]) -> bytes:
         """A whole datagram of the fields' raw ``values`` (every field named; integers in range)."""
         missing = [f.name for f in self.fields if f.name not in values]
         if missing:
@@ -276,7 +280,7 @@ class Layout:
             body += self.check_value(body).to_bytes(self.checksum.size, self.checksum.order)
         return bytes(body + self.terminator)
 
-    def pack_many(self, columns: dict[str, Any], m: int) -> list[bytes]:
+    def pack_many(self, columns: Mapping[str, ArrayLike], m: int) -> list[bytes]:
         """``m`` whole datagrams at once: ``columns`` maps every field to its ``m`` raw values (an array,
         or one value for all); the same bytes as ``m`` calls of :meth:`pack` (ValueError naming the
         field for a value out of range)."""

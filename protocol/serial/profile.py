@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -224,8 +225,12 @@ def _instrument(name: str, kind: str, d: Any, layout: Layout | MtData2Layout) ->
     return Instrument(quantity, refs, unit, to_si, None, resolution, wrap), status, valid
 
 
-def serial_profile_from_mapping(data: dict[str, Any], *, name: str, path: Path) -> SerialProfile:
+def serial_profile_from_mapping(data: Mapping[str, object], *, name: str, path: Path) -> SerialProfile:
     """Validate a serial profile's TOML content (``path``: where it came from)."""
+    return _serial_profile_from_toml(dict(data), name, path)
+
+
+def _serial_profile_from_toml(data: dict[str, Any], name: str, path: Path) -> SerialProfile:
     _keys(name, "the profile", data, TOP_KEYS)
     if data.get("link", "serial") != "serial":
         raise ValueError(f"{_where(name, 'link')} must be 'serial' for a datagram profile, got {data.get('link')!r}")

@@ -21,13 +21,14 @@ any order on the line): its components are fields as a fixed :class:`~.layout.La
 from __future__ import annotations
 
 import struct
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import DecodeError
-from .layout import Checksum, Field
+from .layout import Checksum, Field, RawValues
 
 PREAMBLE = 0xFA
 BID_MASTER = 0xFF
@@ -231,7 +232,7 @@ class MtData2Layout(XbusFraming):
             i += 3 + datagram[i + 2]
         return i == end
 
-    def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+    def unpack_unchecked(self, datagram: bytes | bytearray | memoryview) -> RawValues:
         """The components' raw values of a checked Xbus message (raises :class:`UnreadableMessageError`)."""
         mid, data = data_of(bytes(datagram))
         if mid != MID_MTDATA2:
@@ -242,7 +243,7 @@ class MtData2Layout(XbusFraming):
             got = dict(items(data))
         except ValueError as e:
             raise UnreadableMessageError("bad_items", str(e)) from None
-        out: dict[str, Any] = {}
+        out: RawValues = {}
         for item, size, fmt in self._plan:
             payload = got.get(item.xdi)
             if payload is None:
@@ -259,7 +260,7 @@ class MtData2Layout(XbusFraming):
             out.update(zip(COMPONENTS[item.name][0], fmt.unpack(payload), strict=True))
         return out
 
-    def unpack(self, datagram: bytes | bytearray | memoryview) -> dict[str, Any]:
+    def unpack(self, datagram: bytes | bytearray | memoryview) -> RawValues:
         """:meth:`unpack_unchecked` of a message whose framing and checksum are checked first."""
         raw = bytes(datagram)
         if not raw.startswith(self.header):
@@ -268,7 +269,7 @@ class MtData2Layout(XbusFraming):
             raise DecodeError(f"expected a whole Xbus message with a zero byte sum, got {raw.hex()}")
         return self.unpack_unchecked(raw)
 
-    def pack(self, values: dict[str, Any]) -> bytes:
+    def pack(self, values: Mapping[str, float]) -> bytes:
         """One MTData2 message of the items' components (every component named)."""
         missing = [f.name for f in self.fields if f.name not in values]
         if missing:
@@ -284,7 +285,7 @@ class MtData2Layout(XbusFraming):
                 raise ValueError(f"item {item.name}: {comps} do not fit {item.type}: {e}") from None
         return message(MID_MTDATA2, mtdata2(entries))
 
-    def pack_many(self, columns: dict[str, Any], m: int) -> list[bytes]:
+    def pack_many(self, columns: Mapping[str, ArrayLike], m: int) -> list[bytes]:
         """``m`` messages: :meth:`pack` of each row of ``columns`` (arrays of ``m``, or one value for all)."""
         cols = {k: np.broadcast_to(np.asarray(v), (m,)) for k, v in columns.items()}
         return [self.pack({k: v[i] for k, v in cols.items()}) for i in range(m)]
