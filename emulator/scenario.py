@@ -24,7 +24,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from sdins.protocol.fields import check_fields, num
 
@@ -234,8 +234,8 @@ class Scenario(_Section):
         """Samples between accumulated-count frames."""
         return round(self.rate_hz / self.accum_rate_hz)
 
-    def replace(self, **changes: Any) -> Scenario:
-        return dataclasses.replace(self, **changes)
+    def replace(self, **changes: object) -> Scenario:
+        return dataclasses.replace(self, **cast("dict[str, Any]", changes))  # (the fields check their values)
 
     def at_rate(self, rate_hz: float) -> Scenario:
         """The scenario at another sample rate (``--rate``); the truth and accumulated-count frames keep

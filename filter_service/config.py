@@ -125,9 +125,9 @@ class ErectionConfig:
             if lo > hi:
                 raise ValueError(f"{lo_name} must be <= {hi_name}, got {lo} > {hi} {unit}")
 
-    def replace(self, **changes: Any) -> ErectionConfig:
+    def replace(self, **changes: object) -> ErectionConfig:
         """Return a copy with ``changes`` applied (validated like the constructor)."""
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **cast("dict[str, Any]", changes))  # (the fields check their values)
 
     @classmethod
     def from_mapping(cls, data: Mapping[str, object], *, where: str = "config") -> ErectionConfig:

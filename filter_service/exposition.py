@@ -3,15 +3,22 @@ the run and its state, the estimate, the frames and faults, the link, the feed a
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from typing import Any
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any, cast
+
+if TYPE_CHECKING:
+    from prometheus_client.core import Metric
 
 STATES = ("WAITING", "ALIGNING", "CONVERGED", "FAULT")
 
 
-def epoch_families(record: dict[str, Any], epochs_seen: int, raised: dict[str, int]) -> Iterator[Any]:
-    """The metric families of one epoch's JSON line, ``epochs_seen`` epochs in, ``raised`` the times
-    each fault was raised so far."""
+def epoch_families(record: Mapping[str, object], epochs_seen: int, raised: Mapping[str, int]) -> Iterator[Metric]:
+    """The metric families of one epoch's JSON line (:meth:`~.results.EpochResult.to_json`'s object),
+    ``epochs_seen`` epochs in, ``raised`` the times each fault was raised so far."""
+    yield from _families(cast("dict[str, Any]", record), epochs_seen, raised)  # (the JSON's known shape)
+
+
+def _families(record: dict[str, Any], epochs_seen: int, raised: Mapping[str, int]) -> Iterator[Any]:
     yield from _run_families(record, epochs_seen)
     yield from _estimate_families(record)
     yield from _frame_and_fault_families(record, raised)
@@ -58,7 +65,7 @@ def _estimate_families(record: dict[str, Any]) -> Iterator[Any]:
         yield nis
 
 
-def _frame_and_fault_families(record: dict[str, Any], raised: dict[str, int]) -> Iterator[Any]:
+def _frame_and_fault_families(record: dict[str, Any], raised: Mapping[str, int]) -> Iterator[Any]:
     from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 
     frames = CounterMetricFamily("sdins_frames", "Frames received, by class", labels=["class"])

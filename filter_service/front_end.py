@@ -9,7 +9,7 @@ it, and never asks which kind it is (the registry: :mod:`.fronts`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Generic, Protocol, TypeVar
+from typing import Generic, Protocol, TypeVar
 
 from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.feeds.reading import Reading
@@ -26,8 +26,8 @@ class Read:
 
     Attributes
     ----------
-    readings : list
-        The readings it completed, in order (for :meth:`FrontEnd.samples`).
+    readings : list of Reading
+        The readings it completed, in order, in sensor axes and SI (for :meth:`FrontEnd.samples`).
     frames : int
         The profile's frames (a serial line's datagrams) found in it: the service's ``frames_total``.
     refused : int
@@ -36,7 +36,7 @@ class Read:
         When it came (the host's clock, or the recording's): a reading's time, for the stale check.
     """
 
-    readings: list[Any]
+    readings: list[Reading]
     frames: int = 0
     refused: int = 0
     time_s: float = 0.0
@@ -65,7 +65,7 @@ class FrontEnd(Protocol):
         """One item: the readings it completed and what it held of the profile's frames."""
         ...
 
-    def samples(self, readings: list[Any]) -> list[Sample]:
+    def samples(self, readings: list[Reading]) -> list[Sample]:
         """Readings on the IMU's time base (a sample with something lost, and those after it, once bridged)."""
         ...
 

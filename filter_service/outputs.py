@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
@@ -29,7 +29,7 @@ log = logging.getLogger(__name__)
 SERIAL_REFUSALS = ("bad_checksum", "invalid_status", "beyond_limits", "cut_short", "missing_item")
 
 
-def frames_text(feed: dict[str, Any] | None, total: int, rejected: int) -> str:
+def frames_text(feed: Mapping[str, object] | None, total: int, rejected: int) -> str:
     """The status line's frame counts: a serial line's datagrams, those refused by reason and its noise
     bytes; else the contract's frames (``total``, ``rejected``).
 
@@ -39,7 +39,7 @@ def frames_text(feed: dict[str, Any] | None, total: int, rejected: int) -> str:
     'frames 3600 rejected 2'
     """
     if feed is not None and feed.get("link") == "serial":
-        f = feed.get("frames") or {}
+        f = _table(feed.get("frames"))
         why = {k: f[k] for k in SERIAL_REFUSALS if f.get(k)}
         reasons = f" ({', '.join(f'{k} {v}' for k, v in why.items())})" if why else ""
         noise = f.get("noise_bytes", 0)
@@ -47,20 +47,25 @@ def frames_text(feed: dict[str, Any] | None, total: int, rejected: int) -> str:
     return f"frames {total} rejected {rejected}"
 
 
-def loss_text(feed: dict[str, Any] | None) -> str:
+def loss_text(feed: Mapping[str, object] | None) -> str:
     """The status line's account of a feed's losses (empty on a clean stream): samples bridged, and
     the share of the level's sigma they cost.
 
     >>> loss_text({"samples": {"bridged": 223, "sigma_share": {"beta": 0.41, "gamma": 0.4}}})
     '  bridged 223 (41% of sigma)'
     """
-    samples = (feed or {}).get("samples") or {}
+    samples = _table((feed or {}).get("samples"))
     n = samples.get("bridged")
     if not n:
         return ""
-    share = samples.get("sigma_share") or {}
+    share = _table(samples.get("sigma_share"))
     worst = max(share.values(), default=None)
     return f"  bridged {n}" + ("" if worst is None else f" ({100 * worst:.0f}% of sigma)")
+
+
+def _table(value: object) -> Mapping[str, Any]:
+    """A JSON object's table (a mapping), or an empty one for anything else (a status line never fails)."""
+    return value if isinstance(value, Mapping) else {}
 
 
 class Outputs:

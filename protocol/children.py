@@ -6,7 +6,7 @@ PR_SET_PDEATHSIG``), so a parent killed with SIGKILL leaves no process behind; e
 does what its Ctrl-C does (its files complete).
 
 >>> import sys
->>> p = spawn([sys.executable, "-c", "print('child')"], stdout=subprocess.PIPE, text=True)
+>>> p = spawn([sys.executable, "-c", "print('child')"], stdout=subprocess.PIPE)
 >>> p.communicate()[0].strip(), p.returncode
 ('child', 0)
 """
@@ -16,8 +16,9 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-from collections.abc import Callable, Sequence
-from typing import Any
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import IO
 
 
 def death_signal() -> Callable[[], None] | None:
@@ -44,6 +45,15 @@ def death_signal() -> Callable[[], None] | None:
     return in_child
 
 
-def spawn(cmd: Sequence[str], **popen: Any) -> subprocess.Popen[Any]:
-    """``subprocess.Popen(cmd, **popen)``, the child ending with this process (:func:`death_signal`)."""
-    return subprocess.Popen(list(cmd), preexec_fn=death_signal(), **popen)
+def spawn(
+    cmd: Sequence[str],
+    *,
+    stdout: int | IO[str] | None = None,
+    stderr: int | IO[str] | None = None,
+    cwd: str | Path | None = None,
+    env: Mapping[str, str] | None = None,
+) -> subprocess.Popen[str]:
+    """``subprocess.Popen(cmd, ..., text=True)``, the child ending with this process (:func:`death_signal`)."""
+    return subprocess.Popen(
+        list(cmd), preexec_fn=death_signal(), stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=True
+    )

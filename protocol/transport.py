@@ -142,7 +142,7 @@ def _bitrate(text: str, rate: str) -> int:
     return v
 
 
-def open_bus(spec: BusSpec | str, **kwargs: Any) -> can.BusABC:
+def open_bus(spec: BusSpec | str, **kwargs: object) -> can.BusABC:
     """Open the bus of a spec with ``can.Bus(interface=..., channel=...)``.
 
     Raises

@@ -258,7 +258,7 @@ def _start(
     before the IMU talks), each in ``procs`` as soon as it runs; the emulator, the service, its relay."""
     spec = plan.spec
     if spec.is_pty:  # the emulator makes the link, then waits for its peer
-        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         procs.append(emu)
         line = emu.stdout.readline() if emu.stdout else ""
         if not line.startswith("pty: "):
@@ -269,13 +269,13 @@ def _start(
         filter_bus = f"{'serial' if plan.serial else 'slcan'}:{line.split()[1]}"
     else:
         filter_bus = spec.text
-    filt = spawn([*CLI, *plan.filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    filt = spawn([*CLI, *plan.filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     procs.append(filt)
     relay = _Relay(filt)
     if not relay.listening(filt):  # (its own line: the service has opened the link)
         raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
     if not spec.is_pty:  # the service listens before the IMU starts talking
-        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         procs.append(emu)
     return emu, filt, relay
 

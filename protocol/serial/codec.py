@@ -28,6 +28,7 @@ from collections import Counter
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..feeds.encode import rotvec_to_quaternion
 from ..feeds.profile import FloatArray, Instrument
@@ -355,7 +356,7 @@ class SerialEncoder:
         *,
         status: int = 0,
         latency_us: int = 0,
-        invalid: Any = None,
+        invalid: ArrayLike | None = None,
         **extra: int,
     ) -> list[bytes]:
         """The next ``m`` datagrams: :meth:`datagram` of each row of ``gyro`` and ``accel`` (m, 3), at
