@@ -119,7 +119,7 @@ class SerialDatagramBuilder:
     def __init__(
         self, scenario: Scenario, codec: Codec, profile: Any, mount: NDArray[np.floating[Any]] | None = None
     ) -> None:
-        from sdins.protocol.serial.codec import SerialEncoder
+        from sdins.protocol.serial.encode import SerialEncoder
 
         self.sc = scenario
         self.profile = profile

@@ -333,7 +333,7 @@ def _stim300_datagrams(rate_hz: float, seconds: float) -> bytes:
     """A STIM300 at ``rate_hz`` on a still, level pad: its datagrams as the line carries them."""
     import numpy as np
 
-    from sdins.protocol.serial.codec import SerialEncoder
+    from sdins.protocol.serial.encode import SerialEncoder
     from sdins.protocol.serial.profile import load_serial_profile, with_rate
 
     p = with_rate(load_serial_profile("stim300"), rate_hz)

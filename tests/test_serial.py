@@ -13,7 +13,8 @@ import pytest
 from sdins.protocol.crc import Crc, crc8
 from sdins.protocol.feeds.names import SERIAL_SHIPPED
 from sdins.protocol.serial import Checksum, DatagramFramer, Field, Layout, xbus
-from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
+from sdins.protocol.serial.codec import SerialDecoder
+from sdins.protocol.serial.encode import SerialEncoder
 from sdins.protocol.serial.profile import SerialProfile, load_serial_profile, serial_profile_from_mapping, with_rate
 from sdins.protocol.units import DEG_TO_RAD
 

@@ -172,7 +172,8 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
 def _serial_decoder_alone_per_s(p: Any, n: int = 20_000) -> float:
     """Datagrams per second through the serial decoder alone (framer and scaling, no filter): ``n``
     datagrams of profile ``p`` in memory, fed as a port's 4096-byte reads."""
-    from sdins.protocol.serial.codec import SerialDecoder, SerialEncoder
+    from sdins.protocol.serial.codec import SerialDecoder
+    from sdins.protocol.serial.encode import SerialEncoder
 
     rng = np.random.default_rng(1)
     stream = b"".join(SerialEncoder(p).datagrams(rng.normal(0, 1e-6, (n, 3)), rng.normal(0, 1e-4, (n, 3))))
