@@ -218,13 +218,10 @@ class FeedSampler:
         last, self._last_reading = self._last_reading, r
         if last is None or self.profile.counter_modulo > 1:
             return False
-        steps = {
-            k: step
-            for k in ("gyro", "accel")
-            if getattr(r, k) is not None
-            and getattr(last, k) is not None
-            and (step := float(np.sum(np.abs(getattr(r, k) - getattr(last, k))))) == step  # (an axis lost: NaN)
-        }
+        steps: dict[str, float] = {}
+        for k, a, b in (("gyro", r.gyro, last.gyro), ("accel", r.accel, last.accel)):
+            if a is not None and b is not None and (step := float(np.abs(a - b).sum())) == step:  # (an axis lost: NaN)
+                steps[k] = step
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
             # late: in a burst (and before the clock knows the stream: a late start's queue may be one)
             late = not self.clock.ready or self.clock.delay(self._slot_next, r.arrival_s) > 0.5 * self.clock.period_s

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 from typing import Any, cast
 
 import can
@@ -109,6 +110,7 @@ class FeedDecoder:
             self._by_key[key] = m
         self._needed = set(profile.messages)
         self._judge = FrameJudge(profile)
+        self._scaling: dict[str, list[tuple[str, Callable[[float, bool], float]]]] = {}
         self._last_values: dict[str, dict[str, Any]] = {}  # each message's values in the last sample given out
         self._group: dict[str, dict[str, float]] = {}
         self._open: dict[int, tuple[dict[str, dict[str, Any]], float]] = {}  # counter: (frames, last arrival)
@@ -128,6 +130,15 @@ class FeedDecoder:
             m0 = profile.db.get_message_by_name(profile.messages[0])
             sig = m0.get_signal_by_name(crc.signal)
             self._crc_byte = sig.start // 8
+
+    def _scalings(self, m: Message) -> list[tuple[str, Callable[[float, bool], float]]]:
+        """Message ``m``'s signals with their raw-to-physical conversion (cantools' ``raw_to_scaled``)."""
+        scalings = self._scaling.get(m.name)
+        if scalings is None:
+            scalings = self._scaling[m.name] = [
+                (s.name, cast("Callable[[float, bool], float]", s.conversion.raw_to_scaled)) for s in m.signals
+            ]
+        return scalings
 
     @property
     def extended(self) -> bool:
@@ -165,11 +176,13 @@ class FeedDecoder:
                 return []
         try:
             # (numbers only: choices not decoded, and a feed profile's messages are not containers)
-            values = cast("dict[str, float]", m.decode(data, decode_choices=False))
+            raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
         except Exception:  # cantools' own errors: a payload its layout cannot take
             self.counts["bad_value"] += 1
             return []
-        if (why := self._judge.why(m, data, values)) is not None:
+        # (scaled as cantools scales: each signal's conversion, once; the judge reads the raw integers too)
+        values = {name: scale(raw[name], False) for name, scale in self._scalings(m) if name in raw}
+        if (why := self._judge.why(m, raw, values)) is not None:
             self.counts[why] += 1  # the profile's frame, but no reading: never believed
             return []
         self.counts["frames"] += 1

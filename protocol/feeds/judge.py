@@ -11,7 +11,6 @@ reading may take (each refusal a kind the decoder counts).
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, cast
 
 from cantools.database.can import Message
 
@@ -34,7 +33,7 @@ class FrameJudge:
         self.profile = profile
         self._checks: dict[str, list[tuple[str, int, str, float, float, str | None]]] = {}
 
-    def _checks_for(self, m: Any) -> list[tuple[str, int, str, float, float, str | None]]:
+    def _checks_for(self, m: Message) -> list[tuple[str, int, str, float, float, str | None]]:
         """The measurement signals of message ``m`` to judge: (signal, bit length, instrument quantity,
         to SI per unit, the limit in SI per second, the exponent signal in the same frame or None)."""
         checks = self._checks.get(m.name)
@@ -50,22 +49,20 @@ class FrameJudge:
             self._checks[m.name] = checks
         return checks
 
-    def why(self, m: Message, data: bytes, values: Mapping[str, float]) -> str | None:
+    def why(self, m: Message, raw: Mapping[str, float], values: Mapping[str, float]) -> str | None:
         """Why a decoded frame of the profile's is no reading, or None: a J1939 parameter in its
         reserved ranges (SAE J1939-71: ``error_indicator``, ``not_available``, ``reserved_value``), one
         of the profile's ``[invalid]`` raw values (``invalid_value``), or a value beyond what an IMU on
-        a pad can read (``[limits]``: ``beyond_limits``)."""
+        a pad can read (``[limits]``: ``beyond_limits``). ``raw`` are the frame's raw integers (not
+        scaled, choices not decoded), ``values`` the same scaled to physical units."""
         p = self.profile
         checks = self._checks_for(m)
-        raw: dict[str, float] | None = None
-        if p.ids == "j1939" or p.invalid:  # (raw integers: not scaled, choices not decoded)
-            raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
-        if p.ids == "j1939" and raw is not None:
+        if p.ids == "j1939":
             for sig, length, *_ in checks:
                 if length in J1939_VALID_MAX and int(raw[sig]) > J1939_VALID_MAX[length]:
                     top = int(raw[sig]) >> (length - 8)  # the parameter's most significant byte
                     return "not_available" if top == 0xFF else "error_indicator" if top == 0xFE else "reserved_value"
-        if p.invalid and raw is not None:
+        if p.invalid:
             for ref, bad in p.invalid.items():
                 if ref.message == m.name and int(raw[ref.signal]) in bad:
                     return "invalid_value"

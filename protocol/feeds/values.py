@@ -111,7 +111,7 @@ class SampleValues:
                 [float(group[r.message][r.signal]) if r.message in group else math.nan for r in inst.signals]
             )
             came = np.array([r.message in group for r in inst.signals])
-            if not np.all(np.isfinite(part[came])):
+            if not np.isfinite(part[came]).all():
                 self.counts["bad_value"] += 1
                 return None
             out: FloatArray = part * (inst.to_si * scale)
@@ -127,7 +127,7 @@ class SampleValues:
                 return None
             return quaternion_to_rotvec(raw)
         value = raw * (inst.to_si * scale)
-        if not np.all(np.isfinite(value)):
+        if not np.isfinite(value).all():
             self.counts["bad_value"] += 1
             return None
         return value
