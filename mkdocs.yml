@@ -9,6 +9,7 @@ nav:
   - Home: index.md
   - Using a real IMU: feeds.md
   - The live link: live-link.md
+  - SocketCAN and vcan0: vcan.md
   - The adaptive filter: adaptive.md
   - Campaigns: campaigns.md
   - Reading the results: outputs.md

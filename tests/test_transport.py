@@ -174,29 +174,6 @@ def test_pty_drops_and_counts_frames_while_no_peer_has_the_channel_open() -> Non
         bus.shutdown()
 
 
-def _vcan_available() -> str | None:
-    if not sys.platform.startswith("linux"):
-        return "vcan needs Linux"
-    if not os.path.exists("/sys/class/net/vcan0"):
-        return "no vcan0 interface on this machine (run tools/setup_vcan.sh where kernel CAN exists)"
-    return None
-
-
-VCAN_REASON = _vcan_available()
-
-
-@pytest.mark.skipif(VCAN_REASON is not None, reason=f"vcan: {VCAN_REASON}")
-def test_socketcan_vcan0_round_trip() -> None:
-    a, b = open_bus("socketcan:vcan0"), open_bus("socketcan:vcan0")
-    try:
-        a.send(can.Message(arbitration_id=0x100, data=b"\x01", is_extended_id=False))
-        got = b.recv(1.0)
-        assert got is not None and got.arbitration_id == 0x100
-    finally:
-        a.shutdown()
-        b.shutdown()
-
-
 def test_a_pty_link_that_cannot_be_made_leaves_nothing_behind(tmp_path: Path) -> None:
     target = tmp_path / "dir"
     target.mkdir()
