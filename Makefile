@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo reproduce test test-slow test-loaded lint docs bench soak clean link browser
+.PHONY: demo reproduce test test-slow test-vcan test-loaded lint docs bench soak clean link browser
 
 # The package is installed editable in strict mode (a tree of links to the files, which mypy reads too);
 # `link` links it again when a module was added or removed (a find and a cmp when nothing changed).
@@ -63,7 +63,11 @@ bench: link
 	$(VENV)/bin/sdins bench --json docs/bench.json --table docs/performance.md
 
 test-slow: link
-	$(PY) -m pytest -m slow tests
+	$(PY) -m pytest -m slow tests -n 2 --durations=15
+
+# the tests marked vcan, for real: vcan0 on a Debian kernel in a small VM (qemu; tools/vm/, docs/vcan.md)
+test-vcan: link
+	PY=$(PY) tools/vm/test_vcan.sh
 
 # the suite with every core kept busy by another process (tools/loaded_test.sh)
 test-loaded: link
