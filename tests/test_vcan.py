@@ -31,6 +31,7 @@ from sdins.filter_service.live import End, run_live, run_replay
 from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.contract import State
+from sdins.protocol.receive import FrameClass
 from sdins.protocol.transport import open_bus
 
 IFACE = "vcan0"
@@ -155,10 +156,10 @@ def _epochs(path: Path) -> list[dict[str, object]]:
 @needs_can_utils
 def test_candump_of_a_live_run_on_vcan0_replays_to_the_live_json(tmp_path: Path) -> None:
     """The emulator on vcan0 (real-time pace, as far as the VM holds it), the service beside it reading
-    its socket; ``candump -L`` records the bus. That log replayed through the service gives the live
-    run's estimates: the same frames with the kernel's timestamps (the one timestamp each socket of the
-    interface is given: candump writes them to the microsecond, arrival jitter the filter never reads for
-    the contract's frames, timed by the IMU), so the same epochs, field for field."""
+    its socket, ``cangen`` noise beside both (counted, harmless); ``candump -L`` records the bus. That
+    log replayed through the service gives the live run's epochs, field for field: the same frames with
+    the kernel's timestamps (each socket of the interface is given the one stamp; candump writes it to
+    the microsecond, and the contract's samples are timed by the IMU, not by their arrival)."""
     log = tmp_path / "vcan0.log"
     dump = _candump(log)
     stop = threading.Event()
@@ -170,10 +171,15 @@ def test_candump_of_a_live_run_on_vcan0_replays_to_the_live_json(tmp_path: Path)
             outputs = Outputs(service, bus=rx, out=tmp_path / "live.jsonl")
             worker = threading.Thread(target=lambda: ended.append(run_live(service, rx, outputs, stop=stop).end))
             worker.start()
+            # cangen's noise beside the run: random 29-bit IDs, lengths and data (the contract's IDs are
+            # 11-bit: whatever cangen draws, and it draws without a seed, no frame of it is the contract's)
+            noise = subprocess.Popen(["cangen", IFACE, "-e", "-g", "20"])
             try:
                 Emulator(load_scenario("baseline"), tx, seed=5, speed=1.0).run(8.0)  # (ends with EMU_EndOfStream)
                 worker.join(wall_s(60))
             finally:
+                noise.kill()
+                noise.wait(wall_s(10))
                 stop.set()
                 worker.join(wall_s(10))
                 outputs.close()
@@ -184,6 +190,7 @@ def test_candump_of_a_live_run_on_vcan0_replays_to_the_live_json(tmp_path: Path)
         dump.terminate()
         dump.wait(wall_s(10))
     assert ended == [End.END_OF_STREAM]
+    assert service.rx.counts[FrameClass.WRONG_FRAME_TYPE] > 0  # cangen's frames, each counted
     live = _epochs(tmp_path / "live.jsonl")
     assert len(live) == 8
     again = ErectionService()
