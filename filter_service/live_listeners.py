@@ -4,6 +4,7 @@ outlives its Notifier (a recording kept across reconnects)."""
 
 from __future__ import annotations
 
+import errno
 import queue
 import threading
 import time
@@ -14,6 +15,9 @@ import can
 from sdins.protocol.slcan import LinkLostError
 
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
+#: a reader's errors that say the link is gone at once: a SocketCAN interface down or removed (the
+#: kernel reports it once on each socket bound to it, which then reads nothing)
+LINK_GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV})
 
 
 class ServiceListener(can.Listener):
@@ -54,8 +58,8 @@ class ServiceListener(can.Listener):
         # python-can's Notifier ends its thread on an exception unless a listener handles it
         # (python-can issues #907, #1667): count it, back off a little, and keep reading.
         now = time.monotonic()
-        if isinstance(exc, LinkLostError):  # not a reader error: the link's end (reported as such)
-            self.link_lost = str(exc)
+        if isinstance(exc, LinkLostError) or _link_gone(exc):  # not a reader error: the link's end
+            self.link_lost = str(exc) if isinstance(exc, LinkLostError) else f"the interface went down: {exc}"
             time.sleep(0.05)
             return
         self.errors += 1
@@ -68,6 +72,13 @@ class ServiceListener(can.Listener):
 
     def stop(self) -> None:
         pass
+
+
+def _link_gone(exc: Exception) -> bool:
+    """A reader's error that is the link's end (:data:`LINK_GONE_ERRNOS`): python-can's
+    ``CanOperationError`` carries the errno as its ``error_code``, an ``OSError`` as its ``errno``."""
+    code = exc.error_code if isinstance(exc, can.CanError) else getattr(exc, "errno", None)
+    return code in LINK_GONE_ERRNOS
 
 
 class Forward(can.Listener):

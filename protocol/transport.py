@@ -142,6 +142,21 @@ def _bitrate(text: str, rate: str) -> int:
     return v
 
 
+SYS_CLASS_NET = Path("/sys/class/net")  # Linux's network interfaces (a SocketCAN interface is one)
+IFF_UP = 0x1  # an interface's flags: administratively up (linux/if.h)
+
+
+def interface_down(name: str, net: Path | None = None) -> bool:
+    """True when network interface ``name`` exists and is down (``ip link set NAME down``): a SocketCAN
+    socket binds to it, and reads nothing, without a word. False when it is up or not there (the open
+    says why). ``net``: the interfaces' folder (:data:`SYS_CLASS_NET`)."""
+    try:
+        flags = int(((SYS_CLASS_NET if net is None else net) / name / "flags").read_text(encoding="ascii").strip(), 16)
+    except (OSError, ValueError):
+        return False
+    return not flags & IFF_UP
+
+
 def open_bus(spec: BusSpec | str, **kwargs: object) -> can.BusABC:
     """Open the bus of a spec with ``can.Bus(interface=..., channel=...)``.
 
@@ -151,13 +166,16 @@ def open_bus(spec: BusSpec | str, **kwargs: object) -> can.BusABC:
         For a bad spec.
     LinkError
         For a bus python-can cannot open, in one line: which bus and why (a driver that is not
-        installed, a machine without kernel CAN, a port that is not there).
+        installed, a machine without kernel CAN, a port that is not there, a SocketCAN interface that
+        is down).
     """
     import can
 
     if isinstance(spec, str):
         spec = parse_bus_spec(spec)
     name = spec.text or spec.interface
+    if spec.interface == "socketcan" and spec.channel and interface_down(spec.channel):
+        raise LinkError(f"cannot open bus {name!r}: {spec.channel} is down (ip link set {spec.channel} up)")
     try:
         return can.Bus(interface=spec.interface, channel=spec.channel, **{**spec.kwargs, **kwargs})
     except OSError as exc:

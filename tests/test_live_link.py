@@ -446,3 +446,20 @@ def test_control_dry_run_prints_the_frame_for_cansend() -> None:
     service.handle(msg)
     assert service.control.frames == 1 and service.control.rejected_total == 0
     assert service.state is State.ALIGNING  # RESET obeyed: the filter back to its prior, aligning
+
+
+def test_a_socketcan_interface_going_down_is_a_lost_link_at_once_not_a_reader_error() -> None:
+    """``ip link set vcan0 down``: the kernel reports ENETDOWN once on each socket bound to it (python-can
+    raises it as ``CanOperationError`` with the errno), and the socket then reads nothing, so the reader
+    never fails for a second: the listener takes that errno as the link's end at once. Any other error
+    is counted and read past (tests/test_vcan.py does it on a real kernel)."""
+    import errno
+
+    from sdins.filter_service.live_listeners import ServiceListener
+
+    listener = ServiceListener()
+    listener.on_error(can.CanOperationError("Failed to receive: Input/output error", errno.EIO))
+    assert listener.errors == 1 and listener.link_lost is None
+    listener.on_error(can.CanOperationError("Error receiving: Network is down", errno.ENETDOWN))
+    assert listener.errors == 1  # (not a reader error)
+    assert listener.link_lost == "the interface went down: Error receiving: Network is down [Error Code 100]"

@@ -214,3 +214,23 @@ def test_a_pty_hub_is_one_bus_for_its_links_peers() -> None:
         for p in peers:
             p.shutdown()
         hub.shutdown(drain_timeout=0)
+
+
+def test_a_socketcan_interface_that_is_down_is_refused_in_one_line(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A SocketCAN socket binds to an interface that is down and reads nothing, without a word: the
+    open says so instead (and ``--reconnect`` keeps trying until it is up). The flags are the kernel's
+    (``/sys/class/net/NAME/flags``, IFF_UP the lowest bit), here a folder of this test's."""
+    from sdins.protocol import transport
+    from sdins.protocol.errors import LinkError
+
+    for name, flags in (("vcan8", "0x40c1"), ("vcan9", "0x40c0")):  # (up; down: what ip link set shows)
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "flags").write_text(f"{flags}\n")
+    assert not transport.interface_down("vcan8", tmp_path)
+    assert transport.interface_down("vcan9", tmp_path)
+    assert not transport.interface_down("vcan7", tmp_path)  # (not there: the open says why)
+    monkeypatch.setattr(transport, "SYS_CLASS_NET", tmp_path)
+    with pytest.raises(LinkError, match=r"^cannot open bus 'socketcan:vcan9': vcan9 is down \(ip link set vcan9 up\)$"):
+        open_bus("socketcan:vcan9")

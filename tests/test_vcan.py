@@ -10,6 +10,7 @@ one slack factor.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shutil
@@ -27,11 +28,13 @@ from timing import wait_until, wall_s
 from sdins.emulator.emulate import Emulator
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.config import ServiceConfig
-from sdins.filter_service.live import End, run_live, run_replay
+from sdins.filter_service.live import End, LiveResult, run_live, run_replay
 from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
 from sdins.protocol.contract import State
 from sdins.protocol.receive import FrameClass
+from sdins.protocol.secoc import FreshnessVerifier
+from sdins.protocol.secoc_keys import write_key
 from sdins.protocol.transport import open_bus
 
 IFACE = "vcan0"
@@ -96,31 +99,47 @@ def test_a_frame_from_cansend_arrives_with_the_kernels_timestamp() -> None:
         bus.shutdown()
 
 
+def _cansend(frame: str) -> None:
+    subprocess.run(["cansend", IFACE, frame], check=True, timeout=wall_s(15))
+
+
 @needs_can_utils
-def test_cansend_of_a_dry_run_start_frame_starts_a_waiting_service(capsys: pytest.CaptureFixture[str]) -> None:
-    """``sdins control start --dry-run`` prints the frame; ``cansend`` puts it on vcan0; the service
-    run with ``--wait-start`` (autostart off) leaves WAITING for it."""
+def test_cansend_starts_a_keyed_service_with_a_signed_frame_and_not_an_unsigned_or_forged_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``sdins control start --dry-run`` prints a frame; ``cansend`` puts it on vcan0. A service with a
+    control key, waiting for START (``--wait-start``): the unsigned START and a signed one with one bit of
+    its MAC flipped are refused (``auth_failed``, still WAITING); the signed one is obeyed."""
     from sdins.tools.cli import main
 
-    assert (
-        main(["control", "start", "--dry-run", "--counter", "1"]) == 0
-    )  # (in this process: a CLI's start is minutes here)
-    frame = capsys.readouterr().out.strip()
-    rx = open_bus(f"socketcan:{IFACE}")
-    service = ErectionService(service=ServiceConfig(autostart=False))
+    key = write_key(tmp_path / "control.key")
+    fv = tmp_path / "tx.fv"
+
+    def dry_run(*extra: str) -> str:  # (in-process: a CLI starts in minutes in the VM)
+        assert main(["control", "start", "--dry-run", *extra]) == 0
+        return capsys.readouterr().out.strip()
+
+    unsigned = dry_run("--counter", "1")
+    signed = dry_run("--key", str(tmp_path / "control.key"), "--freshness", str(fv))
+    ident, data = signed.split("#")
+    forged = f"{ident}#{data[:-1]}{int(data[-1], 16) ^ 1:X}"  # (the MAC's last bit)
+    rx = _reader()
+    service = ErectionService(service=ServiceConfig(autostart=False), control_verifier=FreshnessVerifier(key))
     outputs = Outputs(service)
     stop = threading.Event()
     worker = threading.Thread(target=run_live, args=(service, rx, outputs), kwargs={"stop": stop})
     try:
         worker.start()
-        assert service.state is State.WAITING
-        subprocess.run(["cansend", IFACE, frame], check=True, timeout=60)
-        wait_until(lambda: service.control.frames == 1, "the START frame to be read", timeout_s=60)
-        assert service.control.rejected_total == 0
-        assert service.state is not State.WAITING
+        for n, frame in enumerate((unsigned, forged), 1):
+            _cansend(frame)
+            wait_until(lambda n=n: service.control.auth["auth_failed"] == n, f"refusal {n}", timeout_s=60)
+            assert service.state is State.WAITING
+        _cansend(signed)
+        wait_until(lambda: service.control.auth["obeyed"] == 1, "the signed START to be obeyed", timeout_s=60)
+        assert service.state is not State.WAITING and service.control.auth["auth_failed"] == 2
     finally:
         stop.set()
-        worker.join(60)
+        worker.join(wall_s(10))
         rx.shutdown()
 
 
@@ -155,46 +174,101 @@ def _epochs(path: Path) -> list[dict[str, object]]:
 
 @needs_can_utils
 def test_candump_of_a_live_run_on_vcan0_replays_to_the_live_json(tmp_path: Path) -> None:
-    """The emulator on vcan0 (real-time pace, as far as the VM holds it), the service beside it reading
-    its socket, ``cangen`` noise beside both (counted, harmless); ``candump -L`` records the bus. That
-    log replayed through the service gives the live run's epochs, field for field: the same frames with
-    the kernel's timestamps (each socket of the interface is given the one stamp; candump writes it to
-    the microsecond, and the contract's samples are timed by the IMU, not by their arrival)."""
+    """The emulator on vcan0 (real-time pace, as far as the VM holds it), two services beside it each
+    reading its own socket (the first sends its outputs on the bus, the second hears them), ``cangen``
+    noise beside all (counted, harmless); ``candump -L`` records the bus. The two services give the
+    same epochs, and the log replayed through a third gives them too, field for field: the same frames
+    with the kernel's timestamps (each socket of the interface is given the one stamp; candump writes it
+    to the microsecond, and the contract's samples are timed by the IMU, not by their arrival)."""
     log = tmp_path / "vcan0.log"
     dump = _candump(log)
     stop = threading.Event()
     ended: list[End] = []
+    services = [ErectionService(), ErectionService()]
+    buses: list[can.BusABC] = []
+    outputs: list[Outputs] = []
+    workers: list[threading.Thread] = []
     try:
-        rx, tx = _reader(), open_bus(f"socketcan:{IFACE}")
+        buses += [_reader(), _reader(), open_bus(f"socketcan:{IFACE}")]
+        for n, service in enumerate(services):
+            rx = buses[n]
+            outputs.append(Outputs(service, bus=rx if n == 0 else None, out=tmp_path / f"live{n}.jsonl"))
+            run = functools.partial(run_live, service, rx, outputs[n], stop=stop)
+            workers.append(threading.Thread(target=lambda run=run: ended.append(run().end)))
+            workers[-1].start()
+        # cangen's noise beside the run: random 29-bit IDs, lengths and data (the contract's IDs are
+        # 11-bit: whatever cangen draws, and it draws without a seed, no frame of it is the contract's)
+        noise = subprocess.Popen(["cangen", IFACE, "-e", "-g", "20"])
         try:
-            service = ErectionService()
-            outputs = Outputs(service, bus=rx, out=tmp_path / "live.jsonl")
-            worker = threading.Thread(target=lambda: ended.append(run_live(service, rx, outputs, stop=stop).end))
-            worker.start()
-            # cangen's noise beside the run: random 29-bit IDs, lengths and data (the contract's IDs are
-            # 11-bit: whatever cangen draws, and it draws without a seed, no frame of it is the contract's)
-            noise = subprocess.Popen(["cangen", IFACE, "-e", "-g", "20"])
-            try:
-                Emulator(load_scenario("baseline"), tx, seed=5, speed=1.0).run(8.0)  # (ends with EMU_EndOfStream)
-                worker.join(wall_s(60))
-            finally:
-                noise.kill()
-                noise.wait(wall_s(10))
-                stop.set()
-                worker.join(wall_s(10))
-                outputs.close()
+            Emulator(load_scenario("baseline"), buses[2], seed=5, speed=1.0).run(8.0)  # (ends with EMU_EndOfStream)
+            for w in workers:
+                w.join(wall_s(60))
         finally:
-            rx.shutdown()
-            tx.shutdown()
+            noise.kill()
+            noise.wait(wall_s(10))
     finally:
+        stop.set()
+        for w in workers:
+            w.join(wall_s(10))
+        for o in outputs:
+            o.close()
+        for bus in buses:
+            bus.shutdown()
         dump.terminate()
         dump.wait(wall_s(10))
-    assert ended == [End.END_OF_STREAM]
-    assert service.rx.counts[FrameClass.WRONG_FRAME_TYPE] > 0  # cangen's frames, each counted
-    live = _epochs(tmp_path / "live.jsonl")
+    assert ended == [End.END_OF_STREAM] * 2
+    for service in services:
+        assert service.rx.counts[FrameClass.WRONG_FRAME_TYPE] > 0  # cangen's frames, each counted
+    live = _epochs(tmp_path / "live0.jsonl")
     assert len(live) == 8
+    assert _epochs(tmp_path / "live1.jsonl") == live
     again = ErectionService()
     replayed = Outputs(again, out=tmp_path / "replay.jsonl")
     run_replay(again, log, replayed)
     replayed.close()
     assert _epochs(tmp_path / "replay.jsonl") == live
+
+
+def _ip_link(state: str) -> None:
+    subprocess.run(["ip", "link", "set", IFACE, state], check=True, timeout=wall_s(15))
+
+
+def test_vcan0_taken_down_mid_run_is_link_lost_and_reconnect_carries_on(tmp_path: Path) -> None:
+    """``ip link set vcan0 down`` mid-run: the service's socket gets ENETDOWN once and would then read
+    nothing; it is FAULT ``link_lost`` at once (an event), the reopen is refused while the interface is
+    down (``vcan0 is down``) and, once it is up, the service carries on with its state and closes
+    epochs again, to the emulator's end of stream (``--reconnect``'s loop, in this process)."""
+    rx, tx = _reader(), open_bus(f"socketcan:{IFACE}")
+    service = ErectionService()
+    outputs = Outputs(service, out=tmp_path / "f.jsonl")
+    stop = threading.Event()
+    result: list[LiveResult] = []
+    opened = [rx]  # (each reopened bus is the caller's to shut down)
+    live = functools.partial(run_live, service, rx, outputs, stop=stop, reopen=_reader, on_bus=opened.append)
+    worker = threading.Thread(target=lambda: result.append(live()))
+    emulator = Emulator(load_scenario("baseline"), tx, seed=7, speed=1.0)
+    sender = threading.Thread(target=emulator.run, args=(30.0,))
+    try:
+        worker.start()
+        sender.start()
+        wait_until(lambda: outputs.epochs >= 3, "3 epochs before the interface goes down", timeout_s=120)
+        _ip_link("down")
+        wait_until(lambda: "link_lost" in service.faults, "link_lost", timeout_s=30)
+        at_loss = outputs.epochs
+        _ip_link("up")
+        wait_until(lambda: outputs.epochs >= at_loss + 3, "3 epochs after the interface came back", timeout_s=120)
+        sender.join(wall_s(120))
+        worker.join(wall_s(60))
+    finally:
+        _ip_link("up")  # (the next test's interface)
+        emulator.stop()
+        sender.join(wall_s(10))
+        stop.set()
+        worker.join(wall_s(10))
+        outputs.close()
+        for bus in [*opened, tx]:
+            bus.shutdown()
+    assert result and result[0].end is End.END_OF_STREAM and result[0].reconnects == 1
+    assert result[0].link_lost[0].startswith("the interface went down: "), result[0].link_lost
+    events = [e["event"] for e in map(json.loads, (tmp_path / "f.jsonl").read_text().splitlines()) if "event" in e]
+    assert events.count("link_lost") == 1 and events.count("link_restored") == 1, events
