@@ -39,6 +39,8 @@ ValueError: bus spec 'vcan0': expected a CAN bus (virtual:<channel>, socketcan:<
 from __future__ import annotations
 
 import errno
+import socket
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -193,3 +195,55 @@ def open_bus(spec: BusSpec | str, **kwargs: object) -> can.BusABC:
             f"cannot open bus {name!r}: the {spec.interface} driver is not usable on this machine "
             f"({type(exc).__name__}: {exc}); is the vendor's library installed?"
         ) from None
+
+
+RECEIVE_BUFFER_BYTES = 8 * 1024 * 1024  # a SocketCAN socket's receive buffer asked for (a 2-core VM's
+# Python falls behind a burst; the kernel's default, about 200 kB, then drops 7-32 % of a 10,000-frame run)
+SO_RCVBUFFORCE = 33  # linux/asm-generic/socket.h: SO_RCVBUF past net.core.rmem_max (CAP_NET_ADMIN)
+SO_MEMINFO = 55  # ... the socket's memory counters (Linux 4.6+), u32 each
+SK_MEMINFO_DROPS = 8  # linux/sock_diag.h: the index of the frames the socket dropped (its buffer full)
+SK_MEMINFO_VARS = 9
+
+
+def _raw_socket(bus: object) -> socket.socket | None:
+    """A SocketCAN bus's raw socket (python-can's ``SocketcanBus.socket``), or None for another bus."""
+    sock = getattr(bus, "socket", None)
+    return sock if isinstance(sock, socket.socket) and sock.family == getattr(socket, "AF_CAN", -1) else None
+
+
+def set_receive_buffer(bus: object, nbytes: int = RECEIVE_BUFFER_BYTES) -> int | None:
+    """Ask for a receive buffer of ``nbytes`` on a SocketCAN bus's socket: past ``net.core.rmem_max``
+    where the process may (``SO_RCVBUFFORCE``), else up to it. Returns what the kernel granted, bytes
+    (it doubles the request for its own bookkeeping), or None for a bus that is no SocketCAN socket."""
+    if nbytes <= 0:
+        raise ValueError(f"a receive buffer is a positive number of bytes, got {nbytes!r}")
+    sock = _raw_socket(bus)
+    if sock is None:
+        return None
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, SO_RCVBUFFORCE, nbytes)
+    except PermissionError:  # (no CAP_NET_ADMIN: what net.core.rmem_max allows)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, nbytes)
+    return int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+
+
+def receive_buffer(bus: object) -> int | None:
+    """A SocketCAN bus's receive buffer, bytes (None for another bus)."""
+    sock = _raw_socket(bus)
+    return None if sock is None else int(sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF))
+
+
+def kernel_drops(bus: object) -> int | None:
+    """The frames the kernel dropped at a SocketCAN bus's socket, its receive buffer being full
+    (``SO_MEMINFO``'s drops: python-can reads only the timestamp beside each frame, so it cannot tell);
+    None for another bus, or a kernel without the counter."""
+    sock = _raw_socket(bus)
+    if sock is None:
+        return None
+    try:
+        raw = sock.getsockopt(socket.SOL_SOCKET, SO_MEMINFO, 4 * SK_MEMINFO_VARS)
+    except OSError:
+        return None
+    if len(raw) <= 4 * SK_MEMINFO_DROPS:  # (a kernel older than the drops counter)
+        return None
+    return int(struct.unpack_from(f"{len(raw) // 4}I", raw)[SK_MEMINFO_DROPS])
