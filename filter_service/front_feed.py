@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import Any
 
 import can
+from can.typechecking import CanFilter
 
 from sdins.protocol.feeds import FeedDecoder, FeedProfile
 from sdins.protocol.json_types import JsonObject
@@ -42,6 +43,10 @@ class CanFeedFront(SampledFront[FeedDecoder]):
         self.sampler = FeedSampler(self.profile, setup.mount)
         self.other_frames = 0  # frames neither the profile's nor the contract's: counted, never a fault
         self._native_ids = frozenset(native_ids)
+
+    def can_filters(self) -> list[CanFilter]:
+        """The profile's frames as python-can receive filters (:meth:`FeedDecoder.can_filters`)."""
+        return self.decoder.can_filters()
 
     def takes(self, item: object) -> bool:
         """True for a CAN frame this front end reads (not one of the contract's 11-bit IDs)."""

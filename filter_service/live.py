@@ -29,9 +29,11 @@ from typing import Any
 
 import can
 
+from sdins.protocol.can_errors import BusErrors
 from sdins.protocol.errors import LinkError
 from sdins.protocol.record import replay
 from sdins.protocol.serial.port import Chunk
+from sdins.protocol.transport import kernel_drops, receive_buffer
 
 from .live_listeners import Forward, ServiceListener
 from .live_serial import ByteNotifier, CaptureListener, is_serial_capture, is_serial_link, serial_capture
@@ -110,14 +112,24 @@ class LiveResult:
     link_lost: list[str] = field(default_factory=list)  # why, each time
     wrong_line: str | None = None  # End.WRONG_LINE: what came instead of the feed's datagrams
     reconnects: int = 0
+    bus_errors: BusErrors = field(default_factory=BusErrors)  # the controller's error frames (SocketCAN)
+    kernel_drops: int | None = None  # frames the kernel dropped at the socket (SocketCAN; summed over reopens)
     collections: int = 0  # garbage collections run between epochs
     longest_collection_s: float = 0.0
 
 
-def _link_stats(bus: can.BusABC) -> dict[str, Any] | None:
+def _link_stats(bus: can.BusABC, listener: ServiceListener | None = None) -> dict[str, Any] | None:
+    """The link's counts for a JSON line: an SLCAN or serial link's own; a SocketCAN socket's kernel
+    drops and buffer; the error frames, once one came."""
     stats = getattr(bus, "stats", None)
     as_dict = getattr(stats, "as_dict", None)
-    return as_dict() if callable(as_dict) else None
+    out: dict[str, Any] = dict(as_dict()) if callable(as_dict) else {}
+    drops = kernel_drops(bus)
+    if drops is not None:
+        out.update(kernel_drops=drops, receive_buffer_bytes=receive_buffer(bus))
+    if listener is not None and listener.bus_errors.frames:
+        out.update(listener.bus_errors.as_dict())
+    return out or None
 
 
 def run_live(
@@ -163,7 +175,7 @@ def run_live(
         serial_baud = getattr(bus, "baud", None) if is_serial_link(bus) else None
         logger = CaptureListener(record_input, serial_baud) if serial_baud else can.Logger(record_input)
     result = LiveResult(End.STOPPED)
-    outputs.link = functools.partial(_link_stats, bus)
+    outputs.link = functools.partial(_link_stats, bus, listener)
     collector = PacedCollector(COLLECT_EVERY_S)
     try:
         with collector:
@@ -193,12 +205,21 @@ def run_live(
                 if on_bus is not None:
                     on_bus(bus)
     finally:
+        _add_drops(result, bus)
+        result.bus_errors = listener.bus_errors
         result.reader_errors = listener.errors
         result.last_reader_error = listener.last_error
         result.collections, result.longest_collection_s = collector.collections, collector.longest_s
         if logger is not None:
             logger.stop()
     return result
+
+
+def _add_drops(result: LiveResult, bus: can.BusABC) -> None:
+    """A SocketCAN socket's kernel drops into the run's (before it is shut down or reopened)."""
+    drops = kernel_drops(bus)
+    if drops is not None:
+        result.kernel_drops = (result.kernel_drops or 0) + drops
 
 
 def _refuse_line(service: ErectionService, outputs: Outputs) -> str:
@@ -229,6 +250,7 @@ def _after_loss(
         outputs.emit(service.finish())
         result.end = End.LINK_LOST
         return None
+    _add_drops(result, bus)
     try:  # the dead link's port goes before it is opened again
         bus.shutdown()
     except (can.CanError, OSError):
@@ -238,7 +260,7 @@ def _after_loss(
         outputs.emit(service.finish())
         result.end = End.STOPPED
         return None
-    outputs.link = functools.partial(_link_stats, new_bus)
+    outputs.link = functools.partial(_link_stats, new_bus, listener)
     listener.link_lost = None
     result.reconnects += 1
     service.restore_link()
@@ -294,6 +316,9 @@ def _pump(
     def handle(msg: can.Message) -> None:
         if done.is_set():
             return
+        if listener.bus_errors.bus_off > listener.bus_off_said:  # (an error frame, counted: said as it comes)
+            listener.bus_off_said = listener.bus_errors.bus_off
+            outputs.event("bus_off", f"an error frame says the CAN controller is bus-off ({listener.bus_off_said})")
         results = _handle_item(service, msg)
         if max_epochs is not None:  # (a feed's coarse window, or a serial read, closes several)
             results = results[: max(0, max_epochs - outputs.epochs)]

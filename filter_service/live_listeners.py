@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import can
 
+from sdins.protocol.can_errors import BusErrors
 from sdins.protocol.slcan import LinkLostError
 
 READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: the link is lost
@@ -39,12 +40,16 @@ class ServiceListener(can.Listener):
         self.errors = 0
         self.last_error: str | None = None
         self.link_lost: str | None = None
+        self.bus_errors = BusErrors()  # the controller's error frames (SocketCAN's), by class
+        self.bus_off_said = 0  # bus-off error frames said as an event so far
         self._failing_since: float | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
         self._failing_since = None
         self.frames += 1
         self.last_frame = time.monotonic()
+        if isinstance(msg, can.Message) and msg.is_error_frame:  # (by class here; the service refuses it: no data)
+            self.bus_errors.count(msg)
         if self.handle is None or self.failure is not None:
             self.queue.put(msg)
             return

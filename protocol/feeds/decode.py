@@ -32,6 +32,7 @@ from typing import Any, cast
 import can
 import cantools.j1939
 import numpy as np
+from can.typechecking import CanFilter
 from cantools.database.can import Message
 from numpy.typing import NDArray
 
@@ -143,6 +144,26 @@ class FeedDecoder:
     @property
     def extended(self) -> bool:
         return self.profile.ids != "standard"
+
+    def can_filters(self) -> list[CanFilter]:
+        """The profile's frames as python-can receive filters (on SocketCAN, set in the kernel): each
+        ID, or J1939's by parameter group (any priority and source address; a PDU1 group's
+        destination byte too), so that a frame :meth:`message_for` knows is never filtered out.
+
+        >>> from sdins.protocol.feeds.load import load_feed_profile
+        >>> [hex(f["can_mask"]) for f in FeedDecoder(load_feed_profile("j1939")).can_filters()][:1]
+        ['0x3ffff00']
+        """
+        out: list[CanFilter] = []
+        for m in self.profile.db.messages:
+            if self.profile.ids == "j1939":
+                pgn = j1939_pgn(m.frame_id)
+                mask = (0x3FFFF if (pgn >> 8) & 0xFF >= J1939_PDU2_MIN_PF else 0x3FF00) << 8  # (PGN bits)
+                out.append({"can_id": m.frame_id & mask, "can_mask": mask, "extended": True})
+            else:
+                full = 0x1FFFFFFF if self.extended else 0x7FF
+                out.append({"can_id": m.frame_id, "can_mask": full, "extended": self.extended})
+        return out
 
     def message_for(self, msg: can.Message) -> Message | None:
         """The profile's message for a frame's ID, or None (an ID this profile does not know)."""

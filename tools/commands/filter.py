@@ -38,6 +38,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         default=None,
         help="a recording (.log, .asc, .blf; a serial line's .sdser, .bin or .raw), as fast as possible",
     )
+    src.add_argument(
+        "--as-socketcan",
+        action="store_true",
+        help="--replay of a shared SocketCAN bus's recording (candump -L): only the frames the service's "
+        "receive filters pass, as its socket there was given them (docs/vcan.md)",
+    )
     cfg = p.add_mutually_exclusive_group()
     cfg.add_argument("--preset", default="baseline", choices=list(PRESETS), help="filter preset (default: %(default)s)")
     cfg.add_argument("--config", default=None, help="filter configuration TOML")

@@ -57,6 +57,8 @@ def run(args: argparse.Namespace) -> int:
     serial = service.feed is not None and service.feed.profile.link == "serial"
     if args.record_input is not None:
         check_output_path(args.record_input, "--record-input", suffixes=(".sdser",) if serial else SUFFIXES)
+    if args.as_socketcan and args.replay is None:
+        raise ValueError("--as-socketcan is for --replay (live on SocketCAN, the kernel filters the frames itself)")
     if args.replay is not None:
         return _replay(args, service, watch, serial or is_serial_capture(args.replay))
     return _live(args, service, watch, serial)
@@ -66,6 +68,7 @@ def _replay(args: argparse.Namespace, service: ErectionService, watch: dict[str,
     """``--replay FILE``: a serial capture (its reads, at their times) or a CAN recording, as fast as
     possible; status 0, or 4 without a level."""
     from sdins.filter_service.live import run_replay
+    from sdins.filter_service.live_bus import as_socketcan_gave
     from sdins.filter_service.live_serial import serial_capture
     from sdins.filter_service.outputs import Outputs
     from sdins.protocol.record import replay
@@ -73,10 +76,14 @@ def _replay(args: argparse.Namespace, service: ErectionService, watch: dict[str,
     source: Any
     wrong_line_s = None
     if serial:
+        if args.as_socketcan:
+            raise ValueError("--as-socketcan: a serial capture is no CAN bus's recording")
         source = serial_capture(service, args.replay)  # (a serial line carries no control frame: no notice)
         wrong_line_s = WRONG_LINE_S
     else:
         frames = replay(args.replay)
+        if args.as_socketcan:  # (what the service's socket on that bus was given: its receive filters')
+            frames = as_socketcan_gave(frames, service)
         first = next(frames, None)  # a recording that is not one is refused before any output is made
         print(control_notice(service), file=sys.stderr, flush=True)
         source = itertools.chain([] if first is None else [first], frames)
@@ -93,7 +100,7 @@ def _replay(args: argparse.Namespace, service: ErectionService, watch: dict[str,
 def _link_opener(spec: BusSpec, service: ErectionService) -> Callable[[], Any]:
     """How to open (and reopen) the link ``--bus`` names: a serial line checked against the feed's
     datagram rate, or a CAN bus; ``ValueError`` for a link that is not the feed's kind."""
-    from sdins.protocol.transport import open_bus
+    from sdins.filter_service.live_bus import open_service_bus
 
     profile = service.feed.profile if service.feed is not None else None
     if spec.is_serial and spec.interface != "sdins_serial":
@@ -106,8 +113,8 @@ def _link_opener(spec: BusSpec, service: ErectionService) -> Callable[[], Any]:
             f"S<n> for {spec.kwargs['bitrate']} bit/s and may refuse it",
             file=sys.stderr,
         )
-    if not spec.is_serial:
-        return lambda: open_bus(spec)
+    if not spec.is_serial:  # (on SocketCAN: the kernel filters to the service's IDs, a burst's buffer)
+        return lambda: open_service_bus(spec, service)
     from sdins.protocol.serial.port import SerialReader
 
     baud = check_serial_line(spec, profile)
@@ -120,6 +127,7 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     import can
 
     from sdins.filter_service.live import run_live
+    from sdins.filter_service.live_bus import kernel_text
     from sdins.filter_service.outputs import Outputs
 
     spec: BusSpec = args.bus
@@ -139,6 +147,9 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
         raise
     if not spec.is_serial:  # (a serial IMU's line carries no control frame)
         print(control_notice(service), file=sys.stderr, flush=True)
+        kernel = kernel_text(bus)
+        if kernel is not None:
+            print(f"[filter] {spec.text}: {kernel}", file=sys.stderr, flush=True)
     print(f"{LISTENING} {spec.text}" + (f" (truth on {args.truth})" if truth else ""), file=sys.stderr, flush=True)
     if args.wait_start:
         print(waiting_hint(service, args.control_id), file=sys.stderr, flush=True)
@@ -220,6 +231,10 @@ def _live_summary(service: ErectionService, outputs: Any, bus: Any, spec: BusSpe
         link_text = f"; line {link.bytes} bytes in {link.reads} reads"
     else:
         link_text = f"; link noise {link.noise_lines} lines ({format_counts(dict(link.noise))})" if link else ""
+    if result is not None and result.kernel_drops is not None:
+        link_text += f"; kernel drops {result.kernel_drops}"
+    if result is not None and result.bus_errors.frames:
+        link_text += f"; error frames {result.bus_errors.text()}"
     return (
         f"filtered {outputs.epochs if outputs else 0} epochs, final state {state}; "
         f"frames {_frames_text(service)}{link_text}; {_end_text(service, result)}"
