@@ -52,8 +52,9 @@ def spawn(
     stderr: int | IO[str] | None = None,
     cwd: str | Path | None = None,
     env: Mapping[str, str] | None = None,
+    stdin: int | IO[str] | None = None,
 ) -> subprocess.Popen[str]:
     """``subprocess.Popen(cmd, ..., text=True)``, the child ending with this process (:func:`death_signal`)."""
     return subprocess.Popen(
-        list(cmd), preexec_fn=death_signal(), stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=True
+        list(cmd), preexec_fn=death_signal(), stdin=stdin, stdout=stdout, stderr=stderr, cwd=cwd, env=env, text=True
     )

@@ -241,3 +241,32 @@ def test_lateness_histogram_percentiles_within_its_bins(rng: np.random.Generator
         want = float(np.percentile(x, p))
         bin_us = 1.0 if want < 1e5 else 1e3  # its resolution: 1 us to 100 ms, then 1 ms
         assert abs(h.percentile(p) - want) <= 2 * bin_us + 1e-3 * want, (p, h.percentile(p), want)
+
+
+@pytest.mark.parametrize(("stdin", "status", "sends"), [("go\n", 0, True), ("", 130, False)])
+def test_go_on_stdin_holds_the_first_frame_until_a_line_comes(
+    stdin: str, status: int, sends: bool, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--go-on-stdin`` (sdins demo's handshake on a shared bus): ``ready: BUS`` once the bus is open, then
+    the run once a line comes; stdin's end before it (the launcher gone) is status 130 and no frame."""
+    import io
+
+    from sdins.tools.cli import main
+
+    listen = open_bus("virtual:go_on_stdin")
+    monkeypatch.setattr(sys, "stdin", io.StringIO(stdin))
+    try:
+        args = ["emulate", "--bus", "virtual:go_on_stdin", "--duration", "0.5", "--fast", "--quiet", "--go-on-stdin"]
+        assert main(args) == status
+        first = listen.recv(0.0)
+    finally:
+        listen.shutdown()
+    assert capsys.readouterr().out.startswith("ready: virtual:go_on_stdin\n")
+    assert (first is not None) == sends
+
+
+def test_go_on_stdin_on_a_serial_line_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    from sdins.tools.cli import main
+
+    assert main(["emulate", "--bus", "serial-pty", "--feed", "stim300", "--go-on-stdin"]) == 2
+    assert "--go-on-stdin is a shared CAN bus's handshake" in capsys.readouterr().err

@@ -77,6 +77,7 @@ def _udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+END_GRACE_S = 60.0  # the emulator done: the service ends on its end of stream well inside this (a VM's pace)
 DEMO_RATE_HZ = 250.0  # a serial feed's demo rate at most, unless --rate: a unit's 2000 Hz at 6x is 12000 datagrams/s
 
 
@@ -172,14 +173,14 @@ def _plan(
     files = tuple(folder / n for n in ("demo.jsonl", "demo.rrd", "demo_timelines.png", "summary.md"))
     link = "a serial pty (truth on a loopback UDP port)" if serial else bus
     plan = _Plan(
-        emu_cmd=["emulate", "--bus", "serial-pty" if serial else bus, *emu_args, *feed_args, *truth_args, "--quiet"],
+        emu_cmd=["emulate", "--bus", "serial-pty" if serial else bus, *emu_args, *feed_args, *truth_args, "--quiet"]
+        + ([] if spec.is_pty else ["--go-on-stdin"]),  # (a shared bus: it starts beside the service, waits)
         filter_args=[
             "--out",
             str(files[0]),
             "--rerun",
             str(files[1]),
-            "--idle-exit",
-            "5",
+            *(["--idle-exit", "5"] if spec.is_pty else []),  # (a shared bus: it ends on the end of stream)
             "--preset",
             preset,
             *feed_args,
@@ -267,16 +268,24 @@ def _start(
                 f"the emulator did not open a pty: {line.strip()!r} {emu.stderr.read() if emu.stderr else ''}"
             )
         filter_bus = f"{'serial' if plan.serial else 'slcan'}:{line.split()[1]}"
-    else:
+    else:  # a shared bus: both start at once, the emulator holding its first frame (--go-on-stdin)
         filter_bus = spec.text
+        emu = spawn([*CLI, *plan.emu_cmd], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        procs.append(emu)
     filt = spawn([*CLI, *plan.filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     procs.append(filt)
     relay = _Relay(filt)
     if not relay.listening(filt):  # (its own line: the service has opened the link)
         raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
     if not spec.is_pty:  # the service listens before the IMU starts talking
-        emu = spawn([*CLI, *plan.emu_cmd], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        procs.append(emu)
+        line = emu.stdout.readline() if emu.stdout else ""  # (its "ready:" once its bus is open, or its end)
+        if not line.startswith("ready: ") or emu.stdin is None:
+            emu.wait(timeout=10)
+            raise ChildFailedError(
+                f"the emulator did not start: {line.strip()!r} {emu.stderr.read() if emu.stderr else ''}"
+            )
+        emu.stdin.write("go\n")
+        emu.stdin.flush()  # (left open: communicate() closes it)
     return emu, filt, relay
 
 
@@ -289,9 +298,17 @@ def _follow(
 ) -> bool:
     """The status line until the service ends (or the emulator fails); True when Ctrl-C stopped it."""
     status = StderrProgress(sys.stdout)  # (a terminal: one line over itself; a log: a line every 10 s)
+    emu_ended: float | None = None
     try:
         while filt.poll() is None:
             if emu.poll() not in (None, 0):  # the emulator failed: its message now, not at the end
+                break
+            if emu.poll() == 0 and emu_ended is None:
+                emu_ended = time.monotonic()
+            if emu_ended is not None and time.monotonic() - emu_ended > END_GRACE_S:
+                status.end()
+                print(f"[demo] the service did not end {END_GRACE_S:g} s after the emulator: stopping it", flush=True)
+                _stop(procs)
                 break
             rows = read_rows(plan.files[0])
             if rows:
@@ -378,10 +395,13 @@ class _Relay:
                 print(f"\n[demo] {line.removeprefix('[filter] ').strip()}", flush=True)
         self._ready.set()  # (the service ended: no line will come)
 
-    def listening(self, proc: subprocess.Popen[str], timeout_s: float = 120.0) -> bool:
-        """Whether the service said it listens (True) or ended first (False); ``timeout_s`` only bounds
-        a service that hangs before its link opens (a busy host's import time is well inside it)."""
-        return self._ready.wait(timeout_s) and proc.poll() in (None, 0)
+    def listening(self, proc: subprocess.Popen[str], say_every_s: float = 30.0) -> bool:
+        """Whether the service said it listens (True) or ended first (False), however long its start
+        takes (a slow machine's, a VM's imports: minutes); a line every ``say_every_s`` while it has not."""
+        start = time.monotonic()
+        while not self._ready.wait(say_every_s):
+            print(f"[demo] the service is starting ({time.monotonic() - start:.0f} s; Ctrl-C stops)", flush=True)
+        return proc.poll() in (None, 0)
 
     def text(self, timeout_s: float = 10.0) -> str:
         self._thread.join(timeout_s)

@@ -106,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
         plan.scenario, plan.profile, plan.mount, plan.duration_s, plan.samples, plan.intruder, plan.spec
     )  # fmt: skip
     if spec.is_serial:
+        if args.go_on_stdin:
+            raise ValueError(
+                "--go-on-stdin is a shared CAN bus's handshake: a serial line waits for its reader already"
+            )
         if intruder is not None:
             raise ValueError("--inject-control and --replay-control send CAN frames: give a CAN bus, not a serial line")
         return _run_serial(args, sc, profile, mount, duration, spec, samples)
@@ -149,6 +153,8 @@ def run(args: argparse.Namespace) -> int:
                 if emu.stopping:
                     return 130
             emu.on_sample = functools.partial(_watch_peer, emu, bus, args.peer_timeout, gone)
+        if args.go_on_stdin and not _ready_then_go(spec.text):
+            return 130
         stats = emu.run(duration)
         if spec.is_pty and getattr(bus, "bitrate", None):
             print(f"[emulate] the peer set {bus.bitrate} bit/s (a pty carries no CAN bit rate)", file=sys.stderr)
@@ -165,6 +171,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"[emulate] {gone[0]}", file=sys.stderr)
         return EXIT_PEER_GONE
     return 130 if stats.stopped_early else 0
+
+
+def _ready_then_go(bus: str) -> bool:
+    """``--go-on-stdin``: ``ready: BUS`` on stdout, then the first frame only once a line comes on stdin
+    (True), or never when stdin ends first (False: the launcher is gone)."""
+    print(f"ready: {bus}", flush=True)
+    return bool(sys.stdin.readline())
 
 
 def _run_serial(
@@ -329,6 +342,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "sensor axes, SI) through --feed at its rate, in place of the scenario's pad (docs/feeds.md)",
     )
     p.add_argument("--quiet", action="store_true", help="no live status line")
+    p.add_argument(
+        "--go-on-stdin",
+        action="store_true",
+        help="a launcher's handshake on a shared bus: print 'ready: BUS' once the bus is open, then send "
+        "the first frame only when a line comes on stdin (sdins demo starts it beside the service)",
+    )
     p.add_argument(
         "--taps",
         type=nonneg_int,
