@@ -19,27 +19,15 @@ if ! why=$(tools/vm/ensure.sh --check 2>&1); then
     exec "$PY" -m pytest -m vcan "$TESTS" -p no:cacheprovider -rs
   }
 fi
+# the demo test's reference: the same demo over a pty, run on this host while the VM boots and runs
+# the other tests; the test in the VM waits for its status file (tests/test_vcan.py's DEMO_ARGS)
+ref=build/vcan-pty-demo
+rm -rf "$ref"
+mkdir -p "$ref"
+("$PY" tests/test_vcan.py "$ref" > "$ref/run.log" 2>&1; echo "$?" > "$ref/status") &
+ref_pid=$!
+trap 'pkill -INT -P "$ref_pid" 2> /dev/null; wait "$ref_pid" 2> /dev/null' EXIT
 echo "test-vcan: booting the VM (Debian kernel $(ls -1 /boot/vmlinuz-* | sort -V | tail -1 | sed 's|.*/vmlinuz-||'), vcan0) for $TESTS"
-VM_TIMEOUT=$((BUDGET_S + 120)) tools/vm/run_in_vm.sh env SDINS_TEST_SLACK="$SLACK" \
+VM_TIMEOUT=$((BUDGET_S + 120)) tools/vm/run_in_vm.sh env SDINS_TEST_SLACK="$SLACK" SDINS_VCAN_PTY_DEMO="$PWD/$ref" \
   timeout -s INT "$BUDGET_S" "$PY" -m pytest -m vcan "$TESTS" -p no:cacheprovider -rA --durations=10 --junitxml="$xml"
-rc=$?
-"$PY" - "$xml" "$rc" << 'PY'
-import sys
-import xml.etree.ElementTree as ET
-from pathlib import Path
-
-path, rc = Path(sys.argv[1]), int(sys.argv[2])
-if not path.exists():
-    sys.exit(f"test-vcan: no results came back from the VM (status {rc})")
-suite = ET.parse(path).getroot().find("testsuite")
-assert suite is not None
-n, skipped = int(suite.get("tests", 0)), int(suite.get("skipped", 0))
-failed = int(suite.get("failures", 0)) + int(suite.get("errors", 0))
-print(f"test-vcan: {n - skipped} vcan tests run in the VM (not skipped), {n - skipped - failed} passed, "
-      f"{failed} failed, {skipped} skipped; {float(suite.get('time', 0)):.0f} s in the VM")
-if n - skipped == 0:
-    sys.exit("test-vcan: not one vcan test ran in the VM")
-PY
-prc=$?
-[ "$rc" = 0 ] && [ "$prc" != 0 ] && rc=$prc
-exit "$rc"
+"$PY" tools/vm/junit_summary.py "$xml" "$?"
