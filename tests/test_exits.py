@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import time
@@ -153,12 +152,10 @@ def test_rerun_spawn_without_a_viewer_on_path_is_one_line_and_status_2(
 def test_demo_on_a_bus_this_machine_cannot_open_is_refused_before_any_file(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    if os.path.exists("/sys/class/net/vcan0"):
-        pytest.skip("this machine has vcan0: the demo would run on it (the refusal is for machines without)")
-    out = tmp_path / "demo"
-    rc, _, err = _main(capsys, "demo", "--bus", "socketcan:vcan0", "--out", str(out))
+    out = tmp_path / "demo"  # (an interface no box has: where vcan0 exists the demo would run on it)
+    rc, _, err = _main(capsys, "demo", "--bus", "socketcan:nosuchcan0", "--out", str(out))
     assert rc == 2 and err.count("\n") == 1, err
-    assert "cannot open bus 'socketcan:vcan0'" in err
+    assert "cannot open bus 'socketcan:nosuchcan0'" in err
     assert not out.exists()
 
 

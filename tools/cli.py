@@ -65,6 +65,24 @@ class _TagFormatter:
         return f"[{tag}] {record.getMessage()}"
 
 
+def _stderr_handler() -> Any:
+    """A log handler that writes to ``sys.stderr`` as it is at each line: ``main()`` called in a process
+    that swaps stderr afterwards (a test's capture, a caller's redirect) logs where stderr is then, never
+    to a stream closed since."""
+    import logging
+
+    class CurrentStderr(logging.StreamHandler):
+        @property
+        def stream(self) -> Any:
+            return sys.stderr
+
+        @stream.setter
+        def stream(self, _value: object) -> None:
+            pass
+
+    return CurrentStderr()
+
+
 def _show_library_logs() -> None:
     """The sdins library's log lines on stderr, tagged (:class:`_TagFormatter`), from INFO up;
     ``SDINS_LOG=warning`` (or debug) sets the level."""
@@ -74,8 +92,8 @@ def _show_library_logs() -> None:
     log = logging.getLogger("sdins")
     if log.handlers:
         return
-    handler = logging.StreamHandler()
-    handler.setFormatter(_TagFormatter())  # type: ignore[arg-type]
+    handler = _stderr_handler()
+    handler.setFormatter(_TagFormatter())
     log.addHandler(handler)
     level = os.environ.get("SDINS_LOG", "").upper()
     log.setLevel(getattr(logging, level, logging.INFO) if level else logging.INFO)
@@ -106,7 +124,7 @@ def _quiet_driver_logs() -> None:
     log = logging.getLogger("can")
     if log.handlers:
         return
-    handler = logging.StreamHandler()
+    handler = _stderr_handler()
     handler.setFormatter(logging.Formatter("[python-can %(name)s] %(levelname)s: %(message)s"))
     log.addHandler(handler)
     level = os.environ.get("SDINS_LOG", "").upper()
