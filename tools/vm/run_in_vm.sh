@@ -64,12 +64,16 @@ fi
 # --- the Python trees as read-only ext4 images, rebuilt when anything under them is newer
 DRIVES=()
 IMAGES=""
+mkdir -p "$BASE/img"
+for src in "$BASE"/img/*.img.src; do # (an image of a tree that is gone, a fresh clone's removed: pruned)
+  [ -e "$src" ] || continue
+  [ -d "$(cat "$src")" ] || { echo "run_in_vm: pruned the image of $(cat "$src") (gone)" >&2; rm -f "${src%.src}" "$src"; }
+done
 if [ -f "$SHARE/.venv/pyvenv.cfg" ]; then
   home=$(sed -n 's/^home *= *//p' "$SHARE/.venv/pyvenv.cfg")
   n=0
   for d in ${home:+"$(dirname "$home")"} "$SHARE/.venv"; do
     d=$(realpath "$d")
-    mkdir -p "$BASE/img"
     img=$BASE/img/$(printf '%s' "$d" | tr -c 'A-Za-z0-9._-' '_').img
     if [ ! -s "$img" ] || [ -n "$(find "$d" -newer "$img" -print -quit)" ]; then
       kb=$(du -sk "$d" | cut -f1)
@@ -78,6 +82,7 @@ if [ -f "$SHARE/.venv/pyvenv.cfg" ]; then
       mkfs.ext4 -q -F -O ^has_journal -N $((files * 12 / 10 + 4096)) -d "$d" "$img.tmp" "$((kb * 12 / 10 + 65536))K" > /dev/null
       mv "$img.tmp" "$img"
     fi
+    printf '%s\n' "$d" > "$img.src"
     DRIVES+=(-drive "file=$img,format=raw,if=none,readonly=on,id=img$n" -device "virtio-blk-pci,drive=img$n,serial=sdinsimg$n")
     IMAGES+="sdinsimg$n $d"$'\n'
     n=$((n + 1))
