@@ -205,14 +205,18 @@ def run_live(
                 if on_bus is not None:
                     on_bus(bus)
     finally:
-        _add_drops(result, bus)
-        result.bus_errors = listener.bus_errors
-        result.reader_errors = listener.errors
-        result.last_reader_error = listener.last_error
-        result.collections, result.longest_collection_s = collector.collections, collector.longest_s
+        _tally(result, listener, collector, bus)
         if logger is not None:
             logger.stop()
     return result
+
+
+def _tally(result: LiveResult, listener: ServiceListener, collector: PacedCollector, bus: can.BusABC) -> None:
+    """What the run's reader, collector and (last) socket counted, into its result."""
+    _add_drops(result, bus)
+    result.bus_errors = listener.bus_errors
+    result.reader_errors, result.last_reader_error = listener.errors, listener.last_error
+    result.collections, result.longest_collection_s = collector.collections, collector.longest_s
 
 
 def _add_drops(result: LiveResult, bus: can.BusABC) -> None:

@@ -24,8 +24,8 @@ from sdins.protocol.errors import SdinsError
 from sdins.protocol.transport import BusSpec, open_bus, parse_bus_spec
 
 from .cliutil import StderrProgress, check_output_path
-from .commands.filter_setup import LISTENING
 from .demo_plot import import_plotting, read_rows, timelines_png
+from .demo_relay import Relay
 from .summary import summarize, summary_markdown
 
 CLI = [sys.executable, "-m", "sdins.tools.cli"]  # the two processes: emulate and filter
@@ -254,7 +254,7 @@ def run_demo(
 
 def _start(
     plan: _Plan, procs: list[subprocess.Popen[str]]
-) -> tuple[subprocess.Popen[str], subprocess.Popen[str], _Relay]:
+) -> tuple[subprocess.Popen[str], subprocess.Popen[str], Relay]:
     """Both children, in the order their link needs (a pty's maker first; else the service listening
     before the IMU talks), each in ``procs`` as soon as it runs; the emulator, the service, its relay."""
     spec = plan.spec
@@ -274,7 +274,7 @@ def _start(
         procs.append(emu)
     filt = spawn([*CLI, *plan.filter_cmd(filter_bus)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     procs.append(filt)
-    relay = _Relay(filt)
+    relay = Relay(filt)
     if not relay.listening(filt):  # (its own line: the service has opened the link)
         raise ChildFailedError(f"the service did not start (status {filt.poll()}): {relay.text().strip()[-600:]}")
     if not spec.is_pty:  # the service listens before the IMU starts talking
@@ -326,7 +326,7 @@ def _follow(
 def _finish(
     emu: subprocess.Popen[str],
     filt: subprocess.Popen[str],
-    relay: _Relay,
+    relay: Relay,
     procs: list[subprocess.Popen[str]],
     interrupted: bool,
 ) -> str:
@@ -371,38 +371,3 @@ def _report(plan: _Plan, emu_out: str, interrupted: bool, start: float) -> int:
 
 class ChildFailedError(SdinsError):
     """A process the demo started failed during the run (its own message in the text): status 1."""
-
-
-class _Relay:
-    """Reads the service's stderr as it comes: the URLs to open printed at once (``[demo] ...``),
-    the rest kept for the error text."""
-
-    SHOWN = ("[filter] rerun web viewer:", "[filter] metrics:")
-
-    def __init__(self, proc: subprocess.Popen[str]) -> None:
-        self._lines: list[str] = []
-        self._ready = threading.Event()  # the service's LISTENING line, or its end
-        self._thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
-        self._thread.start()
-
-    def _read(self, proc: subprocess.Popen[str]) -> None:
-        assert proc.stderr is not None
-        for line in proc.stderr:
-            self._lines.append(line)
-            if line.startswith(LISTENING):
-                self._ready.set()
-            if line.startswith(self.SHOWN):
-                print(f"\n[demo] {line.removeprefix('[filter] ').strip()}", flush=True)
-        self._ready.set()  # (the service ended: no line will come)
-
-    def listening(self, proc: subprocess.Popen[str], say_every_s: float = 30.0) -> bool:
-        """Whether the service said it listens (True) or ended first (False), however long its start
-        takes (a slow machine's, a VM's imports: minutes); a line every ``say_every_s`` while it has not."""
-        start = time.monotonic()
-        while not self._ready.wait(say_every_s):
-            print(f"[demo] the service is starting ({time.monotonic() - start:.0f} s; Ctrl-C stops)", flush=True)
-        return proc.poll() in (None, 0)
-
-    def text(self, timeout_s: float = 10.0) -> str:
-        self._thread.join(timeout_s)
-        return "".join(self._lines)

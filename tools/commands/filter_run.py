@@ -127,7 +127,6 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     import can
 
     from sdins.filter_service.live import run_live
-    from sdins.filter_service.live_bus import kernel_text
     from sdins.filter_service.outputs import Outputs
 
     spec: BusSpec = args.bus
@@ -145,14 +144,7 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
         if truth is not None:
             truth.shutdown()
         raise
-    if not spec.is_serial:  # (a serial IMU's line carries no control frame)
-        print(control_notice(service), file=sys.stderr, flush=True)
-        kernel = kernel_text(bus)
-        if kernel is not None:
-            print(f"[filter] {spec.text}: {kernel}", file=sys.stderr, flush=True)
-    print(f"{LISTENING} {spec.text}" + (f" (truth on {args.truth})" if truth else ""), file=sys.stderr, flush=True)
-    if args.wait_start:
-        print(waiting_hint(service, args.control_id), file=sys.stderr, flush=True)
+    _say_listening(args, service, bus, truth is not None)
     holder = {"bus": bus}
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
@@ -203,6 +195,22 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
             print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
     print(_live_summary(service, outputs, holder["bus"], spec, result))
     return _live_status(service, result, outputs.epochs if outputs is not None else 0)
+
+
+def _say_listening(args: argparse.Namespace, service: ErectionService, bus: Any, truth: bool) -> None:
+    """The lines once the link is open: who may command the service, what the kernel does for it (on
+    SocketCAN), the LISTENING line a launcher waits for, and what ``--wait-start`` waits for."""
+    from sdins.filter_service.live_bus import kernel_text
+
+    spec: BusSpec = args.bus
+    if not spec.is_serial:  # (a serial IMU's line carries no control frame)
+        print(control_notice(service), file=sys.stderr, flush=True)
+        kernel = kernel_text(bus)
+        if kernel is not None:
+            print(f"[filter] {spec.text}: {kernel}", file=sys.stderr, flush=True)
+    print(f"{LISTENING} {spec.text}" + (f" (truth on {args.truth})" if truth else ""), file=sys.stderr, flush=True)
+    if args.wait_start:
+        print(waiting_hint(service, args.control_id), file=sys.stderr, flush=True)
 
 
 def _live_status(service: ErectionService, result: LiveResult | None, epochs: int) -> int:
