@@ -14,7 +14,7 @@ import can
 from can.typechecking import CanFilter
 
 from sdins.protocol.contract import ERECT_CONTROL_SECURED_ID
-from sdins.protocol.transport import BusSpec, open_bus, set_receive_buffer
+from sdins.protocol.transport import BusSpec, open_bus, receive_buffer, set_receive_buffer
 
 from .service import ErectionService
 
@@ -81,8 +81,6 @@ def open_service_bus(spec: BusSpec, service: ErectionService) -> can.BusABC:
 def kernel_text(bus: can.BusABC) -> str | None:
     """What the kernel does for the service on a SocketCAN bus, said once at the start: the filters
     and the buffer (None for another bus)."""
-    from sdins.protocol.transport import receive_buffer
-
     nbytes = receive_buffer(bus)
     if nbytes is None:
         return None

@@ -19,6 +19,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -179,10 +180,15 @@ def _noise_in(log: Path) -> dict[str, int]:
 KEPT = ("epoch", "t_s", "sample_index", "state", "est_arcsec", "sigma_arcsec", "nis")  # (not the link's stats)
 
 
+def _rows(path: Path) -> list[dict[str, Any]]:
+    """The epochs of a JSON-lines file (not its events), whole."""
+    lines = [json.loads(x) for x in path.read_text().splitlines()]
+    return [e for e in lines if "epoch" in e and "event" not in e]
+
+
 def _epochs(path: Path) -> list[dict[str, object]]:
     """The epochs of a JSON-lines file, the filter's own fields."""
-    lines = [json.loads(x) for x in path.read_text().splitlines()]
-    return [{k: e.get(k) for k in KEPT} for e in lines if "epoch" in e and "event" not in e]
+    return [{k: e.get(k) for k in KEPT} for e in _rows(path)]
 
 
 @needs_can_utils
@@ -349,7 +355,7 @@ DEMO_TOL_ARCSEC = 1e-6  # ... this: the VM's CPU is qemu's (-cpu max), the host'
 # numba's kernels may round in another order there (1e-16 relative a step), and that is all that may differ
 
 
-def _demo(bus: str, out: Path) -> list[dict[str, object]]:
+def _demo(bus: str, out: Path) -> list[dict[str, Any]]:
     """``.venv/bin/sdins demo --bus BUS`` and :data:`DEMO_ARGS`, as the README gives it; its epochs."""
     proc = subprocess.run(
         [str(Path(sys.executable).with_name("sdins")), "demo", "--bus", bus, *DEMO_ARGS, "--out", str(out)],
@@ -358,8 +364,7 @@ def _demo(bus: str, out: Path) -> list[dict[str, object]]:
         timeout=wall_s(40),  # (100 s of pad time, two Python starts: 5-8 min in the VM at slack 30)
     )
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    lines = [json.loads(x) for x in (out / "demo.jsonl").read_text().splitlines()]
-    return [e for e in lines if "epoch" in e and "event" not in e]
+    return _rows(out / "demo.jsonl")
 
 
 def test_the_readmes_demo_on_vcan0_converges_with_the_errors_it_has_over_the_pty(tmp_path: Path) -> None:
@@ -372,10 +377,10 @@ def test_the_readmes_demo_on_vcan0_converges_with_the_errors_it_has_over_the_pty
     pty = _demo("pty", tmp_path / "pty") if reference is None else _epochs_of(Path(reference) / "demo.jsonl")
     vcan = _demo(f"socketcan:{IFACE}", tmp_path / "vcan")
     assert len(vcan) == 50 and vcan[-1]["state"] == "CONVERGED", vcan[-1]
-    assert {e["link"]["kernel_drops"] for e in vcan} == {0}  # type: ignore[index]
+    assert {e["link"]["kernel_drops"] for e in vcan} == {0}
     assert [{k: e[k] for k in DEMO_KEPT} for e in vcan] == [{k: e[k] for k in DEMO_KEPT} for e in pty]
     worst = max(
-        abs(float(a[k][axis]) - float(b[k][axis]))  # type: ignore[index]
+        abs(float(a[k][axis]) - float(b[k][axis]))
         for a, b in zip(vcan, pty, strict=True)
         for k in DEMO_FLOATS
         for axis in ("alpha", "beta", "gamma")
@@ -383,13 +388,12 @@ def test_the_readmes_demo_on_vcan0_converges_with_the_errors_it_has_over_the_pty
     assert worst <= DEMO_TOL_ARCSEC, worst
 
 
-def _epochs_of(path: Path) -> list[dict[str, object]]:
+def _epochs_of(path: Path) -> list[dict[str, Any]]:
     """The epochs of the host's pty run, once its status file says it ended (0: it passed)."""
     status = path.with_name("status")
     wait_until(status.exists, f"the host's pty demo ({status}: tools/vm/test_vcan.sh runs it)", timeout_s=20)
     assert status.read_text().strip() == "0", (path.with_name("run.log").read_text()[-2000:], status.read_text())
-    lines = [json.loads(x) for x in path.read_text().splitlines()]
-    return [e for e in lines if "epoch" in e and "event" not in e]
+    return _rows(path)
 
 
 if __name__ == "__main__":  # tools/vm/test_vcan.sh: the pty run of the demo test, on the host (python test_vcan.py DIR)
