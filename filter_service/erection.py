@@ -23,8 +23,8 @@ from sdins.protocol.errors import FilterError
 
 from .config import ErectionConfig
 from .fast_step import StepKernel, epoch_kernel
-from .kalman import check_extra, correct_selected, predict
-from .model import ALPHA, BETA, GAMMA, MEAS, N_STATES, ErectionModel
+from .kalman import check_extra
+from .model import ALPHA, BETA, GAMMA, N_STATES, ErectionModel
 
 FloatArray = NDArray[np.floating[Any]]
 
@@ -237,7 +237,7 @@ class ErectionFilter:
         else:
             qx = self._q_extra(q_extra)
             x, P, innov, S, nis_value, ok = self._kernel.step(self._x, self._P, i, z1, z2, qx, r1, r2)
-        if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
+        if not ok:  # a NaN or inf somewhere in x or P
             raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
@@ -265,7 +265,7 @@ class ErectionFilter:
         return taken
 
     def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
-        if not ok:  # the kernel's sum over x and P is not finite: a NaN or inf somewhere
+        if not ok:  # a NaN or inf somewhere in x or P
             raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
@@ -305,6 +305,7 @@ class ErectionFilterBatch:
         if P0.shape not in ((N_STATES, N_STATES), (self.n_runs, N_STATES, N_STATES)):
             raise ValueError(f"P0 must have shape (12, 12) or ({self.n_runs}, 12, 12), got {P0.shape}")
         self._P0 = P0
+        self._kernel = StepKernel(self.model)
         self.reset()
 
     def reset(self) -> None:
@@ -346,9 +347,8 @@ class ErectionFilterBatch:
 
     def predict(self) -> None:
         """Advance every run one epoch with no reading."""
-        phi, q = self.model.transition(self._epoch + 1)
-        self._x, self._P = predict(self._x, self._P, phi, q)
-        self._epoch += 1
+        x, P, _, _, ok = self._kernel.batch(self._x, self._P, self._epoch + 1, None)
+        self._commit(x, P, ok)
 
     def step(self, y: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Advance every run one epoch and use its readings.
@@ -376,9 +376,12 @@ class ErectionFilterBatch:
                 f"readings must be finite; non-finite in run(s) {rows[:10].tolist()}"
                 f"{' ...' if rows.size > 10 else ''}; no run changed"
             )
-        phi, q = self.model.transition(self._epoch + 1)
-        x, P = predict(self._x, self._P, phi, q, symmetrize=False)
-        x, P, S, innov = correct_selected(x, P, z, MEAS, self.model.R)
+        x, P, innov, S, ok = self._kernel.batch(self._x, self._P, self._epoch + 1, z)
+        self._commit(x, P, ok)
+        return innov, S
+
+    def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
+        if not ok:
+            raise FilterError(f"epoch {self._epoch + 1}: non-finite state; no run changed")
         self._x, self._P = x, P
         self._epoch += 1
-        return innov, S

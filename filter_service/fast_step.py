@@ -1,17 +1,8 @@
-"""The erection filter's one-run epoch, compiled, using the model's structure.
+"""The erection filter's epoch, compiled, for one run and for a batch of runs: the buffer of one
+:class:`~filter_service.model.ErectionModel`'s constants around the one kernel of :mod:`.riccati`.
 
 :func:`filter_service.kalman.predict` and :func:`~filter_service.kalman.correct_selected` are the
-reference (dense, any shape, any batch). This module computes the same epoch for one run with what
-the 12-state model guarantees:
-
-- ``Phi`` is constant but for the four entries ``Phi34 = C(t_i) Phi44 - C(t_{i-1})`` (eq. 34), and
-  sparse (43 of 144 entries non-zero at most): ``Phi P Phi'`` runs over the non-zero pattern only;
-- ``G Q G'`` is constant but for the sway input reaching the integrators through ``C(t_i)``;
-- ``H`` selects m1, m2 (eq. 44): ``S`` and ``P H'`` are slices of ``P``, no product by ``H``;
-- ``P`` is symmetric: the upper triangle is computed and mirrored (exactly symmetric output).
-
-The Joseph form is expanded as in :func:`~filter_service.kalman.correct_selected`:
-``(I-KH)P(I-KH)' + KRK' = P - KHP - (KHP)' + K S K'``.
+reference (dense, any shape, any batch), the tests' oracle.
 
 >>> import numpy as np
 >>> from sdins.filter_service.config import ErectionConfig
@@ -37,17 +28,15 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .model import M1, M2, N1, N2, N3, N4, N_STATES, ErectionModel
+from .model import N_STATES, ErectionModel
+from .riccati import correct_state, joseph, nis_of, phi_pattern, propagate_covariance, propagate_state, set_phi34
 
 FloatArray = NDArray[np.floating[Any]]
 IntArray = NDArray[np.intp]
 
 
-# The kernels keep the GIL (no ``nogil``): an epoch takes microseconds, and a service thread that let
-# the GIL go would wait for it to come back (up to the switch interval, 5 ms) behind the bus's threads.
-#
 # The kernel's one float buffer: Phi (work: its four C(t) entries are rewritten each epoch), the
-# constant part of G Q G', two work areas, the model's scalars and the epoch's q_extra.
+# constant part of G Q G', two work areas, the gain, the model's scalars and the epoch's q_extra.
 _NN = N_STATES * N_STATES
 _PHI, _Q, _WORK, _WORK2, _K = 0, _NN, 2 * _NN, 3 * _NN, 4 * _NN
 _PAR = _K + 2 * N_STATES
@@ -57,116 +46,35 @@ _BUF_SIZE = _QX + N_STATES
 
 
 @njit(cache=True)
-def _sparse_rows_times(phi: FloatArray, nz: IntArray, B: FloatArray, out: FloatArray) -> None:  # pragma: no cover
-    """``out = phi @ B`` over the non-zeros of phi: row i of out is a combination of rows of B
-    (a contiguous inner loop)."""
-    n = B.shape[1]
-    for i in range(out.shape[0]):
-        for j in range(n):
-            out[i, j] = 0.0
-        for t in range(1, nz[i, 0] + 1):
-            k = nz[i, t]
-            f = phi[i, k]
-            for j in range(n):
-                out[i, j] += f * B[k, j]
-
-
-@njit(cache=True)
-def _predict(
-    x: FloatArray, P: FloatArray, buf: FloatArray, nz: IntArray, xp: FloatArray, Pp: FloatArray, i_epoch: int
+def _predict_cov(
+    buf: FloatArray, nz: IntArray, P: FloatArray, Pp: FloatArray, i_epoch: int
 ) -> None:  # pragma: no cover - compiled
-    """Epoch ``i_epoch - 1 -> i_epoch``'s prediction into ``xp, Pp`` (eq. 48, 50)."""
-    n = x.shape[0]
+    """Epoch ``i_epoch``'s ``Phi`` into the buffer and ``Pp = Phi P Phi' + G Q G'`` (eq. 50)."""
+    n = P.shape[0]
     phi = buf[_PHI : _PHI + n * n].reshape((n, n))
     q = buf[_Q : _Q + n * n].reshape((n, n))
     A = buf[_WORK : _WORK + n * n].reshape((n, n))
-    K2 = buf[_WORK2 : _WORK2 + n * n].reshape((n, n))
+    At = buf[_WORK2 : _WORK2 + n * n].reshape((n, n))
     a, qs, wn, dt = buf[_A], buf[_QS], buf[_WN], buf[_DT]
     c, s = math.cos(wn * (i_epoch * dt)), math.sin(wn * (i_epoch * dt))
     cp, sp = math.cos(wn * ((i_epoch - 1) * dt)), math.sin(wn * ((i_epoch - 1) * dt))
-    # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34), Phi44 = a I4
-    phi[M1, N1] = a * c - cp
-    phi[M1, N2] = a * s - sp
-    phi[M2, N3] = a * c - cp
-    phi[M2, N4] = a * s - sp
-    for i in range(n):  # x = Phi x  (eq. 48), over the non-zeros of each row of Phi
-        acc = 0.0
-        for t in range(1, nz[i, 0] + 1):
-            k = nz[i, t]
-            acc += phi[i, k] * x[k]
-        xp[i] = acc
-    _sparse_rows_times(phi, nz, P, A)  # A = Phi P
-    for i in range(n):  # At = A'
-        for j in range(n):
-            K2[i, j] = A[j, i]
-    _sparse_rows_times(phi, nz, K2, Pp)  # Pp = Phi A' = (A Phi')' = Phi P Phi'
-    for i in range(n):  # P = Phi P Phi' + G Q G'  (eq. 50), symmetrised from the upper triangle
-        Pp[i, i] += q[i, i] + buf[_QX + i]
-        for j in range(i + 1, n):
-            v = Pp[i, j] + q[i, j]
-            Pp[i, j] = v
-            Pp[j, i] = v
-    # G Q G' gains C Q44 (m-n blocks) and C Q44 C' (m-m block), Q44 = qs I4
-    Pp[M1, N1] += qs * c
-    Pp[M1, N2] += qs * s
-    Pp[M2, N3] += qs * c
-    Pp[M2, N4] += qs * s
-    Pp[N1, M1] = Pp[M1, N1]
-    Pp[N2, M1] = Pp[M1, N2]
-    Pp[N3, M2] = Pp[M2, N3]
-    Pp[N4, M2] = Pp[M2, N4]
-    Pp[M1, M1] += qs * (c * c + s * s)
-    Pp[M2, M2] += qs * (c * c + s * s)
+    set_phi34(phi, a, c, s, cp, sp)
+    propagate_covariance(phi, nz, P, q, buf[_QX : _QX + n], qs, c, s, A, At, Pp)
 
 
 @njit(cache=True)
-def _correct(
-    xp: FloatArray,
-    Pp: FloatArray,
-    buf: FloatArray,
-    y_out: FloatArray,
-    S_out: FloatArray,
-    z1: float,
-    z2: float,
-    r_extra1: float,
-    r_extra2: float,
-) -> float:  # pragma: no cover - compiled
-    """The update of ``xp, Pp`` in place by the two levels ``z1, z2`` (Joseph form); returns the NIS."""
-    n = xp.shape[0]
-    A = buf[_WORK : _WORK + n * n].reshape((n, n))
-    K = buf[_K : _K + 2 * n].reshape((n, 2))
-    s11 = Pp[M1, M1] + buf[_R11] + r_extra1  # S = H P H' + R
-    s12 = Pp[M1, M2] + buf[_R12]
-    s22 = Pp[M2, M2] + buf[_R22] + r_extra2
-    det = s11 * s22 - s12 * s12
-    i11, i12, i22 = s22 / det, -s12 / det, s11 / det  # S^-1
-    y1 = z1 - xp[M1]  # y = z - H x
-    y2 = z2 - xp[M2]
-    for i in range(n):  # K = P H' S^-1  (eq. 51)
-        h1, h2 = Pp[i, M1], Pp[i, M2]
-        K[i, 0] = h1 * i11 + h2 * i12
-        K[i, 1] = h1 * i12 + h2 * i22
-    for i in range(n):  # x = x + K y  (eq. 49)
-        xp[i] += K[i, 0] * y1 + K[i, 1] * y2
-    for i in range(n):  # Joseph (eq. 52): P - K H P - (K H P)' + K S K'
-        ki1, ki2 = K[i, 0], K[i, 1]
-        ksi1 = ki1 * s11 + ki2 * s12
-        ksi2 = ki1 * s12 + ki2 * s22
-        hi1, hi2 = Pp[i, M1], Pp[i, M2]
-        for j in range(i, n):
-            A[i, j] = (
-                Pp[i, j]
-                - (ki1 * Pp[j, M1] + ki2 * Pp[j, M2])
-                - (hi1 * K[j, 0] + hi2 * K[j, 1])
-                + (ksi1 * K[j, 0] + ksi2 * K[j, 1])
-            )
-    for i in range(n):
-        for j in range(i, n):
-            Pp[i, j] = A[i, j]
-            Pp[j, i] = A[i, j]
-    y_out[0], y_out[1] = y1, y2
-    S_out[0, 0], S_out[0, 1], S_out[1, 0], S_out[1, 1] = s11, s12, s12, s22
-    return (s22 * y1 * y1 - 2.0 * s12 * y1 * y2 + s11 * y2 * y2) / det  # y' S^-1 y
+def _finite(x: FloatArray, P: FloatArray) -> bool:  # pragma: no cover - compiled
+    """True when the sum over ``x`` and ``P`` is finite: no NaN or inf in them, and no entry so large
+    that a product with it would overflow (an unusable covariance)."""
+    total = 0.0
+    n = x.shape[-1]
+    xs, Ps = x.reshape((-1, n)), P.reshape((-1, n, n))
+    for r in range(xs.shape[0]):
+        for i in range(n):
+            total += xs[r, i]
+            for j in range(n):
+                total += Ps[r % Ps.shape[0], i, j]
+    return math.isfinite(total)
 
 
 @njit(cache=True)
@@ -187,19 +95,76 @@ def _kernel(
     r_extra2: float,
 ) -> tuple[float, bool]:  # pragma: no cover - compiled
     """Epoch ``i_epoch - 1 -> i_epoch`` into ``x_out, P_out`` (and ``y_out, S_out`` when
-    ``update``); returns ``(nis, finite)``. ``nz[i, 0]`` is the count and ``nz[i, 1:]`` the columns
-    of the non-zeros of row i of Phi."""
-    _predict(x, P, buf, nz, x_out, P_out, i_epoch)
+    ``update``); returns ``(nis, finite)``. ``nz`` is Phi's pattern (:func:`.riccati.phi_pattern`)."""
+    n = x.shape[0]
+    _predict_cov(buf, nz, P, P_out, i_epoch)
+    propagate_state(buf[_PHI : _PHI + n * n].reshape((n, n)), nz, x, x_out)  # x = Phi x  (eq. 48)
     nis = math.nan
     if update:
-        nis = _correct(x_out, P_out, buf, y_out, S_out, z1, z2, r_extra1, r_extra2)
-    n = x.shape[0]
-    total = 0.0  # any NaN or inf makes the sum non-finite
-    for i in range(n):
-        total += x_out[i]
-        for j in range(n):
-            total += P_out[i, j]
-    return nis, math.isfinite(total)
+        K = buf[_K : _K + 2 * n].reshape((n, 2))
+        A = buf[_WORK : _WORK + n * n].reshape((n, n))
+        s11, s12, s22, det = joseph(P_out, buf[_R11] + r_extra1, buf[_R12], buf[_R22] + r_extra2, K, A)
+        y1, y2 = correct_state(x_out, K, z1, z2)
+        y_out[0], y_out[1] = y1, y2
+        S_out[0, 0], S_out[0, 1], S_out[1, 0], S_out[1, 1] = s11, s12, s12, s22
+        nis = nis_of(y1, y2, s11, s12, s22, det)
+    return nis, _finite(x_out, P_out)
+
+
+@njit(cache=True)
+def _batch_shared(
+    x: FloatArray,
+    P: FloatArray,
+    buf: FloatArray,
+    nz: IntArray,
+    x_out: FloatArray,
+    P_out: FloatArray,
+    y_out: FloatArray,
+    S_out: FloatArray,
+    i_epoch: int,
+    update: bool,
+    z: FloatArray,
+) -> bool:  # pragma: no cover - compiled
+    """:func:`_kernel` for runs ``x`` (shape (N, 12)) that share one covariance ``P`` (12, 12): the
+    covariance and gain once, each run's state as :func:`_kernel` computes a run's; returns ``finite``."""
+    n = P.shape[0]
+    _predict_cov(buf, nz, P, P_out, i_epoch)
+    phi = buf[_PHI : _PHI + n * n].reshape((n, n))
+    for r in range(x.shape[0]):
+        propagate_state(phi, nz, x[r], x_out[r])  # x = Phi x  (eq. 48)
+    if update:
+        K = buf[_K : _K + 2 * n].reshape((n, 2))
+        A = buf[_WORK : _WORK + n * n].reshape((n, n))
+        s11, s12, s22, _ = joseph(P_out, buf[_R11], buf[_R12], buf[_R22], K, A)
+        S_out[0, 0], S_out[0, 1], S_out[1, 0], S_out[1, 1] = s11, s12, s12, s22
+        for r in range(x.shape[0]):
+            y1, y2 = correct_state(x_out[r], K, z[r, 0], z[r, 1])
+            y_out[r, 0], y_out[r, 1] = y1, y2
+    return _finite(x_out, P_out)
+
+
+@njit(cache=True)
+def _batch_each(
+    x: FloatArray,
+    P: FloatArray,
+    buf: FloatArray,
+    nz: IntArray,
+    x_out: FloatArray,
+    P_out: FloatArray,
+    y_out: FloatArray,
+    S_out: FloatArray,
+    i_epoch: int,
+    update: bool,
+    z: FloatArray,
+) -> bool:  # pragma: no cover - compiled
+    """:func:`_kernel` for each run of ``x`` (N, 12) with its own covariance ``P`` (N, 12, 12);
+    returns ``finite`` (of them all)."""
+    ok = True
+    for r in range(x.shape[0]):
+        z1, z2 = (z[r, 0], z[r, 1]) if update else (0.0, 0.0)
+        _, fin = _kernel(x[r], P[r], buf, nz, x_out[r], P_out[r], y_out[r], S_out[r], i_epoch, update, z1, z2, 0.0, 0.0)
+        ok = ok and fin
+    return ok
 
 
 class StepKernel:
@@ -222,13 +187,7 @@ class StepKernel:
         buf[_R11], buf[_R12], buf[_R22] = R[0, 0], 0.5 * (R[0, 1] + R[1, 0]), R[1, 1]
         buf[_WN], buf[_DT] = model.wn, model.dt
         self._buf = buf
-        pattern = model.phi_const != 0.0
-        pattern[M1, N1] = pattern[M1, N2] = pattern[M2, N3] = pattern[M2, N4] = True
-        self._nz = np.zeros((N_STATES, N_STATES + 1), dtype=np.intp)
-        for i in range(N_STATES):
-            cols = np.flatnonzero(pattern[i])
-            self._nz[i, 0] = cols.size
-            self._nz[i, 1 : cols.size + 1] = cols
+        self._nz = phi_pattern(model.phi_const)
 
     @property
     def phi_nonzeros(self) -> int:
@@ -302,8 +261,42 @@ class StepKernel:
             self._buf[_QX:] = 0.0
         return x_out, P_out, ok
 
+    def batch(
+        self, x: FloatArray, P: FloatArray, i: int, z: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, bool]:
+        """Epoch ``i - 1 -> i`` of N runs, with their readings ``z`` or none (``None``: a predict).
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, 12)
+        P : ndarray, shape (12, 12) shared by the runs, or (N, 12, 12)
+        i : int
+        z : ndarray, shape (N, 2), m/s, or None
+
+        Returns
+        -------
+        x : ndarray, shape (N, 12), new
+        P : ndarray, shape of the input P, new
+        y : ndarray, shape (N, 2), m/s
+            Innovations (undefined after a predict).
+        S : ndarray, shape (2, 2) shared, or (N, 2, 2), (m/s)^2
+        ok : bool
+            False when any result is not finite.
+        """
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        P = np.ascontiguousarray(P, dtype=np.float64)
+        n = x.shape[0]
+        update = z is not None
+        zz = np.zeros((n, 2)) if z is None else np.ascontiguousarray(z, dtype=np.float64)
+        x_out, P_out, y_out = _empty_like(x), _empty_like(P), _empty((n, 2))
+        S_out = _empty((2, 2)) if P.ndim == 2 else _empty((n, 2, 2))
+        run = _batch_shared if P.ndim == 2 else _batch_each
+        ok = run(x, P, self._buf, self._nz, x_out, P_out, y_out, S_out, i, update, zz)
+        return x_out, P_out, y_out, S_out, ok
+
 
 _empty = np.empty
+_empty_like = np.empty_like
 #: The compiled epoch: ``nis, ok = epoch_kernel(x, P, buf, nz, x_out, P_out, y_out, S_out, i, update, z1, z2,
 #: r_extra1, r_extra2)`` with ``buf, nz = StepKernel.buffers`` (what :meth:`StepKernel.step` calls).
 epoch_kernel = _kernel

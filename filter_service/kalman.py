@@ -1,4 +1,9 @@
-"""Discrete Kalman filter as pure functions (eq. 48-52), broadcasting over leading run axes.
+"""Discrete Kalman filter as pure functions (eq. 48-52), broadcasting over leading run axes: the
+tests' oracle.
+
+Dense and general (any ``n``, any ``H``), written straight from the equations so that it can be read
+against them. No filter runs on it: the plain, batch and adaptive filters share the one compiled
+kernel of :mod:`.riccati`, and the tests hold that kernel to these functions.
 
 ``x`` has shape ``(..., n)`` and ``P`` shape ``(..., n, n)``; ``P`` may also be a single ``(n, n)``
 covariance shared by every run of a batch (the Riccati recursion does not depend on the data), in

@@ -56,7 +56,8 @@ def test_told_the_truth_it_is_the_plain_filter() -> None:
     for i in range(1, 61):
         a, b = plain.step(truth.readings[0, i]), adaptive.step(truth.readings[0, i])
         sd = a.sigma
-        # the same equations in another order (compiled, Joseph expanded): agreement to 1e-9 of each sigma
+        # the one kernel (filter_service.riccati) on Phi44, Q44 in closed form where the plain model takes
+        # them from a matrix exponential: they differ in the last bits, so agreement to 1e-9 of each sigma
         np.testing.assert_array_less(np.abs(a.x - b.x) / sd, 1e-9)
         np.testing.assert_array_less(np.abs(a.P - b.P) / np.outer(sd, sd), 1e-9)
         assert a.nis == pytest.approx(b.nis, rel=1e-8), f"epoch {i}"

@@ -19,18 +19,12 @@ def _readings(rng: np.random.Generator, n_runs: int, n_epochs: int) -> np.ndarra
     return np.round((ramp + sway) / 0.02) * 0.02
 
 
-def _scale() -> np.ndarray:
-    p0 = ErectionFilter().model.P0
-    return np.sqrt(np.diag(p0)) + 1e-3
-
-
 @pytest.mark.parametrize("config", [ErectionConfig(), ErectionConfig(drift_model="wiener", sway_tau_s=20.0)])
 def test_batch_equals_scalar_runs(config: ErectionConfig, rng: np.random.Generator) -> None:
     n_runs, n_epochs = 6, 80
     y = _readings(rng, n_runs, n_epochs)
     batch = ErectionFilterBatch(config, n_runs)
     singles = [ErectionFilter(config) for _ in range(n_runs)]
-    scale = _scale()
     for i in range(n_epochs):
         if i == 40:  # a missing epoch in every run
             batch.predict()
@@ -40,9 +34,9 @@ def test_batch_equals_scalar_runs(config: ErectionConfig, rng: np.random.Generat
         batch.step(y[:, i])
         for k, f in enumerate(singles):
             f.step(y[k, i])
-    for k, f in enumerate(singles):
-        np.testing.assert_array_less(np.abs(batch.x[k] - f.x) / scale, 1e-9)
-        np.testing.assert_array_less(np.abs(batch.P[k] - f.P) / np.outer(scale, scale), 1e-9)
+    for k, f in enumerate(singles):  # one kernel (filter_service.riccati) carries both: equal to the bit
+        np.testing.assert_array_equal(batch.x[k], f.x, err_msg=f"run {k}")
+        np.testing.assert_array_equal(batch.P[k], f.P, err_msg=f"run {k}")
     assert batch.epoch == singles[0].epoch == n_epochs
 
 
@@ -64,10 +58,9 @@ def test_batch_with_per_run_covariance_equals_scalar_runs(rng: np.random.Generat
         batch.step(y[:, i])
         for k, f in enumerate(singles):
             f.step(y[k, i])
-    scale = _scale() * 4
-    for k, f in enumerate(singles):
-        np.testing.assert_array_less(np.abs(batch.x[k] - f.x) / scale, 1e-9)
-        np.testing.assert_array_less(np.abs(batch.P[k] - f.P) / np.outer(scale, scale), 1e-9)
+    for k, f in enumerate(singles):  # (the same kernel, run by run)
+        np.testing.assert_array_equal(batch.x[k], f.x, err_msg=f"run {k}")
+        np.testing.assert_array_equal(batch.P[k], f.P, err_msg=f"run {k}")
 
 
 def test_estimate_fields_and_named_views() -> None:

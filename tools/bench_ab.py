@@ -33,6 +33,9 @@ FIGURES: tuple[tuple[str, tuple[str, ...], str, bool], ...] = (
     ("adaptive service latency p99", ("adaptive_latency_100hz_two_processes", "p99_ms"), "ms", True),
     ("plain service latency p50", ("adaptive_latency_100hz_two_processes", "plain", "p50_ms"), "ms", True),
     ("adaptive Monte Carlo, filter", ("adaptive_monte_carlo", "filter_s"), "s", True),
+    ("Monte Carlo, filter", ("monte_carlo", "filter_s"), "s", True),
+    ("SLCAN throughput, two processes", ("slcan_two_processes_sdins", "frames_per_s"), "/s", False),
+    ("serial throughput, stim300", ("serial_two_processes_stim300", "datagrams_per_s"), "/s", False),
 )
 
 
@@ -57,11 +60,13 @@ def _run_side(tree: Path | None, bench_args: list[str], out: Path) -> dict[str, 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="bench_ab", description=__doc__.split("\n\n")[0])
     p.add_argument("rev", help="the revision measured as 'before' (a commit, tag or branch)")
-    p.add_argument("--parts", default="step,adaptive", help="sdins bench --only parts both sides have (%(default)s)")
+    parts = "monte_carlo,step,service,slcan,serial,adaptive"
+    p.add_argument("--parts", default=parts, help="sdins bench --only parts both sides have (%(default)s)")
     p.add_argument("--rounds", type=int, default=2, help="runs of each side, alternated (%(default)s)")
     p.add_argument("--runs", default="1000", help="sdins bench --runs (%(default)s)")
     p.add_argument("--latency-seconds", default="60", help="sdins bench --latency-seconds (%(default)s)")
     p.add_argument("--service-seconds", default="30", help="sdins bench --service-seconds (%(default)s)")
+    p.add_argument("--slcan-seconds", default="60", help="sdins bench --slcan-seconds (%(default)s)")
     p.add_argument("--json", default=None, help="write every run's figures here")
     a = p.parse_args(argv)
     if a.rounds < 1:
@@ -72,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         ).stdout.strip()
     )
     bench_args = ["--only", a.parts, "--runs", a.runs, "--latency-seconds", a.latency_seconds]
-    bench_args += ["--service-seconds", a.service_seconds]
+    bench_args += ["--service-seconds", a.service_seconds, "--slcan-seconds", a.slcan_seconds]
     runs: dict[str, list[dict[str, Any]]] = {"before": [], "after": []}
     with tempfile.TemporaryDirectory(prefix="sdins-ab-") as tmp:
         wt = Path(tmp) / "wt"

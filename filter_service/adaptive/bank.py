@@ -13,6 +13,7 @@ from sdins.protocol.errors import FilterError
 
 from ..config import ErectionConfig
 from ..model import N_STATES, ErectionModel
+from ..riccati import phi_pattern
 from .grid import EDGE_MASS, PRUNE_NATS, SwayGrid, SwayIdentified
 from .kernels import (
     _add_model_s,
@@ -100,8 +101,12 @@ class SwayBank:
         base = ErectionModel(config.replace(sigma_sway_mps=1.0))  # the sway-free part is common
         self.model = base
         self.dt = base.dt
-        self._phi8 = np.ascontiguousarray(base.phi_const[:8, :8])
-        self._q8 = np.ascontiguousarray(base.q_const[:8, :8])
+        self._phi8 = np.ascontiguousarray(base.phi_const[:8, :8])  # the states' propagation (kernels)
+        self._phi_base = np.zeros((N_STATES, N_STATES))  # the common 8-state block; the sway's is each model's
+        self._phi_base[:8, :8] = base.phi_const[:8, :8]
+        self._q_base = np.zeros((N_STATES, N_STATES))
+        self._q_base[:8, :8] = base.q_const[:8, :8]
+        self._nz = phi_pattern(self._phi_base)
         self._a = np.exp(-self.dt / g.tau_s)  # Phi44 = exp(-dt/tau) I4 (eq. 35)
         self._qs = g.sigma_v_mps**2 * -np.expm1(-2.0 * self.dt / g.tau_s)  # Q44 (eq. 38), exact OU
         self._wn = 2.0 * math.pi * g.fn_hz
@@ -169,8 +174,9 @@ class SwayBank:
             Si,
             logdet,
             self.models_in_use(),
-            self._phi8,
-            self._q8,
+            self._phi_base,
+            self._q_base,
+            self._nz,
             self._a,
             self._qs,
             c,

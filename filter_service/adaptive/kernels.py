@@ -13,69 +13,37 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from ..model import M1, M2
+from ..riccati import joseph, propagate_covariance, set_phi34
 
 FloatArray = NDArray[np.floating[Any]]
 BoolArray = NDArray[np.bool_]
 
 
 def _riccati_py(  # pragma: no cover
-    P, out_P, Kg, Si, logdet, models, phi8, q8, a, qs, c, s, cp, sp, r11, r12, r22, update, qx
+    P, out_P, Kg, Si, logdet, models, phi_base, q_base, nz, a, qs, c, s, cp, sp, r11, r12, r22, update, qx
 ):
-    """One epoch of every listed model's covariance: predict (``Phi P Phi' + G Q G'``, eq. 50) and,
-    when ``update``, the Joseph-form correction (eq. 52) with the gain (eq. 51) kept for the runs."""
+    """One epoch of every listed model's covariance through the filter's one kernel
+    (:mod:`..riccati`): predict (``Phi P Phi' + G Q G'``, eq. 50) and, when ``update``, the Joseph-form
+    correction (eq. 52) with the gain (eq. 51) kept for the runs. ``phi_base``, ``q_base`` hold the
+    common 8-state block; each model's ``Phi44 = a_k I4``, ``Q44 = qs_k I4`` and ``Phi34`` are set here."""
     n = 12
     for j in prange(models.size):
         k = models[j]
-        phi = np.zeros((n, n))
-        phi[:8, :8] = phi8
+        phi = phi_base.copy()
+        q = q_base.copy()
         for i in range(8, 12):
             phi[i, i] = a[k]
-        p34a = a[k] * c[k] - cp[k]
-        p34b = a[k] * s[k] - sp[k]
-        phi[M1, 8] = p34a  # Phi34 = C(t_i) Phi44 - C(t_i-1)  (eq. 34)
-        phi[M1, 9] = p34b
-        phi[M2, 10] = p34a
-        phi[M2, 11] = p34b
-        q = np.zeros((n, n))
-        q[:8, :8] = q8
-        for i in range(8, 12):
             q[i, i] = qs[k]
-        q[M1, 8] = q[8, M1] = qs[k] * c[k]
-        q[M1, 9] = q[9, M1] = qs[k] * s[k]
-        q[M2, 10] = q[10, M2] = qs[k] * c[k]
-        q[M2, 11] = q[11, M2] = qs[k] * s[k]
-        q[M1, M1] += qs[k]
-        q[M2, M2] += qs[k]
-        for i in range(n):
-            q[i, i] += qx[i]
-        pk = P[k]
-        tmp = phi @ pk
-        pp = tmp @ phi.T + q  # P = Phi P Phi' + G Q G'  (eq. 50)
-        if not update:
-            out_P[k] = 0.5 * (pp + pp.T)
-            continue
-        s11 = pp[M1, M1] + r11  # S = H P H' + R
-        s12 = pp[M1, M2] + r12
-        s22 = pp[M2, M2] + r22
-        det = s11 * s22 - s12 * s12
-        i11, i12, i22 = s22 / det, -s12 / det, s11 / det
-        Si[k, 0, 0], Si[k, 0, 1], Si[k, 1, 0], Si[k, 1, 1] = i11, i12, i12, i22
-        logdet[k] = math.log(det)
-        kk = np.empty((n, 2))
-        for i in range(n):
-            kk[i, 0] = pp[i, M1] * i11 + pp[i, M2] * i12  # K = P H' S^-1  (eq. 51)
-            kk[i, 1] = pp[i, M1] * i12 + pp[i, M2] * i22
-        Kg[k] = kk
-        # Joseph (eq. 52) expanded for H selecting m: P - K H P - (K H P)' + K S K'
-        out = np.empty((n, n))
-        for i in range(n):
-            for m in range(n):
-                khp = kk[i, 0] * pp[M1, m] + kk[i, 1] * pp[M2, m]
-                khp_t = kk[m, 0] * pp[M1, i] + kk[m, 1] * pp[M2, i]
-                ks0 = kk[i, 0] * s11 + kk[i, 1] * s12
-                ks1 = kk[i, 0] * s12 + kk[i, 1] * s22
-                out[i, m] = pp[i, m] - khp - khp_t + ks0 * kk[m, 0] + ks1 * kk[m, 1]
-        out_P[k] = 0.5 * (out + out.T)
+        set_phi34(phi, a[k], c[k], s[k], cp[k], sp[k])
+        A, At, pp = np.empty((n, n)), np.empty((n, n)), np.empty((n, n))
+        propagate_covariance(phi, nz, P[k], q, qx, qs[k], c[k], s[k], A, At, pp)
+        if update:
+            kk = np.empty((n, 2))
+            s11, s12, s22, det = joseph(pp, r11, r12, r22, kk, A)
+            Si[k, 0, 0], Si[k, 0, 1], Si[k, 1, 0], Si[k, 1, 1] = s22 / det, -s12 / det, -s12 / det, s11 / det
+            logdet[k] = math.log(det)
+            Kg[k] = kk
+        out_P[k] = pp
 
 
 @njit(cache=True)
