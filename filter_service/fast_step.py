@@ -64,17 +64,25 @@ def _predict_cov(
 
 @njit(cache=True)
 def _finite(x: FloatArray, P: FloatArray) -> bool:  # pragma: no cover - compiled
-    """True when the sum over ``x`` and ``P`` is finite: no NaN or inf in them, and no entry so large
-    that a product with it would overflow (an unusable covariance)."""
+    """True when the sum over ``x`` (12,) and ``P`` (12, 12) is finite: no NaN or inf in them, and no
+    entry so large that a product with it would overflow (an unusable covariance)."""
     total = 0.0
-    n = x.shape[-1]
-    xs, Ps = x.reshape((-1, n)), P.reshape((-1, n, n))
-    for r in range(xs.shape[0]):
-        for i in range(n):
-            total += xs[r, i]
-            for j in range(n):
-                total += Ps[r % Ps.shape[0], i, j]
+    n = x.shape[0]
+    for i in range(n):
+        total += x[i]
+        for j in range(n):
+            total += P[i, j]
     return math.isfinite(total)
+
+
+@njit(cache=True)
+def _finite_runs(x: FloatArray, P: FloatArray) -> bool:  # pragma: no cover - compiled
+    """:func:`_finite` of runs ``x`` (N, 12) that share one ``P`` (12, 12)."""
+    total = 0.0
+    for r in range(x.shape[0]):
+        for i in range(x.shape[1]):
+            total += x[r, i]
+    return math.isfinite(total) and _finite(x[0], P)
 
 
 @njit(cache=True)
@@ -140,7 +148,7 @@ def _batch_shared(
         for r in range(x.shape[0]):
             y1, y2 = correct_state(x_out[r], K, z[r, 0], z[r, 1])
             y_out[r, 0], y_out[r, 1] = y1, y2
-    return _finite(x_out, P_out)
+    return _finite_runs(x_out, P_out)
 
 
 @njit(cache=True)

@@ -125,9 +125,10 @@ def check_port_free(listen: Listen, option: str) -> None:
             raise _bind_error(exc, listen, option) from None
 
 
-def free_port(host: str = LOOPBACK_HOST) -> int:
-    """A port the OS says is free on ``host`` now (for a child server's second port)."""
-    with socket.socket(_family(host), socket.SOCK_STREAM) as s:
+def free_port(host: str = LOOPBACK_HOST, *, udp: bool = False) -> int:
+    """A port the OS says is free on ``host`` now (a child server's second port; with ``udp``, a
+    datagram port: a serial run's truth side channel)."""
+    with socket.socket(_family(host), socket.SOCK_DGRAM if udp else socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
 

@@ -7,7 +7,6 @@ recorded IMU played back (``--samples``, no truth) ends on the quiet line: ``--i
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +15,8 @@ from typing import Any
 import pytest
 from timing import wall_s
 
+from sdins.filter_service.monitor import free_port
+
 pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 CLI = [sys.executable, "-m", "sdins.tools.cli"]
@@ -23,12 +24,6 @@ BROAD_03 = ROOT / "tests" / "data" / "broad" / "03_undisturbed_slow_rotation_C_r
 RATES = {"stim300": 250, "stim300-integrated": 250, "kvh-1750": 250, "xsens-xbus": 100}
 COARSE_S = 10  # the coarse window: the fine filter's epochs are scored from there
 BOUND_SIGMA = 3.5
-
-
-def _udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _run(emulate: list[str], filt: list[str], tmp: Path) -> tuple[subprocess.CompletedProcess[str], str, int]:
@@ -56,7 +51,7 @@ def _epochs(path: Path) -> list[dict[str, Any]]:
 
 @pytest.mark.parametrize("feed", RATES)
 def test_a_serial_run_with_its_truth_beside_ends_clean_and_is_scored(feed: str, tmp_path: Path) -> None:
-    port, rate = _udp_port(), str(RATES[feed])
+    port, rate = free_port(udp=True), str(RATES[feed])
     out = tmp_path / "f.jsonl"
     common = ["--feed", feed, "--rate", rate]
     emulate = [*common, "--scenario", "pad-default", "--seed", "9", "--duration", "40", "--speed", "4",

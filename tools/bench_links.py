@@ -4,8 +4,12 @@ here; and the serial decoder alone on the same bytes."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any
 
 import can
@@ -17,41 +21,40 @@ from sdins.filter_service.service import ErectionService
 from sdins.protocol.transport import open_bus
 
 
+@contextmanager
+def emulator_on_pty(
+    args: Sequence[str], preexec: Callable[[], None] | None = None
+) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """``sdins emulate ARGS --quiet`` in a process of its own (a pty bus in ``ARGS``), and the pty's
+    path, read from its first line; the process killed on the way out if it still runs."""
+    emu = subprocess.Popen(
+        [sys.executable, "-m", "sdins.tools.cli", "emulate", *args, "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        preexec_fn=preexec,
+    )
+    try:
+        line = emu.stdout.readline() if emu.stdout else ""
+        if not line.startswith("pty: "):
+            raise RuntimeError(f"the emulator did not open its pty: {line!r}")
+        yield emu, line.split()[1]
+    finally:
+        if emu.poll() is None:
+            emu.kill()
+            emu.wait()
+
+
 def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -> dict[str, Any]:
     """Throughput of the cross-process link as a user runs it: ``sdins emulate --bus pty --fast`` in its
     own process, the filter's runtime here (``open_bus`` -> ``ErectionService`` -> ``run_live``) on our
     SLCAN bus (``receiver="sdins"``) or on python-can's own ``slcan`` interface (``"python-can"``).
     Frames per second from the first frame received to the last; lost = sent - received."""
     import re
-    import subprocess
-    import sys
-    import time
 
-    emu = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sdins.tools.cli",
-            "emulate",
-            "--bus",
-            "pty",
-            "--scenario",
-            "baseline",
-            "--duration",
-            str(seconds),
-            "--fast",
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
+    args = ["--bus", "pty", "--scenario", "baseline", "--duration", str(seconds), "--fast"]
     first = last = 0.0
-    try:
-        line = emu.stdout.readline() if emu.stdout else ""
-        if not line.startswith("pty: "):
-            raise RuntimeError(f"the emulator did not open a pty: {line!r}")
-        path = line.split()[1]
+    with emulator_on_pty(args) as (emu, path):
         if receiver == "sdins":
             bus = open_bus(f"slcan:{path}")
         else:
@@ -76,9 +79,6 @@ def bench_slcan_two_processes(seconds: float = 600.0, receiver: str = "sdins") -
             except can.CanError:
                 pass
         out, _ = emu.communicate(timeout=60)
-    finally:
-        if emu.poll() is None:
-            emu.kill()
     m = re.search(r"sent (\d+) frames", out)
     sent = int(m.group(1)) if m else -1
     received = service.rx.total
@@ -101,8 +101,6 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
     with the feed's filter. Datagrams per second from the first read to the last; lost = sent - decoded.
     Beside it, the decoder alone on the same bytes in memory (framer and scaling, no filter)."""
     import re
-    import subprocess
-    import sys
     import tempfile
     from pathlib import Path
 
@@ -117,17 +115,10 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
     p = with_rate(p, rate_hz)
     with tempfile.TemporaryDirectory() as tmp:
         link = Path(tmp) / "imu"
-        emu = subprocess.Popen(
-            [sys.executable, "-m", "sdins.tools.cli", "emulate", "--bus", f"serial-pty:{link}", "--feed", feed,
-             "--rate", f"{rate_hz:g}", "--scenario", "pad-default", "--duration", str(seconds), "--fast",
-             "--peer-timeout", "5", "--quiet"],
-            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-        )  # fmt: skip
+        args = ["--bus", f"serial-pty:{link}", "--feed", feed, "--rate", f"{rate_hz:g}", "--scenario", "pad-default"]
+        args += ["--duration", str(seconds), "--fast", "--peer-timeout", "5"]
         first = last = 0.0
-        try:
-            line = emu.stdout.readline() if emu.stdout else ""
-            if not line.startswith("pty: "):
-                raise RuntimeError(f"the emulator did not open its serial pty: {line!r}")
+        with emulator_on_pty(args) as (emu, _):
             reader: Any = SerialReader(str(link), p.baud)  # (run_live takes a bus or a serial reader)
             service = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
             original = service.handle
@@ -147,10 +138,6 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
                 outputs.close()
                 reader.shutdown()
             out, _ = emu.communicate(timeout=60)
-        finally:
-            if emu.poll() is None:
-                emu.kill()
-                emu.wait()
     m = re.search(r"sent (\d+) datagrams", out)
     sent = int(m.group(1)) if m else -1
     counts = service.front.decoder.counts  # type: ignore[union-attr]

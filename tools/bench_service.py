@@ -20,6 +20,8 @@ from sdins.filter_service.service import ErectionService
 from sdins.protocol.codec import Codec
 from sdins.protocol.transport import open_bus
 
+from .bench_links import emulator_on_pty
+
 
 def bench_emulator_fast(hours: float = 1.0) -> dict[str, float]:
     """Generate and encode ``hours`` of 100 Hz pad data as fast as possible (frames in memory)."""
@@ -159,36 +161,12 @@ def bench_latency_two_processes(
 def _latency_two_processes(
     seconds: float, config: ErectionConfig | None, preexec: Callable[[], None] | None
 ) -> dict[str, Any]:
-    import subprocess
-    import sys
-
     service = ErectionService(config)  # made before the link opens, as `sdins filter` does: the emulator
     # streams from then on
-    emu = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "sdins.tools.cli",
-            "emulate",
-            "--bus",
-            "pty",
-            "--scenario",
-            "baseline",
-            "--duration",
-            str(seconds),
-            "--quiet",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-        preexec_fn=preexec,
-    )
     lat: list[float] = []
-    try:
-        line = emu.stdout.readline() if emu.stdout else ""
-        if not line.startswith("pty: "):
-            raise RuntimeError(f"the emulator did not open a pty: {line!r}")
-        bus = open_bus(f"slcan:{line.split()[1]}")
+    args = ["--bus", "pty", "--scenario", "baseline", "--duration", str(seconds)]
+    with emulator_on_pty(args, preexec) as (emu, path):
+        bus = open_bus(f"slcan:{path}")
 
         class Timed(Outputs):
             closing: can.Message | None = None
@@ -215,9 +193,6 @@ def _latency_two_processes(
             except can.CanError:
                 pass  # the emulator closed the pty already
         emu.wait(30)
-    finally:
-        if emu.poll() is None:
-            emu.kill()
     a = np.asarray(lat)
     return {
         "epochs": int(a.size),
