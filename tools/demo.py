@@ -68,6 +68,13 @@ def _rerun_command() -> str:
     return os.path.relpath(venv) if venv.exists() else "rerun"
 
 
+def _truth_args() -> list[str]:
+    """A serial demo's truth side channel on a loopback UDP port free now."""
+    from sdins.filter_service.monitor import free_port  # (the filter's package imported only for this)
+
+    return ["--truth", f"udp:{free_port(udp=True)}"]
+
+
 END_GRACE_S = 60.0  # the emulator done: the service ends on its end of stream well inside this (a VM's pace)
 DEMO_RATE_HZ = 250.0  # a serial feed's demo rate at most, unless --rate: a unit's 2000 Hz at 6x is 12000 datagrams/s
 
@@ -157,10 +164,7 @@ def _plan(
     if watch and allow_remote:
         watch.append("--allow-remote")
     feed_args = [] if feed is None else ["--feed", feed] + ([] if rate_hz is None else ["--rate", str(rate_hz)])
-    if serial:
-        from sdins.filter_service.monitor import free_port  # (the package's import only when it is needed)
-
-    truth_args = ["--truth", f"udp:{free_port(udp=True)}"] if serial else []
+    truth_args = _truth_args() if serial else []
     emu_args = ["--scenario", scenario, "--seed", str(seed), "--duration", str(duration), "--speed", str(speed)]
     if rate_hz is not None and feed is None:
         emu_args += ["--rate", str(rate_hz)]
