@@ -13,6 +13,7 @@ from sdins.filter_service.erection import ErectionFilterBatch
 from sdins.filter_service.kalman import correct_selected, predict
 from sdins.filter_service.model import MEAS, N_STATES, STATE_NAMES, ErectionModel
 from sdins.filter_service.riccati import phi_pattern
+from sdins.protocol.errors import FilterError
 
 # The kernel and the oracle compute the same equations in another order (sparse sums, the Joseph form
 # expanded, the upper triangle mirrored), and a bank's model takes Phi44, Q44 in closed form where the
@@ -103,3 +104,15 @@ def test_phis_pattern_holds_the_epochs_entries_and_refuses_another_shape() -> No
             assert c in nz[r, 1 : nz[r, 0] + 1], f"epoch {i}: Phi[{STATE_NAMES[r]}, {STATE_NAMES[c]}] outside"
     with pytest.raises(ValueError, match=r"shape \(12, 12\), got \(3, 3\)"):
         phi_pattern(np.eye(3))
+
+
+def test_a_batch_epoch_that_is_not_finite_is_refused_and_no_run_changes() -> None:
+    config = ErectionConfig()
+    model = ErectionModel(config)
+    P0 = model.P0[None] * np.array([1.0, 1e300])[:, None, None]  # the second run's covariance overflows
+    batch = ErectionFilterBatch(config, 2, P0=P0)
+    with pytest.raises(FilterError, match="epoch 1: non-finite state; no run changed"):
+        batch.step(np.zeros((2, 2)))
+    assert batch.epoch == 0
+    np.testing.assert_array_equal(batch.P, P0)
+    np.testing.assert_array_equal(batch.x, np.zeros((2, N_STATES)))
