@@ -237,7 +237,7 @@ class ErectionFilter:
         else:
             qx = self._q_extra(q_extra)
             x, P, innov, S, nis_value, ok = self._kernel.step(self._x, self._P, i, z1, z2, qx, r1, r2)
-        if not ok:  # a NaN or inf somewhere in x or P
+        if not ok:  # the kernel's sum over x and P is not finite: a NaN, an inf, or an entry past use
             raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
@@ -265,7 +265,7 @@ class ErectionFilter:
         return taken
 
     def _commit(self, x: FloatArray, P: FloatArray, ok: bool) -> None:
-        if not ok:  # a NaN or inf somewhere in x or P
+        if not ok:  # the kernel's sum over x and P is not finite: a NaN, an inf, or an entry past use
             raise FilterError("filter update produced a non-finite state; filter state unchanged")
         x.setflags(write=False)  # shared with the Estimate handed out; never mutated in place
         P.setflags(write=False)
