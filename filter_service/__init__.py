@@ -1,7 +1,8 @@
 """sdins filter service: the paper's erection Kalman filter (model: ``docs/model.md``) and the real-time
 service around it (:mod:`sdins.filter_service.service`, run by :mod:`sdins.filter_service.live`). The
 names a library user needs load from here (``docs/python.md``): the filters and the one factory
-(:func:`erection_filter`), their configs, the service, a feed's set-up, a sample and an epoch's result.
+(:func:`erection_filter`), their configs, the service, a feed's set-up, a sample and an epoch's result,
+the events the service tells its sinks and the sinks (``Outputs``, ``Recorder``).
 
 Frames and units are defined once in :mod:`protocol`.
 
@@ -35,18 +36,27 @@ _EXPORTS = {
     "FeedSetup": "feed_setup",
     "feed_filter_config": "feed_setup",
     "Sample": "samples",
+    "EstimateReady": "events",
+    "EpochClosed": "events",
+    "ServiceEvent": "events",
+    "Sink": "sink",
+    "Recorder": "sink",
+    "Outputs": "outputs",
 }
 
 if TYPE_CHECKING:
     from .adaptive import AdaptiveErectionFilter, AdaptiveErectionFilterBatch, SwayIdentified
     from .config import PRESETS, ErectionConfig, ServiceConfig, preset
+    from .events import EpochClosed, EstimateReady, ServiceEvent
     from .erection import ErectionFilter, ErectionFilterBatch, Estimate
     from .feed_setup import FeedSetup, feed_filter_config
     from .filters import OneRunFilter, erection_filter, erection_filter_batch
     from .model import STATE_NAMES, ErectionModel
+    from .outputs import Outputs
     from .results import EpochResult
     from .samples import Sample
     from .service import ErectionService
+    from .sink import Recorder, Sink
 
 
 def __getattr__(name: str) -> Any:
@@ -62,6 +72,7 @@ __all__ = [
     "STATE_NAMES",
     "AdaptiveErectionFilter",
     "AdaptiveErectionFilterBatch",
+    "EpochClosed",
     "EpochResult",
     "ErectionConfig",
     "ErectionFilter",
@@ -69,10 +80,15 @@ __all__ = [
     "ErectionModel",
     "ErectionService",
     "Estimate",
+    "EstimateReady",
     "FeedSetup",
     "OneRunFilter",
+    "Outputs",
+    "Recorder",
     "Sample",
     "ServiceConfig",
+    "ServiceEvent",
+    "Sink",
     "SwayIdentified",
     "erection_filter",
     "erection_filter_batch",

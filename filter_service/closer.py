@@ -1,14 +1,16 @@
 """The epoch closer, one for every front end: the filter's step on the epoch's reading, the estimate out
-to the sink as soon as its mean is known, then the body's angles and sigma, the faults and the state.
+(:class:`~.events.EstimateReady`) as soon as its mean is known, then the body's angles and sigma, the
+faults and the state.
 
-Two calls, so that what must not wait does not: :meth:`EpochCloser.step` (the filter, the estimate to
-the sink), then whatever the caller releases that was held for the estimate (the emulator's truth),
-then :meth:`EpochCloser.result` (the sigma with its floors, the faults, the :class:`~.results.EpochResult`).
+Two calls, so that what must not wait does not: :meth:`EpochCloser.step` (the filter, the estimate
+out), then whatever the caller releases that was held for the estimate (the emulator's truth), then
+:meth:`EpochCloser.result` (the sigma with its floors, the faults, the :class:`~.results.EpochResult`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -20,12 +22,12 @@ from sdins.protocol.units import ARCSEC_TO_RAD, DEG_TO_RAD
 from .body import body_angles, body_sigma, in_domain
 from .config import ServiceConfig
 from .erection import Estimate
+from .events import EstimateReady, Event
 from .faults import Fault, state_of
 from .filters import OneRunFilter
 from .ledger import EpochCounts
 from .model import ALPHA, GAMMA, azimuth_floor_rad
 from .results import EpochResult
-from .sink import Sink
 
 FloatArray = NDArray[np.floating[Any]]
 
@@ -83,20 +85,21 @@ class Context:
 
 
 class EpochCloser:
-    """Closes epochs for one service (its NIS run and the sink are kept across epochs).
+    """Closes epochs for one service (its NIS run is kept across epochs).
 
     Parameters
     ----------
     settings : ServiceConfig
         The fault thresholds and the convergence bounds.
+    emit : callable
+        Where each epoch's :class:`~.events.EstimateReady` goes, as soon as the filter has the mean
+        (the service's sinks).
     """
 
-    def __init__(self, settings: ServiceConfig) -> None:
+    def __init__(self, settings: ServiceConfig, emit: Callable[[Event], None]) -> None:
         self.settings = settings
-        #: Where each epoch's estimate goes as soon as the filter has it (None: nowhere).
-        self.sink: Sink | None = None
+        self.emit = emit
         self.nis_high = 0  # epochs in a row with the NIS above its bound
-        self._sent = -1  # the epoch whose estimate went to the sink
 
     def step(
         self,
@@ -105,28 +108,27 @@ class EpochCloser:
         mat_12: FloatArray,
         counts: EpochCounts,
         extras: tuple[FloatArray | None, FloatArray | None],
+        sample_time_s: float | None,
     ) -> Stepped:
-        """The filter's step on the reading ``m`` (a predict when no sample arrived); the estimate to
-        the sink as soon as its mean is known (the adaptive bank's: before its covariance)."""
+        """The filter's step on the reading ``m`` (a predict when no sample arrived); the estimate out
+        as soon as its mean is known (the adaptive bank's: before its covariance). ``sample_time_s``:
+        when the epoch's closing sample arrived (the estimate's latency runs from it)."""
         q_extra, r_extra = extras
-        self._sent = -1
+        sent = -1  # the epoch whose estimate went out
         est: Estimate
         if counts.received == 0:
             est = filt.predict(q_extra)  # a missing epoch: no sample of it arrived
         else:
-            on_mean = None
-            if self.sink is not None:
-                sink = self.sink
 
-                def on_mean(x: FloatArray) -> None:
-                    sink.estimate(filt.epoch, body_angles(x, mat_12))
-                    self._sent = filt.epoch
+            def on_mean(x: FloatArray) -> None:
+                nonlocal sent
+                self.emit(EstimateReady(filt.epoch, body_angles(x, mat_12), sample_time_s))
+                sent = filt.epoch
 
             est = filt.step(m, q_extra, r_extra, on_mean=on_mean)
         body = body_angles(est.x, mat_12)
-        if self.sink is not None and self._sent != est.epoch:  # (a predict: no mean went out)
-            self.sink.estimate(est.epoch, body)
-            self._sent = est.epoch
+        if sent != est.epoch:  # (a predict: no mean went out)
+            self.emit(EstimateReady(est.epoch, body, None))
         return Stepped(est, counts.received > 0, body, m, q_extra, r_extra, mat_12)
 
     def result(
@@ -179,7 +181,6 @@ class EpochCloser:
             azimuth_converged=az_converged,
             heading_known=ctx.heading_known,
             rx_counts=ctx.rx_counts,
-            estimate_sent=self._sent == est.epoch,
         )
         return result, faults
 

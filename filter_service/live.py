@@ -65,18 +65,29 @@ def _handle_item(service: ErectionService, item: Any) -> list[Any]:
     return service.handle(item)
 
 
+def _limit(service: ErectionService, max_epochs: int | None) -> None:
+    """The run's last epoch, into the service (it takes nothing after it)."""
+    if max_epochs is not None:
+        if max_epochs < 0:
+            raise ValueError(f"max_epochs must be >= 0, got {max_epochs!r}")
+        service.max_epochs = max_epochs
+
+
 def run_replay(
     service: ErectionService,
     source: str | Path | Iterable[can.Message | tuple[float, bytes]],
-    outputs: Outputs,
+    outputs: Outputs | None = None,
     max_epochs: int | None = None,
     wrong_line_s: float | None = None,
 ) -> int:
     """Feed a recording (a path, or its frames, or a serial line's ``(time, bytes)`` reads) through the
-    service, as fast as possible; deterministic.
-    The stale-input check runs on the recording's time, and says why as a live run does (its events);
-    ``max_epochs`` ends the replay after that many epochs; ``wrong_line_s`` (a serial line's) ends it
-    as a live run ends on a line that is not the feed's (FAULT ``no_feed_frames``, an event)."""
+    service, as fast as possible; deterministic; returns the epochs closed.
+    The epochs and events go to the service's sinks (``outputs`` among them: its status line is
+    refreshed on the stale-input check's ticks). The stale-input check runs on the recording's time,
+    and says why as a live run does (its events); ``max_epochs`` ends the replay after that many epochs
+    (the service's :attr:`~.service.ErectionService.max_epochs`); ``wrong_line_s`` (a serial line's)
+    ends it as a live run ends on a line that is not the feed's (FAULT ``no_feed_frames``, an event)."""
+    _limit(service, max_epochs)
     frames: Iterable[can.Message | Chunk | tuple[float, bytes]]
     if isinstance(source, (str, Path)):
         frames = serial_capture(service, source) if is_serial_capture(source) else replay(source)
@@ -85,21 +96,18 @@ def run_replay(
     seen = False
     for item in frames:
         t = item.timestamp if isinstance(item, can.Message) else item[0]  # (a serial line's read: a Chunk)
-        results = service.handle(item)
-        if max_epochs is not None:
-            results = results[: max(0, max_epochs - outputs.epochs)]  # (a feed's coarse window closes several)
-        outputs.emit(results)
-        if max_epochs is not None and outputs.epochs >= max_epochs:
-            return outputs.epochs
+        service.handle(item)
+        if service.done:
+            return service.epochs_closed
         _tick(service, outputs, seen, t)
         seen = True
         if wrong_line_s is not None and (why := service.wrong_line(t, wrong_line_s)) is not None:
             if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
                 service.refuse_line(why)
-                outputs.event("no_feed_frames", why)
-            return outputs.epochs
-    outputs.emit(service.finish())
-    return outputs.epochs
+                service.report("no_feed_frames", why)
+            return service.epochs_closed
+    service.finish()
+    return service.epochs_closed
 
 
 @dataclass
@@ -135,7 +143,7 @@ def _link_stats(bus: can.BusABC, listener: ServiceListener | None = None) -> dic
 def run_live(
     service: ErectionService,
     bus: can.BusABC,
-    outputs: Outputs,
+    outputs: Outputs | None,
     *,
     stop: threading.Event,
     max_epochs: int | None = None,
@@ -169,13 +177,15 @@ def run_live(
         Why it ended. The bus passed in, or the last one reopened (``on_bus``'s last call), is the
         caller's to shut down; a lost one is shut down here before it is reopened.
     """
+    _limit(service, max_epochs)
     listener = ServiceListener()
     logger: can.Listener | None = None
     if record_input is not None:
         serial_baud = getattr(bus, "baud", None) if is_serial_link(bus) else None
         logger = CaptureListener(record_input, serial_baud) if serial_baud else can.Logger(record_input)
     result = LiveResult(End.STOPPED)
-    outputs.link = functools.partial(_link_stats, bus, listener)
+    if outputs is not None:
+        outputs.link = functools.partial(_link_stats, bus, listener)
     collector = PacedCollector(COLLECT_EVERY_S)
     try:
         with collector:
@@ -187,7 +197,6 @@ def run_live(
                     listener,
                     logger,
                     stop,
-                    max_epochs,
                     idle_exit_s,
                     collector,
                     wrong_line_s,
@@ -196,7 +205,7 @@ def run_live(
                 if end is not End.LINK_LOST:
                     result.end = end
                     if end is End.WRONG_LINE:
-                        result.wrong_line = _refuse_line(service, outputs)
+                        result.wrong_line = _refuse_line(service)
                     break
                 new_bus = _after_loss(service, bus, outputs, listener, result, stop, reopen)
                 if new_bus is None:
@@ -226,19 +235,19 @@ def _add_drops(result: LiveResult, bus: can.BusABC) -> None:
         result.kernel_drops = (result.kernel_drops or 0) + drops
 
 
-def _refuse_line(service: ErectionService, outputs: Outputs) -> str:
+def _refuse_line(service: ErectionService) -> str:
     """A serial line that is not the feed's: FAULT ``no_feed_frames`` (said once) and why."""
     why = service.wrong_line(time.time(), 0.0) or "the line is not the feed's"
     if "no_feed_frames" not in service.faults:  # (else the stale check's event said it already)
         service.refuse_line(why)
-        outputs.event("no_feed_frames", why)
+        service.report("no_feed_frames", why)
     return why
 
 
 def _after_loss(
     service: ErectionService,
     bus: can.BusABC,
-    outputs: Outputs,
+    outputs: Outputs | None,
     listener: ServiceListener,
     result: LiveResult,
     stop: threading.Event,
@@ -249,9 +258,9 @@ def _after_loss(
     why = listener.link_lost or "the link is gone"
     result.link_lost.append(why)
     service.lose_link(why)
-    outputs.event("link_lost", why)
+    service.report("link_lost", why)
     if reopen is None:
-        outputs.emit(service.finish())
+        service.finish()
         result.end = End.LINK_LOST
         return None
     _add_drops(result, bus)
@@ -259,20 +268,21 @@ def _after_loss(
         bus.shutdown()
     except (can.CanError, OSError):
         pass
-    new_bus = _reopen(reopen, stop, outputs)
+    new_bus = _reopen(reopen, stop)
     if new_bus is None:  # stopped while waiting for the link
-        outputs.emit(service.finish())
+        service.finish()
         result.end = End.STOPPED
         return None
-    outputs.link = functools.partial(_link_stats, new_bus, listener)
+    if outputs is not None:
+        outputs.link = functools.partial(_link_stats, new_bus, listener)
     listener.link_lost = None
     result.reconnects += 1
     service.restore_link()
-    outputs.event("link_restored", f"reopened after {result.reconnects} loss(es)")
+    service.report("link_restored", f"reopened after {result.reconnects} loss(es)")
     return new_bus
 
 
-def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Outputs) -> can.BusABC | None:
+def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event) -> can.BusABC | None:
     wait, longest = BACKOFF_S
     last = ""
     while not stop.is_set():
@@ -287,27 +297,26 @@ def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event, outputs: Ou
     return None
 
 
-def _tick(service: ErectionService, outputs: Outputs, seen: bool, now: float | None = None) -> None:
+def _tick(service: ErectionService, outputs: Outputs | None, seen: bool, now: float | None = None) -> None:
     """The stale-input check (at ``now``, the frames' time: the wall clock by default), and the event
     that says why when it changed the state."""
     if service.tick(time.time() if now is None else now):
-        if outputs.last is None and service.feed_problem is not None:
-            outputs.event("no_feed_frames", service.feed_problem)
-        elif outputs.last is None and service.no_input_reported and not seen:
+        if service.epochs_closed == 0 and service.feed_problem is not None:
+            service.report("no_feed_frames", service.feed_problem)
+        elif service.epochs_closed == 0 and service.no_input_reported and not seen:
             stale = service.settings.stale_s
-            outputs.event("stale_input", f"no IMU sample for {stale:g} s since the start")
-        elif outputs.status and outputs.last is not None:
-            outputs.show_status(outputs.last)
+            service.report("stale_input", f"no IMU sample for {stale:g} s since the start")
+        elif outputs is not None:
+            outputs.refresh()
 
 
 def _pump(
     service: ErectionService,
     bus: can.BusABC,
-    outputs: Outputs,
+    outputs: Outputs | None,
     listener: ServiceListener,
     logger: can.Listener | None,
     stop: threading.Event,
-    max_epochs: int | None,
     idle_exit_s: float | None,
     collector: PacedCollector,
     wrong_line_s: float | None = None,
@@ -315,19 +324,16 @@ def _pump(
 ) -> End:
     """One bus's run: frames to the service on the Notifier's thread, the ticks and the ends watched
     here, until an end (then what was queued, and the tail released)."""
-    done = threading.Event()  # max_epochs reached: later frames are left alone
+    done = threading.Event()  # the service's max_epochs reached: later frames are left alone
 
     def handle(msg: can.Message) -> None:
         if done.is_set():
             return
         if listener.bus_errors.bus_off > listener.bus_off_said:  # (an error frame, counted: said as it comes)
             listener.bus_off_said = listener.bus_errors.bus_off
-            outputs.event("bus_off", f"an error frame says the CAN controller is bus-off ({listener.bus_off_said})")
-        results = _handle_item(service, msg)
-        if max_epochs is not None:  # (a feed's coarse window, or a serial read, closes several)
-            results = results[: max(0, max_epochs - outputs.epochs)]
-        outputs.emit(results)
-        if max_epochs is not None and outputs.epochs >= max_epochs:
+            service.report("bus_off", f"an error frame says the CAN controller is bus-off ({listener.bus_off_said})")
+        results = _handle_item(service, msg)  # (its epochs went to the service's sinks as they closed)
+        if service.done:
             done.set()
         if results:  # the epoch's outputs are out: the next epoch's frames are far off
             collector.collect()
@@ -373,9 +379,9 @@ def _pump(
             raise listener.failure
         while True:  # what was queued before the end, then (unless the link is to be reopened) the tail
             try:
-                outputs.emit(_handle_item(service, listener.queue.get_nowait()))
+                _handle_item(service, listener.queue.get_nowait())
             except queue.Empty:
                 break
         if end is not End.LINK_LOST:
-            outputs.emit(service.finish())
+            service.finish()
     return end

@@ -1,23 +1,28 @@
-"""Where each epoch goes: the bus (the ERECT frames), a JSON-lines file, rerun, and a status line;
-the events to the JSON lines and the log. :class:`Outputs` is the service's sink (:mod:`.sink`): the
-service pushes the estimate and its events to it, and the run loops (:mod:`.live`) hand on the results
-:meth:`~.service.ErectionService.handle` returns."""
+"""Where each epoch goes, one sink each (:mod:`.sink`): the bus (:class:`CanSink`, the ERECT frames), a
+JSON-lines file (:class:`JsonLinesSink`, the epochs and the events), rerun (:class:`RerunSink`), the
+status line (:class:`StatusSink`) and ``/metrics`` (:class:`MonitorSink`); :class:`Outputs` is the
+command line's fan-out of them, attached to the service it is made for. Every sink is given the
+service's events (:mod:`.events`) in order and reads nothing back from the service."""
 
 from __future__ import annotations
 
 import json
 import logging
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
 import can
 
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.progress import Progress
+from sdins.protocol.receive import rejected_of
 
-from .results import EpochResult, ErectFrames, FloatArray, angles_arcsec
+from .events import EpochClosed, EstimateReady, Event, ServiceEvent
+from .results import EpochResult, ErectFrames, angles_arcsec
 from .service import ErectionService
+from .sink import Sink
 
 if TYPE_CHECKING:
     from .monitor import Listen, ServiceMonitor
@@ -68,10 +73,189 @@ def _table(value: object) -> Mapping[str, Any]:
     return value if isinstance(value, Mapping) else {}
 
 
+#: A link's counts for a JSON line, as of now (None: none to tell); set by the run loop that owns the link.
+LinkStats = Callable[[], dict[str, Any] | None]
+
+
+def _no_link() -> dict[str, Any] | None:
+    return None
+
+
+class CanSink:
+    """The ERECT frames on the bus: ERECT_Estimate the moment the estimate is ready, the rest when the
+    epoch closed (each signed after it with an output key). A send the bus refuses is counted
+    (:attr:`send_failed`), never raised.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+    frames : ErectFrames
+        The encoder (the contract's codec, the alive counters, the output signer).
+    """
+
+    def __init__(self, bus: can.BusABC, frames: ErectFrames) -> None:
+        self.bus = bus
+        self.frames = frames
+        self.send_failed = 0
+        self.estimate_sent_at = 0.0  # when the last ERECT_Estimate went out (Unix time, s)
+        self._estimated = -1  # the epoch whose ERECT_Estimate went out
+
+    def _send(self, messages: list[can.Message]) -> None:
+        for msg in self.frames.signed(messages):
+            try:
+                self.bus.send(msg, timeout=0.1)
+            except can.CanError:
+                self.send_failed += 1
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EstimateReady):
+            self._send([self.frames.estimate(event.epoch, event.est_body_rad)])
+            self.estimate_sent_at = time.time()
+            self._estimated = event.epoch
+        elif isinstance(event, EpochClosed):
+            r = event.result
+            sent = r.epoch == self._estimated  # (else an epoch whose estimate this sink never saw: sent whole)
+            self._send(self.frames.frames(r, estimate=not sent))
+            if not sent:
+                self.estimate_sent_at = time.time()
+
+
+class JsonLinesSink:
+    """Each epoch's JSON line and each event's (``{"event": kind, ...}``), flushed as written.
+
+    Parameters
+    ----------
+    path : str or Path
+        Made with its folder; written over.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[str] = path.open("w", encoding="utf-8")
+        self.link: LinkStats = _no_link
+
+    def _write(self, record: JsonObject) -> None:
+        link = self.link()
+        if link is not None:
+            record["link"] = link
+        self._file.write(json.dumps(record) + "\n")
+        self._file.flush()
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EpochClosed):
+            self._write(event.result.to_json())
+        elif isinstance(event, ServiceEvent):
+            self._write(
+                {
+                    "event": event.kind,
+                    "time": event.time_s,
+                    "state": event.state.name,
+                    "faults": list(event.faults),
+                    "detail": event.detail,
+                    "epochs": event.epochs,
+                    "frames": event.frames,
+                }
+            )
+
+    def close(self) -> None:
+        self._file.close()
+
+
+class RerunSink:
+    """Each epoch on the rerun timelines (:class:`~.rerun_log.RerunLogger`)."""
+
+    def __init__(self, logger: RerunLogger) -> None:
+        self.logger = logger
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EpochClosed):
+            self.logger.log(event.result)
+
+    def close(self) -> None:
+        self.logger.close()
+
+
+class MonitorSink:
+    """Each epoch's JSON line to ``/metrics`` and ``/status`` (:class:`~.monitor.ServiceMonitor`), and,
+    live, each estimate's latency from its closing sample's arrival."""
+
+    def __init__(self, monitor: ServiceMonitor, *, live: bool = False) -> None:
+        self.monitor = monitor
+        self.live = live
+        self.link: LinkStats = _no_link
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EstimateReady):
+            if self.live and event.sample_time_s is not None:
+                self.monitor.latency(max(0.0, time.time() - event.sample_time_s))
+        elif isinstance(event, EpochClosed):
+            record = event.result.to_json()
+            link = self.link()
+            if link is not None:
+                record["link"] = link
+            self.monitor.epoch(record)
+
+    def close(self) -> None:
+        self.monitor.close()
+
+
+class StatusSink:
+    """The status line: each epoch on it; an event ends it (its warning goes on a line of its own)."""
+
+    def __init__(self, status: Progress, total_s: float | None = None) -> None:
+        self.status = status
+        self.total_s = total_s
+        self.last: EpochResult | None = None
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EpochClosed):
+            self.last = event.result
+            self.show(event.result)
+        elif isinstance(event, ServiceEvent):
+            self.status.end()
+
+    def show(self, r: EpochResult) -> None:
+        """Epoch ``r`` on the status line."""
+        est, sig = angles_arcsec(r.est_body_rad), angles_arcsec(r.sigma_body_rad)
+        if est is None or sig is None:  # (every closed epoch has both)
+            return
+        total = f"/{self.total_s:g}" if self.total_s else ""
+        frames = frames_text(r.feed, sum(r.frames.values()), rejected_of(r.frames))
+        self.status.show(
+            f"[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
+            f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
+            f"{frames}{loss_text(r.feed)}   "
+        )
+
+    def close(self) -> None:
+        self.status.end()
+
+
 class Outputs:
-    """Where each epoch goes: the bus, a JSON-lines file, rerun, and a status line; events (a lost
-    link, no input) go to the JSON lines and the log. The service's :class:`~.sink.Sink`: it pushes the
-    estimate (sent at once) and its events here; the run loops hand on what it returns (:meth:`emit`)."""
+    """The command line's outputs: the bus, a JSON-lines file, rerun, the status line and the monitor,
+    each a sink, attached to ``service`` as one (its :meth:`on_event` hands each event to them in that
+    order: the estimate on the bus first). Events also go to this module's logger as a warning (the
+    CLI shows it as one line).
+
+    Parameters
+    ----------
+    service : ErectionService
+        The service whose events these are (its codec and output signer encode the frames).
+    bus : can.BusABC, optional
+        The ERECT frames' bus.
+    out : str or Path, optional
+        The JSON-lines file.
+    rerun : str or sequence of str, optional
+        The rerun targets (:mod:`.rerun_log`).
+    status : Progress, optional
+    total_s : float, optional, s
+        The run's length, for the status line.
+    metrics : Listen, optional
+        Where ``/metrics`` listens.
+    live : bool
+        True on a live link: the monitor measures each estimate's latency.
+    """
 
     def __init__(
         self,
@@ -88,133 +272,109 @@ class Outputs:
         live: bool = False,
     ) -> None:
         self.service = service
-        self.bus = bus
-        self.status = status
-        self.total_s = total_s
-        self.send_failed = 0
-        self.estimate_sent_at = 0.0
-        self.frames = ErectFrames(service.codec, signer=service.output_signer)
-        service.sink = self
         self.epochs = 0
         self.last: EpochResult | None = None
-        self.link: Callable[[], dict[str, Any] | None] = lambda: None
-        self._file: IO[str] | None = None
-        self.live = live
-        self.rerun: RerunLogger | None = None
-        self.monitor: ServiceMonitor | None = None
+        self.can: CanSink | None = None
+        self.status: StatusSink | None = None
+        self.sinks: list[Sink] = []
+        self._closers: list[Callable[[], None]] = []
+        self._links: list[JsonLinesSink | MonitorSink] = []
         try:  # (the servers first: a port in use is refused before any file is made)
+            if bus is not None:
+                self.can = CanSink(bus, ErectFrames(service.codec, signer=service.output_signer))
+                self.sinks.append(self.can)
             if metrics is not None:
                 from .monitor import ServiceMonitor
 
-                self.monitor = ServiceMonitor(metrics)
+                self._add(MonitorSink(ServiceMonitor(metrics), live=live))
             if rerun is not None:
                 from .rerun_log import DEFAULT_SERVER_MEMORY_LIMIT, RerunLogger
 
-                self.rerun = RerunLogger(
-                    rerun, allow_remote=allow_remote, memory_limit=rerun_memory_limit or DEFAULT_SERVER_MEMORY_LIMIT
-                )
+                limit = rerun_memory_limit or DEFAULT_SERVER_MEMORY_LIMIT
+                self._add(RerunSink(RerunLogger(rerun, allow_remote=allow_remote, memory_limit=limit)))
             if out is not None:
-                path = Path(out)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                self._file = path.open("w", encoding="utf-8")
+                self._add(JsonLinesSink(out))
+            if status is not None:
+                self.status = StatusSink(status, total_s)
+                self._add(self.status)
         except BaseException:
             self.close()
             raise
+        service.attach(self)
 
-    def _send(self, msg: can.Message) -> None:
-        assert self.bus is not None
-        try:
-            self.bus.send(msg, timeout=0.1)
-        except can.CanError:
-            self.send_failed += 1
+    def _add(self, sink: JsonLinesSink | MonitorSink | RerunSink | StatusSink) -> None:
+        self.sinks.append(sink)
+        self._closers.append(sink.close)
+        if isinstance(sink, (JsonLinesSink, MonitorSink)):
+            self._links.append(sink)
 
-    def estimate(self, epoch: int, est_body_rad: FloatArray) -> None:
-        """Epoch ``epoch``'s ERECT_Estimate, sent as soon as the filter has it (the sink's estimate)."""
-        if self.bus is None:
-            return
-        for msg in self.frames.signed([self.frames.estimate(epoch, est_body_rad)]):
-            self._send(msg)
-        self.estimate_sent_at = time.time()
-        arrived = self.service.last_sample_time
-        if self.monitor is not None and self.live and arrived is not None:  # from the closing sample's arrival
-            self.monitor.latency(max(0.0, self.estimate_sent_at - arrived))
+    @property
+    def link(self) -> LinkStats:
+        """The link's counts for each JSON line (the run loop sets it to its link's)."""
+        return self._links[0].link if self._links else _no_link
 
-    def emit(self, results: Iterable[EpochResult]) -> None:
-        for r in results:
-            if self.bus is not None:
-                # the estimate went out already (estimate_sent: to this sink, which has had a bus since it
-                # was made); a result closed before these outputs were attached is sent whole
-                sent = r.estimate_sent
-                for msg in self.frames.signed(self.frames.frames(r, estimate=not sent)):
-                    self._send(msg)
-                if not sent:
-                    self.estimate_sent_at = time.time()
-            if self._file is not None or self.monitor is not None:
-                record = r.to_json()
-                link = self.link()
-                if link is not None:
-                    record["link"] = link
-                if self._file is not None:
-                    self._file.write(json.dumps(record) + "\n")
-                    self._file.flush()
-                if self.monitor is not None:
-                    self.monitor.epoch(record)
-            if self.rerun is not None:
-                self.rerun.log(r)
+    @link.setter
+    def link(self, stats: LinkStats) -> None:
+        for sink in self._links:
+            sink.link = stats
+
+    @property
+    def bus(self) -> can.BusABC | None:
+        """The ERECT frames' bus (None: not on a bus)."""
+        return None if self.can is None else self.can.bus
+
+    @bus.setter
+    def bus(self, bus: can.BusABC) -> None:
+        """A reopened link's bus (the frames' encoder and alive counters kept)."""
+        if self.can is None:
+            raise ValueError("these outputs were made without a bus: there is none to replace")
+        self.can.bus = bus
+
+    @property
+    def rerun(self) -> RerunLogger | None:
+        """The rerun logger (None: no ``--rerun``)."""
+        return next((s.logger for s in self.sinks if isinstance(s, RerunSink)), None)
+
+    @property
+    def monitor(self) -> ServiceMonitor | None:
+        """The ``/metrics`` server's monitor (None: no ``--metrics``)."""
+        return next((s.monitor for s in self.sinks if isinstance(s, MonitorSink)), None)
+
+    @property
+    def send_failed(self) -> int:
+        """ERECT frames the bus refused."""
+        return 0 if self.can is None else self.can.send_failed
+
+    @property
+    def estimate_sent_at(self) -> float:
+        """When the last ERECT_Estimate went on the bus (Unix time, s; 0 before the first)."""
+        return 0.0 if self.can is None else self.can.estimate_sent_at
+
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EpochClosed):
             self.epochs += 1
-            self.last = r
-            self.show_status(r)
+            self.last = event.result
+        for sink in self.sinks:
+            sink.on_event(event)
+        if isinstance(event, ServiceEvent):  # (after the status line ended: a line of its own)
+            log.warning("%s %s: %s", event.state.name, event.kind, event.detail)
 
-    def event(self, kind: str, detail: str) -> None:
-        """A state change between epochs: a warning on this module's logger (the CLI shows it as one line)
-        and one JSON line ``{"event": kind, ...}``."""
-        s = self.service
-        if self.status is not None:
-            self.status.end()
-        log.warning("%s %s: %s", s.state.name, kind, detail)
-        if self._file is not None:
-            record = {
-                "event": kind,
-                "time": time.time(),
-                "state": s.state.name,
-                "faults": s.faults,
-                "detail": detail,
-                "epochs": self.epochs,
-                "frames": s.rx.summary(),
-            }
-            link = self.link()
-            if link is not None:
-                record["link"] = link
-            self._file.write(json.dumps(record) + "\n")
-            self._file.flush()
-
-    def show_status(self, r: EpochResult) -> None:
-        """Epoch ``r`` on the status line (when there is one)."""
-        if self.status is None:
-            return
-        est, sig = angles_arcsec(r.est_body_rad), angles_arcsec(r.sigma_body_rad)
-        if est is None or sig is None:  # (every closed epoch has both)
-            return
-        rx = self.service.rx
-        total = f"/{self.total_s:g}" if self.total_s else ""
-        self.status.show(
-            f"[filter] epoch {r.epoch:5d} t={r.t_s:7.1f}{total} s {r.state.name:9s} beta {est['beta']:10.2f} "
-            f"+-{sig['beta']:6.2f}  gamma {est['gamma']:10.2f} +-{sig['gamma']:6.2f} arcsec  "
-            f"{frames_text(r.feed, rx.total, rx.rejected)}{loss_text(r.feed)}   "
-        )
+    def refresh(self) -> None:
+        """The last epoch on the status line again (after a warning ended it)."""
+        if self.status is not None and self.last is not None:
+            self.status.show(self.last)
 
     def close(self) -> None:
-        """End every output (idempotent): the file closed, rerun flushed and its server ended, the
-        monitor's port freed."""
-        if self.status is not None:
-            self.status.end()
-        if self._file is not None:
-            self._file.close()
-        try:
-            if self.rerun is not None:
-                self.rerun.close()
-                self.rerun = None
-        finally:
-            if self.monitor is not None:
-                self.monitor.close()
-                self.monitor = None
+        """End every output (idempotent): detached from the service, the file closed, rerun flushed and
+        its server ended, the monitor's port freed, the status line ended."""
+        if self in self.service.sinks:
+            self.service.detach(self)
+        closers, self._closers = self._closers, []
+        errors: list[BaseException] = []
+        for close in reversed(closers):
+            try:
+                close()
+            except Exception as exc:  # (each output ends whatever another's end raised)
+                errors.append(exc)
+        if errors:
+            raise errors[0]

@@ -60,7 +60,6 @@ class EpochResult:
     #: the receiver's counts at the close, for ERECT_Status and ERECT_Counters: (rejected, wrong CRC,
     #: wrong sequence, lost by the E2E counters)
     rx_counts: tuple[int, int, int, int] = (0, 0, 0, 0)
-    estimate_sent: bool = False  # its ERECT_Estimate went out at once, to the sink (the rest follow)
 
     def to_json(self) -> JsonObject:
         arcsec = angles_arcsec
@@ -198,7 +197,7 @@ class ErectFrames:
     def frames(self, r: EpochResult, *, estimate: bool = True) -> list[can.Message]:
         """ERECT_Estimate, ERECT_Sigma, ERECT_Azimuth, ERECT_Status, ERECT_Counters and ERECT_AzimuthState of
         an epoch, each with its alive counter; without ERECT_Estimate when ``estimate`` is False (it went
-        out already, :attr:`EpochResult.estimate_sent`)."""
+        out already, at the epoch's :class:`~.events.EstimateReady`)."""
         rejected, wrong_crc, wrong_sequence, lost = r.rx_counts
         signals = erect_signals(r, rejected=rejected, wrong_crc=wrong_crc, wrong_sequence=wrong_sequence, lost=lost)
         return [

@@ -1,9 +1,11 @@
-"""Scoring against the emulator's truth, off the estimate's path: the truth frames kept, and each
-epoch's result given the truth at its last sample. Estimation never reads it.
+"""Scoring against the emulator's truth, off the estimate's path: the truth frames' own listener. It
+checks them (the contract's E2E, counted with every other frame), keeps them, and gives each epoch's
+result the truth at its last sample. Estimation never reads it.
 
 The truth of the sample that closes an epoch arrives with that sample's frames; taking it then would
 delay the estimate, so the service holds such frames back (:meth:`TruthScorer.hold`) and hands them
-over once the estimate is out (:meth:`TruthScorer.release`), still in their order.
+over once the estimate is out (:meth:`TruthScorer.release`, then :meth:`TruthScorer.take`), still in
+their order. They never go back through the service's own dispatch.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import can
 import numpy as np
 
+from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.units import ARCSEC_TO_RAD, MERU_TO_RAD_S
 
 from .results import EpochResult
@@ -26,9 +29,12 @@ class TruthScorer:
     ----------
     ids : dict of str to int
         The contract's 11-bit IDs by message name (the truth messages' are taken from it).
+    rx : ReceiveClassifier
+        The service's receiver: a truth frame is checked and counted as every frame of the contract is.
     """
 
-    def __init__(self, ids: dict[str, int]) -> None:
+    def __init__(self, ids: dict[str, int], rx: ReceiveClassifier) -> None:
+        self.rx = rx
         self.store = TruthStore()
         self.ids = frozenset(ids[n] for n in TRUTH_MESSAGES)
         self._held: list[can.Message] = []
@@ -46,9 +52,17 @@ class TruthScorer:
         held, self._held = self._held, []
         return held
 
-    def add(self, name: str, values: dict[str, float]) -> None:
-        """One decoded truth frame (E2E-valid)."""
-        self.store.add(name, values)
+    def take(self, frames: list[can.Message]) -> tuple[int, int]:
+        """Truth frames checked (E2E) and the valid ones kept, in their order; returns how many frames
+        there were and how many of them were refused (a repeat is not refused: its data is known)."""
+        refused = 0
+        for msg in frames:
+            r = self.rx.classify(msg)
+            if r.frame_class.accepted and r.values is not None and r.message in TRUTH_MESSAGES:
+                self.store.add(r.message, r.values)
+            elif r.frame_class is not FrameClass.REPEATED and not r.frame_class.accepted:
+                refused += 1
+        return len(frames), refused
 
     def score(self, result: EpochResult) -> None:
         """The truth at the epoch's last sample into ``result`` (angles, drift, and how old it is)."""

@@ -10,14 +10,19 @@ The pipeline, one way (``docs/architecture.md`` draws it):
 3. each sample is counted into the open epoch (:class:`~.ledger.EpochLedger`), cut where epochs end
    (:mod:`.epochs`: counted in samples, or on time for a feed) and carried by the strapdown;
 4. an epoch's end goes to the :class:`~.closer.EpochCloser`: the filter's step, the estimate to the
-   :class:`~.sink.Sink` at once, then the body's angles, sigma and faults in an
-   :class:`~.results.EpochResult` that :meth:`ErectionService.handle` returns.
+   sinks at once (:class:`~.events.EstimateReady`), then the body's angles, sigma and faults in an
+   :class:`~.results.EpochResult`, scored against the truth, to the sinks (:class:`~.events.EpochClosed`)
+   and returned by :meth:`ErectionService.handle`.
+
+Every output is a :class:`~.sink.Sink` the service pushes its events to, in order, one way.
 
 A feed's stream first fills a coarse window (:mod:`.levelling`), then starts frame (1) on its answer.
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Sequence
 from typing import Any
 
 import can
@@ -34,6 +39,7 @@ from .closer import Context, EpochCloser
 from .config import ErectionConfig, ServiceConfig
 from .control import ControlReader
 from .epochs import Carrier, CountedEpochs, TimedEpochs, samples_per_epoch
+from .events import EpochClosed, Event, ServiceEvent
 from .faults import Fault
 from .feed_setup import FeedSetup, with_wire_noise
 from .filters import OneRunFilter, erection_filter, sway_in_use
@@ -44,7 +50,7 @@ from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
 from .results import EpochResult
 from .samples import Sample
-from .scoring import TRUTH_MESSAGES, TruthScorer
+from .scoring import TruthScorer
 from .shadow import LossShadow
 from .sink import Sink
 from .strapdown import Strapdown
@@ -71,6 +77,10 @@ class ErectionService(InputHealth):
         (:mod:`sdins.protocol.secoc`). None: ``ERECT_Control`` on ``control_id``, unauthenticated.
     output_signer : OutputSigner, optional
         The output key's: the outputs put an ``ERECT_Authenticator`` after each frame it signs.
+    sinks : sequence of Sink, optional
+        Where the outputs go (:mod:`.sink`): every event, in order (:meth:`attach` adds one later).
+    max_epochs : int, optional
+        The run's last epoch: after this many closed, the service takes nothing more (:attr:`done`).
     """
 
     def __init__(
@@ -81,7 +91,14 @@ class ErectionService(InputHealth):
         feed: FeedSetup | None = None,
         control_verifier: FreshnessVerifier | None = None,
         output_signer: OutputSigner | None = None,
+        sinks: Sequence[Sink] = (),
+        max_epochs: int | None = None,
     ) -> None:
+        if max_epochs is not None and max_epochs < 0:
+            raise ValueError(f"max_epochs must be >= 0, got {max_epochs!r}")
+        self.sinks: list[Sink] = list(sinks)
+        self.max_epochs = max_epochs
+        self.epochs_closed = 0  # epochs closed (and sent to the sinks) since the service was made
         self.config = config if config is not None else ErectionConfig()
         self.settings = service if service is not None else ServiceConfig()
         self.codec = codec if codec is not None else Codec.load()
@@ -94,8 +111,8 @@ class ErectionService(InputHealth):
             self.config, self._tilt_floor = with_wire_noise(self.config, feed.profile)
             self.front = front_end(feed, set(self._ids.values()))
         self.rx = ReceiveClassifier(self.codec)
-        self.closer = EpochCloser(self.settings)
-        self.scorer = TruthScorer(self._ids)
+        self.closer = EpochCloser(self.settings, self._emit)
+        self.scorer = TruthScorer(self._ids, self.rx)
         quantum = self.config.quantum_mps if feed is None else None  # (a feed's readings have their own)
         self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
         self.control = ControlReader(self.codec, control_verifier)
@@ -115,15 +132,22 @@ class ErectionService(InputHealth):
         self._level_floor = self.config.accel_bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2  # rad (b/g)
         self._reset_stream()
 
-    @property
-    def sink(self) -> Sink | None:
-        """Where the outputs go, one way (:class:`~.sink.Sink`): each epoch's estimate as soon as the
-        filter has it, and the events found between epochs (kept in :attr:`events` too)."""
-        return self.closer.sink
+    def attach(self, sink: Sink) -> None:
+        """One more output: it is given every event from now on (none from before)."""
+        self.sinks.append(sink)
 
-    @sink.setter
-    def sink(self, sink: Sink | None) -> None:
-        self.closer.sink = sink
+    def detach(self, sink: Sink) -> None:
+        """An output given nothing more (ValueError if it was not attached)."""
+        self.sinks.remove(sink)
+
+    def _emit(self, event: Event) -> None:
+        for sink in self.sinks:
+            sink.on_event(event)
+
+    @property
+    def done(self) -> bool:
+        """True once :attr:`max_epochs` epochs closed: items and the stream's end are left alone."""
+        return self.max_epochs is not None and self.epochs_closed >= self.max_epochs
 
     @property
     def last_sample_time(self) -> float | None:
@@ -173,6 +197,8 @@ class ErectionService(InputHealth):
         ValueError
             For an item that is no CAN frame and that no front end takes.
         """
+        if self.done:
+            return []
         if self._prepare_next:  # the item after an epoch's: its covariances ahead, off the latency path
             self._prepare_next = False
             self.filter.prepare()
@@ -186,8 +212,11 @@ class ErectionService(InputHealth):
             return self._handle_front(item)
         if msg is None:
             raise ValueError(f"a {type(item).__name__} item, and no front end takes it (a feed profile of its link?)")
-        if self.scorer.is_truth(msg) and self._closing_sample_next():
-            self.scorer.hold(msg)  # the truth of the sample that closes an epoch: once the estimate is out
+        if self.scorer.is_truth(msg):  # the emulator's truth, to its own listener: off the estimate's path
+            if self._closing_sample_next():
+                self.scorer.hold(msg)  # the truth of the sample that closes an epoch: once the estimate is out
+            else:
+                self._count_truth(self.scorer.take([msg]))
             return []
         return self._handle_native(msg)
 
@@ -197,10 +226,15 @@ class ErectionService(InputHealth):
         return self.feed is None and n is not None and self.n_samples % n == n - 1
 
     def _take_held(self) -> None:
-        """The truth frames held back (:meth:`handle`), classified and stored now, in their order."""
-        while held := self.scorer.release():
-            for msg in held:
-                self._handle_native(msg)
+        """The truth frames held back (:meth:`handle`), checked and stored now, in their order."""
+        if held := self.scorer.release():
+            self._count_truth(self.scorer.take(held))
+
+    def _count_truth(self, tally: tuple[int, int]) -> None:
+        """Truth frames the scorer checked: counted in the epoch's frames, as every frame is."""
+        counts = self.ledger.counts
+        counts.frames_total += tally[0]
+        counts.frames_rejected += tally[1]
 
     def _handle_native(self, msg: can.Message) -> list[EpochResult]:
         """A frame of the contract's IDs (not a control frame): classified, then used."""
@@ -214,9 +248,6 @@ class ErectionService(InputHealth):
         name, v = r.message, r.values
         if name == "ERECT_Control":  # a control frame from an ID other than the configured one
             self.control.elsewhere += 1
-            return []
-        if name in TRUTH_MESSAGES:
-            self.scorer.add(name, v)
             return []
         if name == "EMU_EndOfStream":
             self.end_of_stream = {
@@ -255,6 +286,8 @@ class ErectionService(InputHealth):
 
     def finish(self) -> list[EpochResult]:
         """The end of the stream: release the samples still waiting for frames (imputed)."""
+        if self.done:
+            return []
         self._take_held()
         if not self.running:
             return []
@@ -273,7 +306,7 @@ class ErectionService(InputHealth):
         control = self.control
         cmd = control.secured(msg) if secured else control.command(msg)
         if cmd is None and (text := control.refusal_to_tell(msg)) is not None:
-            self._event("control_refused", text)
+            self.report("control_refused", text)
         if cmd is None:
             return []
         if cmd == Command.START and not self.running:
@@ -288,7 +321,7 @@ class ErectionService(InputHealth):
         else:  # (START while running: nothing to do, and nothing to say)
             return []
         how = "signed (ERECT_ControlSecured)" if secured else f"unauthenticated (ID 0x{msg.arbitration_id:03X})"
-        self._event("control", f"{cmd.name} obeyed, {how}")
+        self.report("control", f"{cmd.name} obeyed, {how}")
         return []
 
     # -- the stream's start -------------------------------------------------------------------------
@@ -316,7 +349,7 @@ class ErectionService(InputHealth):
         self.ledger.quantum_mps = self.config.quantum_mps  # (the readings' quantum, as they round)
         if lev.coarse is None:  # FAULT coarse_level; the window fills again
             if self.feed_problem != lev.problem:
-                self._event(Fault.COARSE_LEVEL.value, str(lev.problem))
+                self.report(Fault.COARSE_LEVEL.value, str(lev.problem))
             self.feed_problem = lev.problem
             self._faults.add(Fault.COARSE_LEVEL)
             self.state = State.FAULT
@@ -341,7 +374,11 @@ class ErectionService(InputHealth):
         for s in samples:
             self.n_samples += self.ledger.tally(s)
             self._last_wire_index = s.index
+            if self.done:  # (the run's last epoch closed: the rest is left alone)
+                break
             for _ in carrier.carry(s):
+                if self.done:
+                    break
                 if carrier.clock.charges_each_epoch:
                     self.ledger.charge()
                 out.append(self._close_epoch())
@@ -362,7 +399,7 @@ class ErectionService(InputHealth):
         if self.front is not None and self.ledger.bridge_owed:
             self.shadow.start(self.filter)  # (once: the filter as it was before the bridges owed anything)
         m = sd.m.copy()
-        stepped = self.closer.step(self.filter, m, sd.mat_12, counts, extras)
+        stepped = self.closer.step(self.filter, m, sd.mat_12, counts, extras, self._last_sample_time)
         self._take_held()  # the truth of this epoch's last sample, held back until the estimate was out
         coarse = None if self.levelled is None else self.levelled.coarse
         heading_known = coarse is None or coarse.heading != "unknown"
@@ -386,10 +423,13 @@ class ErectionService(InputHealth):
         self.scorer.score(result)
         self._prepare_next = True
         self.ledger.next_epoch()
+        self.epochs_closed += 1
+        self._emit(EpochClosed(result))
         return result
 
-    def _event(self, kind: str, detail: str) -> None:
-        """A state change between epochs: kept, and to the sink."""
+    def report(self, kind: str, detail: str) -> None:
+        """A state change found between epochs (by the service, or by its run loop: a lost link, no
+        input): kept in :attr:`events`, and to the sinks as a :class:`~.events.ServiceEvent`."""
         self.events.append((kind, detail))
-        if self.sink is not None:
-            self.sink.event(kind, detail)
+        frames = self.rx.summary()
+        self._emit(ServiceEvent(kind, detail, self.state, tuple(self.faults), frames, self.epochs_closed, time.time()))

@@ -137,6 +137,17 @@ class ReceiveClassifier:
         return self.rejected + also_rejected, c[FrameClass.WRONG_CRC], c[FrameClass.WRONG_SEQUENCE], self.e2e.lost
 
 
+def rejected_of(summary: Mapping[str, int]) -> int:
+    """The frames refused, of a :meth:`ReceiveClassifier.summary` (its counts by class name): every
+    class but OK, OK_SOME_LOST and UNPROTECTED.
+
+    >>> rejected_of({"OK": 10, "WRONG_CRC": 2, "UNPROTECTED": 1, "REPEATED": 1})
+    3
+    """
+    accepted = {c.name for c in _ACCEPTED}
+    return sum(n for name, n in summary.items() if name not in accepted)
+
+
 def format_counts(counts: Mapping[str, object]) -> str:
     """Non-zero counts as ``OK 9601, UNPROTECTED 900`` (or ``none``).
 

@@ -166,8 +166,7 @@ def test_the_frames_path_is_in_the_order_a_frame_meets_the_code(branch: str, fee
                 first.clear()  # (the trace is of the closing frame only)
                 sys.setprofile(profile)
             try:
-                results = service.handle(msg)
-                outputs.emit(results)
+                results = service.handle(msg)  # (the outputs are the service's sinks: run inside)
             finally:
                 sys.setprofile(None)
             closed += len(results)

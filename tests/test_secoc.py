@@ -276,7 +276,7 @@ def test_signed_outputs_pass_a_consumers_check_and_another_nodes_frames_fail(tmp
     outputs = Outputs(svc, bus=tx)
     try:
         for f in FrameSource(load_scenario("baseline"), codec, seed=5).next(1200):
-            outputs.emit(svc.handle(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False)))
+            svc.handle(can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False))
         got = []
         while (m := rx.recv(timeout=0)) is not None:
             got.append(m)

@@ -20,6 +20,7 @@ from timing import wait_until
 from sdins.emulator.scenario import Faults, Window, load_scenario
 from sdins.filter_service import ErectionFilter
 from sdins.filter_service.config import ErectionConfig, ServiceConfig, preset
+from sdins.filter_service.events import EstimateReady, Event
 from sdins.filter_service.live import run_replay
 from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.results import ErectFrames, estimate_signals
@@ -439,13 +440,11 @@ def test_the_closing_samples_truth_is_taken_after_its_estimate_went_out() -> Non
     classified_at_estimate: list[int] = []
 
     class Recorder:  # the service's sink: what was classified when the estimate came
-        def estimate(self, epoch: int, est_body_rad: np.ndarray) -> None:
-            classified_at_estimate.append(service.rx.total)
+        def on_event(self, event: Event) -> None:
+            if isinstance(event, EstimateReady):
+                classified_at_estimate.append(service.rx.total)
 
-        def event(self, kind: str, detail: str) -> None:
-            pass
-
-    service.sink = Recorder()
+    service.attach(Recorder())
     handled, epochs, last_truth = 0, 0, {}
     for m in frames:
         if m.arbitration_id in truth_ids:
@@ -516,20 +515,28 @@ def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_
             frames.append(m)
         service = ErectionService(preset(name))
         outputs = Outputs(service, bus=out)
+        ahead: list[list[can.Message | None]] = []
+
+        class OnBus:  # a sink after the outputs: what is on the bus when the estimate is ready
+            def on_event(self, event: Event) -> None:
+                if isinstance(event, EstimateReady):
+                    ahead.append([listen.recv(0) for _ in range(2)])
+
+        service.attach(OnBus())
         rx = ReceiveClassifier(CODEC)
         epochs = 0
         for m in frames:
             results = service.handle(m)
             if not results:
                 continue
-            ahead = [listen.recv(0) for _ in range(2)]
-            assert ahead[1] is None and ahead[0] is not None, "exactly one frame before the result is emitted"
-            codec, values = CODEC.decode_frame(ahead[0])
+            assert len(ahead) == 1, f"one estimate before the epoch closed, got {len(ahead)}"
+            first = ahead.pop()
+            assert first[1] is None and first[0] is not None, "exactly one frame out when the estimate is ready"
+            codec, values = CODEC.decode_frame(first[0])
             assert codec.name == "ERECT_Estimate", codec.name
             r = results[0]  # (the wire's resolution: 0.01 arcsec)
             want = estimate_signals(r.epoch, r.est_body_rad)
             assert {k: values[k] for k in want} == pytest.approx(want, abs=0.01)  # (the wire's 0.01 arcsec)
-            outputs.emit(results)
             rest = []
             while (f := listen.recv(0)) is not None:
                 rest.append(f)
@@ -540,10 +547,11 @@ def test_the_estimate_goes_out_as_soon_as_the_filter_has_it_and_the_rest_of_the_
                 "ERECT_Counters",
                 "ERECT_AzimuthState",
             ]
-            for f in [ahead[0], *rest]:
+            for f in [first[0], *rest]:
                 got = rx.classify(f)
                 assert got.frame_class is FrameClass.OK, (epochs, CODEC.by_id[f.arbitration_id].name, got)
             epochs += 1
+        outputs.close()
         assert epochs == 5
     finally:
         for b in (tx, src, out, listen):

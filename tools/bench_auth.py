@@ -100,9 +100,7 @@ def bench_epoch_latency(seconds: float = 120.0, seed: int = 3) -> dict[str, Any]
             try:
                 for msg in frames:
                     t0 = time.perf_counter()
-                    results = svc.handle(msg)
-                    if results:
-                        outputs.emit(results)
+                    if svc.handle(msg):  # (the epoch's frames went out inside, to the outputs)
                         lat.append((time.perf_counter() - t0) * 1e3)
             finally:
                 outputs.close()

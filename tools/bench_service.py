@@ -14,6 +14,7 @@ from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import load_scenario
 from sdins.filter_service.config import ErectionConfig
+from sdins.filter_service.events import EpochClosed, Event
 from sdins.filter_service.live import run_live
 from sdins.filter_service.outputs import Outputs
 from sdins.filter_service.service import ErectionService
@@ -168,20 +169,21 @@ def _latency_two_processes(
     with emulator_on_pty(args, preexec) as (emu, path):
         bus = open_bus(f"slcan:{path}")
 
-        class Timed(Outputs):
+        outputs = Outputs(service, bus=bus)
+
+        class Timed:  # a sink after the outputs: the epoch's ERECT_Estimate went out before it closed
             closing: can.Message | None = None
 
-            def emit(self, results: Any) -> None:
-                results = list(results)
-                super().emit(results)
-                if results and self.closing is not None:
-                    lat.append((self.estimate_sent_at - self.closing.timestamp) * 1e3)
+            def on_event(self, event: Event) -> None:
+                if isinstance(event, EpochClosed) and self.closing is not None:
+                    lat.append((outputs.estimate_sent_at - self.closing.timestamp) * 1e3)
 
-        outputs = Timed(service, bus=bus)
+        timed = Timed()
+        service.attach(timed)
         original = service.handle
 
         def handle(msg: Any) -> Any:
-            outputs.closing = msg
+            timed.closing = msg
             return original(msg)
 
         service.handle = handle  # type: ignore[method-assign,assignment]

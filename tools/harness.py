@@ -13,7 +13,6 @@ import itertools
 import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
 
 import can
 import numpy as np
@@ -22,6 +21,7 @@ from sdins.emulator.emulate import Emulator
 from sdins.emulator.frames import FrameSource
 from sdins.emulator.scenario import Scenario
 from sdins.filter_service.config import ErectionConfig, ServiceConfig
+from sdins.filter_service.events import EpochClosed, Event
 from sdins.filter_service.feed_setup import FeedSetup
 from sdins.filter_service.live import run_live, run_replay
 from sdins.filter_service.outputs import Outputs
@@ -141,11 +141,13 @@ def _direct_items(
 
 
 class _Collect(Outputs):
+    """The outputs a run would have (the bus, the JSON lines), keeping each epoch's result too."""
+
     def __init__(self, service: ErectionService, bus: can.BusABC | None, out: str | None) -> None:
         super().__init__(service, bus=bus, out=out)
         self.results: list[EpochResult] = []
 
-    def emit(self, results: Any) -> None:
-        results = list(results)
-        self.results += results
-        super().emit(results)
+    def on_event(self, event: Event) -> None:
+        if isinstance(event, EpochClosed):
+            self.results.append(event.result)
+        super().on_event(event)
