@@ -47,8 +47,8 @@ _EXPORTS = {
 if TYPE_CHECKING:
     from .adaptive import AdaptiveErectionFilter, AdaptiveErectionFilterBatch, SwayIdentified
     from .config import PRESETS, ErectionConfig, ServiceConfig, preset
-    from .events import EpochClosed, EstimateReady, ServiceEvent
     from .erection import ErectionFilter, ErectionFilterBatch, Estimate
+    from .events import EpochClosed, EstimateReady, ServiceEvent
     from .feed_setup import FeedSetup, feed_filter_config
     from .filters import OneRunFilter, erection_filter, erection_filter_batch
     from .model import STATE_NAMES, ErectionModel

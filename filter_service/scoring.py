@@ -16,6 +16,7 @@ import numpy as np
 from sdins.protocol.receive import FrameClass, ReceiveClassifier
 from sdins.protocol.units import ARCSEC_TO_RAD, MERU_TO_RAD_S
 
+from .ledger import EpochCounts
 from .results import EpochResult
 from .truth import TruthStore
 
@@ -52,17 +53,16 @@ class TruthScorer:
         held, self._held = self._held, []
         return held
 
-    def take(self, frames: list[can.Message]) -> tuple[int, int]:
-        """Truth frames checked (E2E) and the valid ones kept, in their order; returns how many frames
-        there were and how many of them were refused (a repeat is not refused: its data is known)."""
-        refused = 0
+    def take(self, frames: list[can.Message], counts: EpochCounts) -> None:
+        """Truth frames checked (E2E) and the valid ones kept, in their order; each counted in the
+        epoch's ``counts`` as every frame is (refused unless accepted or a repeat, whose data is known)."""
         for msg in frames:
             r = self.rx.classify(msg)
+            counts.frames_total += 1
             if r.frame_class.accepted and r.values is not None and r.message in TRUTH_MESSAGES:
                 self.store.add(r.message, r.values)
             elif r.frame_class is not FrameClass.REPEATED and not r.frame_class.accepted:
-                refused += 1
-        return len(frames), refused
+                counts.frames_rejected += 1
 
     def score(self, result: EpochResult) -> None:
         """The truth at the epoch's last sample into ``result`` (angles, drift, and how old it is)."""

@@ -12,16 +12,13 @@ The pipeline, one way (``docs/architecture.md`` draws it):
 4. an epoch's end goes to the :class:`~.closer.EpochCloser`: the filter's step, the estimate to the
    sinks at once (:class:`~.events.EstimateReady`), then the body's angles, sigma and faults in an
    :class:`~.results.EpochResult`, scored against the truth, to the sinks (:class:`~.events.EpochClosed`)
-   and returned by :meth:`ErectionService.handle`.
-
-Every output is a :class:`~.sink.Sink` the service pushes its events to, in order, one way.
+   and returned by :meth:`ErectionService.handle`. Every output is a :class:`~.sink.Sink`, pushed to.
 
 A feed's stream first fills a coarse window (:mod:`.levelling`), then starts frame (1) on its answer.
 """
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -39,7 +36,6 @@ from .closer import Context, EpochCloser
 from .config import ErectionConfig, ServiceConfig
 from .control import ControlReader
 from .epochs import Carrier, CountedEpochs, TimedEpochs, samples_per_epoch
-from .events import EpochClosed, Event, ServiceEvent
 from .faults import Fault
 from .feed_setup import FeedSetup, with_wire_noise
 from .filters import OneRunFilter, erection_filter, sway_in_use
@@ -52,13 +48,13 @@ from .results import EpochResult
 from .samples import Sample
 from .scoring import TruthScorer
 from .shadow import LossShadow
-from .sink import Sink
+from .sink import EventRoute, Sink
 from .strapdown import Strapdown
 
 FloatArray = NDArray[np.floating[Any]]
 
 
-class ErectionService(InputHealth):
+class ErectionService(InputHealth, EventRoute):
     """The erection service without I/O.
 
     Parameters
@@ -132,29 +128,6 @@ class ErectionService(InputHealth):
         self._level_floor = self.config.accel_bias_ug * MICRO_G_TO_MPS2 / GRAVITY_MPS2  # rad (b/g)
         self._reset_stream()
 
-    def attach(self, sink: Sink) -> None:
-        """One more output: it is given every event from now on (none from before)."""
-        self.sinks.append(sink)
-
-    def detach(self, sink: Sink) -> None:
-        """An output given nothing more (ValueError if it was not attached)."""
-        self.sinks.remove(sink)
-
-    def _emit(self, event: Event) -> None:
-        for sink in self.sinks:
-            sink.on_event(event)
-
-    @property
-    def done(self) -> bool:
-        """True once :attr:`max_epochs` epochs closed: items and the stream's end are left alone."""
-        return self.max_epochs is not None and self.epochs_closed >= self.max_epochs
-
-    @property
-    def last_sample_time(self) -> float | None:
-        """When the last sample used arrived (its frame's or read's time stamp, s, the host's clock;
-        None before the first)."""
-        return self._last_sample_time
-
     @property
     def samples_per_epoch(self) -> int | None:
         """The stream's samples in an epoch (None before the stream started)."""
@@ -216,7 +189,7 @@ class ErectionService(InputHealth):
             if self._closing_sample_next():
                 self.scorer.hold(msg)  # the truth of the sample that closes an epoch: once the estimate is out
             else:
-                self._count_truth(self.scorer.take([msg]))
+                self.scorer.take([msg], self.ledger.counts)
             return []
         return self._handle_native(msg)
 
@@ -228,13 +201,7 @@ class ErectionService(InputHealth):
     def _take_held(self) -> None:
         """The truth frames held back (:meth:`handle`), checked and stored now, in their order."""
         if held := self.scorer.release():
-            self._count_truth(self.scorer.take(held))
-
-    def _count_truth(self, tally: tuple[int, int]) -> None:
-        """Truth frames the scorer checked: counted in the epoch's frames, as every frame is."""
-        counts = self.ledger.counts
-        counts.frames_total += tally[0]
-        counts.frames_rejected += tally[1]
+            self.scorer.take(held, self.ledger.counts)
 
     def _handle_native(self, msg: can.Message) -> list[EpochResult]:
         """A frame of the contract's IDs (not a control frame): classified, then used."""
@@ -423,13 +390,5 @@ class ErectionService(InputHealth):
         self.scorer.score(result)
         self._prepare_next = True
         self.ledger.next_epoch()
-        self.epochs_closed += 1
-        self._emit(EpochClosed(result))
+        self._closed(result)
         return result
-
-    def report(self, kind: str, detail: str) -> None:
-        """A state change found between epochs (by the service, or by its run loop: a lost link, no
-        input): kept in :attr:`events`, and to the sinks as a :class:`~.events.ServiceEvent`."""
-        self.events.append((kind, detail))
-        frames = self.rx.summary()
-        self._emit(ServiceEvent(kind, detail, self.state, tuple(self.faults), frames, self.epochs_closed, time.time()))
