@@ -325,10 +325,13 @@ class Outputs:
 
     @bus.setter
     def bus(self, bus: can.BusABC) -> None:
-        """A reopened link's bus (the frames' encoder and alive counters kept)."""
+        """The ERECT frames' bus from now on: a link opened after the outputs were made (the frames go
+        first, ahead of every other sink), or a reopened one (the encoder and alive counters kept)."""
         if self.can is None:
-            raise ValueError("these outputs were made without a bus: there is none to replace")
-        self.can.bus = bus
+            self.can = CanSink(bus, ErectFrames(self.service.codec, signer=self.service.output_signer))
+            self.sinks.insert(0, self.can)
+        else:
+            self.can.bus = bus
 
     @property
     def rerun(self) -> RerunLogger | None:

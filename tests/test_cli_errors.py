@@ -89,6 +89,10 @@ CASES: list[tuple[str, str]] = [
     ("filter --replay {d}/garbage.log --out {d}/o/x.jsonl", "garbage.log: not a valid .log recording"),
     # a serial IMU's line
     ("filter --bus serial:{d}/no-such-port --feed stim300", "cannot open serial port {d}/no-such-port at 921600"),
+    (  # (the outputs are made before the link opens: what they made is taken back)
+        "filter --bus serial:{d}/no-such-port --feed stim300 --out {d}/o/p/x.jsonl",
+        "cannot open serial port {d}/no-such-port at 921600",
+    ),
     (
         "filter --bus serial:{d}/no-such-port@115200 --feed stim300",
         "115200 bit/s carries 11520 bytes/s, but stim300's 38-byte datagrams at 2000 Hz need 76000",

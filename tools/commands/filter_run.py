@@ -12,6 +12,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ..cliutil import StderrProgress, check_output_path
@@ -31,6 +32,7 @@ if TYPE_CHECKING:
     import can
 
     from sdins.filter_service.live import LiveResult
+    from sdins.filter_service.outputs import Outputs
     from sdins.filter_service.service import ErectionService
     from sdins.protocol.transport import BusSpec
 
@@ -127,7 +129,6 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     import can
 
     from sdins.filter_service.live import run_live
-    from sdins.filter_service.outputs import Outputs
 
     spec: BusSpec = args.bus
     open_link = _link_opener(spec, service)
@@ -138,28 +139,30 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
         if not spec.is_serial:
             raise ValueError("--truth is a serial IMU's side channel: on a CAN bus the truth comes on the bus")
         truth = UdpFrameBus(args.truth, listen=True)
-    try:
-        bus = open_link()
-    except (ValueError, OSError):
+    try:  # the outputs before the link: a rerun logger's start (0.4 s) between the link's opening and its
+        # first read would queue an IMU's bytes there, and they would come as a burst the clock must not learn
+        missing = _first_missing(args.out)
+        made = _outputs(args, service, watch)
+    except BaseException:
         if truth is not None:
             truth.shutdown()
         raise
+    try:
+        bus = open_link()
+    except (ValueError, OSError):
+        _unmade(made, args.out, missing)
+        if truth is not None:
+            truth.shutdown()
+        raise
+    if not spec.is_serial:
+        made.bus = bus
+    outputs: Outputs | None = made
     _say_listening(args, service, bus, truth is not None)
     holder = {"bus": bus}
     stop = threading.Event()
     previous: dict[signal.Signals, Any] = {}
-    outputs: Outputs | None = None
     result = None
     try:
-        outputs = Outputs(
-            service,
-            bus=None if spec.is_serial else bus,
-            out=args.out,
-            status=None if args.quiet else StderrProgress(),
-            total_s=args.epochs * service.config.dt_s if args.epochs else None,
-            live=True,
-            **watch,
-        )
         announce_watch(outputs)
 
         def on_bus(new: can.BusABC) -> None:
@@ -195,6 +198,51 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
             print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
     print(_live_summary(service, outputs, holder["bus"], spec, result))
     return _live_status(service, result, outputs.epochs if outputs is not None else 0)
+
+
+def _outputs(args: argparse.Namespace, service: ErectionService, watch: dict[str, Any]) -> Outputs:
+    """A live run's outputs, without the bus (set once the link is open)."""
+    from sdins.filter_service.outputs import Outputs
+
+    return Outputs(
+        service,
+        out=args.out,
+        status=None if args.quiet else StderrProgress(),
+        total_s=args.epochs * service.config.dt_s if args.epochs else None,
+        live=True,
+        **watch,
+    )
+
+
+def _first_missing(out: str | None) -> Path | None:
+    """The outermost folder of ``out``'s that does not exist yet (the outputs will make it), or None."""
+    if out is None:
+        return None
+    missing = None
+    for folder in Path(out).absolute().parents:
+        if folder.exists():
+            break
+        missing = folder
+    return missing
+
+
+def _unmade(outputs: Outputs, out: str | None, missing: Path | None) -> None:
+    """Outputs made for a link that did not open: closed, and what they made taken back (the JSON-lines
+    file while nothing is in it, the folders made for it while empty): a run that never started
+    leaves nothing."""
+    outputs.close()
+    if out is None or not Path(out).is_file() or Path(out).stat().st_size:
+        return
+    path = Path(out).absolute()
+    path.unlink()
+    if missing is not None:
+        for folder in path.parents:
+            try:
+                folder.rmdir()
+            except OSError:  # (not empty: something else is in it)
+                return
+            if folder == missing:
+                return
 
 
 def _say_listening(args: argparse.Namespace, service: ErectionService, bus: Any, truth: bool) -> None:
