@@ -41,6 +41,7 @@ from .arrival import FASTEST_PACE, LeaderLearner, MeanStep
 from .judge import FrameJudge
 from .profile import FeedProfile
 from .reading import Reading
+from .unpack import compile_unpacker
 from .values import SampleValues
 
 FloatArray = NDArray[np.floating[Any]]
@@ -110,6 +111,7 @@ class FeedDecoder:
             key = cantools.j1939.pgn_from_frame_id(m.frame_id) if profile.ids == "j1939" else m.frame_id
             self._by_key[key] = m
         self._needed = set(profile.messages)
+        self._unpackers = {m.name: compile_unpacker(m) for m in profile.db.messages}
         self._judge = FrameJudge(profile)
         self._scaling: dict[str, list[tuple[str, Callable[[float, bool], float]]]] = {}
         self._last_values: dict[str, dict[str, Any]] = {}  # each message's values in the last sample given out
@@ -195,14 +197,18 @@ class FeedDecoder:
             if crc8(data[:b] + data[b + 1 :], crc.poly, crc.init, crc.xorout) != data[b]:
                 self.counts["bad_crc"] += 1
                 return []
-        try:
-            # (numbers only: choices not decoded, and a feed profile's messages are not containers)
-            raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
-        except Exception:  # cantools' own errors: a payload its layout cannot take
-            self.counts["bad_value"] += 1
-            return []
-        # (scaled as cantools scales: each signal's conversion, once; the judge reads the raw integers too)
-        values = {name: scale(raw[name], False) for name, scale in self._scalings(m) if name in raw}
+        unpack = self._unpackers[m.name]  # (compiled from the layout, checked against cantools: unpack.py)
+        if unpack is not None:
+            raw, values = unpack(data)
+        else:
+            try:
+                # (numbers only: choices not decoded, and a feed profile's messages are not containers)
+                raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
+            except Exception:  # cantools' own errors: a payload its layout cannot take
+                self.counts["bad_value"] += 1
+                return []
+            # (scaled as cantools scales: each signal's conversion, once; the judge reads the raw integers too)
+            values = {name: scale(raw[name], False) for name, scale in self._scalings(m) if name in raw}
         if (why := self._judge.why(m, raw, values)) is not None:
             self.counts[why] += 1  # the profile's frame, but no reading: never believed
             return []

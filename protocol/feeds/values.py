@@ -117,20 +117,22 @@ class SampleValues:
             out: FloatArray = part * (inst.to_si * scale)
             return out
         try:
-            raw = np.array([float(group[r.message][r.signal]) for r in inst.signals])
+            raw = [float(group[r.message][r.signal]) for r in inst.signals]
         except KeyError:
             return None
         if inst.quantity == "delta_quaternion":
-            norm = float(np.linalg.norm(raw))
+            q = np.array(raw)
+            norm = float(np.linalg.norm(q))
             if not abs(norm - 1.0) < 1e-3:  # 4 counts of 1/32767 at most: not a unit quaternion
                 self.counts["bad_value"] += 1
                 return None
-            return quaternion_to_rotvec(raw)
-        value = raw * (inst.to_si * scale)
-        if not np.isfinite(value).all():
+            return quaternion_to_rotvec(q)
+        k = inst.to_si * scale
+        value = [v * k for v in raw]  # (each a float64 product, as numpy's of the array would be)
+        if not all(map(math.isfinite, value)):
             self.counts["bad_value"] += 1
             return None
-        return value
+        return np.array(value)
 
 
 def _partial(v: FloatArray) -> bool:
