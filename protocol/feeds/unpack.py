@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from cantools.database.can import Message
@@ -34,7 +34,7 @@ log = logging.getLogger(__name__)
 
 #: ``unpack(data) -> (raw, values)``: a frame's raw integers and its values (physical units, choices
 #: not decoded), each by signal in the message's order
-Unpacker = Callable[[bytes], tuple[dict[str, int], dict[str, Any]]]
+Unpacker = Callable[[bytes], tuple[dict[str, float], dict[str, Any]]]
 CHECK_PAYLOADS = 64  # random payloads each compiled function is checked on against cantools
 CHECK_SEED = 0x5D1A5  # their generator's seed (a check that runs the same on every start)
 
@@ -90,7 +90,7 @@ def _agrees(m: Message, unpack: Unpacker) -> bool:
     payloads = rng.integers(0, 256, size=(CHECK_PAYLOADS, m.length), dtype=np.uint8)
     ends = (bytes(m.length), b"\xff" * m.length)  # (every bit clear, every bit set: the signs' edges)
     for data in (*ends, *(bytes(p) for p in payloads)):
-        want_raw = m.decode(data, decode_choices=False, scaling=False)
+        want_raw = cast("dict[str, float]", m.decode(data, decode_choices=False, scaling=False))
         want = {s.name: s.conversion.raw_to_scaled(want_raw[s.name], False) for s in m.signals}
         raw, values = unpack(data)
         if raw != want_raw or values != want or any(type(values[k]) is not type(want[k]) for k in want):
