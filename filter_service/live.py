@@ -1,4 +1,4 @@
-"""The erection service's run loops: live on a bus (through a python-can ``Notifier``) and replays.
+"""The erection service's run loops: live on a link (:mod:`.links`: a CAN bus, a serial line) and replays.
 
 No argparse here: :mod:`sdins.tools.commands.filter` parses the command line and calls these, and so do the
 harness, the soak and the benchmarks.
@@ -22,7 +22,7 @@ import logging
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,10 +33,10 @@ from sdins.protocol.can_errors import BusErrors
 from sdins.protocol.errors import LinkError
 from sdins.protocol.record import replay
 from sdins.protocol.serial.port import Chunk
-from sdins.protocol.transport import kernel_drops, receive_buffer
 
-from .live_listeners import Forward, ServiceListener
-from .live_serial import ByteNotifier, CaptureListener, is_serial_capture, is_serial_link, serial_capture
+from .links import AnyLink, Link, Recorder, link_of
+from .live_listeners import ServiceListener
+from .live_serial import is_serial_capture, serial_capture
 from .outputs import Outputs
 from .realtime import PacedCollector
 from .service import ErectionService
@@ -126,15 +126,10 @@ class LiveResult:
     longest_collection_s: float = 0.0
 
 
-def _link_stats(bus: can.BusABC, listener: ServiceListener | None = None) -> dict[str, Any] | None:
+def _link_stats(link: Link, listener: ServiceListener | None = None) -> dict[str, Any] | None:
     """The link's counts for a JSON line: an SLCAN or serial link's own; a SocketCAN socket's kernel
     drops and buffer; the error frames, once one came."""
-    stats = getattr(bus, "stats", None)
-    as_dict = getattr(stats, "as_dict", None)
-    out: dict[str, Any] = dict(as_dict()) if callable(as_dict) else {}
-    drops = kernel_drops(bus)
-    if drops is not None:
-        out.update(kernel_drops=drops, receive_buffer_bytes=receive_buffer(bus))
+    out = link.stats()
     if listener is not None and listener.bus_errors.frames:
         out.update(listener.bus_errors.as_dict())
     return out or None
@@ -142,23 +137,26 @@ def _link_stats(bus: can.BusABC, listener: ServiceListener | None = None) -> dic
 
 def run_live(
     service: ErectionService,
-    bus: can.BusABC,
+    bus: AnyLink,
     outputs: Outputs | None,
     *,
     stop: threading.Event,
     max_epochs: int | None = None,
     idle_exit_s: float | None = None,
     record_input: str | None = None,
-    reopen: Callable[[], can.BusABC] | None = None,
-    on_bus: Callable[[can.BusABC], None] | None = None,
+    reopen: Callable[[], AnyLink] | None = None,
+    on_bus: Callable[[AnyLink], None] | None = None,
     wrong_line_s: float | None = None,
-    side: list[can.BusABC] | None = None,
+    side: Sequence[AnyLink] | None = None,
 ) -> LiveResult:
-    """Receive through a Notifier until the stream ends, ``stop``, ``max_epochs``, ``idle_exit_s``
-    without frames, or the link is lost (and, with ``reopen``, not back before ``stop``).
+    """Receive from the link (its reader's thread: :mod:`.links`) until the stream ends, ``stop``,
+    ``max_epochs``, ``idle_exit_s`` without frames, or the link is lost (and, with ``reopen``, not
+    back before ``stop``).
 
     Parameters
     ----------
+    bus : can.BusABC, SerialReader or Link
+        The link (:func:`~.links.link_of`): a python-can bus, a serial line's reader, a link's own.
     reopen : callable, optional
         Opens the bus again after a lost link (raising ``ValueError`` while it is not back); the
         service's state is kept across. Without it a lost link ends the run.
@@ -167,7 +165,7 @@ def run_live(
     wrong_line_s : float, optional, s
         A serial line: end (:attr:`End.WRONG_LINE`, the reason in :attr:`LiveResult.wrong_line`) when
         bytes came for this long and not one of the feed's datagrams.
-    side : list of can.BusABC, optional
+    side : list of can.BusABC (or links), optional
         Side channels read beside the link, into the same service (a serial IMU's truth and its end of
         run: :mod:`sdins.protocol.udp_frames`); the caller's to shut down.
 
@@ -179,20 +177,18 @@ def run_live(
     """
     _limit(service, max_epochs)
     listener = ServiceListener()
-    logger: can.Listener | None = None
-    if record_input is not None:
-        serial_baud = getattr(bus, "baud", None) if is_serial_link(bus) else None
-        logger = CaptureListener(record_input, serial_baud) if serial_baud else can.Logger(record_input)
+    link = link_of(bus)
+    logger = link.recorder(record_input) if record_input is not None else None
     result = LiveResult(End.STOPPED)
     if outputs is not None:
-        outputs.link = functools.partial(_link_stats, bus, listener)
+        outputs.link = functools.partial(_link_stats, link, listener)
     collector = PacedCollector(COLLECT_EVERY_S)
     try:
         with collector:
             while True:
                 end = _pump(
                     service,
-                    bus,
+                    link,
                     outputs,
                     listener,
                     logger,
@@ -207,30 +203,30 @@ def run_live(
                     if end is End.WRONG_LINE:
                         result.wrong_line = _refuse_line(service)
                     break
-                new_bus = _after_loss(service, bus, outputs, listener, result, stop, reopen)
+                new_bus = _after_loss(service, link, outputs, listener, result, stop, reopen)
                 if new_bus is None:
                     break
-                bus = new_bus
+                link = link_of(new_bus)
                 if on_bus is not None:
-                    on_bus(bus)
+                    on_bus(new_bus)
     finally:
-        _tally(result, listener, collector, bus)
+        _tally(result, listener, collector, link)
         if logger is not None:
-            logger.stop()
+            logger.close()
     return result
 
 
-def _tally(result: LiveResult, listener: ServiceListener, collector: PacedCollector, bus: can.BusABC) -> None:
+def _tally(result: LiveResult, listener: ServiceListener, collector: PacedCollector, link: Link) -> None:
     """What the run's reader, collector and (last) socket counted, into its result."""
-    _add_drops(result, bus)
+    _add_drops(result, link)
     result.bus_errors = listener.bus_errors
     result.reader_errors, result.last_reader_error = listener.errors, listener.last_error
     result.collections, result.longest_collection_s = collector.collections, collector.longest_s
 
 
-def _add_drops(result: LiveResult, bus: can.BusABC) -> None:
+def _add_drops(result: LiveResult, link: Link) -> None:
     """A SocketCAN socket's kernel drops into the run's (before it is shut down or reopened)."""
-    drops = kernel_drops(bus)
+    drops = link.kernel_drops()
     if drops is not None:
         result.kernel_drops = (result.kernel_drops or 0) + drops
 
@@ -246,13 +242,13 @@ def _refuse_line(service: ErectionService) -> str:
 
 def _after_loss(
     service: ErectionService,
-    bus: can.BusABC,
+    link: Link,
     outputs: Outputs | None,
     listener: ServiceListener,
     result: LiveResult,
     stop: threading.Event,
-    reopen: Callable[[], can.BusABC] | None,
-) -> can.BusABC | None:
+    reopen: Callable[[], AnyLink] | None,
+) -> AnyLink | None:
     """A lost link said and counted; the link reopened (``reopen``, the service's state kept), or None
     and ``result.end`` set when the run ends here (no ``reopen``, or stopped while waiting)."""
     why = listener.link_lost or "the link is gone"
@@ -263,9 +259,9 @@ def _after_loss(
         service.finish()
         result.end = End.LINK_LOST
         return None
-    _add_drops(result, bus)
+    _add_drops(result, link)
     try:  # the dead link's port goes before it is opened again
-        bus.shutdown()
+        link.close()
     except (can.CanError, OSError):
         pass
     new_bus = _reopen(reopen, stop)
@@ -274,7 +270,7 @@ def _after_loss(
         result.end = End.STOPPED
         return None
     if outputs is not None:
-        outputs.link = functools.partial(_link_stats, new_bus, listener)
+        outputs.link = functools.partial(_link_stats, link_of(new_bus), listener)
     listener.link_lost = None
     result.reconnects += 1
     service.restore_link()
@@ -282,7 +278,7 @@ def _after_loss(
     return new_bus
 
 
-def _reopen(reopen: Callable[[], can.BusABC], stop: threading.Event) -> can.BusABC | None:
+def _reopen(reopen: Callable[[], AnyLink], stop: threading.Event) -> AnyLink | None:
     wait, longest = BACKOFF_S
     last = ""
     while not stop.is_set():
@@ -312,21 +308,21 @@ def _tick(service: ErectionService, outputs: Outputs | None, seen: bool, now: fl
 
 def _pump(
     service: ErectionService,
-    bus: can.BusABC,
+    link: Link,
     outputs: Outputs | None,
     listener: ServiceListener,
-    logger: can.Listener | None,
+    logger: Recorder | None,
     stop: threading.Event,
     idle_exit_s: float | None,
     collector: PacedCollector,
     wrong_line_s: float | None = None,
-    side: list[can.BusABC] | None = None,
+    side: Sequence[AnyLink] | None = None,
 ) -> End:
-    """One bus's run: frames to the service on the Notifier's thread, the ticks and the ends watched
-    here, until an end (then what was queued, and the tail released)."""
+    """One link's run: its items to the service on the link's reader thread, the ticks and the ends
+    watched here, until an end (then what was queued, and the tail released)."""
     done = threading.Event()  # the service's max_epochs reached: later frames are left alone
 
-    def handle(msg: can.Message) -> None:
+    def handle(msg: object) -> None:
         if done.is_set():
             return
         if listener.bus_errors.bus_off > listener.bus_off_said:  # (an error frame, counted: said as it comes)
@@ -339,9 +335,8 @@ def _pump(
             collector.collect()
 
     listener.handle = handle
-    listeners: list[can.Listener] = [listener] + ([Forward(logger)] if logger is not None else [])
-    notifier: Any = ByteNotifier(bus, listeners) if is_serial_link(bus) else can.Notifier(bus, listeners, timeout=0.05)
-    beside = [can.Notifier(b, [listener], timeout=0.05) for b in side or ()]  # (into the same service, one way)
+    reader = link.start([listener] if logger is None else [listener, logger])
+    beside = [link_of(b).start([listener]) for b in side or ()]  # (into the same service, one way)
     frames_before = listener.frames
     started = time.monotonic()
     end = End.STOPPED
@@ -370,7 +365,7 @@ def _pump(
                     end = End.IDLE
                     break
     finally:
-        notifier.stop(timeout=1.0)
+        reader.stop(timeout=1.0)
         for n in beside:
             n.stop(timeout=1.0)
         listener.handle = None

@@ -1,6 +1,5 @@
-"""The live loop's listeners (python-can's ``Listener``, pushed to one way by a ``Notifier``): the
-service's, which handles each frame on the reader's thread and notices a lost link, and one that
-outlives its Notifier (a recording kept across reconnects)."""
+"""The live loop's listener (an :class:`~.links.ItemListener`, pushed to one way by a link's reader):
+the service's, which handles each item on the reader's thread and notices a lost link."""
 
 from __future__ import annotations
 
@@ -21,7 +20,7 @@ READER_FAILING_S = 1.0  # a reader that fails this long with nothing received: t
 LINK_GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV})
 
 
-class ServiceListener(can.Listener):
+class ServiceListener:
     """Hands each frame to ``handle`` on the Notifier's thread, under :attr:`lock` (the caller's thread
     takes it for the service's ticks); never raises, counts the reader's errors and notices a lost link.
 
@@ -30,8 +29,8 @@ class ServiceListener(can.Listener):
     :attr:`failure` for the caller to raise) frames are queued instead (:attr:`queue`).
     """
 
-    def __init__(self, handle: Callable[[can.Message], None] | None = None) -> None:
-        self.queue: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+    def __init__(self, handle: Callable[[object], None] | None = None) -> None:
+        self.queue: queue.SimpleQueue[object] = queue.SimpleQueue()
         self.lock = threading.Lock()
         self.handle = handle
         self.failure: BaseException | None = None
@@ -44,7 +43,8 @@ class ServiceListener(can.Listener):
         self.bus_off_said = 0  # bus-off error frames said as an event so far
         self._failing_since: float | None = None
 
-    def on_message_received(self, msg: can.Message) -> None:
+    def on_item(self, msg: object) -> None:
+        """One item of the link (a frame, a serial line's read), handled here or queued."""
         self._failing_since = None
         self.frames += 1
         self.last_frame = time.monotonic()
@@ -75,25 +75,9 @@ class ServiceListener(can.Listener):
             self.link_lost = f"the reader failed for {now - self._failing_since:.1f} s: {self.last_error}"
         time.sleep(0.05 if self.link_lost else 0.01)
 
-    def stop(self) -> None:
-        pass
-
 
 def _link_gone(exc: Exception) -> bool:
     """A reader's error that is the link's end (:data:`LINK_GONE_ERRNOS`): python-can's
     ``CanOperationError`` carries the errno as its ``error_code``, an ``OSError`` as its ``errno``."""
     code = exc.error_code if isinstance(exc, can.CanError) else getattr(exc, "errno", None)
     return code in LINK_GONE_ERRNOS
-
-
-class Forward(can.Listener):
-    """A listener that outlives its Notifier (a recording kept across reconnects)."""
-
-    def __init__(self, inner: can.Listener) -> None:
-        self.inner = inner
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self.inner.on_message_received(msg)
-
-    def stop(self) -> None:
-        pass

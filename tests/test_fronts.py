@@ -5,7 +5,9 @@ front end of the test's own, and one for a made-up link that is no CAN bus at al
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+import threading
+import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,8 +24,11 @@ from sdins.filter_service.feed import FeedSampler
 from sdins.filter_service.feed_setup import FeedSetup, feed_filter_config
 from sdins.filter_service.front_end import Read
 from sdins.filter_service.front_feed import CanFeedFront
+from sdins.filter_service.links import ItemListener, link_of
+from sdins.filter_service.live import End, run_live
 from sdins.filter_service.samples import Sample
 from sdins.filter_service.service import ErectionService
+from sdins.filter_service.sink import Recorder
 from sdins.protocol.codec import Codec
 from sdins.protocol.feeds import FeedDecoder, Reading, load_profile
 from sdins.protocol.units import RAD_TO_ARCSEC
@@ -191,3 +196,92 @@ def test_a_front_end_for_a_link_that_is_not_can_carries_a_whole_run_with_no_chan
     assert got[-1].feed is not None and got[-1].feed["link"] == "acme-udp"
     with pytest.raises(ValueError, match="no front end takes it"):
         can_service.handle(UdpReading(0.0, readings[0]))
+
+
+class UdpLink:
+    """A made-up link of the test's own (no base class): its reader pushes the :class:`UdpReading` s it
+    was given to the listeners on a thread of its own, as a socket's reader would, then reads nothing."""
+
+    def __init__(self, items: list[UdpReading]) -> None:
+        self.items = items
+        self.closed = 0
+        self.recorded: list[float] = []
+
+    def start(self, listeners: Sequence[ItemListener]) -> UdpLink:
+        def push() -> None:
+            for item in self.items:
+                for x in listeners:
+                    x.on_item(item)
+
+        self._thread = threading.Thread(target=push, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._thread.join(timeout)
+
+    def recorder(self, path: str) -> UdpLink.Tape:
+        return UdpLink.Tape(self.recorded)
+
+    class Tape:
+        def __init__(self, into: list[float]) -> None:
+            self.into, self.closed = into, False
+
+        def on_item(self, item: object) -> None:
+            assert isinstance(item, UdpReading)
+            self.into.append(item.time_s)
+
+        def on_error(self, exc: Exception) -> None:
+            raise AssertionError(f"the link reported an error: {exc}")
+
+        def close(self) -> None:
+            self.closed = True
+
+    def stats(self) -> dict[str, Any]:
+        return {"datagrams": len(self.items)}
+
+    def kernel_drops(self) -> int | None:
+        return None
+
+    def close(self) -> None:
+        self.closed += 1
+
+
+def test_a_link_that_is_not_can_runs_live_through_its_front_end_with_no_change_to_the_loop(tmp_path: Path) -> None:
+    """The made-up UDP link's items through the live loop (``run_live``, the reader on the link's own
+    thread), recorded by the link's own recorder: the epochs are those of the same readings handed to
+    the service directly (bit for bit), and the loop ends on the run's last epoch."""
+    p = dataclasses.replace(load_profile(_acme(tmp_path, None)), link="acme-udp")
+    sc = dataclasses.replace(load_scenario("pad-default"), rate_hz=1.0 / p.period_s)
+    codec, frames_feed = Codec.load(), load_profile(_acme(tmp_path, None))
+    dec = FeedDecoder(frames_feed)
+    t0 = time.time()  # (the readings come now: the loop's stale-input check runs on the host's clock)
+    readings = []
+    for fr in FrameSource(sc, codec, 3, feed=frames_feed).next(round(12 / p.period_s)):
+        m = can.Message(arbitration_id=fr.arbitration_id, data=fr.data, is_extended_id=fr.extended)
+        m.timestamp = t0 + (fr.k + 1) * p.period_s
+        if dec.message_for(m) is not None:
+            readings += dec.feed(m)
+    items = [UdpReading(r.arrival_s, r) for r in readings]
+    fronts.register_front_end("acme-udp", UdpFront)
+    try:
+        direct = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
+        want = [e for item in items for e in direct.handle(item)]
+        recorder = Recorder()
+        live = ErectionService(feed_filter_config(p), feed=FeedSetup(p), sinks=[recorder])
+        link = UdpLink(items)
+        end = run_live(live, link, None, stop=threading.Event(), max_epochs=10, record_input="tape")
+    finally:
+        del fronts.FRONT_ENDS["acme-udp"]
+    assert end.end is End.MAX_EPOCHS and len(want) >= 10, f"{end.end}, {len(want)} epochs handed directly"
+    got = recorder.results
+    assert len(got) == 10
+    for a, b in zip(got, want[:10], strict=True):
+        assert np.array_equal(a.est_body_rad, b.est_body_rad) and np.array_equal(a.sigma_body_rad, b.sigma_body_rad)
+    assert link.recorded == [i.time_s for i in items[: len(link.recorded)]] and len(link.recorded) >= live.front.items
+    assert link.closed == 0  # (the link passed in is the caller's to close)
+
+
+def test_anything_that_is_no_link_is_refused_naming_what_is() -> None:
+    with pytest.raises(TypeError, match="a str is no link: a python-can bus, a SerialReader or a Link"):
+        link_of("vcan0")  # type: ignore[arg-type]

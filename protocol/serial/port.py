@@ -115,8 +115,6 @@ class SerialReader:
         except OSError:
             pass
 
-    shutdown = close  # (the run loops shut a link down by this name, as a python-can bus)
-
 
 class SerialWriter:
     """The IMU's side on a real port (``sdins emulate --bus serial:/dev/ttyUSB0@921600``): pyserial.

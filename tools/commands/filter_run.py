@@ -29,8 +29,6 @@ from .filter_setup import (
 from .watch_args import announce_watch, watch_options
 
 if TYPE_CHECKING:
-    import can
-
     from sdins.filter_service.live import LiveResult
     from sdins.filter_service.outputs import Outputs
     from sdins.filter_service.service import ErectionService
@@ -128,6 +126,7 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     """``--bus SPEC``: the live run until its end; the status from how it ended."""
     import can
 
+    from sdins.filter_service.links import AnyLink, close_link
     from sdins.filter_service.live import run_live
 
     spec: BusSpec = args.bus
@@ -165,9 +164,9 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
     try:
         announce_watch(outputs)
 
-        def on_bus(new: can.BusABC) -> None:
+        def on_bus(new: AnyLink) -> None:
             holder["bus"] = new
-            if outputs is not None and not spec.is_serial:
+            if outputs is not None and isinstance(new, can.BusABC):  # (a serial line carries no output)
                 outputs.bus = new
 
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -193,7 +192,7 @@ def _live(args: argparse.Namespace, service: ErectionService, watch: dict[str, A
         if truth is not None:
             truth.shutdown()
         try:
-            holder["bus"].shutdown()
+            close_link(holder["bus"])
         except (can.CanError, OSError) as exc:  # the link is gone already (the IMU side closed it)
             print(f"[filter] bus shutdown: {exc}", file=sys.stderr)
     print(_live_summary(service, outputs, holder["bus"], spec, result))
