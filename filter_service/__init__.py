@@ -2,7 +2,8 @@
 service around it (:mod:`sdins.filter_service.service`, run by :mod:`sdins.filter_service.live`). The
 names a library user needs load from here (``docs/python.md``): the filters and the one factory
 (:func:`erection_filter`), their configs, the service, a feed's set-up, a sample and an epoch's result,
-the events the service tells its sinks and the sinks (``Outputs``, ``Recorder``).
+the events the service tells its sinks and the sinks (``Outputs``, ``Recorder``), and what a front end
+of a user's own meets (``FrontEnd``, ``FeedFront``, ``register_front_end``) and a link (``Link``).
 
 Frames and units are defined once in :mod:`protocol`.
 
@@ -42,6 +43,12 @@ _EXPORTS = {
     "Sink": "sink",
     "Recorder": "sink",
     "Outputs": "outputs",
+    "FrontEnd": "front_end",
+    "FeedFront": "front_end",
+    "Read": "front_end",
+    "register_front_end": "fronts",
+    "Link": "links",
+    "ItemListener": "links",
 }
 
 if TYPE_CHECKING:
@@ -51,6 +58,9 @@ if TYPE_CHECKING:
     from .events import EpochClosed, EstimateReady, ServiceEvent
     from .feed_setup import FeedSetup, feed_filter_config
     from .filters import OneRunFilter, erection_filter, erection_filter_batch
+    from .front_end import FeedFront, FrontEnd, Read
+    from .fronts import register_front_end
+    from .links import ItemListener, Link
     from .model import STATE_NAMES, ErectionModel
     from .outputs import Outputs
     from .results import EpochResult
@@ -81,9 +91,14 @@ __all__ = [
     "ErectionService",
     "Estimate",
     "EstimateReady",
+    "FeedFront",
     "FeedSetup",
+    "FrontEnd",
+    "ItemListener",
+    "Link",
     "OneRunFilter",
     "Outputs",
+    "Read",
     "Recorder",
     "Sample",
     "ServiceConfig",
@@ -94,4 +109,5 @@ __all__ = [
     "erection_filter_batch",
     "feed_filter_config",
     "preset",
+    "register_front_end",
 ]

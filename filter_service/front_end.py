@@ -3,7 +3,8 @@
 A link (a CAN bus, a serial line, a recording of either, or a link of a user's own) yields items: CAN
 frames, a serial line's reads (:class:`~sdins.protocol.serial.port.Chunk`), or whatever the user's
 link carries. The service hands each item to its front end when the front end :meth:`~FrontEnd.takes`
-it, and never asks which kind it is (the registry: :mod:`.fronts`).
+it, and never asks which kind it is: the contract's own (:class:`~.front_native.NativeFront`) or a
+feed profile's (a :class:`FeedFront`, found by its link in the registry: :mod:`.fronts`).
 """
 
 from __future__ import annotations
@@ -19,15 +20,18 @@ from .feed import FeedSampler
 from .feed_setup import FeedSetup
 from .samples import Sample
 
+R = TypeVar("R")  # what a front end reads an item into (a feed's Reading; the contract's frame values)
+
 
 @dataclass(frozen=True, slots=True)
-class Read:
+class Read(Generic[R]):
     """What one item of its link gave a front end (:meth:`FrontEnd.read`).
 
     Attributes
     ----------
-    readings : list of Reading
-        The readings it completed, in order, in sensor axes and SI (for :meth:`FrontEnd.samples`).
+    readings : list
+        What it completed, in order, for :meth:`FrontEnd.samples` (a feed's: Readings, in sensor axes
+        and SI).
     frames : int
         The profile's frames (a serial line's datagrams) found in it: the service's ``frames_total``.
     refused : int
@@ -36,37 +40,30 @@ class Read:
         When it came (the host's clock, or the recording's): a reading's time, for the stale check.
     """
 
-    readings: list[Reading]
+    readings: list[R]
     frames: int = 0
     refused: int = 0
     time_s: float = 0.0
 
 
-class FrontEnd(Protocol):
+class FrontEnd(Protocol[R]):
     """One IMU's link items in (CAN frames, a serial line's reads, or a link of a user's own), timed
-    body-axis samples out (:class:`~.front_feed.CanFeedFront`, :class:`~.front_serial.SerialFeedFront`).
-    The service calls it without knowing which: items it :meth:`takes` are :meth:`read`, their readings
-    placed on the time base by :meth:`samples`."""
-
-    setup: FeedSetup
-    sampler: FeedSampler  # the samples' time base (the coarse levelling reads how they round)
-    other_frames: int  # frames of other nodes: counted, never a fault
-
-    @property
-    def profile(self) -> Profile:
-        """The profile it reads (of its own link's kind)."""
-        ...
+    body-axis samples out: the contract's own (:class:`~.front_native.NativeFront`) or a feed
+    profile's (:class:`FeedFront`). The service calls it without knowing which: items it :meth:`takes`
+    are :meth:`read` (and counted), and while the service runs what they gave is placed on the time
+    base by :meth:`samples`."""
 
     def takes(self, item: object) -> bool:
-        """True for an item this front end reads (a CAN front end: not the contract's own IDs)."""
+        """True for an item this front end reads (a CAN feed's: not the contract's own IDs)."""
         ...
 
-    def read(self, item: object) -> Read:
-        """One item: the readings it completed and what it held of the profile's frames."""
+    def read(self, item: object) -> Read[R]:
+        """One item: what it completed, and what it held of the profile's frames."""
         ...
 
-    def samples(self, readings: list[Reading]) -> list[Sample]:
-        """Readings on the IMU's time base (a sample with something lost, and those after it, once bridged)."""
+    def samples(self, readings: list[R]) -> list[Sample]:
+        """What items gave, on the IMU's time base (a sample with something lost, and those after
+        it, once bridged)."""
         ...
 
     def reset(self) -> None:
@@ -79,6 +76,22 @@ class FrontEnd(Protocol):
 
     def flush_losses(self) -> list[Sample]:
         """... then the last losses, found now."""
+        ...
+
+
+class FeedFront(FrontEnd[Reading], Protocol):
+    """A feed profile's front end (:class:`~.front_feed.CanFeedFront`, :class:`~.front_serial.SerialFeedFront`,
+    or a user's, registered for its link in :mod:`.fronts`): its items read into
+    :class:`~sdins.protocol.feeds.reading.Reading` s, placed by a :class:`~.feed.FeedSampler`,
+    levelled coarsely before the fine filter starts."""
+
+    setup: FeedSetup
+    sampler: FeedSampler  # the samples' time base (the coarse levelling reads how they round)
+    other_frames: int  # frames of other nodes: counted, never a fault
+
+    @property
+    def profile(self) -> Profile:
+        """The profile it reads (of its own link's kind)."""
         ...
 
     def seen(self) -> int:

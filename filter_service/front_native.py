@@ -1,21 +1,32 @@
 """The contract's own front end: the IMU frames of ``sdins.dbc`` (what the emulator sends) in, samples out.
 
-``IMU_Status`` (index, period, restart), ``IMU_DeltaVelocity`` / ``IMU_DeltaAngle`` (one sample's
-pulse counts, by tag) and the running sums ``IMU_VelocityAccum`` / ``IMU_AngleAccum`` are paired into
-:class:`~.pairing.Sample` s by :class:`~.pairing.SamplePairer`: lost data imputed, then recovered
-from the sums. An ``IMU_Status`` that passed E2E but cannot be used is refused here, by kind.
+A :class:`~.front_end.FrontEnd` like a feed profile's: it :meth:`~NativeFront.takes` the IMU's frames
+(by ID), :meth:`~NativeFront.read` s each through the contract's E2E check (the service's
+:class:`~sdins.protocol.receive.ReceiveClassifier`, which also checks the contract's other frames), and
+pairs what passed into samples. ``IMU_Status`` (index, period, restart), ``IMU_DeltaVelocity`` /
+``IMU_DeltaAngle`` (one sample's pulse counts, by tag) and the running sums ``IMU_VelocityAccum`` /
+``IMU_AngleAccum`` are paired into :class:`~.samples.Sample` s by :class:`~.pairing.SamplePairer`:
+lost data imputed, then recovered from the sums. An ``IMU_Status`` that passed E2E but cannot be used
+is refused here, by kind (and told to ``refused``: the service counts it).
 """
 
 from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
+
+import can
 
 from sdins.protocol.codec import Codec
+from sdins.protocol.receive import FrameClass, ReceiveClassifier
 
+from .front_end import Read
 from .pairing import SamplePairer
 from .samples import Sample
+
+#: What :meth:`NativeFront.read` gives :meth:`NativeFront.samples`: an E2E-valid IMU frame's name and values.
+FrameValues = tuple[str, Mapping[str, float]]
 
 #: The contract's messages this front end reads (the rest are the service's: control, truth, end).
 IMU_MESSAGES = frozenset({"IMU_Status", "IMU_DeltaVelocity", "IMU_DeltaAngle", "IMU_VelocityAccum", "IMU_AngleAccum"})
@@ -32,10 +43,26 @@ class NativeFront:
         The epoch: a stream's period must divide it.
     max_index_jump_s : float, s
         An ``IMU_Status`` whose index jumps further ahead is refused (a corrupted frame past the CRC).
+    rx : ReceiveClassifier, optional
+        The contract's E2E check, shared with the service (:meth:`read`; None: :meth:`frame` alone).
+    ids : set of int
+        The IMU frames' IDs (:meth:`takes`).
+    refused : callable, optional
+        Told of each ``IMU_Status`` refused by :meth:`samples` (the service counts it in the epoch).
     """
 
-    def __init__(self, q_dv: float, q_dth: float, dt_s: float, max_index_jump_s: float) -> None:
+    def __init__(
+        self,
+        q_dv: float,
+        q_dth: float,
+        dt_s: float,
+        max_index_jump_s: float,
+        rx: ReceiveClassifier | None = None,
+        ids: frozenset[int] = frozenset(),
+        refused: Callable[[], None] | None = None,
+    ) -> None:
         self.q_dv, self.q_dth = q_dv, q_dth
+        self.rx, self.ids, self.refused = rx, ids, refused
         self.dt_s = dt_s
         self.max_index_jump_s = max_index_jump_s
         self.status_problems: Counter[str] = Counter()  # refused IMU_Status by kind (index_jump, period_*)
@@ -43,8 +70,17 @@ class NativeFront:
         self.reset()
 
     @classmethod
-    def from_codec(cls, codec: Codec, quantum_mps: float | None, dt_s: float, max_index_jump_s: float) -> NativeFront:
-        """The front end of the contract's frames as ``codec`` lays them out.
+    def from_codec(
+        cls,
+        codec: Codec,
+        quantum_mps: float | None,
+        dt_s: float,
+        max_index_jump_s: float,
+        rx: ReceiveClassifier | None = None,
+        refused: Callable[[], None] | None = None,
+    ) -> NativeFront:
+        """The front end of the contract's frames as ``codec`` lays them out (``rx``, ``refused``: as
+        the class's).
 
         Raises
         ------
@@ -59,12 +95,56 @@ class NativeFront:
                 f"quantum_mps = {quantum_mps:g} m/s in the filter config, but the wire (sdins.dbc) "
                 f"carries counts of {q_dv:g} m/s: set quantum_mps = {q_dv:g}"
             )
-        return cls(q_dv, q_dth, dt_s, max_index_jump_s)
+        ids = frozenset(codec[n].frame_id for n in IMU_MESSAGES)
+        return cls(q_dv, q_dth, dt_s, max_index_jump_s, rx, ids, refused)
 
     def reset(self) -> None:
         """A new stream: sample 0 is the next one received."""
         self.pairer = SamplePairer(q_dv=self.q_dv, q_dth=self.q_dth)
         self.running = False  # the stream's period is taken (the service started its strapdown on it)
+
+    # -- the FrontEnd ---------------------------------------------------------------------------------
+    def takes(self, item: object) -> bool:
+        """True for a frame on one of the IMU frames' IDs (E2E judges it in :meth:`read`)."""
+        return isinstance(item, can.Message) and item.arbitration_id in self.ids
+
+    def read(self, item: object) -> Read[FrameValues]:
+        """One IMU frame through the contract's E2E check: its values if it passed (a repeat is not
+        used, nor refused), else refused.
+
+        Raises
+        ------
+        ValueError
+            Without the ``rx`` to check it, or for an item that is no CAN frame.
+        """
+        if self.rx is None or not isinstance(item, can.Message):
+            raise ValueError(f"NativeFront.read: a CAN frame and the contract's rx, got a {type(item).__name__}")
+        r = self.rx.classify(item)
+        if not r.frame_class.accepted or r.values is None or r.message is None:
+            return Read([], 1, 0 if r.frame_class is FrameClass.REPEATED else 1, item.timestamp)
+        return Read([(r.message, r.values)], 1, 0, item.timestamp)
+
+    def samples(self, readings: list[FrameValues]) -> list[Sample]:
+        """The samples the frames completed (:meth:`frame`); a refused ``IMU_Status`` told to
+        ``refused``, the E2E sequence begun again where the IMU restarted."""
+        out: list[Sample] = []
+        for name, v in readings:
+            samples, status = self.frame(name, v)
+            if status == "restarted":  # the IMU restarted behind the last sample: its E2E sequence too
+                if self.rx is not None:
+                    self.rx.reset_sequence()
+            elif status is not None and self.refused is not None:  # passed E2E but cannot be used
+                self.refused()
+            out += samples
+        return out
+
+    def flush_readings(self) -> list[Sample]:
+        """The end of the stream: the samples still waiting for frames (imputed)."""
+        return self.flush()
+
+    def flush_losses(self) -> list[Sample]:
+        """Nothing more: the pairer found its losses in :meth:`flush_readings`."""
+        return []
 
     @property
     def period_s(self) -> float | None:

@@ -3,7 +3,7 @@
 A feed profile names the link its IMU speaks (``link = "can"`` by default; ``link = "serial"``: a
 serial IMU's datagrams, the line's reads as :class:`~sdins.protocol.serial.port.Chunk` items). The
 service asks :func:`front_end` for the profile's front end and never names a class: a new kind of IMU
-(or link) is a new module whose class meets :class:`~.front_end.FrontEnd`, and one
+(or link) is a new module whose class meets :class:`~.front_end.FeedFront`, and one
 :func:`register_front_end` call.
 
 >>> sorted(FRONT_ENDS)
@@ -17,16 +17,16 @@ from collections.abc import Callable
 from sdins.protocol.feeds.names import is_link_name
 
 from .feed_setup import FeedSetup
-from .front_end import FrontEnd, Read
+from .front_end import FeedFront, FrontEnd, Read
 from .front_feed import CanFeedFront
 from .front_serial import SerialFeedFront
 
-__all__ = ["FRONT_ENDS", "FrontEnd", "FrontFactory", "Read", "front_end", "register_front_end"]
+__all__ = ["FRONT_ENDS", "FeedFront", "FrontEnd", "FrontFactory", "Read", "front_end", "register_front_end"]
 
 
-#: ``factory(setup, native_ids) -> FrontEnd`` by the link a profile names (``native_ids``: the
+#: ``factory(setup, native_ids) -> FeedFront`` by the link a profile names (``native_ids``: the
 #: contract's 11-bit IDs, the service's own on a shared bus).
-FrontFactory = Callable[[FeedSetup, set[int]], FrontEnd]
+FrontFactory = Callable[[FeedSetup, set[int]], FeedFront]
 FRONT_ENDS: dict[str, FrontFactory] = {"can": CanFeedFront, "serial": SerialFeedFront}
 
 
@@ -39,7 +39,7 @@ def register_front_end(link: str, factory: FrontFactory) -> None:
     FRONT_ENDS[link] = factory
 
 
-def front_end(setup: FeedSetup, native_ids: set[int]) -> FrontEnd:
+def front_end(setup: FeedSetup, native_ids: set[int]) -> FeedFront:
     """The front end of ``setup``'s profile, by the link it names.
 
     Raises

@@ -9,7 +9,7 @@ from sdins.protocol.contract import State
 
 from .config import ServiceConfig
 from .faults import Fault
-from .fronts import FrontEnd
+from .fronts import FeedFront
 from .ledger import EpochLedger
 
 
@@ -18,7 +18,7 @@ class InputHealth:
     sets are declared here, and set by :class:`~.service.ErectionService`."""
 
     settings: ServiceConfig
-    front: FrontEnd | None
+    front: FeedFront | None
     ledger: EpochLedger
     running: bool
     state: State
@@ -65,7 +65,7 @@ class InputHealth:
         self.state = State.FAULT
 
     def wrong_line(self, now: float, after_s: float) -> str | None:
-        """Why the link is not the feed's (its front end's :meth:`~.front_end.FrontEnd.line_problem`:
+        """Why the link is not the feed's (its front end's :meth:`~.front_end.FeedFront.line_problem`:
         a serial line's bytes for ``after_s`` and not one good datagram), or None."""
         return None if self.front is None else self.front.line_problem(now, after_s)
 

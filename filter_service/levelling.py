@@ -22,7 +22,7 @@ from .feed_setup import BIAS_REMOVAL_MERU, Coarse, FeedSetup, coarse_level, with
 from .samples import Sample
 
 if TYPE_CHECKING:
-    from .fronts import FrontEnd
+    from .fronts import FeedFront
 
 MAX_COARSE_TILT_SIGMA_DEG = 45.0  # the fine filter's prior at most (ErectionConfig.sigma_misalignment_deg's bound)
 
@@ -51,7 +51,7 @@ class Levelled:
     problem: str | None = None
 
 
-def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, front: FrontEnd) -> Levelled:
+def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, front: FeedFront) -> Levelled:
     """Level coarsely on the window's samples; the fine filter's config for what follows.
 
     Parameters
@@ -61,7 +61,7 @@ def level(window: list[Sample], feed_config: ErectionConfig, setup: FeedSetup, f
     feed_config : ErectionConfig
         The filter's config for the feed's grade, before the wire's noise.
     setup : FeedSetup
-    front : FrontEnd
+    front : FeedFront
         Its sampler saw the first readings (how they round).
     """
     f_b = np.sum([s.dv for s in window], axis=0)
@@ -104,10 +104,10 @@ class CoarseWindow:
     feed_config : ErectionConfig
         The filter's config for the feed's grade, before the wire's noise.
     setup : FeedSetup
-    front : FrontEnd
+    front : FeedFront
     """
 
-    def __init__(self, seconds: float, feed_config: ErectionConfig, setup: FeedSetup, front: FrontEnd) -> None:
+    def __init__(self, seconds: float, feed_config: ErectionConfig, setup: FeedSetup, front: FeedFront) -> None:
         self.seconds = seconds
         self.feed_config = feed_config
         self.setup, self.front = setup, front
@@ -128,7 +128,7 @@ class CoarseWindow:
         return level(window, self.feed_config, self.setup, self.front), window
 
 
-def feed_summary(front: FrontEnd, levelled: Levelled | None) -> JsonObject:
+def feed_summary(front: FeedFront, levelled: Levelled | None) -> JsonObject:
     """The feed's counts and the coarse levelling's answer (in every epoch's JSON ``feed``)."""
     out = front.summary()
     c = None if levelled is None else levelled.coarse

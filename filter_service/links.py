@@ -15,10 +15,11 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Sequence
-from typing import Any, Protocol, TypeAlias
+from typing import Protocol, TypeAlias
 
 import can
 
+from sdins.protocol.json_types import JsonObject
 from sdins.protocol.serial.port import Chunk, SerialReader
 from sdins.protocol.transport import kernel_drops, receive_buffer
 
@@ -62,7 +63,7 @@ class Link(Protocol):
         """A listener that records the link's items to ``path`` in the link's own format."""
         ...
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> JsonObject:
         """The link's own counts (an SLCAN or serial link's; a SocketCAN socket's kernel drops and
         receive buffer), empty when it keeps none."""
         ...
@@ -76,7 +77,7 @@ class Link(Protocol):
         ...
 
 
-def _own_stats(reader: object) -> dict[str, Any]:
+def _own_stats(reader: object) -> JsonObject:
     as_dict = getattr(getattr(reader, "stats", None), "as_dict", None)
     return dict(as_dict()) if callable(as_dict) else {}
 
@@ -127,7 +128,7 @@ class CanLink:
     def recorder(self, path: str) -> Recorder:
         return _CanRecorder(path)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> JsonObject:
         out = _own_stats(self.bus)
         drops = kernel_drops(self.bus)
         if drops is not None:
@@ -201,7 +202,7 @@ class SerialLink:
     def recorder(self, path: str) -> Recorder:
         return _LineRecorder(path, self.reader.baud)
 
-    def stats(self) -> dict[str, Any]:
+    def stats(self) -> JsonObject:
         return _own_stats(self.reader)
 
     def kernel_drops(self) -> int | None:

@@ -39,8 +39,8 @@ from .epochs import Carrier, CountedEpochs, TimedEpochs, samples_per_epoch
 from .faults import Fault
 from .feed_setup import FeedSetup, with_wire_noise
 from .filters import OneRunFilter, erection_filter, sway_in_use
-from .front_native import IMU_MESSAGES, NativeFront
-from .fronts import FrontEnd, front_end
+from .front_native import NativeFront
+from .fronts import FeedFront, FrontEnd, front_end
 from .health import InputHealth
 from .ledger import EpochLedger, gap_noise
 from .levelling import CoarseWindow, Levelled, feed_summary
@@ -100,7 +100,7 @@ class ErectionService(InputHealth, EventRoute):
         self.codec = codec if codec is not None else Codec.load()
         self.feed = feed
         self._ids = {n: self.codec[n].frame_id for n in self.codec.messages}
-        self.front: FrontEnd | None = None  # a feed profile's front end (None: the contract's own frames)
+        self.front: FeedFront | None = None  # a feed profile's front end (None: the contract's own frames)
         self._tilt_floor = 0.0  # rad: the level's floor of accelerometers standing on a count (a feed's)
         if feed is not None:
             self._feed_config = self.config  # the user's (the profile's grade), before the wire's noise
@@ -110,7 +110,11 @@ class ErectionService(InputHealth, EventRoute):
         self.closer = EpochCloser(self.settings, self._emit)
         self.scorer = TruthScorer(self._ids, self.rx)
         quantum = self.config.quantum_mps if feed is None else None  # (a feed's readings have their own)
-        self.native = NativeFront.from_codec(self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s)
+        self.native = NativeFront.from_codec(
+            self.codec, quantum, self.config.dt_s, self.settings.max_index_jump_s, self.rx, self._status_refused
+        )
+        #: The IMU's front end, whichever it is: a feed profile's, or the contract's own frames'.
+        self.imu: FrontEnd[Any] = self.front if self.front is not None else self.native
         self.control = ControlReader(self.codec, control_verifier)
         self.output_signer = output_signer  # the outputs' (:class:`~.results.ErectFrames` signs with it)
         self.content_rejected = 0  # E2E-valid frames whose content the service refuses (counted in rx too)
@@ -137,7 +141,7 @@ class ErectionService(InputHealth, EventRoute):
     def _reset_stream(self) -> None:
         self._take_held()  # (the old stream's)
         self.filter.reset()
-        self.native.reset()
+        self.imu.reset()
         self.ledger = EpochLedger(self.config.quantum_mps, self._gap_noise)
         self.closer.nis_high = 0
         self.carrier: Carrier | None = None  # frame (1) and the epochs' ends (None: the stream not started)
@@ -146,11 +150,9 @@ class ErectionService(InputHealth, EventRoute):
         self.shadow = LossShadow()  # a feed's filter without what its bridges owed (once one did)
         self._last_sample_time: float | None = None
         self._last_wire_index = 0
+        self.window: CoarseWindow | None = None  # a feed's coarse window (None: the contract's, or levelled)
         if self.front is not None:
-            self.front.reset()
-            self.window: CoarseWindow | None = CoarseWindow(
-                self.settings.coarse_level_s, self._feed_config, self.front.setup, self.front
-            )  # (None once levelled)
+            self.window = CoarseWindow(self.settings.coarse_level_s, self._feed_config, self.front.setup, self.front)
             self.levelled = None
 
     def reset(self) -> None:
@@ -181,7 +183,7 @@ class ErectionService(InputHealth, EventRoute):
                 return self._handle_control(msg)
             if msg.arbitration_id == ERECT_CONTROL_SECURED_ID and self.control.authenticated:
                 return self._handle_control(msg, secured=True)
-        if self.front is not None and self.front.takes(item):
+        if self.imu.takes(item):  # (the IMU's: a feed's frames or reads, or the contract's IMU frames)
             return self._handle_front(item)
         if msg is None:
             raise ValueError(f"a {type(item).__name__} item, and no front end takes it (a feed profile of its link?)")
@@ -191,7 +193,7 @@ class ErectionService(InputHealth, EventRoute):
             else:
                 self.scorer.take([msg], self.ledger.counts)
             return []
-        return self._handle_native(msg)
+        return self._handle_contract(msg)
 
     def _closing_sample_next(self) -> bool:
         """True when the next sample of the contract's stream closes an epoch."""
@@ -203,8 +205,10 @@ class ErectionService(InputHealth, EventRoute):
         if held := self.scorer.release():
             self.scorer.take(held, self.ledger.counts)
 
-    def _handle_native(self, msg: can.Message) -> list[EpochResult]:
-        """A frame of the contract's IDs (not a control frame): classified, then used."""
+    def _handle_contract(self, msg: can.Message) -> list[EpochResult]:
+        """A frame of the contract's IDs that is not the IMU front end's (nor control): E2E-checked and
+        counted, then an ``EMU_EndOfStream`` kept; the rest is not the service's to use (a feed's run:
+        the contract's IMU frames are not its stream)."""
         r = self.rx.classify(msg)
         counts = self.ledger.counts
         counts.frames_total += 1
@@ -215,41 +219,30 @@ class ErectionService(InputHealth, EventRoute):
         name, v = r.message, r.values
         if name == "ERECT_Control":  # a control frame from an ID other than the configured one
             self.control.elsewhere += 1
-            return []
-        if name == "EMU_EndOfStream":
+        elif name == "EMU_EndOfStream":
             self.end_of_stream = {
                 "reason": "COMPLETE" if int(v["Reason"]) == Reason.COMPLETE else "STOPPED",
                 "samples": int(v["Samples"]),
             }
-            return []
-        if not self.running or self.feed is not None or name not in IMU_MESSAGES:
-            return []  # (a feed's stream: the contract's IMU frames are not it)
-        samples, status = self.native.frame(name, v)
-        if status == "restarted":  # the IMU restarted behind the last sample: its E2E sequence too
-            self.rx.reset_sequence()
-        elif status is not None:  # an IMU_Status that passed E2E but cannot be used
-            self.content_rejected += 1
-            counts.frames_rejected += 1
-            counts.status_rejected += 1
-            return []
-        if not samples:
-            return []
-        self._last_sample_time = msg.timestamp
-        if self.carrier is None:
-            self._start_counted()
-        return self._run(samples)
+        return []
 
     def _handle_front(self, item: object) -> list[EpochResult]:
-        """An item its front end takes: read, counted, and (running) its readings into samples."""
-        assert self.front is not None
-        r = self.front.read(item)
+        """An item the IMU's front end takes: read, counted, and (running) what it gave into samples."""
+        r = self.imu.read(item)
         counts = self.ledger.counts
         counts.frames_total += r.frames
-        counts.frames_rejected += r.refused  # the profile's frames refused (DLC, CRC, checksum, value)
+        counts.frames_rejected += r.refused  # (the front end's: DLC, CRC, E2E, checksum, value)
         if not self.running or not r.readings:
             return []
         self._last_sample_time = r.time_s
-        return self._feed_samples(self.front.samples(r.readings))
+        return self._take(self.imu.samples(r.readings))
+
+    def _status_refused(self) -> None:
+        """An ``IMU_Status`` that passed E2E but cannot be used (:class:`~.front_native.NativeFront`)."""
+        self.content_rejected += 1
+        counts = self.ledger.counts
+        counts.frames_rejected += 1
+        counts.status_rejected += 1
 
     def finish(self) -> list[EpochResult]:
         """The end of the stream: release the samples still waiting for frames (imputed)."""
@@ -258,16 +251,11 @@ class ErectionService(InputHealth, EventRoute):
         self._take_held()
         if not self.running:
             return []
-        if self.front is not None:
-            out = self._feed_samples(self.front.flush_readings())
-            out += self._feed_samples(self.front.flush_losses())  # the last losses, found now
-            if self.window is not None and self.window.samples:  # shorter than the window: level on what came
-                out += self._level_coarsely()
-            return out
-        samples = self.native.flush()
-        if samples and self.carrier is None:
-            self._start_counted()
-        return self._run(samples) if samples else []
+        out = self._take(self.imu.flush_readings())
+        out += self._take(self.imu.flush_losses())  # the last losses, found now
+        if self.window is not None and self.window.samples:  # shorter than the window: level on what came
+            out += self._level_coarsely()
+        return out
 
     def _handle_control(self, msg: can.Message, secured: bool = False) -> list[EpochResult]:
         control = self.control
@@ -301,12 +289,16 @@ class ErectionService(InputHealth, EventRoute):
         self.native.running = True
         self.state = State.ALIGNING
 
-    def _feed_samples(self, samples: list[Sample]) -> list[EpochResult]:
+    def _take(self, samples: list[Sample]) -> list[EpochResult]:
+        """The front end's samples, by the stream's start: a feed's into its coarse window until it
+        levels; the contract's start frame (1) on the first (its period known); then run."""
         if not samples:
             return []
-        if self.window is None:
-            return self._run(samples)
-        return self._level_coarsely() if self.window.add(samples) else []
+        if self.window is not None:
+            return self._level_coarsely() if self.window.add(samples) else []
+        if self.carrier is None:
+            self._start_counted()
+        return self._run(samples)
 
     def _level_coarsely(self) -> list[EpochResult]:
         """The coarse window is full: level, start frame (1) there, then run the window's samples."""
