@@ -119,7 +119,7 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
         args += ["--duration", str(seconds), "--fast", "--peer-timeout", "5"]
         first = last = 0.0
         with emulator_on_pty(args) as (emu, _):
-            reader: Any = SerialReader(str(link), p.baud)  # (run_live takes a bus or a serial reader)
+            reader = SerialReader(str(link), p.baud)  # (run_live takes a bus, a serial reader or a Link)
             service = ErectionService(feed_filter_config(p), feed=FeedSetup(p))
             original = service.handle
 
@@ -136,7 +136,7 @@ def bench_serial_two_processes(seconds: float = 30.0, feed: str = "stim300", rat
                 result = run_live(service, reader, outputs, stop=threading.Event(), idle_exit_s=3.0)
             finally:
                 outputs.close()
-                reader.shutdown()
+                reader.close()
             out, _ = emu.communicate(timeout=60)
     m = re.search(r"sent (\d+) datagrams", out)
     sent = int(m.group(1)) if m else -1
