@@ -134,9 +134,11 @@ def _emulator_service_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         sv = r["service_throughput"]
         rows.append(
             (
-                f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames) for "
-                f"{sv['seconds']:.0f} s, virtual bus",
-                f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost; epoch latency "
+                f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames; of a capacity "
+                f"of {sv.get('capacity_frames_per_s', float('nan')):,.0f} flat out) for {sv['seconds']:.0f} s, "
+                "virtual bus",
+                f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost; latency from each "
+                f"epoch's closing frame "
                 f"p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} / "
                 f"max {sv['latency_max_ms']:.2f} ms",
             )

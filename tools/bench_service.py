@@ -205,14 +205,18 @@ def _latency_two_processes(
     }
 
 
-def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str, Any]:
-    """Frames fed to the service at ``rate_fps`` for ``seconds`` over a virtual bus (1 kHz IMU frames, 3.5 per
-    sample); throughput, none lost, and the latency from each epoch's last frame to its ERECT_Estimate."""
+#: The share of its own capacity the service is offered by :func:`bench_service`: a rate it keeps up
+#: with on this host, so that the latency measured is the service's, not a queue's.
+SERVICE_LOAD = 0.5
+FRAMES_PER_SAMPLE = 3.05  # 1 kHz IMU frames: 3 a sample, the truth and the sums at 10 Hz
+
+
+def _service_frames(n_frames: int, seed: int = 2) -> list[can.Message]:
+    """About ``n_frames`` of a 1 kHz IMU's contract frames (the baseline pad), in sending order."""
     sc = load_scenario("baseline").replace(rate_hz=1000.0, truth_rate_hz=10.0, accum_rate_hz=10.0)
-    codec = Codec.load()
-    n_samples = round(seconds * rate_fps / 3.05)  # 3 IMU frames a sample, truth and sums at 10 Hz
-    source = FrameSource(sc, codec, seed=2)
-    frames = []
+    source = FrameSource(sc, Codec.load(), seed=seed)
+    n_samples = max(1, round(n_frames / FRAMES_PER_SAMPLE))
+    frames: list[can.Message] = []
     done = 0
     while done < n_samples:
         m = min(1000, n_samples - done)
@@ -220,19 +224,48 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
             can.Message(arbitration_id=f.arbitration_id, data=f.data, is_extended_id=False) for f in source.next(m)
         ]
         done += m
+    return frames
+
+
+def service_capacity(frames: list[can.Message]) -> float:
+    """Frames a second the service handles flat out in this process (no bus, no outputs)."""
+    service = ErectionService()
+    t0 = time.perf_counter()
+    for msg in frames:
+        service.handle(msg)
+    return len(frames) / (time.perf_counter() - t0)
+
+
+def bench_service(seconds: float = 60.0, rate_fps: float | None = None, load: float = SERVICE_LOAD) -> dict[str, Any]:
+    """1 kHz IMU frames over a virtual bus to the live service for ``seconds``, offered at ``rate_fps``
+    or (by default) at ``load`` of the service's own capacity, measured first on 30,000 of the same
+    frames (:func:`service_capacity`): throughput, none lost, and each epoch's latency from its own
+    closing frame (sent) to its ERECT_Estimate (sent), ms."""
+    if not 0.0 < load <= 1.0:
+        raise ValueError(f"load must be in (0, 1], got {load!r}")
+    capacity = service_capacity(_service_frames(30_000, seed=5))
+    offered = rate_fps if rate_fps is not None else load * capacity
+    frames = _service_frames(round(seconds * offered))
     tx, rx = open_bus("virtual:bench_svc"), open_bus("virtual:bench_svc")
-    out_bus = open_bus("virtual:bench_svc")
     service = ErectionService()
     outputs = Outputs(service, bus=rx)
+    latencies: list[float] = []
+    original = service.handle
+
+    def handle(item: object) -> Any:
+        out = original(item)
+        if out and isinstance(item, can.Message):  # (this frame closed the epoch: from its send, by tx)
+            latencies.append((outputs.estimate_sent_at - item.timestamp) * 1e3)
+        return out
+
+    service.handle = handle  # type: ignore[method-assign]
     stop = threading.Event()
     worker = threading.Thread(target=run_live, args=(service, rx, outputs), kwargs={"stop": stop, "idle_exit_s": 1.0})
     worker.start()
-    est_id = codec["ERECT_Estimate"].frame_id
-    dth_id = codec["IMU_DeltaAngle"].frame_id
     try:
         t0 = time.perf_counter()
         per_tick = 50
-        period = per_tick / rate_fps
+        period = per_tick / offered
         for i in range(0, len(frames), per_tick):
             due = t0 + (i // per_tick) * period
             while time.perf_counter() < due:
@@ -245,27 +278,15 @@ def bench_service(seconds: float = 60.0, rate_fps: float = 10_000.0) -> dict[str
         stop.set()
         tx.shutdown()
         rx.shutdown()
-    # latency: the epoch's last IMU_DeltaAngle (sent by tx) to the ERECT_Estimate (sent by the service)
-    last_dth = None
-    latencies = []
-    est_seen = 0
-    while (msg := out_bus.recv(0)) is not None:
-        if msg.arbitration_id == dth_id:
-            last_dth = msg.timestamp
-        elif msg.arbitration_id == est_id:
-            est_seen += 1
-            if last_dth is not None:
-                latencies.append((msg.timestamp - last_dth) * 1e3)
-    out_bus.shutdown()
     lat = np.asarray(latencies) if latencies else np.zeros(1)
     return {
         "frames": len(frames),
         "seconds": wall,
+        "capacity_frames_per_s": capacity,
         "offered_frames_per_s": len(frames) / wall,
         "processed": service.rx.total,
         "lost": len(frames) - service.rx.total,
         "epochs": outputs.epochs,
-        "estimates_on_bus": est_seen,
         "latency_p50_ms": float(np.percentile(lat, 50)),
         "latency_p99_ms": float(np.percentile(lat, 99)),
         "latency_max_ms": float(lat.max()),
