@@ -331,10 +331,10 @@ class ErectionService(InputHealth, EventRoute):
         assert carrier is not None
         out: list[EpochResult] = []
         for s in samples:
+            if self.done:  # (the run's last epoch closed: the rest is left alone, not even counted)
+                break
             self.n_samples += self.ledger.tally(s)
             self._last_wire_index = s.index
-            if self.done:  # (the run's last epoch closed: the rest is left alone)
-                break
             for _ in carrier.carry(s):
                 if self.done:
                     break
