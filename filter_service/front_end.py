@@ -9,8 +9,7 @@ feed profile's (a :class:`FeedFront`, found by its link in the registry: :mod:`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Generic, Protocol, TypeVar
+from typing import Generic, NamedTuple, Protocol, TypeVar
 
 from sdins.protocol.feeds.profile import Profile
 from sdins.protocol.feeds.reading import Reading
@@ -23,8 +22,7 @@ from .samples import Sample
 R = TypeVar("R")  # what a front end reads an item into (a feed's Reading; the contract's frame values)
 
 
-@dataclass(frozen=True, slots=True)
-class Read(Generic[R]):
+class Read(NamedTuple, Generic[R]):
     """What one item of its link gave a front end (:meth:`FrontEnd.read`).
 
     Attributes
@@ -38,6 +36,8 @@ class Read(Generic[R]):
         Of them refused (a wrong DLC, CRC, value, a bad checksum): its ``frames_rejected``.
     time_s : float, s
         When it came (the host's clock, or the recording's): a reading's time, for the stale check.
+
+    A named tuple: one is made for every item of a link, on the frame's latency path.
     """
 
     readings: list[R]

@@ -127,16 +127,27 @@ class NativeFront:
     def samples(self, readings: list[FrameValues]) -> list[Sample]:
         """The samples the frames completed (:meth:`frame`); a refused ``IMU_Status`` told to
         ``refused``, the E2E sequence begun again where the IMU restarted."""
+        if len(readings) == 1:  # (an item is one frame: the usual case, on every frame's path)
+            name, v = readings[0]
+            samples, status = self.frame(name, v)
+            if status is not None:
+                self._said(status)
+            return samples
         out: list[Sample] = []
         for name, v in readings:
             samples, status = self.frame(name, v)
-            if status == "restarted":  # the IMU restarted behind the last sample: its E2E sequence too
-                if self.rx is not None:
-                    self.rx.reset_sequence()
-            elif status is not None and self.refused is not None:  # passed E2E but cannot be used
-                self.refused()
+            if status is not None:
+                self._said(status)
             out += samples
         return out
+
+    def _said(self, status: str) -> None:
+        """What :meth:`frame` said of an ``IMU_Status``: a restart, or why it cannot be used."""
+        if status == "restarted":  # the IMU restarted behind the last sample: its E2E sequence too
+            if self.rx is not None:
+                self.rx.reset_sequence()
+        elif self.refused is not None:  # passed E2E but cannot be used
+            self.refused()
 
     def flush_readings(self) -> list[Sample]:
         """The end of the stream: the samples still waiting for frames (imputed)."""

@@ -235,7 +235,8 @@ class ErectionService(InputHealth, EventRoute):
         if not self.running or not r.readings:
             return []
         self._last_sample_time = r.time_s
-        return self._take(self.imu.samples(r.readings))
+        samples = self.imu.samples(r.readings)
+        return self._take(samples) if samples else []
 
     def _status_refused(self) -> None:
         """An ``IMU_Status`` that passed E2E but cannot be used (:class:`~.front_native.NativeFront`)."""
