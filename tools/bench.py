@@ -125,15 +125,11 @@ def _jitter(args: BenchOptions) -> dict[str, Any]:
 
 
 def _service(args: BenchOptions) -> dict[str, Any]:
+    from .bench_report import service_row
     from .bench_service import bench_service
 
-    sv = bench_service(args.service_seconds)  # at half the capacity it shows on this host first
-    print(
-        f"  service capacity {sv['capacity_frames_per_s']:,.0f} frames/s flat out; offered "
-        f"{sv['offered_frames_per_s']:,.0f} frames/s for {sv['seconds']:.0f} s: {sv['processed']}"
-        f"/{sv['frames']} processed, {sv['lost']} lost, {sv['epochs']} epochs, latency from each epoch's "
-        f"closing frame p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} ms"
-    )
+    sv = bench_service(args.service_seconds)  # a 1 kHz IMU at its own rate; the capacity flat out
+    print("  " + ": ".join(service_row(sv)))
     return {"service_throughput": sv}
 
 

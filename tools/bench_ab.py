@@ -28,8 +28,8 @@ from typing import Any
 FIGURES: tuple[tuple[str, tuple[str, ...], str, bool], ...] = (
     ("filter step (one epoch, ours)", ("step", "ours_us"), "us", True),
     ("service capacity, flat out", ("service_throughput", "capacity_frames_per_s"), "/s", False),
-    ("service at load, latency p50", ("service_throughput", "latency_p50_ms"), "ms", True),
-    ("service at load, latency p99", ("service_throughput", "latency_p99_ms"), "ms", True),
+    ("service, 1 kHz IMU, latency p50", ("service_throughput", "latency_p50_ms"), "ms", True),
+    ("service, 1 kHz IMU, latency p99", ("service_throughput", "latency_p99_ms"), "ms", True),
     ("adaptive service latency p50", ("adaptive_latency_100hz_two_processes", "p50_ms"), "ms", True),
     ("adaptive service latency p99", ("adaptive_latency_100hz_two_processes", "p99_ms"), "ms", True),
     ("plain service latency p50", ("adaptive_latency_100hz_two_processes", "plain", "p50_ms"), "ms", True),

@@ -20,6 +20,25 @@ def _ratio(a: float, b: float) -> str:
     return f"x{a / b:.1f}"
 
 
+def service_row(sv: dict[str, Any]) -> tuple[str, str]:
+    """The live service's row: a 1 kHz IMU at its own rate, its capacity flat out, each epoch timed from
+    its own closing frame; a run of before (no capacity: offered 10,000 frames/s, each estimate timed
+    from the last IMU_DeltaAngle on the bus) as it was measured."""
+    lat = f"p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} / max {sv['latency_max_ms']:.2f} ms"
+    done = f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost"
+    if "capacity_frames_per_s" not in sv:
+        return (
+            f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames) for {sv['seconds']:.0f} s, "
+            "virtual bus",
+            f"{done}; epoch latency {lat}",
+        )
+    return (
+        f"service at {sv['offered_frames_per_s']:,.0f} frames/s (a 1 kHz IMU's frames at its rate) for "
+        f"{sv['seconds']:.0f} s, virtual bus; its capacity flat out {sv['capacity_frames_per_s']:,.0f} frames/s",
+        f"{done}; latency from each epoch's closing frame {lat}",
+    )
+
+
 def render_markdown(r: dict[str, Any]) -> str:
     """The table, from the JSON that :func:`tools.bench.run` writes."""
     m = r["machine"]
@@ -131,18 +150,7 @@ def _emulator_service_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
                 f"1 kHz: {j2['p50_us']:.0f} / {j2['p99_us']:.0f} / {j2['max_us']:.0f} us",
             )
         )
-        sv = r["service_throughput"]
-        rows.append(
-            (
-                f"service at {sv['offered_frames_per_s']:,.0f} frames/s (1 kHz IMU frames; of a capacity "
-                f"of {sv.get('capacity_frames_per_s', float('nan')):,.0f} flat out) for {sv['seconds']:.0f} s, "
-                "virtual bus",
-                f"{sv['processed']:,} of {sv['frames']:,} processed, {sv['lost']} lost; latency from each "
-                f"epoch's closing frame "
-                f"p50 {sv['latency_p50_ms']:.2f} / p99 {sv['latency_p99_ms']:.2f} / "
-                f"max {sv['latency_max_ms']:.2f} ms",
-            )
-        )
+        rows.append(service_row(r["service_throughput"]))
         lp = r["service_latency_100hz_two_processes"]
         rows.append(
             (

@@ -205,10 +205,8 @@ def _latency_two_processes(
     }
 
 
-#: The share of its own capacity the service is offered by :func:`bench_service`: a rate it keeps up
-#: with on this host, so that the latency measured is the service's, not a queue's.
-SERVICE_LOAD = 0.5
 FRAMES_PER_SAMPLE = 3.05  # 1 kHz IMU frames: 3 a sample, the truth and the sums at 10 Hz
+IMU_RATE_HZ = 1000.0  # the IMU :func:`bench_service` offers: its frames at its own rate by default
 
 
 def _service_frames(n_frames: int, seed: int = 2) -> list[can.Message]:
@@ -228,7 +226,11 @@ def _service_frames(n_frames: int, seed: int = 2) -> list[can.Message]:
 
 
 def service_capacity(frames: list[can.Message]) -> float:
-    """Frames a second the service handles flat out in this process (no bus, no outputs)."""
+    """Frames a second the service handles flat out in this process (no bus, no outputs), after a
+    warm-up on the first 5,000 (numba's dispatch, the caches)."""
+    warm = ErectionService()
+    for msg in frames[:5000]:
+        warm.handle(msg)
     service = ErectionService()
     t0 = time.perf_counter()
     for msg in frames:
@@ -236,15 +238,22 @@ def service_capacity(frames: list[can.Message]) -> float:
     return len(frames) / (time.perf_counter() - t0)
 
 
-def bench_service(seconds: float = 60.0, rate_fps: float | None = None, load: float = SERVICE_LOAD) -> dict[str, Any]:
+def bench_service(seconds: float = 60.0, rate_fps: float | None = None) -> dict[str, Any]:
     """1 kHz IMU frames over a virtual bus to the live service for ``seconds``, offered at ``rate_fps``
-    or (by default) at ``load`` of the service's own capacity, measured first on 30,000 of the same
-    frames (:func:`service_capacity`): throughput, none lost, and each epoch's latency from its own
-    closing frame (sent) to its ERECT_Estimate (sent), ms."""
-    if not 0.0 < load <= 1.0:
-        raise ValueError(f"load must be in (0, 1], got {load!r}")
+    (by default the IMU's own rate, 3,050 frames/s: what a live service must keep up with; a sender in
+    this process, sharing the interpreter, cannot offer many times that): throughput, none lost, each
+    epoch's latency from its own closing frame (sent) to its ERECT_Estimate (sent), ms; and the
+    service's capacity flat out, on 30,000 of the same frames in this process (:func:`service_capacity`).
+
+    Raises
+    ------
+    ValueError
+        A ``rate_fps`` or ``seconds`` that is not > 0.
+    """
+    offered = rate_fps if rate_fps is not None else FRAMES_PER_SAMPLE * IMU_RATE_HZ
+    if not (offered > 0 and seconds > 0):
+        raise ValueError(f"seconds and rate_fps must be > 0, got {seconds!r} and {rate_fps!r}")
     capacity = service_capacity(_service_frames(30_000, seed=5))
-    offered = rate_fps if rate_fps is not None else load * capacity
     frames = _service_frames(round(seconds * offered))
     tx, rx = open_bus("virtual:bench_svc"), open_bus("virtual:bench_svc")
     service = ErectionService()
