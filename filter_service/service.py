@@ -2,11 +2,12 @@
 
 The pipeline, one way (``docs/architecture.md`` draws it):
 
-1. a frame is classified once: control (the configured ID), a feed profile's (its front end,
-   :func:`~.fronts.front_end` by its link), or the contract's (:class:`~sdins.protocol.receive.ReceiveClassifier`:
-   E2E, then the IMU's frames to :class:`~.front_native.NativeFront`, the emulator's truth to the
-   :class:`~.scoring.TruthScorer`);
-2. a front end turns frames into :class:`~.pairing.Sample` s (body axes, losses imputed);
+1. an item is sorted once: control (the configured ID), the IMU's (:attr:`ErectionService.imu`, its
+   front end, whichever it is: a feed profile's, :func:`~.fronts.front_end` by its link, or the
+   contract's own, :class:`~.front_native.NativeFront`, E2E by the
+   :class:`~sdins.protocol.receive.ReceiveClassifier`), the emulator's truth (to the
+   :class:`~.scoring.TruthScorer`), or the contract's other frames;
+2. the front end turns its items into :class:`~.samples.Sample` s (body axes, losses imputed);
 3. each sample is counted into the open epoch (:class:`~.ledger.EpochLedger`), cut where epochs end
    (:mod:`.epochs`: counted in samples, or on time for a feed) and carried by the strapdown;
 4. an epoch's end goes to the :class:`~.closer.EpochCloser`: the filter's step, the estimate to the
