@@ -235,9 +235,11 @@ class ErectionService(InputHealth, EventRoute):
         counts.frames_rejected += r.refused  # (the front end's: DLC, CRC, E2E, checksum, value)
         if not self.running or not r.readings:
             return []
-        self._last_sample_time = r.time_s
         samples = self.imu.samples(r.readings)
-        return self._take(samples) if samples else []
+        if not samples:
+            return []
+        self._last_sample_time = r.time_s  # (a sample came: the stale-input check's and the latency's time)
+        return self._take(samples)
 
     def _status_refused(self) -> None:
         """An ``IMU_Status`` that passed E2E but cannot be used (:class:`~.front_native.NativeFront`)."""
