@@ -18,12 +18,14 @@ window it cannot level). Each event carries what a sink needs, so that no sink r
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.contract import State
+from sdins.protocol.json_types import JsonObject
 
 from .results import EpochResult
 
@@ -56,6 +58,18 @@ class EpochClosed:
     """An epoch closed: its result, sigma, faults, state and counts (the truth scored into it)."""
 
     result: EpochResult
+
+    @cached_property
+    def _json(self) -> JsonObject:
+        return self.result.to_json()  # (once, however many sinks write it)
+
+    def record(self, link: JsonObject | None = None) -> JsonObject:
+        """The epoch's JSON line (:meth:`~.results.EpochResult.to_json`), built once for every sink that
+        writes it, with the link's counts (``"link"``) where the sink has them; a new dict each call."""
+        out = dict(self._json)
+        if link is not None:
+            out["link"] = link
+        return out
 
 
 @dataclass(frozen=True)

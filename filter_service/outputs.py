@@ -136,27 +136,25 @@ class JsonLinesSink:
         self.link: LinkStats = _no_link
 
     def _write(self, record: JsonObject) -> None:
-        link = self.link()
-        if link is not None:
-            record["link"] = link
         self._file.write(json.dumps(record) + "\n")
         self._file.flush()
 
     def on_event(self, event: Event) -> None:
         if isinstance(event, EpochClosed):
-            self._write(event.result.to_json())
+            self._write(event.record(self.link()))
         elif isinstance(event, ServiceEvent):
-            self._write(
-                {
-                    "event": event.kind,
-                    "time": event.time_s,
-                    "state": event.state.name,
-                    "faults": list(event.faults),
-                    "detail": event.detail,
-                    "epochs": event.epochs,
-                    "frames": event.frames,
-                }
-            )
+            record: JsonObject = {
+                "event": event.kind,
+                "time": event.time_s,
+                "state": event.state.name,
+                "faults": list(event.faults),
+                "detail": event.detail,
+                "epochs": event.epochs,
+                "frames": event.frames,
+            }
+            if (link := self.link()) is not None:
+                record["link"] = link
+            self._write(record)
 
     def close(self) -> None:
         self._file.close()
@@ -190,11 +188,7 @@ class MonitorSink:
             if self.live and event.sample_time_s is not None:
                 self.monitor.latency(max(0.0, time.time() - event.sample_time_s))
         elif isinstance(event, EpochClosed):
-            record = event.result.to_json()
-            link = self.link()
-            if link is not None:
-                record["link"] = link
-            self.monitor.epoch(record)
+            self.monitor.epoch(event.record(self.link()))
 
     def close(self) -> None:
         self.monitor.close()
