@@ -21,10 +21,11 @@ LINK_GONE_ERRNOS = frozenset({errno.ENETDOWN, errno.ENODEV})
 
 
 class ServiceListener:
-    """Hands each frame to ``handle`` on the Notifier's thread, under :attr:`lock` (the caller's thread
-    takes it for the service's ticks); never raises, counts the reader's errors and notices a lost link.
+    """Hands each item of a :class:`~.links.Link` (a frame, a serial line's read) to ``handle`` on the
+    link's reader thread (a CAN link's: its Notifier's), under :attr:`lock` (the caller's thread takes it
+    for the service's ticks); never raises, counts the reader's errors and notices a lost link.
 
-    A frame is handled on the thread that read it: waking another thread for it costs 0.3 ms, at worst
+    An item is handled on the thread that read it: waking another thread for it costs 0.3 ms, at worst
     1.5 ms, on a 2-core VM, more than an epoch's work. Without ``handle`` (or once it raised, kept in
     :attr:`failure` for the caller to raise) frames are queued instead (:attr:`queue`).
     """
