@@ -283,6 +283,7 @@ def _bridge(args: BenchOptions) -> dict[str, Any]:
 
 def _replay(args: BenchOptions) -> dict[str, Any]:
     from .bench_replay import DURATION_S, bench_replay
+    from .bench_report import stages_text
 
     rows = bench_replay(DURATION_S)
     for r in rows:
@@ -294,6 +295,8 @@ def _replay(args: BenchOptions) -> dict[str, Any]:
             f"{r['service_per_s']:,.0f} {unit}/s at the margin; {reader} {r['reader_s']:.3f} s "
             f"({r['reader_per_s']:,.0f}/s): the service {r['ratio_to_reader']:.1f}x its time"
         )
+        if "stages" in r:
+            print(f"    {r['feed']}, in one process: {stages_text(**r['stages'])}")
     return {"replay": {"duration_s": DURATION_S, "rows": rows}}
 
 

@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TypedDict
+from typing import NotRequired, TypedDict
 
 import can
 
@@ -30,7 +30,18 @@ RECORDINGS: tuple[tuple[str, float | None], ...] = (("native", None), ("j1939", 
 DURATION_S = 600.0
 START_S = 1.0  # the recording's first second: the start-up's run
 SEED = 3
+STAGED = ("j1939",)  # the recordings whose replay is also timed stage by stage (:func:`stages`)
 STARTS = 3  # the start-up: the least of this many runs (the first may compile or load caches)
+
+
+class StageFigures(TypedDict):
+    """Where a CAN feed's replay spends its time, in one process (s): each stage of the service's path
+    alone over the whole recording, read into memory first (the file's reading is the reader's row)."""
+
+    decode_s: float  # the feed's decoder (:class:`~sdins.protocol.feeds.FeedDecoder`): frames to readings
+    sample_s: float  # the sampler (:class:`~sdins.filter_service.feed.FeedSampler`): readings to samples
+    service_s: float  # the whole service (``run_replay`` of the frames): the two, the filter and the epochs
+    rest_s: float  # service_s less the two: the strapdown, the filter, the epochs and the outputs' events
 
 
 class ReplayFigures(TypedDict):
@@ -45,6 +56,7 @@ class ReplayFigures(TypedDict):
     startup_s: float  # ... of its first second
     service_per_s: float  # items / (service_s - startup_s): the rate at the margin
     ratio_to_reader: float  # (service_s - startup_s) / reader_s
+    stages: NotRequired[StageFigures]  # the CAN feeds of STAGED: where the service's time goes
 
 
 class _Line:
@@ -123,6 +135,40 @@ def _replay_s(path: Path, feed: str, rate_hz: float, folder: Path) -> float:
     return wall
 
 
+def stages(path: Path, feed: str, rate_hz: float) -> StageFigures:
+    """The replay of CAN feed ``feed``'s recording ``path`` (at ``rate_hz``) stage by stage, in this
+    process: the decoder alone over its frames, the sampler alone over the readings, then the whole
+    service (as ``sdins filter --replay`` builds it) over the same frames."""
+    from sdins.filter_service.feed import FeedSampler
+    from sdins.filter_service.live import run_replay
+    from sdins.protocol.feeds import FeedDecoder, FeedProfile
+    from sdins.protocol.record import replay
+    from sdins.tools.cli import build_parser
+    from sdins.tools.commands.filter_setup import check
+
+    profile = load_feed_profile(feed)
+    if not isinstance(profile, FeedProfile):
+        raise ValueError(f"stages: {feed!r} is not a CAN feed profile")
+    frames = list(replay(path))
+    decoder = FeedDecoder(profile)
+    t = time.perf_counter()
+    readings = [r for msg in frames for r in decoder.feed(msg)]
+    decode_s = time.perf_counter() - t
+    sampler = FeedSampler(profile)
+    t = time.perf_counter()
+    for r in readings:
+        sampler.add(r)
+    sample_s = time.perf_counter() - t
+    args = build_parser().parse_args(["filter", "--replay", str(path), "--feed", feed, "--rate", f"{rate_hz:g}"])
+    service = check(args)
+    t = time.perf_counter()
+    run_replay(service, frames)
+    service_s = time.perf_counter() - t
+    return StageFigures(
+        decode_s=decode_s, sample_s=sample_s, service_s=service_s, rest_s=service_s - decode_s - sample_s
+    )
+
+
 def bench_replay(duration_s: float = DURATION_S, progress: bool = True) -> list[ReplayFigures]:
     """Each of :data:`RECORDINGS`: recorded, read plainly, replayed (module docstring)."""
     out: list[ReplayFigures] = []
@@ -141,17 +187,20 @@ def bench_replay(duration_s: float = DURATION_S, progress: bool = True) -> list[
             startup_s = min(_replay_s(head, feed, rate_hz, folder) for _ in range(STARTS))  # (caches warm)
             service_s = _replay_s(path, feed, rate_hz, folder)
             margin = max(service_s - startup_s, 1e-9)
-            out.append(
-                ReplayFigures(
-                    feed=feed,
-                    rate_hz=rate_hz,
-                    items=n,
-                    reader_s=reader_s,
-                    reader_per_s=n / reader_s,
-                    service_s=service_s,
-                    startup_s=startup_s,
-                    service_per_s=n / margin,
-                    ratio_to_reader=margin / reader_s,
-                )
+            row = ReplayFigures(
+                feed=feed,
+                rate_hz=rate_hz,
+                items=n,
+                reader_s=reader_s,
+                reader_per_s=n / reader_s,
+                service_s=service_s,
+                startup_s=startup_s,
+                service_per_s=n / margin,
+                ratio_to_reader=margin / reader_s,
             )
+            if feed in STAGED:
+                if progress:
+                    print(f"  {feed}: the replay stage by stage ...", flush=True)
+                row["stages"] = stages(path, feed, rate_hz)
+            out.append(row)
     return out
