@@ -129,3 +129,29 @@ def test_a_feed_s_front_end_and_the_contract_s_give_the_loop_samples_alike() -> 
     # velocity count's rounding (1e-4 m/s of 0.098) and the sway's increments leave
     g_t = GRAVITY_MPS2 * p.period_s
     assert np.all(np.isfinite(dv)) and abs(float(np.median(np.linalg.norm(dv, axis=1))) - g_t) < 0.01 * g_t
+
+
+def test_the_stale_input_check_counts_samples_not_frames() -> None:
+    """Frames that pass E2E but give the filter no sample (an ``IMU_Status`` with another period,
+    refused) are no input: the stale-input check says so ``stale_s`` after the last sample."""
+    codec = Codec.load()
+    service = ErectionService()
+    stale_s = service.settings.stale_s
+    frames = _frames(100)  # 1 s at 100 Hz
+    for m in frames:
+        service.handle(m)
+    last = service._last_sample_time
+    assert last is not None
+    counter = 0
+    for k in range(100, 200):  # 1 s more: a status frame each period, the stream's period doubled
+        status = {"SampleIndex": k, "SamplePeriod": 0.02, "Restarted": 0, "Fault": 0}
+        m = codec.encode_frame("IMU_Status", status | {"AccelSaturated": 0, "GyroSaturated": 0}, counter=counter)
+        m.timestamp = (k + 1) * 0.01
+        counter = (counter + 1) % 15  # (the alive counter: 0..14)
+        service.handle(m)
+    assert service.native.status_problems["period_changed"] > 50, service.native.status_problems
+    assert service._last_sample_time == last, "no sample came after the last of the stream"
+    now = 2.0
+    assert now - last > stale_s, "the test runs longer than the check's time"
+    assert service.tick(now), "the state changed"
+    assert "stale_input" in service.faults, service.faults
