@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 from sdins.protocol.feeds import Reading
 from sdins.protocol.feeds.arrival import MeanStep
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.feeds.reading import has_nan
 from sdins.protocol.json_types import JsonObject
 
 from .arrival_clock import ArrivalClock
@@ -58,6 +59,14 @@ GAP_SLACK_SAMPLES = 2.0  # a device-time gap may exceed what the arrivals allow 
 DITHER_WINDOW = 100_000  # readings kept to tell dithered rounding from a reading standing on a count
 MAX_UNTIMED = 4  # readings without a time (their time frame lost or corrupted) placed between two timed ones
 HOLD_PERIODS = 0.5  # an arrival this many units (periods; a counter's cycles) late: held until the clock judged it
+
+
+def _step(a: FloatArray, b: FloatArray) -> float:
+    """``float(np.abs(a - b).sum())`` of two 3-vectors, bit for bit (numpy sums three left to right), in a
+    fifth of its time."""
+    x0, x1, x2 = a.tolist()
+    y0, y1, y2 = b.tolist()
+    return abs(x0 - y0) + abs(x1 - y1) + abs(x2 - y2)
 
 
 class FeedSampler:
@@ -106,7 +115,7 @@ class FeedSampler:
         """(increment in sensor axes over ``duration``, NaN where it did not come; imputed?)"""
         if value is None:
             return np.full(3, np.nan), True
-        missing = bool(np.isnan(value).any())  # (a reading of some axes: a frame of three lost)
+        missing = has_nan(value)  # (a reading of some axes: a frame of three lost)
         first = self._first[kind]
         if len(first) < DITHER_WINDOW and not missing:
             first.append(value)
@@ -220,7 +229,7 @@ class FeedSampler:
             return False
         steps: dict[str, float] = {}
         for k, a, b in (("gyro", r.gyro, last.gyro), ("accel", r.accel, last.accel)):
-            if a is not None and b is not None and (step := float(np.abs(a - b).sum())) == step:  # (an axis lost: NaN)
+            if a is not None and b is not None and (step := _step(a, b)) == step:  # (an axis lost: NaN)
                 steps[k] = step
         if not r.complete and steps and r.arrival_s - last.arrival_s < DUPLICATE_PERIODS * self.profile.period_s:
             # late: in a burst (and before the clock knows the stream: a late start's queue may be one)

@@ -13,6 +13,17 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.floating[Any]]
 
 
+def has_nan(v: FloatArray) -> bool:
+    """True when a 1-D array holds a NaN (an axis whose frame was lost). ``np.isnan(v).any()`` in a
+    tenth of its time on a 3-vector (a ufunc and a reduction: 2.3 us; here 0.3 us), checked on every
+    sample's instruments several times on the way in.
+
+    >>> has_nan(np.array([0.0, math.nan, 1.0])), has_nan(np.array([0.0, math.inf, 1.0]))
+    (True, False)
+    """
+    return any(map(math.isnan, v.tolist()))
+
+
 def quaternion_to_rotvec(q: FloatArray) -> FloatArray:
     """The rotation vector (rad) of a quaternion (w, x, y, z), normalised first.
 
@@ -58,4 +69,4 @@ class Reading:
     def complete(self) -> bool:
         """Both instruments came, every axis (an axis whose frame was lost is NaN)."""
         g, a = self.gyro, self.accel
-        return g is not None and a is not None and not (np.isnan(g).any() or np.isnan(a).any())
+        return g is not None and a is not None and not (has_nan(g) or has_nan(a))

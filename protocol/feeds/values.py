@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .profile import FeedProfile, Instrument
-from .reading import Reading, quaternion_to_rotvec
+from .reading import Reading, has_nan, quaternion_to_rotvec
 
 FloatArray = NDArray[np.floating[Any]]
 #: A frame's values by signal, physical units (cantools' ``decode``, choices not decoded)
@@ -137,4 +137,4 @@ class SampleValues:
 
 def _partial(v: FloatArray) -> bool:
     """An instrument's value with some axes missing (NaN)."""
-    return bool(np.isnan(v).any())
+    return has_nan(v)
