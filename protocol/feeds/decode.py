@@ -87,7 +87,10 @@ def j1939_pgn(can_id: int) -> int:
 
 def _off(v: dict[str, Any], ref: dict[str, Any]) -> float:
     """How far a frame's values ``v`` are from ``ref``'s: their |differences| summed (physical units)."""
-    return sum(abs(float(v[k]) - float(ref[k])) for k in ref)
+    total = 0.0  # (a loop, not sum() of a generator: twice a sample, on every sample)
+    for k, r in ref.items():
+        total += abs(float(v[k]) - float(r))
+    return total
 
 
 class FeedDecoder:
@@ -127,6 +130,8 @@ class FeedDecoder:
         self._steps = MeanStep(STEP_SAMPLES)  # ... each message's mean step between samples
         self._arrivals: dict[str, float] = {}  # group = "arrival": when each frame of the sample came
         self._values = SampleValues(profile, self.counts)  # a sample's frames' values to its reading
+        self._j1939 = profile.ids == "j1939"  # (asked on every frame)
+        self._extended = profile.ids != "standard"
         crc = profile.crc
         self._crc_byte = None
         if crc is not None:
@@ -145,7 +150,8 @@ class FeedDecoder:
 
     @property
     def extended(self) -> bool:
-        return self.profile.ids != "standard"
+        """The profile's frames have 29-bit IDs (J1939's or its own)."""
+        return self._extended
 
     def can_filters(self) -> list[CanFilter]:
         """The profile's frames as python-can receive filters (on SocketCAN, set in the kernel): each
@@ -169,10 +175,9 @@ class FeedDecoder:
 
     def message_for(self, msg: can.Message) -> Message | None:
         """The profile's message for a frame's ID, or None (an ID this profile does not know)."""
-        if bool(msg.is_extended_id) != self.extended:
+        if bool(msg.is_extended_id) != self._extended:
             return None
-        key = j1939_pgn(msg.arbitration_id) if self.profile.ids == "j1939" else msg.arbitration_id
-        return self._by_key.get(key)
+        return self._by_key.get(j1939_pgn(msg.arbitration_id) if self._j1939 else msg.arbitration_id)
 
     def feed(self, msg: can.Message) -> list[Reading]:
         """One received frame; returns the samples it completed (or ended incomplete)."""
@@ -180,7 +185,7 @@ class FeedDecoder:
         if m is None or msg.is_remote_frame or msg.is_error_frame:
             self.counts["unknown_id"] += 1
             return []
-        if self.profile.ids == "j1939":
+        if self._j1939:
             sa = msg.arbitration_id & 0xFF
             if self.source is None:
                 self.source = sa
