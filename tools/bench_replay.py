@@ -10,6 +10,7 @@ the 1 s one), so that start-up and rate are told apart.
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import tempfile
@@ -31,6 +32,7 @@ DURATION_S = 600.0
 START_S = 1.0  # the recording's first second: the start-up's run
 SEED = 3
 STAGED = ("j1939",)  # the recordings whose replay is also timed stage by stage (:func:`stages`)
+STAGE_REPEATS = 3  # ... each stage the least of this many runs
 STARTS = 3  # the start-up: the least of this many runs (the first may compile or load caches)
 
 
@@ -135,10 +137,11 @@ def _replay_s(path: Path, feed: str, rate_hz: float, folder: Path) -> float:
     return wall
 
 
-def stages(path: Path, feed: str, rate_hz: float) -> StageFigures:
+def stages(path: Path, feed: str, rate_hz: float, repeats: int = STAGE_REPEATS) -> StageFigures:
     """The replay of CAN feed ``feed``'s recording ``path`` (at ``rate_hz``) stage by stage, in this
     process: the decoder alone over its frames, the sampler alone over the readings, then the whole
-    service (as ``sdins filter --replay`` builds it) over the same frames."""
+    service (as ``sdins filter --replay`` builds it) over the same frames; each the least of
+    ``repeats`` runs, made anew each time (a host's noise only adds time)."""
     from sdins.filter_service.feed import FeedSampler
     from sdins.filter_service.live import run_replay
     from sdins.protocol.feeds import FeedDecoder, FeedProfile
@@ -146,24 +149,28 @@ def stages(path: Path, feed: str, rate_hz: float) -> StageFigures:
     from sdins.tools.cli import build_parser
     from sdins.tools.commands.filter_setup import check
 
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats!r}")
     profile = load_feed_profile(feed)
     if not isinstance(profile, FeedProfile):
         raise ValueError(f"stages: {feed!r} is not a CAN feed profile")
     frames = list(replay(path))
-    decoder = FeedDecoder(profile)
-    t = time.perf_counter()
-    readings = [r for msg in frames for r in decoder.feed(msg)]
-    decode_s = time.perf_counter() - t
-    sampler = FeedSampler(profile)
-    t = time.perf_counter()
-    for r in readings:
-        sampler.add(r)
-    sample_s = time.perf_counter() - t
     args = build_parser().parse_args(["filter", "--replay", str(path), "--feed", feed, "--rate", f"{rate_hz:g}"])
-    service = check(args)
-    t = time.perf_counter()
-    run_replay(service, frames)
-    service_s = time.perf_counter() - t
+    decode_s = sample_s = service_s = math.inf
+    for _ in range(repeats):
+        decoder = FeedDecoder(profile)
+        t = time.perf_counter()
+        readings = [r for msg in frames for r in decoder.feed(msg)]
+        decode_s = min(decode_s, time.perf_counter() - t)
+        sampler = FeedSampler(profile)
+        t = time.perf_counter()
+        for r in readings:
+            sampler.add(r)
+        sample_s = min(sample_s, time.perf_counter() - t)
+        service = check(args)
+        t = time.perf_counter()
+        run_replay(service, frames)
+        service_s = min(service_s, time.perf_counter() - t)
     return StageFigures(
         decode_s=decode_s, sample_s=sample_s, service_s=service_s, rest_s=service_s - decode_s - sample_s
     )
