@@ -60,6 +60,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sdins.protocol.feeds.profile import Profile
+from sdins.protocol.feeds.reading import has_nan
 from sdins.protocol.json_types import JsonObject
 from sdins.protocol.units import DEG_TO_RAD, SQRT_SECONDS_PER_HOUR
 
@@ -177,7 +178,7 @@ class Bridge:
             self._whole(s)  # the clean path: written, through at once
             return [s]
         dth, dv = s.dtheta, s.dv
-        miss = (bool(np.isnan(dth).any()), bool(np.isnan(dv).any()))
+        miss = (has_nan(dth), has_nan(dv))
         h = _Held(s, max(1, s.span))
         self._count_run(miss[0] or miss[1], h.span)
         for inst, inc in ((GYRO, dth), (ACCEL, dv)):

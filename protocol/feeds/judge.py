@@ -70,7 +70,7 @@ class FrameJudge:
                     elif inst.quantity == "delta_quaternion":  # the vector part: a rate
                         how = QUATERNION_SCALAR if ref.signal == p.gyro.signals[0].signal else QUATERNION_VECTOR
                     limits.append((ref.signal, inst.to_si, exp, how, limit))
-            invalid = [(ref.signal, frozenset(bad)) for ref, bad in p.invalid.items() if ref.message == m.name]
+            invalid = [(ref.signal, bad) for ref, bad in p.invalid.items() if ref.message == m.name]
             checks = self._checks[m.name] = _Checks(reserved, invalid, limits)
         return checks
 

@@ -77,7 +77,7 @@ class SampleValues:
         if gyro is None and accel is None:  # not one instrument whole: nothing to place, counted
             self.counts["incomplete"] += 1
             return []
-        if gyro is None or accel is None or _partial(gyro) or _partial(accel):
+        if gyro is None or accel is None or has_nan(gyro) or has_nan(accel):
             self.counts["incomplete"] += 1
         self.counts["samples"] += 1
         return [Reading(arrival_s, device_s, gyro, accel, counter)]
@@ -133,8 +133,3 @@ class SampleValues:
             self.counts["bad_value"] += 1
             return None
         return np.array(value)
-
-
-def _partial(v: FloatArray) -> bool:
-    """An instrument's value with some axes missing (NaN)."""
-    return has_nan(v)
