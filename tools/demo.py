@@ -25,7 +25,7 @@ from sdins.protocol.transport import BusSpec, open_bus, parse_bus_spec
 
 from .cliutil import StderrProgress, check_output_path
 from .demo_plot import import_plotting, read_rows, timelines_png
-from .demo_relay import Relay
+from .demo_relay import Relay, say
 from .summary import summarize, summary_markdown
 
 CLI = [sys.executable, "-m", "sdins.tools.cli"]  # the two processes: emulate and filter
@@ -238,10 +238,9 @@ def run_demo(
     procs: list[subprocess.Popen[str]] = []
     try:
         emu, filt, relay = _start(plan, procs)
-        print(
+        say(
             f"[demo] emulator ({plan.what}) -> {plan.link} -> service "
-            f"({duration:g} s of pad time in about {duration / speed:.0f} s)",
-            flush=True,
+            f"({duration:g} s of pad time in about {duration / speed:.0f} s)"
         )
         interrupted = _follow(plan, emu, filt, procs, start)
         emu_out = _finish(emu, filt, relay, procs, interrupted)
@@ -305,7 +304,7 @@ def _follow(
                 emu_ended = time.monotonic()
             if emu_ended is not None and time.monotonic() - emu_ended > END_GRACE_S:
                 status.end()
-                print(f"[demo] the service did not end {END_GRACE_S:g} s after the emulator: stopping it", flush=True)
+                say(f"[demo] the service did not end {END_GRACE_S:g} s after the emulator: stopping it")
                 _stop(procs)
                 break
             rows = read_rows(plan.files[0])
@@ -314,7 +313,7 @@ def _follow(
             time.sleep(0.5)  # (the status line's pace, not a synchronisation)
     except KeyboardInterrupt:
         status.end()
-        print("[demo] interrupted: stopping both processes, then the summary of what ran", flush=True)
+        say("[demo] interrupted: stopping both processes, then the summary of what ran")
         _stop(procs)
         return True
     status.end()

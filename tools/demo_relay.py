@@ -4,10 +4,22 @@ LISTENING line waited for however long its start takes, the rest kept for an err
 from __future__ import annotations
 
 import subprocess
+import sys
 import threading
 import time
 
 from .commands.filter_setup import LISTENING
+
+_SAID = threading.Lock()
+
+
+def say(text: str) -> None:
+    """One line of the demo's own on standard output, whole: in one write, under one lock, so a line
+    the relay's thread prints (a URL to open) never has another thread's text inside or after it on
+    the same line (``print`` writes its text and its newline apart)."""
+    with _SAID:
+        sys.stdout.write(f"{text}\n")
+        sys.stdout.flush()
 
 
 class Relay:
@@ -29,7 +41,7 @@ class Relay:
             if line.startswith(LISTENING):
                 self._ready.set()
             if line.startswith(self.SHOWN):
-                print(f"\n[demo] {line.removeprefix('[filter] ').strip()}", flush=True)
+                say(f"\n[demo] {line.removeprefix('[filter] ').strip()}")  # (off a status line first)
         self._ready.set()  # (the service ended: no line will come)
 
     def listening(self, proc: subprocess.Popen[str], say_every_s: float = 30.0) -> bool:
@@ -37,7 +49,7 @@ class Relay:
         takes (a slow machine's, a VM's imports: minutes); a line every ``say_every_s`` while it has not."""
         start = time.monotonic()
         while not self._ready.wait(say_every_s):
-            print(f"[demo] the service is starting ({time.monotonic() - start:.0f} s; Ctrl-C stops)", flush=True)
+            say(f"[demo] the service is starting ({time.monotonic() - start:.0f} s; Ctrl-C stops)")
         return proc.poll() in (None, 0)
 
     def text(self, timeout_s: float = 10.0) -> str:

@@ -59,13 +59,16 @@ def watch_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def announce_watch(outputs: Any) -> None:
-    """The URLs to open (one line each, on stderr, at once: a script waits for them)."""
+    """The URLs to open (one line each, on stderr, at once: a script waits for them). Each line goes
+    out in one write with its newline, so a log record from another thread cannot join a URL."""
+    lines = []
     if outputs.rerun is not None and outputs.rerun.viewer_url:
-        print(f"[filter] rerun web viewer: {outputs.rerun.viewer_url}", file=sys.stderr, flush=True)
+        lines.append(f"[filter] rerun web viewer: {outputs.rerun.viewer_url}")
     elif outputs.rerun is not None and outputs.rerun.url.startswith("rerun+"):
-        print(
-            f"[filter] rerun: connect a viewer with: rerun --connect {outputs.rerun.url}", file=sys.stderr, flush=True
-        )
+        lines.append(f"[filter] rerun: connect a viewer with: rerun --connect {outputs.rerun.url}")
     if outputs.monitor is not None:
         u = outputs.monitor.url
-        print(f"[filter] metrics: {u}/metrics  status: {u}/status", file=sys.stderr, flush=True)
+        lines.append(f"[filter] metrics: {u}/metrics  status: {u}/status")
+    for line in lines:
+        sys.stderr.write(f"{line}\n")
+        sys.stderr.flush()
