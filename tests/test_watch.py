@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -47,6 +48,8 @@ BROWSER_ARGS = [
 # changes (the lines, axes and legends; measured here), the empty page against itself or another load of it: 0
 DRAWN_FRACTION = 0.03
 URL_RE = re.compile(r"(http://\S+)")
+# the viewer's console lines that tell how far it came towards reading a stream (a failure's text)
+VIEWER_SAYS = re.compile(r"Wasm loaded|App started|Opening URL|gRPC|log receiver|Upgrading|panic|ERROR")
 
 
 def _get(url: str) -> tuple[int, str]:
@@ -381,6 +384,46 @@ def _changed_fraction(a: Path, b: Path) -> float:
     return float(np.mean(np.any(np.abs(x - y) > 0.02, axis=-1)))  # 0.02: above PNG rounding, below a line
 
 
+class _Writes:
+    """A standard output that keeps each ``write`` call apart (what another thread's text could fall between)."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.calls.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def test_the_demo_prints_the_viewers_url_on_a_line_of_its_own(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The service's URL line, relayed by the demo's reader thread while its main thread prints the
+    status, goes out in one write with its newline: no other text can join the URL (``print`` wrote the
+    newline apart, and the main thread's ``[demo] emulator ...`` once landed after ``/proxy``, so a
+    browser opened ``.../proxy[demo]``, a URL the viewer cannot open)."""
+    from sdins.tools.demo_relay import Relay, say
+
+    url = "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy"
+    service = subprocess.Popen(
+        [sys.executable, "-c", f"import sys; print('[filter] rerun web viewer: {url}', file=sys.stderr)"],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    out = _Writes()
+    monkeypatch.setattr(sys, "stdout", out)
+    try:
+        relay = Relay(service)
+        say("[demo] emulator (baseline) -> pty -> service")  # the main thread's line, at the same time
+        relay.text()  # (its reader ends with the service's stderr)
+    finally:
+        service.wait(timeout=wall_s(10))
+    shown = [c for c in out.calls if "rerun web viewer" in c]
+    assert shown == [f"\n[demo] rerun web viewer: {url}\n"], out.calls
+    assert all(c.endswith("\n") for c in out.calls), out.calls  # every write a whole line
+
+
 @pytest.mark.skipif(
     not BROWSER.exists(), reason=f"{BROWSER} is not installed (make browser installs Debian's chromium-headless-shell)"
 )
@@ -392,6 +435,7 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
     Playwright: the viewer's page loads, it reads the service's gRPC stream (its request answered 200),
     and after 20 s of erection its screenshot differs from the empty viewer's. Ctrl-C then ends it, and
     its servers with it. The PNGs are kept in results/watch/ for a person to look at."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeoutError
     from playwright.sync_api import sync_playwright
 
     keep = ROOT / "results" / "watch"
@@ -436,10 +480,23 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
                 page.set_default_timeout(wall_s(30) * 1000)
                 console: list[str] = []
                 page.on("console", lambda m: console.append(m.text))
+                # what the page asked of the gRPC port, and how each ended: the failure's text
+                asked: list[str] = []
+                page.on("request", lambda r: asked.append(f"{time.monotonic():.1f} ask {r.url}"))
+                page.on("requestfailed", lambda r: asked.append(f"{time.monotonic():.1f} failed {r.url} {r.failure}"))
+                page.on("crash", lambda _: asked.append(f"{time.monotonic():.1f} the page crashed"))
                 # (the sync API delivers events only inside its own calls: wait for the response in one)
-                with page.expect_response(lambda r: f":{grpc}/" in r.url, timeout=wall_s(60) * 1000) as proxy:
-                    page.goto(url, timeout=wall_s(30) * 1000)
-                answered = proxy.value.status
+                t0 = time.monotonic()
+                try:
+                    with page.expect_response(lambda r: f":{grpc}/" in r.url, timeout=wall_s(60) * 1000) as proxy:
+                        page.goto(url, timeout=wall_s(30) * 1000)
+                    answered = proxy.value.status
+                except PlaywrightTimeoutError:
+                    raise AssertionError(
+                        f"no response from the gRPC port {grpc} {time.monotonic() - t0:.0f} s after {t0:.1f}; "
+                        f"the demo {'ran' if demo.poll() is None else f'ended ({demo.returncode})'}; "
+                        f"requests: {asked}; the viewer said: {[m for m in console if VIEWER_SAYS.search(m)]}"
+                    ) from None
                 wait_until(lambda: pad_time() >= 20.0, "20 s of erection", 30.0, poll_s=0.2)
                 empty.screenshot(path=str(keep / "empty_viewer.png"))
                 shot = keep / "viewer_after_20s.png"
