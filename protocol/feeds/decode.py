@@ -229,7 +229,8 @@ class FeedDecoder:
             gap, self._seen_s = t - self._seen_s, t
             if self._held or gap < p.period_s / (FASTEST_PACE * len(self._needed)):  # a burst
                 self._held.append((name, values, t))
-                if self.leader is None and len(self._held) < HOLD_FRAMES and t - self._held[0][2] < HOLD_S:
+                # (the learner's own field, read anew: the frame above may just have taught it the leader)
+                if self._leaders.leader is None and len(self._held) < HOLD_FRAMES and t - self._held[0][2] < HOLD_S:
                     return []
                 return self._release()  # (a stream whose leader is never clear: as it comes, after HOLD_S)
         return self._assemble_frame(name, values, t)
