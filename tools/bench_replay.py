@@ -11,6 +11,7 @@ the 1 s one), so that start-up and rate are told apart.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -129,8 +130,12 @@ def _replay_s(path: Path, feed: str, rate_hz: float, folder: Path) -> float:
     argv += ["--out", str(folder / f"{path.stem}.jsonl")]
     if feed != "native":
         argv += ["--feed", feed, "--rate", f"{rate_hz:g}"]
+    # as a user's Python runs it: it keeps the modules' bytecode (a host that sets PYTHONDONTWRITEBYTECODE,
+    # as the machines this project is built on do, compiles the 117 modules a replay imports at each start:
+    # about 0.2 s)
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     t = time.perf_counter()
-    r = subprocess.run(argv, capture_output=True, text=True, check=False)
+    r = subprocess.run(argv, capture_output=True, text=True, check=False, env=env)
     wall = time.perf_counter() - t
     if r.returncode != 0:
         raise RuntimeError(f"sdins filter --replay {path.name} ended {r.returncode}: {r.stderr.strip()[-400:]}")
