@@ -225,11 +225,10 @@ class FeedDecoder:
     def _assemble(self, name: str, values: dict[str, Any], t: float) -> list[Reading]:
         p = self.profile
         if p.group == "arrival" and len(self._needed) > 1 and self.leader is None:
-            self._leaders.frame(name, t)
+            self._leaders.frame(name, t)  # (may learn the leader: asked of the learner anew below)
             gap, self._seen_s = t - self._seen_s, t
             if self._held or gap < p.period_s / (FASTEST_PACE * len(self._needed)):  # a burst
                 self._held.append((name, values, t))
-                # (the learner's own field, read anew: the frame above may just have taught it the leader)
                 if self._leaders.leader is None and len(self._held) < HOLD_FRAMES and t - self._held[0][2] < HOLD_S:
                     return []
                 return self._release()  # (a stream whose leader is never clear: as it comes, after HOLD_S)
