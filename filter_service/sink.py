@@ -17,7 +17,7 @@ so is a test's :class:`Recorder`.
 from __future__ import annotations
 
 import time
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from sdins.protocol.contract import State
 from sdins.protocol.receive import ReceiveClassifier
@@ -72,9 +72,10 @@ class EventRoute:
     rx: ReceiveClassifier
     state: State
 
-    @property
-    def faults(self) -> list[str]:  # (the service's: InputHealth's)
-        raise NotImplementedError
+    if TYPE_CHECKING:  # (a declaration for the type checker: the service's is InputHealth's property)
+
+        @property
+        def faults(self) -> list[str]: ...
 
     def attach(self, sink: Sink) -> None:
         """One more output: it is given every event from now on (none from before)."""
