@@ -480,7 +480,7 @@ def test_the_web_viewer_shows_the_live_timelines_in_a_real_browser(tmp_path: Pat
                 page.set_default_timeout(wall_s(30) * 1000)
                 console: list[str] = []
                 page.on("console", lambda m: console.append(m.text))
-                # what the page asked of the gRPC port, and how each ended: the failure's text
+                # every request the page made, and how any failed: the failure's text
                 asked: list[str] = []
                 page.on("request", lambda r: asked.append(f"{time.monotonic():.1f} ask {r.url}"))
                 page.on("requestfailed", lambda r: asked.append(f"{time.monotonic():.1f} failed {r.url} {r.failure}"))

@@ -131,8 +131,8 @@ def _replay_s(path: Path, feed: str, rate_hz: float, folder: Path) -> float:
     if feed != "native":
         argv += ["--feed", feed, "--rate", f"{rate_hz:g}"]
     # as a user's Python runs it: it keeps the modules' bytecode (a host that sets PYTHONDONTWRITEBYTECODE,
-    # as the machines this project is built on do, compiles the 117 modules a replay imports at each start:
-    # about 0.2 s)
+    # as the machines this project is built on do, compiles every module a replay imports at each start:
+    # about 0.2 s, measured 2026-12-25)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     t = time.perf_counter()
     r = subprocess.run(argv, capture_output=True, text=True, check=False, env=env)
